@@ -1,0 +1,136 @@
+"""Opening Zenoh sessions with safe defaults, and receiving messages safely.
+
+Zenoh's own defaults listen on every interface and scout by multicast. Here a
+session is a peer with multicast and gossip scouting off and only the
+endpoints a config names (none at all for the embedded, in-process default).
+Deployments that want scouting, routers or TLS say so in a JSON5 file
+(examples in ``config/zenoh/deploy-*.json5``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import zenoh
+
+from robot_app.schemas import SchemaError
+
+log = logging.getLogger(__name__)
+
+M = TypeVar("M")
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """What a component needs to join the robot's Zenoh network."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    gossip_scouting: bool = False
+    # Lease after which a silent (hung) peer is declared gone; Zenoh's default is 10 s.
+    lease_ms: int = 2000
+    # A JSON5 file with a full Zenoh config; the fields above override it.
+    config_file: str = ""
+    namespace: str = "homeemergency"
+    robot_id: str = "robot"
+
+    def overrides(self) -> dict[str, Any]:
+        """Config paths this project always sets, whatever the base file says."""
+        return {
+            "mode": self.mode,
+            "listen/endpoints": list(self.listen),
+            "connect/endpoints": list(self.connect),
+            "scouting/multicast/enabled": self.multicast_scouting,
+            "scouting/gossip/enabled": self.gossip_scouting,
+            "transport/link/tx/lease": self.lease_ms,
+        }
+
+
+def build_config(settings: ZenohSettings) -> zenoh.Config:
+    if settings.config_file:
+        if not Path(settings.config_file).is_file():
+            raise FileNotFoundError(f"zenoh config file {settings.config_file!r} does not exist")
+        conf = zenoh.Config.from_file(settings.config_file)
+    else:
+        conf = zenoh.Config()
+    for key, value in settings.overrides().items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
+    """A Zenoh session for ``settings`` (embedded, no sockets, when it names no endpoints)."""
+    return zenoh.open(build_config(settings or ZenohSettings()))
+
+
+def loopback_pair_settings(port: int, robot_id: str = "robot") -> tuple[ZenohSettings, ZenohSettings]:
+    """Settings for a listening and a connecting peer on 127.0.0.1 (tests, multi-process runs)."""
+    ep = f"tcp/127.0.0.1:{port}"
+    return (
+        ZenohSettings(listen=(ep,), robot_id=robot_id),
+        ZenohSettings(connect=(ep,), robot_id=robot_id),
+    )
+
+
+@dataclass
+class DropCounter:
+    """Counts messages dropped because they did not decode; thread-safe."""
+
+    dropped: int = 0
+    last_error: str = ""
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def add(self, error: str) -> None:
+        with self._lock:
+            self.dropped += 1
+            self.last_error = error
+
+
+def safe_handler(
+    decoder: Callable[[zenoh.Sample], M],
+    handler: Callable[[M], None],
+    name: str,
+    counter: DropCounter | None = None,
+) -> Callable[[zenoh.Sample], None]:
+    """Wrap a subscriber callback: malformed samples are logged and dropped.
+
+    Zenoh runs callbacks on its own threads, where an exception would only be
+    printed and lost; here a decode error is counted and logged with the key,
+    and an error in ``handler`` itself is logged with its traceback.
+    """
+
+    def callback(sample: zenoh.Sample) -> None:
+        try:
+            msg = decoder(sample)
+        except (SchemaError, ValueError, UnicodeDecodeError) as exc:
+            if counter is not None:
+                counter.add(str(exc))
+            log.warning("%s: dropped malformed message on %s: %s", name, sample.key_expr, exc)
+            return
+        try:
+            handler(msg)
+        except Exception:
+            log.exception("%s: handler failed on %s", name, sample.key_expr)
+
+    return callback
+
+
+def payload_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes:
+    payload = sample.payload
+    return payload.to_bytes() if payload is not None else b""
+
+
+def attachment_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes | None:
+    att = sample.attachment
+    return att.to_bytes() if att is not None else None
+
+
+JSON = zenoh.Encoding.APPLICATION_JSON
