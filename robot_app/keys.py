@@ -59,6 +59,10 @@ class Keys:
         return f"{self.root}/backend/info"
 
     @property
+    def backend_pose(self) -> str:
+        return f"{self.root}/backend/pose"
+
+    @property
     def backend_capture(self) -> str:
         return f"{self.root}/backend/capture"
 

@@ -36,12 +36,26 @@ class Message:
     SCHEMA: ClassVar[str] = ""
 
     def to_dict(self) -> dict[str, Any]:
-        out = {"schema": self.SCHEMA}
-        out.update(dataclasses.asdict(self))
+        """JSON-ready dict; nested messages keep their own ``schema`` field."""
+        out: dict[str, Any] = {"schema": self.SCHEMA}
+        for f in dataclasses.fields(self):
+            out[f.name] = _jsonable(getattr(self, f.name))
         return out
 
     def encode(self) -> bytes:
         return json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":")).encode()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Message):
+        return value.to_dict()
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 _REGISTRY: dict[str, type[Message]] = {}
@@ -395,6 +409,20 @@ class Posterior(Message):
     t: float
     grounding: str = ""
     mode: str = ""
+    # Where to go to search ``best``: its viewpoint place.
+    target: tuple[float, float] | None = None
+
+
+@message
+@dataclass
+class SimVerdict(Message):
+    """The simulator's stand-in for a VLM verdict (privileged: it reads the scene)."""
+
+    SCHEMA: ClassVar[str] = "sim_verdict/1"
+    emergency: bool
+    emergency_class: str
+    confidence: float
+    reasoning: str
 
 
 @message

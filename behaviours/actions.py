@@ -1,0 +1,412 @@
+"""Leaves of the response: skill clients and world-model queries."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import py_trees
+import zenoh
+from py_trees.common import Access, Status
+
+from behaviours.base import IncidentBehaviour, SkillAction
+from behaviours.context import TreeContext
+from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_POSE, WORLD_POSTERIOR, Incident
+from robot_app.keys import Keys
+from robot_app.schemas import (
+    AudioEvent,
+    Observation,
+    Outcome,
+    Pose,
+    Posterior,
+    SchemaError,
+    SkillResult,
+    WorldRequest,
+    decode,
+)
+from robot_app.zenoh_session import JSON, payload_bytes
+
+
+class Listen(SkillAction):
+    """Collect audio; a triggering event goes to ``/sensors/audio_event``."""
+
+    skill = "listen"
+
+    def __init__(self, name: str = "Listen") -> None:
+        super().__init__(name, keys={SENSORS_AUDIO_EVENT: Access.WRITE})
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        event = data.get("event")
+        if event is not None:
+            try:
+                self.bb.set(SENSORS_AUDIO_EVENT, decode(AudioEvent, event))
+            except SchemaError as exc:
+                self.feedback_message = f"bad event: {exc}"
+                return Status.FAILURE
+        return Status.SUCCESS
+
+
+class NavigateLeg(SkillAction):
+    """Drive towards the incident's target for at most one leg of steps."""
+
+    skill = "navigate"
+
+    def __init__(self, name: str = "NavigateLeg") -> None:
+        super().__init__(name)
+        self.leg_steps = 12
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self.leg_steps = kwargs["context"].settings.leg_steps
+
+    def goal(self) -> dict[str, Any]:
+        inc = self.incident
+        assert inc.target is not None, "NavigateLeg needs a target (InferRoom runs first)"
+        return {"target": list(inc.target), "room": inc.target_room, "max_steps": self.leg_steps}
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        inc = self.incident
+        inc.legs += 1
+        inc.nav_failures = 0
+        if data.get("arrived"):
+            inc.arrived = True
+            inc.log("arrived", room=inc.target_room, pose=data.get("pose"))
+        return Status.SUCCESS
+
+
+class Turn(SkillAction):
+    """Turn on the spot (the scan skill): a slice of a 360° scan, or a confirming look."""
+
+    skill = "scan"
+
+    def __init__(self, name: str, degrees: float | None = None, direction: str = "left", counts_for_scan: bool = True) -> None:
+        super().__init__(name)
+        self.degrees = degrees
+        self.direction = direction
+        self.counts_for_scan = counts_for_scan
+        self._deg = degrees or 45.0
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        settings = kwargs["context"].settings
+        if self.degrees is None:
+            self._deg = settings.scan_leg_deg if self.counts_for_scan else settings.confirm_turn_deg
+
+    def goal(self) -> dict[str, Any]:
+        return {"degrees": self._deg, "direction": self.direction}
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        if self.counts_for_scan:
+            self.incident.scan_done_deg += self._deg
+        return Status.SUCCESS
+
+
+class VerifyView(SkillAction):
+    """Ask the verifier about the current view; positives become a candidate, then a finding.
+
+    A first positive view is only a *candidate*; ``confirm_views`` positives
+    (the others from different viewpoints) make it a confirmed emergency, so
+    one mistaken look at a decoy does not call emergency services.
+    """
+
+    skill = "verify"
+
+    def __init__(self, name: str, context_label: str) -> None:
+        super().__init__(name, keys={SENSORS_POSE: Access.READ})
+        self.context_label = context_label
+        self.confirm_views = 2
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self.confirm_views = kwargs["context"].settings.confirm_views
+
+    def goal(self) -> dict[str, Any]:
+        return {"context": self.context_label}
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        inc = self.incident
+        inc.verify_calls += 1
+        positive = data.get("outcome") == "emergency"
+        inc.log("verify", context=self.context_label, outcome=data.get("outcome"), reasoning=data.get("reasoning", ""), pose=data.get("pose"))
+        if positive:
+            if inc.candidate is None:
+                inc.candidate = data
+                inc.confirmations = 1
+            else:
+                inc.confirmations += 1
+                # Keep the clearest view for the alert.
+                if float(data.get("confidence", 0)) >= float(inc.candidate.get("confidence", 0)):
+                    inc.candidate = {**data, "image_jpeg_b64": data.get("image_jpeg_b64") or inc.candidate.get("image_jpeg_b64", "")}
+            if inc.confirmations >= self.confirm_views:
+                inc.found = inc.candidate
+        elif self.context_label == "confirm" and inc.candidate is not None:
+            inc.log("candidate_rejected", reasoning=inc.candidate.get("reasoning", ""))
+            inc.candidate = None
+            inc.confirmations = 0
+        return Status.SUCCESS
+
+    def on_failure(self, result: SkillResult) -> Status:
+        if result.code == "VERIFY_UNAVAILABLE":
+            # Could not verify is not "no": count it and report it in the outcome.
+            self.incident.unverified += 1
+            self.incident.log("unverified", context=self.context_label, message=result.message)
+            if self.context_label == "confirm":
+                # A candidate that cannot be confirmed is dropped, never raised.
+                self.incident.candidate = None
+                self.incident.confirmations = 0
+            return Status.SUCCESS
+        return super().on_failure(result)
+
+
+class RaiseAlert(SkillAction):
+    skill = "alert"
+
+    def __init__(self, name: str = "RaiseAlert") -> None:
+        super().__init__(name)
+
+    def goal(self) -> dict[str, Any]:
+        inc = self.incident
+        found = inc.found or {}
+        pose = found.get("pose") or {}
+        trigger = inc.trigger or {}
+        return {
+            "emergency_class": found.get("emergency_class") or inc.emergency_class,
+            "room": inc.target_room or "",
+            "position": [float(pose.get("x", 0.0)), float(pose.get("y", 0.0))],
+            "confidence": float(found.get("confidence", 0.0)),
+            "reasoning": str(found.get("reasoning", "")),
+            "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
+            "trigger_label": str(trigger.get("label", "")),
+        }
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        self.incident.alert_id = str(data.get("alert_id", ""))
+        return Status.SUCCESS
+
+
+class WorldQuery(IncidentBehaviour):
+    """A non-blocking query of the world model; subclasses build the request and use the reply."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, write=True, keys={SENSORS_POSE: Access.READ, WORLD_POSTERIOR: Access.WRITE})
+        self.session: zenoh.Session | None = None
+        self.keys: Keys | None = None
+        self.timeout_s = 5.0
+        self._lock = threading.Lock()
+        self._reply: Posterior | str | None = None
+        self._sent = 0.0
+        self._wake: threading.Event | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self.session = context.session
+        self.keys = context.keys
+        self._wake = context.wake
+        self.timeout_s = context.settings.setup_timeout_s
+
+    def pose(self) -> Pose | None:
+        try:
+            value: Pose = self.bb.get(SENSORS_POSE)
+            return value
+        except KeyError:
+            return None
+
+    def request(self) -> WorldRequest:
+        raise NotImplementedError
+
+    def use(self, posterior: Posterior) -> Status:
+        return Status.SUCCESS
+
+    def initialise(self) -> None:
+        assert self.session is not None and self.keys is not None, f"{self.name}: setup() was not called"
+        with self._lock:
+            self._reply = None
+        self._sent = time.monotonic()
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            try:
+                if reply.ok is None:
+                    value: Posterior | str = reply.err.payload.to_string() if reply.err else "error"
+                else:
+                    value = decode(Posterior, payload_bytes(reply.ok))
+            except SchemaError as exc:
+                value = str(exc)
+            with self._lock:
+                self._reply = value
+            if self._wake is not None:
+                self._wake.set()
+
+        self.session.get(self.keys.world_query, on_reply, payload=self.request().encode(), encoding=JSON, timeout=self.timeout_s)
+
+    def update(self) -> Status:
+        with self._lock:
+            reply = self._reply
+        if reply is None:
+            if time.monotonic() - self._sent > self.timeout_s:
+                self.incident.fatal = {"skill": "world_model", "code": "TIMEOUT", "message": "the world model did not answer"}
+                return Status.FAILURE
+            return Status.RUNNING
+        if isinstance(reply, str):
+            self.feedback_message = reply
+            self.incident.log("world_error", message=reply)
+            return Status.FAILURE
+        self.bb.set(WORLD_POSTERIOR, reply)
+        return self.use(reply)
+
+
+class InferRoom(WorldQuery):
+    """Give new sounds to the world model and pick the room to search."""
+
+    def __init__(self, name: str = "InferRoom") -> None:
+        super().__init__(name)
+        self._sent_event: dict[str, Any] | None = None
+
+    def request(self) -> WorldRequest:
+        inc = self.incident
+        pose = self.pose()
+        robot = (pose.x, pose.y) if pose is not None else None
+        self._sent_event = inc.pending_audio[0] if inc.pending_audio else None
+        if self._sent_event is not None:
+            return WorldRequest("observe_audio", event=decode(AudioEvent, self._sent_event), robot=robot)
+        return WorldRequest("posterior", robot=robot)
+
+    def use(self, posterior: Posterior) -> Status:
+        inc = self.incident
+        if self._sent_event is not None:
+            inc.pending_audio.pop(0)
+            inc.log("posterior", rooms=posterior.rooms, best=posterior.best, grounding=posterior.grounding)
+            if inc.pending_audio:
+                # More sounds queued: take them one by one before deciding.
+                return Status.RUNNING if self._resend() else Status.FAILURE
+        if posterior.best is None:
+            inc.all_cleared = True
+            return Status.FAILURE
+        if posterior.best != inc.target_room:
+            inc.new_room(posterior.best, posterior.target)
+            inc.log("target", room=posterior.best, p=posterior.rooms.get(posterior.best, 0.0))
+        elif posterior.target is not None and not inc.arrived:
+            inc.target = posterior.target
+        return Status.SUCCESS
+
+    def _resend(self) -> bool:
+        self.initialise()
+        return True
+
+
+class ReportRoom(WorldQuery):
+    """Tell the world model what became of the target room (checked, or unreachable)."""
+
+    def __init__(self, name: str, kind: str) -> None:
+        super().__init__(name)
+        self.kind = kind
+
+    def request(self) -> WorldRequest:
+        inc = self.incident
+        assert inc.target_room is not None
+        coverage = min(1.0, inc.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
+        obs = Observation(self.kind, inc.target_room, time.time(), coverage)  # type: ignore[arg-type]
+        pose = self.pose()
+        return WorldRequest("observe", observation=obs, robot=(pose.x, pose.y) if pose else None)
+
+    def use(self, posterior: Posterior) -> Status:
+        inc = self.incident
+        room = inc.target_room
+        assert room is not None
+        if self.kind == "room_checked":
+            inc.rooms_checked.append(room)
+            inc.log("room_checked", room=room)
+            inc.new_room(None, None)
+            return Status.SUCCESS
+        inc.rooms_skipped.append(room)
+        inc.log("room_skipped", room=room)
+        inc.new_room(None, None)
+        # Fail the search step so that the next one starts from inference again.
+        return Status.FAILURE
+
+
+class StartIncident(WorldQuery):
+    """A triggering sound was heard while idle: open an incident and reset the world model's search."""
+
+    def __init__(self, name: str = "StartIncident") -> None:
+        super().__init__(name)
+        self.bb.register_key(key=SENSORS_AUDIO_EVENT, access=Access.READ)
+        self.bb.register_key(key=OUTCOME, access=Access.WRITE)
+
+    def initialise(self) -> None:
+        event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
+        inc = Incident(active=True, trigger=event.to_dict(), emergency_class=event.emergency_class, last_event_seq=event.seq)
+        inc.pending_audio.append(event.to_dict())
+        inc.log("heard", label=event.label, score=event.score, emergency_class=event.emergency_class, direction=event.direction)
+        self.bb.set(INCIDENT, inc)
+        self.bb.set(OUTCOME, None)
+        super().initialise()
+
+    def request(self) -> WorldRequest:
+        pose = self.pose()
+        return WorldRequest("reset", robot=(pose.x, pose.y) if pose else None)
+
+
+class QueueNewAudio(IncidentBehaviour):
+    """During a search, a new triggering sound is queued for the world model (re-inference)."""
+
+    def __init__(self, name: str = "QueueNewAudio") -> None:
+        super().__init__(name, write=True, keys={SENSORS_AUDIO_EVENT: Access.READ})
+
+    def update(self) -> Status:
+        try:
+            event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
+        except KeyError:
+            return Status.FAILURE
+        inc = self.incident
+        if event.seq <= inc.last_event_seq:
+            return Status.FAILURE
+        inc.last_event_seq = event.seq
+        inc.pending_audio.append(event.to_dict())
+        inc.log("heard", label=event.label, score=event.score, emergency_class=event.emergency_class, direction=event.direction)
+        return Status.SUCCESS
+
+
+class ReportOutcome(IncidentBehaviour):
+    """Close the incident and publish its outcome (alert, all clear, budget, failure)."""
+
+    def __init__(self, name: str, outcome: str) -> None:
+        super().__init__(name, write=True, keys={OUTCOME: Access.WRITE, SENSORS_POSE: Access.READ})
+        self.outcome = outcome
+        self.session: zenoh.Session | None = None
+        self.keys: Keys | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self.session = context.session
+        self.keys = context.keys
+
+    def update(self) -> Status:
+        inc = self.incident
+        try:
+            pose: Pose | None = self.bb.get(SENSORS_POSE)
+        except KeyError:
+            pose = None
+        message = ""
+        if self.outcome == "failed" and inc.fatal:
+            message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
+        elif inc.unverified:
+            message = f"{inc.unverified} view(s) could not be verified"
+        found = inc.found or {}
+        msg = Outcome(
+            outcome=self.outcome,  # type: ignore[arg-type]
+            rooms_checked=list(inc.rooms_checked),
+            steps=pose.step if pose is not None else 0,
+            t=time.time(),
+            alert_room=inc.target_room if self.outcome == "alert" else None,
+            emergency_class=str(found.get("emergency_class", "")) if self.outcome == "alert" else "",
+            message=message,
+        )
+        inc.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
+        inc.active = False
+        inc.reported = True
+        self.bb.set(OUTCOME, msg)
+        if self.session is not None and self.keys is not None:
+            self.session.put(self.keys.outcome, msg.encode(), encoding=JSON)
+        return Status.SUCCESS
+

@@ -1,0 +1,83 @@
+"""The gather branch: Zenoh → blackboard, and nothing else reads Zenoh.
+
+Each leaf subscribes in ``setup()``; its Zenoh callback only fills a
+lock-guarded cache (malformed messages are logged and dropped there), and
+``update()`` copies the cache to the blackboard, so every decision in a tick
+sees the same data.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+import py_trees
+import zenoh
+from py_trees.common import Access, Status
+
+from behaviours.context import TreeContext
+from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_POSE, WORLD_POSTERIOR
+from robot_app.keys import Keys
+from robot_app.schemas import AudioEvent, Message, Pose, Posterior, decode
+from robot_app.zenoh_session import DropCounter, payload_bytes, safe_handler
+
+M = TypeVar("M", bound=Message)
+
+
+class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
+    """Copies the newest message on a key to a blackboard variable."""
+
+    def __init__(self, name: str, key_of: Callable[[Keys], str], schema: type[M], bb_key: str) -> None:
+        super().__init__(name)
+        self.key_of = key_of
+        self.schema = schema
+        self.bb_key = bb_key
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=bb_key, access=Access.WRITE)
+        self.dropped = DropCounter()
+        self._lock = threading.Lock()
+        self._latest: M | None = None
+        self._sub: zenoh.Subscriber | None = None
+        self._wake: threading.Event | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self._wake = context.wake
+        self._sub = context.session.declare_subscriber(
+            self.key_of(context.keys),
+            safe_handler(lambda s: decode(self.schema, payload_bytes(s)), self._on_message, self.name, self.dropped),
+        )
+
+    def _on_message(self, msg: M) -> None:
+        with self._lock:
+            self._latest = msg
+        if self._wake is not None:
+            self._wake.set()
+
+    def update(self) -> Status:
+        with self._lock:
+            latest = self._latest
+        if latest is not None:
+            self.bb.set(self.bb_key, latest)
+        return Status.SUCCESS
+
+    def shutdown(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except zenoh.ZError:
+                pass
+            self._sub = None
+
+
+def create_gather() -> py_trees.behaviour.Behaviour:
+    gather = py_trees.composites.Sequence("Gather", memory=False)
+    gather.add_children(
+        [
+            ToBlackboard("Pose2BB", lambda k: k.pose, Pose, SENSORS_POSE),
+            ToBlackboard("AudioEvent2BB", lambda k: k.audio_event, AudioEvent, SENSORS_AUDIO_EVENT),
+            ToBlackboard("Posterior2BB", lambda k: k.world_posterior, Posterior, WORLD_POSTERIOR),
+        ]
+    )
+    return gather

@@ -1,0 +1,208 @@
+"""The whole HomeEmergency tree, in one function.
+
+::
+
+    HomeEmergency (parallel)
+    ├── Gather: Zenoh → blackboard (pose, audio events, posterior)
+    └── Tasks (priority)
+        ├── Respond               while an incident is open
+        │   ├── Failed            a skill died or hung → report "failed"
+        │   ├── Emergency found   confirmed → alert (retried) → report "alert"
+        │   ├── Out of steps      → report "budget_exhausted"
+        │   ├── Confirm candidate turn, look again from a new viewpoint
+        │   ├── All clear         every reachable room checked → report "all_clear"
+        │   └── Search next room  infer room → go there (legs: drive, look, listen) → scan 360° → mark checked
+        ├── Out of steps (idle)
+        ├── Listen for trouble    listen → a trigger? → open an incident
+        └── Idle
+
+Recoveries are branches you can see: back off and replan on a blocked or
+failed plan, skip a room that cannot be reached, retry the alert.
+"""
+
+from __future__ import annotations
+
+import py_trees
+from py_trees.common import Access
+from py_trees.composites import Selector, Sequence
+from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, SuccessIsRunning
+
+from behaviours.actions import (
+    InferRoom,
+    Listen,
+    NavigateLeg,
+    QueueNewAudio,
+    RaiseAlert,
+    ReportOutcome,
+    ReportRoom,
+    StartIncident,
+    Turn,
+    VerifyView,
+)
+from behaviours.base import Condition, IncidentStep
+from behaviours.gather import create_gather
+from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, Incident
+from robot_app.config import TreeSettings
+from robot_app.schemas import AudioEvent, ErrorCode
+
+RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
+
+
+def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+    def can_retry(i: Incident) -> bool:
+        return i.last_error_code in RECOVERABLE and i.nav_failures < settings.navigate_retries
+
+    def count_failure(i: Incident) -> None:
+        i.nav_failures += 1
+        i.log("recovery", action="back_off_and_replan", code=i.last_error_code, attempt=i.nav_failures)
+
+    back_off = Sequence(
+        "Back off and replan",
+        memory=True,
+        children=[
+            Condition("Recoverable?", can_retry),
+            IncidentStep("Count failure", count_failure),
+            Turn("Back off", degrees=90.0, counts_for_scan=False),
+            NavigateLeg("Replan"),
+        ],
+    )
+    drive = Selector(
+        "Drive",
+        memory=True,
+        children=[NavigateLeg("Drive leg"), back_off, ReportRoom("Skip unreachable room", "room_unreachable")],
+    )
+    listen_due = Sequence(
+        "Listen if due",
+        memory=True,
+        children=[
+            Condition("Due?", lambda i: i.legs % settings.listen_every_legs == 0),
+            Listen("Listen while searching"),
+            QueueNewAudio(),
+            InferRoom("Re-infer room"),
+        ],
+    )
+    leg = Sequence(
+        "Leg",
+        memory=True,
+        children=[
+            drive,
+            FailureIsSuccess("Look (optional)", VerifyView("Look while driving", "navigate")),
+            FailureIsSuccess("Listen (optional)", listen_due),
+        ],
+    )
+    return Selector(
+        "Go to room",
+        memory=False,
+        children=[Condition("Arrived?", lambda i: i.arrived), SuccessIsRunning("Keep driving", leg)],
+    )
+
+
+def _scan_room() -> py_trees.behaviour.Behaviour:
+    slice_ = Sequence(
+        "Scan slice",
+        memory=True,
+        children=[Turn("Turn slice"), FailureIsSuccess("Look (optional)", VerifyView("Look around", "scan"))],
+    )
+    return Selector(
+        "Scan 360°",
+        memory=False,
+        children=[Condition("Scanned 360°?", lambda i: i.scan_done_deg >= 360.0 - 1e-6), SuccessIsRunning("Keep scanning", slice_)],
+    )
+
+
+def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+    search = Sequence(
+        "Search next room",
+        memory=True,
+        children=[InferRoom(), _go_to_room(settings), _scan_room(), ReportRoom("Mark room checked", "room_checked")],
+    )
+    branches = Selector(
+        "Response",
+        memory=False,
+        children=[
+            Sequence("Failed", memory=True, children=[Condition("Fatal error?", lambda i: i.fatal is not None), ReportOutcome("Report failure", "failed")]),
+            Sequence(
+                "Emergency found",
+                memory=True,
+                children=[
+                    Condition("Confirmed?", lambda i: i.found is not None),
+                    Retry("Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)),
+                    ReportOutcome("Report alert", "alert"),
+                ],
+            ),
+            Sequence("Out of steps", memory=True, children=[Condition("Budget exhausted?", lambda i: i.budget_exhausted), ReportOutcome("Report budget exhausted", "budget_exhausted")]),
+            Sequence(
+                "Confirm candidate",
+                memory=True,
+                children=[
+                    Condition("Candidate?", lambda i: i.candidate is not None and i.found is None),
+                    Turn("New viewpoint", counts_for_scan=False),
+                    VerifyView("Look again", "confirm"),
+                ],
+            ),
+            Sequence("All clear", memory=True, children=[Condition("All rooms cleared?", lambda i: i.all_cleared), ReportOutcome("Report all clear", "all_clear")]),
+            search,
+        ],
+    )
+    return Sequence(
+        "Respond",
+        memory=False,
+        children=[Condition("Incident open?", lambda i: i.active), FailureIsRunning("Keep responding", branches)],
+    )
+
+
+class NewTrigger(py_trees.behaviour.Behaviour):
+    """SUCCESS when an audio event newer than the last one handled is on the blackboard."""
+
+    def __init__(self, name: str = "New trigger?") -> None:
+        super().__init__(name)
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=SENSORS_AUDIO_EVENT, access=Access.READ)
+        self.bb.register_key(key=INCIDENT, access=Access.READ)
+
+    def update(self) -> py_trees.common.Status:
+        try:
+            event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
+        except KeyError:
+            return py_trees.common.Status.FAILURE
+        incident: Incident = self.bb.get(INCIDENT)
+        if event is None or event.seq <= incident.last_event_seq:
+            return py_trees.common.Status.FAILURE
+        return py_trees.common.Status.SUCCESS
+
+
+def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Behaviour:
+    """Build the tree (no middleware needed: connect it with ``setup(context=...)``)."""
+    settings = settings or TreeSettings()
+    tasks = Selector(
+        "Tasks",
+        memory=False,
+        children=[
+            _respond(settings),
+            Sequence(
+                "Out of steps (idle)",
+                memory=True,
+                children=[
+                    Condition("Budget exhausted, unreported?", lambda i: i.budget_exhausted and not i.active and not i.reported),
+                    ReportOutcome("Report budget exhausted (idle)", "budget_exhausted"),
+                ],
+            ),
+            Sequence("Listen for trouble", memory=True, children=[Listen("Listen"), NewTrigger(), StartIncident()]),
+            py_trees.behaviours.Running("Idle"),
+        ],
+    )
+    root = py_trees.composites.Parallel(
+        "HomeEmergency",
+        policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=False),
+        children=[create_gather(), tasks],
+    )
+    return root
+
+
+def init_blackboard() -> None:
+    """The blackboard a fresh tree starts from."""
+    client = py_trees.blackboard.Client(name="init")
+    client.register_key(key=INCIDENT, access=Access.WRITE)
+    client.register_key(key=OUTCOME, access=Access.WRITE)
+    client.set(INCIDENT, Incident())
+    client.set(OUTCOME, None)

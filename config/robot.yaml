@@ -1,0 +1,54 @@
+# HomeEmergency robot configuration. Every key is optional; the values here are
+# the defaults. A wrong key or value stops the program at start with a message
+# naming this file and the key.
+
+robot:
+  robot_id: robot
+  radius: 0.25            # m, the disc the planner keeps clear
+  map_resolution: 0.05    # m per cell of the occupancy and room maps
+  state_dir: ~/.local/state/home-emergency   # P-DSG, routine history, alert outbox
+
+tree:
+  tick_hz: 20.0
+  skill_timeout_s: 30.0   # a goal taking longer fails with TIMEOUT
+  setup_timeout_s: 5.0    # a skill not alive by then fails setup loudly
+  leg_steps: 12           # steps driven between looks (verification while moving)
+  scan_leg_deg: 45.0      # a 360° scan looks every this many degrees
+  listen_every_legs: 3    # listen again while searching (alarms, calls for help)
+  confirm_views: 2        # positive views, from different viewpoints, before alerting
+  confirm_turn_deg: 30.0
+  navigate_retries: 2     # back off and replan this often before skipping a room
+  skill_retries: 1
+  snapshot_every_ticks: 10
+
+inference:
+  preset: paper           # paper | no-direction | no-label | soft-direction | coverage | expected-time | all | default
+  options: {}             # override any field of the preset, e.g. {step_threshold_deg: 30}
+
+navigation:
+  planner: RRTConnect     # RRTConnect | RRTstar | PRM | KPIECE1
+  plan_time_s: 0.5
+  clearance_margin: 0.05  # m added to the robot radius when planning
+  simplify: true
+  waypoint_tolerance: 0.12
+  seed: 1
+
+verify:
+  backend: sim            # sim (the simulator's verifier) | vlm (an OpenAI-compatible endpoint)
+  timeout_s: 20.0
+
+vlm:
+  base_url: http://127.0.0.1:8080
+  model: llava-v1.6-mistral-7b
+  timeout_s: 20.0
+  retries: 2
+
+alert:
+  resend_s: 5.0           # unacknowledged alerts are published again this often
+  include_image: true
+
+perception:
+  classifier:
+    backend: detectors    # detectors (no weights) | cnn | whisper_at
+  direction:
+    method: privileged    # privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none

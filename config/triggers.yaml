@@ -1,0 +1,15 @@
+# Which sound labels (AudioSet display names) start an emergency search.
+# A label must score at least its class's threshold; a class that fired stays quiet
+# for debounce_s seconds (one fall is heard in several overlapping 4 s windows).
+triggers:
+  classes:
+    falls:
+      labels: ["Thump, thud", "Thunk"]
+      threshold: 0.5
+    fires:
+      labels: ["Smoke detector, smoke alarm", "Fire alarm"]
+      threshold: 0.5
+    distress:
+      labels: ["Screaming", "Shout", "Yell"]
+      threshold: 0.5
+  debounce_s: 3.0

@@ -1,0 +1,239 @@
+"""From audio frames to audio events: classify, check the trigger rules, estimate direction.
+
+Two ways in, one pipeline:
+
+- *step* (the simulator, or any backend whose "collect audio" is an action):
+  the listen skill asks the backend to listen, waits for that window on
+  ``sensor/audio`` and classifies it;
+- *stream* (a microphone publishing continuously): every window of the
+  stream is classified as it completes, and the listen skill returns the
+  newest event.
+
+Events that match a trigger rule go out on ``event/audio`` either way.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+from numpy.typing import NDArray
+
+from perception.audio_in import Windower, WindowSettings
+from perception.classifier import SoundClassifier
+from perception.triggers import TriggerRules
+from robot_app.keys import Keys
+from robot_app.schemas import AudioEvent, AudioFrameHeader, ErrorCode, Pose, SkillGoal, decode_audio
+from robot_app.zenoh_session import JSON, DropCounter, attachment_bytes, payload_bytes
+from skills.action import GoalContext, SkillFailure
+from skills.backend import Backend
+
+log = logging.getLogger(__name__)
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class DirectionSettings:
+    """How the direction of a sound is estimated.
+
+    ``privileged`` uses the simulator's pseudo-truth (the research protocol);
+    ``loudest_mic`` is the research's real-robot method; ``gcc_phat`` and
+    ``srp_phat`` use the array geometry.
+    """
+
+    method: str = "privileged"
+    # Spread assumed for the pseudo-truth direction (it is exact, doorways are not points).
+    privileged_sigma_deg: float = 15.0
+    mic_radius_m: float = 0.05
+    mic_count: int = 4
+
+    def __post_init__(self) -> None:
+        if self.method not in ("privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"):
+            raise ValueError(f"method: expected privileged, loudest_mic, gcc_phat, srp_phat or none, got {self.method!r}")
+
+
+class AudioPipeline:
+    """Classify a window, apply the trigger rules, attach a world-frame direction."""
+
+    def __init__(self, classifier: SoundClassifier, rules: TriggerRules, direction: DirectionSettings) -> None:
+        self.classifier = classifier
+        self.rules = rules
+        self.direction = direction
+        self.windows = 0
+        self._seq = 0
+
+    def process(self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float) -> AudioEvent | None:
+        self.windows += 1
+        labels = self.classifier.classify(samples, header.rate)
+        t_end = t_start + samples.shape[0] / header.rate
+        match = self.rules.match(labels, t_end)
+        if match is None:
+            return None
+        eclass, label, score = match
+        direction, sigma = self._direction(samples, header)
+        self._seq += 1
+        return AudioEvent(
+            label=label,
+            score=float(score),
+            emergency_class=eclass,
+            t=t_end,
+            window_start=t_start,
+            direction=direction,
+            direction_sigma=sigma,
+            robot_pose=header.robot_pose,
+            labels=[(str(lbl), float(s)) for lbl, s in labels[:5]],
+            seq=header.seq,
+        )
+
+    def _direction(self, samples: NDArray[np.float32], header: AudioFrameHeader) -> tuple[float | None, float | None]:
+        method = self.direction.method
+        if method == "none":
+            return None, None
+        if method == "privileged":
+            if header.privileged_direction is None:
+                return None, None
+            return wrap(header.privileged_direction), math.radians(self.direction.privileged_sigma_deg)
+        from perception import doa
+
+        geometry = doa.MicArrayGeometry.circular(self.direction.mic_count, self.direction.mic_radius_m)
+        if samples.shape[1] != geometry.n_mics:
+            return None, None
+        est = doa.estimate(method, samples, header.rate, geometry)
+        if est is None or header.robot_pose is None:
+            return None, None
+        return wrap(header.robot_pose.yaw + est.angle), est.sigma
+
+
+class ListenSkill:
+    """The listen skill; also the always-on audio event publisher in stream mode."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        pipeline: AudioPipeline,
+        backend: Backend | None,
+        mode: str = "step",
+        window: WindowSettings | None = None,
+        frame_timeout_s: float = 3.0,
+    ) -> None:
+        if mode not in ("step", "stream"):
+            raise ValueError(f"listen mode: expected 'step' or 'stream', got {mode!r}")
+        if mode == "step" and backend is None:
+            raise ValueError("listen mode 'step' needs a backend that can collect audio")
+        self.session = session
+        self.keys = keys
+        self.pipeline = pipeline
+        self.backend = backend
+        self.mode = mode
+        self.frame_timeout_s = frame_timeout_s
+        self.dropped = DropCounter()
+        self._cond = threading.Condition()
+        self._frames: dict[int, tuple[NDArray[np.float32], AudioFrameHeader]] = {}
+        self._latest_event: AudioEvent | None = None
+        self._event_count = 0
+        self._windower: Windower | None = None
+        self._window_settings = window or WindowSettings()
+        self._event_pub = session.declare_publisher(keys.audio_event, encoding=JSON)
+        self._sub = session.declare_subscriber(keys.audio, self._on_audio)
+
+    def _on_audio(self, sample: zenoh.Sample) -> None:
+        try:
+            samples, header = decode_audio(payload_bytes(sample), attachment_bytes(sample))
+            if not np.all(np.isfinite(samples)):
+                raise ValueError("audio frame contains NaN or infinite samples")
+        except ValueError as exc:
+            self.dropped.add(str(exc))
+            log.warning("listen: dropped malformed audio frame: %s", exc)
+            return
+        if self.mode == "step":
+            with self._cond:
+                self._frames[header.seq] = (samples, header)
+                # Only the newest few matter; a listen waits for its own.
+                for old in [k for k in self._frames if k < header.seq - 8]:
+                    del self._frames[old]
+                self._cond.notify_all()
+            return
+        self._stream(samples, header)
+
+    def _stream(self, samples: NDArray[np.float32], header: AudioFrameHeader) -> None:
+        if header.rate != self._window_settings.rate:
+            from perception.audio_in import resample
+
+            samples = resample(samples, header.rate, self._window_settings.rate)
+        if self._windower is None or self._windower.channels != samples.shape[1]:
+            self._windower = Windower(self._window_settings, samples.shape[1])
+        for win in self._windower.push(samples, header.t_start):
+            hdr = AudioFrameHeader(
+                rate=win.rate, channels=samples.shape[1], dtype="float32", t_start=win.t_start,
+                seq=header.seq, source=header.source, privileged_direction=header.privileged_direction,
+                robot_pose=header.robot_pose,
+            )
+            try:
+                event = self.pipeline.process(win.samples, hdr, win.t_start)
+            except ValueError as exc:
+                self.dropped.add(str(exc))
+                log.warning("listen: window rejected: %s", exc)
+                continue
+            if event is not None:
+                self._publish(event)
+
+    def _publish(self, event: AudioEvent) -> None:
+        with self._cond:
+            self._latest_event = event
+            self._event_count += 1
+            self._cond.notify_all()
+        self._event_pub.put(event.encode())
+
+    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+        ctx.check()
+        if self.mode == "stream":
+            return self._execute_stream(goal, ctx)
+        assert self.backend is not None
+        reply = self.backend.step("listen")
+        if reply.error:
+            code = ErrorCode.BUDGET_EXHAUSTED if reply.error == "BUDGET_EXHAUSTED" else ErrorCode.BACKEND_ERROR
+            raise SkillFailure(code, f"backend could not listen: {reply.error}")
+        seq = reply.steps_used
+        deadline = time.monotonic() + self.frame_timeout_s
+        with self._cond:
+            while seq not in self._frames:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise SkillFailure(ErrorCode.BACKEND_ERROR, f"no audio frame {seq} arrived within {self.frame_timeout_s} s")
+                self._cond.wait(left)
+            samples, header = self._frames.pop(seq)
+        event = self.pipeline.process(samples, header, header.t_start)
+        if event is not None:
+            self._publish(event)
+        return {"event": event.to_dict() if event else None, "pose": _pose_dict(header.robot_pose)}
+
+    def _execute_stream(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+        wait_s = float(goal.params.get("wait_s", 1.0))
+        with self._cond:
+            start = self._event_count
+            end = time.monotonic() + wait_s
+            while self._event_count == start and time.monotonic() < end and not ctx.cancelled:
+                self._cond.wait(min(0.1, max(0.0, end - time.monotonic())))
+            event = self._latest_event if self._event_count > start else None
+        return {"event": event.to_dict() if event else None, "pose": None}
+
+    def close(self) -> None:
+        for e in (self._sub, self._event_pub):
+            try:
+                e.undeclare()
+            except zenoh.ZError:
+                pass
+
+
+def _pose_dict(pose: Pose | None) -> dict[str, Any] | None:
+    return pose.to_dict() if pose is not None else None

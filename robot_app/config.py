@@ -1,0 +1,283 @@
+"""Configuration: YAML files under ``config/`` read into typed, validated settings.
+
+Each section of a YAML file maps onto a frozen dataclass by field name and type
+annotation. A wrong key, type or range fails at start with a :class:`ConfigError`
+naming the file, the key and what was expected — the CLI prints it and exits
+non-zero, without a traceback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar, Union
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration error: names the file, the key and the expectation."""
+
+
+def config_dir() -> Path:
+    """The shipped ``config/`` folder: next to the packages in a checkout, or under share/."""
+    here = Path(__file__).resolve().parent.parent / "config"
+    if here.is_dir():
+        return here
+    installed = Path(sys.prefix) / "share" / "home-emergency" / "config"
+    if installed.is_dir():
+        return installed
+    raise ConfigError(f"cannot find the shipped config folder (looked in {here} and {installed})")
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from exc
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(doc).__name__}")
+    return doc
+
+
+def build(cls: type[T], doc: Mapping[str, Any] | None, source: str, prefix: str = "") -> T:
+    """Build the dataclass ``cls`` from ``doc``; unknown keys and bad values are errors."""
+    doc = {} if doc is None else doc
+    where = f"{source}: {prefix}" if prefix else f"{source}: "
+    if not isinstance(doc, Mapping):
+        raise ConfigError(f"{where.rstrip(': ')}: expected a mapping, got {type(doc).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    for key in doc:
+        if key not in names:
+            raise ConfigError(
+                f"{where}{key}: unknown key (expected one of: {', '.join(sorted(names))})"
+            )
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if f.name in doc:
+            kwargs[f.name] = _coerce(hints[f.name], doc[f.name], source, f"{prefix}{f.name}")
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{source}: {prefix}{exc}") from exc
+
+
+def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
+    def fail(expected: str) -> ConfigError:
+        return ConfigError(f"{source}: {key}: expected {expected}, got {value!r}")
+
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        last: ConfigError | None = None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, value, source, key)
+            except ConfigError as exc:
+                last = exc
+        assert last is not None
+        raise last
+    if tp is Any:
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise fail("true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fail("an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise fail("a number")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise fail("a string")
+        return value
+    if origin is typing.Literal:
+        if value not in args:
+            raise fail("one of " + ", ".join(repr(a) for a in args))
+        return value
+    if origin in (list, tuple):
+        if not isinstance(value, list):
+            raise fail("a list")
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            if len(value) != len(args):
+                raise fail(f"a list of {len(args)} items")
+            return tuple(_coerce(a, v, source, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        item = args[0] if args else Any
+        items = [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise fail("a mapping")
+        return {str(k): _coerce(args[1], v, source, f"{key}.{k}") for k, v in value.items()}
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return build(tp, value, source, prefix=f"{key}.")
+    raise TypeError(f"config type {tp!r} is not supported")  # programming error
+
+
+# --- the application's own settings -----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TreeSettings:
+    """Knobs of the behaviour tree (DESIGN §5)."""
+
+    tick_hz: float = 20.0
+    skill_timeout_s: float = 30.0
+    setup_timeout_s: float = 5.0
+    # A navigate goal drives at most this many steps, then the tree looks (verify) and goes on.
+    leg_steps: int = 12
+    scan_leg_deg: float = 45.0
+    # Listen again every this many legs while searching (periodic alarms, calls for help).
+    listen_every_legs: int = 3
+    # A candidate emergency is raised only after this many positive views from different viewpoints.
+    confirm_views: int = 2
+    confirm_turn_deg: float = 30.0
+    navigate_retries: int = 2
+    skill_retries: int = 1
+    snapshot_every_ticks: int = 10
+
+    def __post_init__(self) -> None:
+        if self.tick_hz <= 0:
+            raise ValueError(f"tick_hz: expected > 0, got {self.tick_hz}")
+        if self.leg_steps < 1:
+            raise ValueError(f"leg_steps: expected >= 1, got {self.leg_steps}")
+        if self.confirm_views < 1:
+            raise ValueError(f"confirm_views: expected >= 1, got {self.confirm_views}")
+        if not 15.0 <= self.scan_leg_deg <= 360.0:
+            raise ValueError(f"scan_leg_deg: expected 15-360, got {self.scan_leg_deg}")
+
+
+@dataclass(frozen=True)
+class InferenceSettings:
+    """The source-room inference (DESIGN §6): a named preset plus field overrides.
+
+    Presets and fields are those of ``world_model.inference_options``; ``paper``
+    is the research's settings.
+    """
+
+    preset: str = "paper"
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from world_model.inference_options import preset
+
+        base = preset(self.preset)
+        if self.options:
+            dataclasses.replace(base, **self.options)
+
+
+@dataclass(frozen=True)
+class RobotSettings:
+    robot_id: str = "robot"
+    radius: float = 0.25
+    map_resolution: float = 0.05
+    state_dir: str = "~/.local/state/home-emergency"
+
+    def __post_init__(self) -> None:
+        if not 0.05 <= self.radius <= 1.0:
+            raise ValueError(f"radius: expected 0.05–1.0 m, got {self.radius}")
+
+
+PlannerName = typing.Literal["RRTConnect", "RRTstar", "PRM", "KPIECE1"]
+
+
+@dataclass(frozen=True)
+class NavigationSettings:
+    planner: PlannerName = "RRTConnect"
+    plan_time_s: float = 0.5
+    # Plan on the map inflated by the robot radius plus this margin.
+    clearance_margin: float = 0.05
+    simplify: bool = True
+    # Followed within this many metres of a waypoint before turning to the next.
+    waypoint_tolerance: float = 0.12
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if self.plan_time_s <= 0:
+            raise ValueError(f"plan_time_s: expected > 0, got {self.plan_time_s}")
+
+
+@dataclass(frozen=True)
+class VerifySettings:
+    backend: typing.Literal["sim", "vlm"] = "sim"
+    timeout_s: float = 20.0
+
+
+@dataclass(frozen=True)
+class AlertSettings:
+    resend_s: float = 5.0
+    include_image: bool = True
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    tree: TreeSettings = field(default_factory=TreeSettings)
+    inference: InferenceSettings = field(default_factory=InferenceSettings)
+    navigation: NavigationSettings = field(default_factory=NavigationSettings)
+    verify: VerifySettings = field(default_factory=VerifySettings)
+    alert: AlertSettings = field(default_factory=AlertSettings)
+    sections: dict[str, Any] = field(default_factory=dict)
+
+
+
+_SECTIONS: dict[str, type[Any]] = {
+    "robot": RobotSettings,
+    "tree": TreeSettings,
+    "inference": InferenceSettings,
+    "navigation": NavigationSettings,
+    "verify": VerifySettings,
+    "alert": AlertSettings,
+}
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> AppConfig:
+    """Read the app config (default ``config/robot.yaml``) with dotted-key overrides.
+
+    Sections not owned by the app itself (``sim``, ``perception``, ``triggers`` …)
+    are kept raw in ``sections`` for their components to build.
+    """
+    path = Path(path) if path is not None else config_dir() / "robot.yaml"
+    doc = read_yaml(path)
+    for dotted, value in (overrides or {}).items():
+        node = doc
+        parts = dotted.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {dotted}: {p} is not a section")
+        node[parts[-1]] = value
+    built: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
+    for key, value in doc.items():
+        if key in _SECTIONS:
+            built[key] = build(_SECTIONS[key], value, str(path), prefix=f"{key}.")
+        else:
+            extra[key] = value
+    return AppConfig(**built, sections=extra)

@@ -1,0 +1,173 @@
+"""``home-emergency demo``: one simulated fall, handled end to end over Zenoh.
+
+A person falls in the office of the example home while the robot is in the
+living room. The real tree, skills, world model, perception and simulator run
+in this process on one embedded Zenoh session (no sockets, no router); the
+demo prints what happened and draws it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+from robot_app.config import AppConfig, config_dir
+from robot_app.launch import EpisodeRun, run_episode
+from sim_backend.episode import AudioSpec, Episode, Source
+from sim_backend.scene import Scene, load_scene
+
+DEMO_HEATMAP = {
+    "hallway": 0.05,
+    "living_room": 0.22,
+    "kitchen": 0.15,
+    "office": 0.33,
+    "bedroom_2": 0.06,
+    "bedroom": 0.09,
+    "bathroom": 0.10,
+}
+
+
+def example_scene_path() -> Path:
+    return Path(__file__).resolve().parent.parent / "sim_backend" / "homes" / "example_home.json"
+
+
+def demo_episode(positive: bool = True, seed: int = 7) -> Episode:
+    """The demo: a fall in the office (or, negative, a box falling in the second bedroom)."""
+    if positive:
+        source = Source("person", "office", (7.4, 2.6), (1.7, 0.5), 0.3, 0.3)
+        sound = "person_fall"
+    else:
+        source = Source("box", "bedroom_2", (10.2, 3.3), (0.5, 0.4), 0.4, 0.2)
+        sound = "box_fall"
+    return Episode(
+        id=f"demo-{'fall' if positive else 'box'}",
+        scene="example_home.json",
+        seed=seed,
+        start=(1.5, 1.5, 0.0),
+        hour=10.5,
+        heatmap=dict(DEMO_HEATMAP),
+        emergency_class="falls",
+        positive=positive,
+        source=source,
+        audio=AudioSpec(sound=sound, pattern="aperiodic"),
+    )
+
+
+def summarise(run: EpisodeRun) -> dict[str, Any]:
+    out = run.outcome
+    w = run.world
+    return {
+        "outcome": out.outcome if out is not None else "failed",
+        "alert_room": out.alert_room if out is not None else None,
+        "source_room": w.episode.source.room,
+        "positive": w.episode.positive,
+        "steps": w.steps,
+        "collisions": w.collisions,
+        "rooms_checked": out.rooms_checked if out is not None else [],
+        "path_length_m": round(w.path_length, 2),
+        "source_seen_step": w.seen_step,
+        "verify_calls": w.verify_calls,
+        "message": out.message if out is not None else "no outcome",
+        "wall_s": round(run.wall_s, 2),
+    }
+
+
+def _deg(rad: float | None) -> str:
+    if rad is None:
+        return "unknown"
+    compass = ["east", "north-east", "north", "north-west", "west", "south-west", "south", "south-east"]
+    return f"{math.degrees(rad):.0f}° ({compass[int(round(math.degrees(rad) / 45.0)) % 8]})"
+
+
+def print_timeline(run: EpisodeRun, file: TextIO = sys.stdout) -> None:
+    """A readable account of the episode from the incident's timeline."""
+    p = lambda *a: print(*a, file=file)  # noqa: E731
+    ep = run.world.episode
+    p(f"Episode {ep.id}: {ep.source.kind} in the {ep.source.room} (hidden from the robot); robot starts at "
+      f"({ep.start[0]:.1f}, {ep.start[1]:.1f}) in the {run.world.scene.room_at(ep.start[0], ep.start[1])}.")
+    for e in run.runner_incident.timeline:
+        kind = e["kind"]
+        if kind == "heard":
+            p(f"  heard    {e['label']!r} (score {e['score']:.2f}) → {e['emergency_class']}; direction {_deg(e.get('direction'))}")
+        elif kind == "posterior":
+            ranked = sorted(e["rooms"].items(), key=lambda kv: -kv[1])
+            p("  infer    P(room | sound): " + ", ".join(f"{r} {v:.2f}" for r, v in ranked))
+        elif kind == "target":
+            p(f"  go to    {e['room']} (P = {e['p']:.2f})")
+        elif kind == "arrived":
+            p(f"  arrived  {e['room']}")
+        elif kind == "verify" and (e["outcome"] != "no_emergency" or e["context"] == "confirm"):
+            p(f"  verify   [{e['context']}] {e['outcome']}: {e['reasoning']}")
+        elif kind == "candidate_rejected":
+            p("  verify   not confirmed from a second viewpoint: not alerting")
+        elif kind == "room_checked":
+            p(f"  cleared  {e['room']}")
+        elif kind == "room_skipped":
+            p(f"  skipped  {e['room']} (unreachable)")
+        elif kind == "recovery":
+            p(f"  recover  {e['action']} after {e['code']} (attempt {e['attempt']})")
+        elif kind == "skill_failed":
+            p(f"  failed   {e['skill']}: {e['code']} {e['message']}")
+        elif kind == "outcome":
+            room = f" in the {e['room']}" if e.get("room") else ""
+            p(f"  OUTCOME  {e['outcome'].upper()}{room} {e.get('message') or ''}".rstrip())
+    w = run.world
+    p(f"Steps used {w.steps}/{ep.step_budget}, collisions {w.collisions}, path {w.path_length:.1f} m, "
+      f"verifier calls {w.verify_calls}, {run.ticks} ticks in {run.wall_s:.1f} s.")
+
+
+def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None) -> Path:
+    from sim_backend.drawing import draw_home
+
+    w = run.world
+    out = run.outcome
+    title = f"{w.episode.id}: {out.outcome if out else 'no outcome'}"
+    if out is not None and out.alert_room:
+        title += f" in the {out.alert_room}"
+    draw_home(
+        w.scene,
+        path,
+        grid=w.grid,
+        room_colors=posterior,
+        trajectory=[(x, y) for x, y, _ in w.trajectory],
+        source=w.episode.source.position,
+        start=w.episode.start,
+        title=title,
+        color_label="P(room | sound), first inference",
+    )
+    return path
+
+
+def first_posterior(run: EpisodeRun) -> dict[str, float] | None:
+    for e in run.runner_incident.timeline:
+        if e["kind"] == "posterior":
+            rooms: dict[str, float] = e["rooms"]
+            return rooms
+    return None
+
+
+def main(cfg: AppConfig, as_json: bool = False, out_dir: Path = Path("out"), negative: bool = False, scene: Scene | None = None) -> int:
+    scene = scene or load_scene(example_scene_path())
+    episode = demo_episode(positive=not negative)
+    t0 = time.perf_counter()
+    run = run_episode(scene, episode, cfg)
+    summary = summarise(run)
+    picture = out_dir / f"{episode.id}.png"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    draw(run, picture, first_posterior(run))
+    summary["picture"] = str(picture)
+    summary["total_s"] = round(time.perf_counter() - t0, 2)
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print_timeline(run)
+        print(f"Picture: {picture}")
+    ok = summary["outcome"] == ("all_clear" if negative else "alert")
+    return 0 if ok else 1
+
+
+__all__ = ["main", "demo_episode", "config_dir"]

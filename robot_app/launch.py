@@ -1,0 +1,209 @@
+"""Putting the components together: backend, skills, world model, perception, tree.
+
+Every component talks only over Zenoh, so the same functions start them all
+in one process on one embedded session (the demo, the benchmark, most tests)
+or each in its own process on loopback TCP (``home-emergency run --only …``).
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from behaviours.context import TreeContext
+from perception.classifier import ClassifierSettings, load_classifier
+from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
+from perception.triggers import TriggerRules, TriggerSettings
+from robot_app.config import AppConfig, build, config_dir
+from robot_app.keys import Keys
+from robot_app.runner import TreeRunner
+from robot_app.schemas import Outcome
+from robot_app.zenoh_session import ZenohSettings, open_session
+from sim_backend.episode import Episode
+from sim_backend.scene import Scene
+from sim_backend.server import SimBackendServer
+from sim_backend.world import SimSettings, SimWorld
+from skills.action import ActionServer
+from skills.alert import AlertSkill, Outbox, validate_alert
+from skills.backend import ZenohBackend, grid_from_info
+from skills.navigate import NavigateSkill, validate_navigate
+from skills.scan import ScanSkill, validate_scan
+from skills.verify import SimVerifier, VerifySkill, VlmVerifier
+from world_model.inference import SourceInference
+from world_model.inference_options import InferenceOptions, preset
+from world_model.pdsg import ObjectNode, SceneGraph
+from world_model.places import PlacesGraph
+from world_model.service import WorldModelService
+from world_model.traits import TableTraitProvider, TraitProvider, object_traits
+
+log = logging.getLogger(__name__)
+
+COMPONENTS = ("backend", "skills", "world_model", "perception", "tree")
+
+
+def inference_options(cfg: AppConfig, name: str | None = None) -> InferenceOptions:
+    """The named preset (config ``inference.preset`` unless ``name``) with the config's overrides."""
+    if name is not None:
+        return preset(name)
+    return replace(preset(cfg.inference.preset), **cfg.inference.options)
+
+
+def scene_objects(scene: Scene, traits: TraitProvider) -> list[ObjectNode]:
+    """Objects as the world model knows them when taken from a scene file (``source="given"``)."""
+    return [
+        ObjectNode("", o.id, o.category, o.room, o.position, o.size, o.height, object_traits(o, traits), "given")
+        for o in scene.objects
+    ]
+
+
+def default_traits() -> TableTraitProvider:
+    return TableTraitProvider.from_yaml(config_dir() / "traits.yaml")
+
+
+@dataclass
+class Stack:
+    """Components started by :func:`start`; :meth:`close` stops them in reverse order."""
+
+    session: zenoh.Session
+    keys: Keys
+    owns_session: bool
+    parts: list[Any] = field(default_factory=list)
+    world: SimWorld | None = None
+    world_model: WorldModelService | None = None
+    navigate: NavigateSkill | None = None
+    outbox: Outbox | None = None
+
+    def close(self) -> None:
+        for part in reversed(self.parts):
+            try:
+                part.close()
+            except Exception:  # closing must go on for the others
+                log.exception("closing %s failed", type(part).__name__)
+        self.parts.clear()
+        if self.owns_session:
+            self.session.close()
+
+
+def start_backend(stack: Stack, scene: Scene, episode: Episode, sim: SimSettings | None = None) -> SimWorld:
+    world = SimWorld(scene, episode, sim)
+    stack.parts.append(SimBackendServer(stack.session, stack.keys, world))
+    stack.world = world
+    return world
+
+
+def start_skills(stack: Stack, cfg: AppConfig, state_dir: Path | str | None = None) -> None:
+    s, k = stack.session, stack.keys
+    backend = ZenohBackend(s, k)
+    nav_cfg = cfg.navigation
+    navigate = NavigateSkill(backend, nav_cfg.planner, nav_cfg.plan_time_s, nav_cfg.clearance_margin, seed=nav_cfg.seed)
+    stack.navigate = navigate
+    stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
+    stack.parts.append(ActionServer(s, k, "scan", ScanSkill(backend).execute, validate_scan))
+    if cfg.verify.backend == "vlm":
+        from perception.vlm import VlmClient, VlmSettings
+
+        vlm_settings = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
+        verifier: Any = VlmVerifier(backend, VlmClient(vlm_settings))
+    else:
+        verifier = SimVerifier(s, k, cfg.verify.timeout_s)
+    stack.parts.append(ActionServer(s, k, "verify", VerifySkill(backend, verifier, cfg.alert.include_image).execute))
+    outbox_path = ":memory:" if state_dir is None else Path(state_dir).expanduser() / "alerts.sqlite"
+    outbox = Outbox(outbox_path)
+    stack.outbox = outbox
+    alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
+    stack.parts.append(outbox)
+    stack.parts.append(alert)
+    stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
+
+
+def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
+    s, k = stack.session, stack.keys
+    section = cfg.sections.get("perception", {}) or {}
+    classifier = load_classifier(build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier."))
+    triggers = TriggerSettings.from_dict(cfg.sections.get("triggers")) if "triggers" in cfg.sections else TriggerSettings()
+    direction = build(DirectionSettings, section.get("direction", {}), "config", "perception.direction.")
+    pipeline = AudioPipeline(classifier, TriggerRules(triggers), direction)
+    backend = ZenohBackend(s, k) if mode == "step" else None
+    listen = ListenSkill(s, k, pipeline, backend, mode)
+    stack.parts.append(listen)
+    stack.parts.append(ActionServer(s, k, "listen", listen.execute))
+    return listen
+
+
+def build_world_model(session: zenoh.Session, keys: Keys, cfg: AppConfig, objects: list[ObjectNode], room_types: dict[str, str]) -> SourceInference:
+    """The P-DSG for the backend's maps and heatmap, and its inference engine."""
+    info = ZenohBackend(session, keys).info()
+    grid = grid_from_info(info)
+    places = PlacesGraph.build(grid, info.robot_radius)
+    graph = SceneGraph.build(grid, places, room_types, objects, info.heatmap)
+    return SourceInference(graph, places, inference_options(cfg))
+
+
+def start_world_model(stack: Stack, cfg: AppConfig, scene: Scene, traits: TraitProvider | None = None) -> WorldModelService:
+    room_types = {r.id: r.type for r in scene.rooms}
+    inference = build_world_model(stack.session, stack.keys, cfg, scene_objects(scene, traits or default_traits()), room_types)
+    service = WorldModelService(stack.session, stack.keys, inference, mode=cfg.inference.preset)
+    stack.parts.append(service)
+    stack.world_model = service
+    return service
+
+
+def new_stack(zenoh_settings: ZenohSettings | None = None, session: zenoh.Session | None = None) -> Stack:
+    settings = zenoh_settings or ZenohSettings()
+    keys = Keys(settings.robot_id, settings.namespace)
+    if session is not None:
+        return Stack(session, keys, owns_session=False)
+    return Stack(open_session(settings), keys, owns_session=True)
+
+
+@dataclass
+class EpisodeRun:
+    """What one episode run produced, for the demo, the tests and the benchmark."""
+
+    outcome: Outcome | None
+    world: SimWorld
+    runner_incident: Any
+    ticks: int
+    wall_s: float
+
+
+def run_episode(
+    scene: Scene,
+    episode: Episode,
+    cfg: AppConfig,
+    sim: SimSettings | None = None,
+    session: zenoh.Session | None = None,
+    max_wall_s: float = 120.0,
+) -> EpisodeRun:
+    """One episode, every component in this process, all talking over Zenoh."""
+    import time
+
+    t0 = time.perf_counter()
+    stack = new_stack(session=session)
+    try:
+        world = start_backend(stack, scene, episode, sim)
+        start_skills(stack, cfg)
+        start_perception(stack, cfg)
+        start_world_model(stack, cfg, scene)
+        context = TreeContext(stack.session, stack.keys, cfg.tree)
+        runner = TreeRunner(context)
+        try:
+            runner.setup()
+            outcome = runner.run_incident(max_wall_s=max_wall_s)
+            incident = runner.incident
+            ticks = runner.ticks
+        finally:
+            runner.shutdown()
+            context.close()
+    finally:
+        stack.close()
+    return EpisodeRun(outcome, world, incident, ticks, time.perf_counter() - t0)
+
+
+def temp_state_dir() -> Path:
+    return Path(tempfile.mkdtemp(prefix="home-emergency-"))

@@ -1,0 +1,361 @@
+"""The simulated robot in its home during one episode.
+
+Discrete actions as in the research (turn 15° left/right, forward 0.15 m,
+collect audio); a move into an obstacle is refused and counted as a
+collision; the step budget ends the episode. The world also keeps what the
+metrics need: the trajectory, the path length, and the first step at which the
+sound source was in view (AudioGoal success with oracle stopping).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_app.schemas import AudioFrameHeader, ImageHeader, Pose, StepReply
+from sim_backend import acoustics, camera
+from sim_backend.episode import Episode
+from sim_backend.raster import rasterize
+from sim_backend.scene import Scene
+from sim_backend.sound_sources import render_source
+from world_model.maps import GridMap
+
+# Decoys: things a VLM may mistake for an emergency, and which emergency.
+DECOYS: dict[str, str] = {
+    "clothes_pile": "fall",
+    "candle": "fire",
+    "tv": "fire",
+    "fireplace": "fire",
+}
+ALARM_SOUNDS = ("smoke_alarm_t3", "co_alarm_t4", "low_freq_alarm_520")
+
+
+@dataclass(frozen=True)
+class VerifierModel:
+    """Error model of the simulated VLM (DESIGN §7); fixed for the benchmark."""
+
+    # Miss rate when the emergency is near and well in view ...
+    p_miss_base: float = 0.05
+    # ... rising as it fills less of the frame than this ...
+    good_fraction: float = 0.04
+    # ... and with distance beyond this (per metre) ...
+    good_distance: float = 3.0
+    p_miss_per_m: float = 0.08
+    # ... and with the hidden part of it.
+    p_miss_occluded: float = 0.5
+    p_false_decoy: float = 0.20
+    p_false_other: float = 0.002
+    # Viewpoints closer than this (m, rad) draw the same decoy verdict.
+    viewpoint_cell_m: float = 0.75
+    viewpoint_yaw_rad: float = math.pi / 6
+
+    def p_miss(self, fraction: float, distance: float, occluded: float) -> float:
+        p = self.p_miss_base
+        p += (1.0 - self.p_miss_base) * 0.7 * max(0.0, 1.0 - fraction / self.good_fraction)
+        p += self.p_miss_per_m * max(0.0, distance - self.good_distance)
+        p += self.p_miss_occluded * occluded
+        return float(min(0.95, max(self.p_miss_base, p)))
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    step_dt: float = 0.5
+    turn_deg: float = 15.0
+    forward_m: float = 0.15
+    robot_radius: float = 0.25
+    map_resolution: float = 0.05
+    audio_rate: int = 16000
+    listen_window_s: float = 4.0
+    hfov_deg: float = 90.0
+    image_width: int = 160
+    image_height: int = 120
+    view_max_distance: float = 5.0
+    view_min_fraction: float = 0.01
+    verifier: VerifierModel = field(default_factory=VerifierModel)
+
+    def __post_init__(self) -> None:
+        if self.step_dt <= 0:
+            raise ValueError(f"step_dt: expected > 0 s, got {self.step_dt}")
+        if not 1.0 <= self.turn_deg <= 90.0:
+            raise ValueError(f"turn_deg: expected 1–90, got {self.turn_deg}")
+        if not 0.01 <= self.forward_m <= 1.0:
+            raise ValueError(f"forward_m: expected 0.01–1 m, got {self.forward_m}")
+
+
+@dataclass
+class ViewVerdict:
+    emergency: bool
+    emergency_class: str
+    confidence: float
+    reasoning: str
+    source_visible: bool
+
+
+def _unit(*parts: object) -> float:
+    """A deterministic uniform draw in [0, 1) from the given parts."""
+    h = hashlib.blake2b(repr(parts).encode(), digest_size=8).digest()
+    return int.from_bytes(h, "little") / 2.0**64
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class SimWorld:
+    """One episode: the robot's state, the sound, the camera and the verifier."""
+
+    def __init__(self, scene: Scene, episode: Episode, settings: SimSettings | None = None, grid: GridMap | None = None) -> None:
+        self.scene = scene
+        self.episode = episode
+        self.settings = settings or SimSettings()
+        self.grid = grid if grid is not None else rasterize(scene, self.settings.map_resolution)
+        self._free = self.grid.free_for(self.settings.robot_radius)
+        self.camera = camera.CameraModel(
+            width=self.settings.image_width, height=self.settings.image_height, hfov_deg=self.settings.hfov_deg
+        )
+        x, y, yaw = episode.start
+        if not self.grid.is_free(x, y, self.settings.robot_radius):
+            raise ValueError(f"episode {episode.id}: start ({x:.2f}, {y:.2f}) is not free for the robot")
+        self.x, self.y, self.yaw = x, y, wrap(yaw)
+        self.steps = 0
+        self.collisions = 0
+        self.path_length = 0.0
+        self.trajectory: list[tuple[float, float, float]] = [(x, y, self.yaw)]
+        self.actions: list[str] = []
+        self.seen_step: int | None = None
+        self.seen_path_length: float | None = None
+        self.verify_calls = 0
+        self.reported: list[tuple[int, str]] = []
+        self.source_item = camera.Item.from_source(episode.source, scene)
+        self._decoys = [
+            camera.Item(o.id, o.category, o.position, o.size, o.height, o.yaw)
+            for o in scene.objects
+            if o.category in DECOYS
+        ]
+        self._audio_events = self._schedule_audio()
+        self._signals: dict[tuple[str, int], NDArray[np.float32]] = {}
+        self._check_seen()
+
+    # --- actions ------------------------------------------------------------------
+
+    @property
+    def budget_left(self) -> int:
+        return self.episode.step_budget - self.steps
+
+    @property
+    def t(self) -> float:
+        return self.steps * self.settings.step_dt
+
+    def pose(self) -> Pose:
+        return Pose(self.x, self.y, self.yaw, self.t, self.steps)
+
+    def step(self, action: str) -> StepReply:
+        if self.budget_left <= 0:
+            return StepReply(self.pose(), False, self.steps, self.episode.step_budget, "BUDGET_EXHAUSTED")
+        collided = False
+        s = self.settings
+        if action == "turn_left":
+            self.yaw = wrap(self.yaw + math.radians(s.turn_deg))
+        elif action == "turn_right":
+            self.yaw = wrap(self.yaw - math.radians(s.turn_deg))
+        elif action == "forward":
+            nx = self.x + s.forward_m * math.cos(self.yaw)
+            ny = self.y + s.forward_m * math.sin(self.yaw)
+            if self.grid.segment_clear((self.x, self.y), (nx, ny), s.robot_radius):
+                self.x, self.y = nx, ny
+                self.path_length += s.forward_m
+            else:
+                collided = True
+                self.collisions += 1
+        elif action != "listen":
+            return StepReply(self.pose(), False, self.steps, self.episode.step_budget, "BAD_ACTION")
+        self.steps += 1
+        self.actions.append(action)
+        self.trajectory.append((self.x, self.y, self.yaw))
+        if action != "listen":
+            self._check_seen()
+        return StepReply(self.pose(), collided, self.steps, self.episode.step_budget)
+
+    # --- sound -----------------------------------------------------------------------
+
+    def _schedule_audio(self) -> list[tuple[str, tuple[float, float], float, int]]:
+        """(sound, position, start time, variant) of every sound in the episode."""
+        ep, a, dt = self.episode, self.episode.audio, self.settings.step_dt
+        horizon = ep.step_budget * dt + self.settings.listen_window_s
+        t0 = 0.2
+        events: list[tuple[str, tuple[float, float], float, int]] = []
+        if a.sound in ALARM_SOUNDS:
+            period = 4.0 if a.pattern != "aperiodic" else horizon
+            # An alarm sounds its pattern back to back until it is silenced.
+            burst = 8.0
+        else:
+            period = a.period_steps * dt
+            burst = 0.0
+        stop = horizon if a.pattern != "semi_periodic" or a.stop_step is None else a.stop_step * dt
+        n = 0
+        t = t0
+        while t < stop:
+            events.append((a.sound, ep.source.position, t, n))
+            n += 1
+            if a.pattern == "aperiodic":
+                if burst:
+                    # An aperiodic alarm starts and stops quickly: two cycles.
+                    events.append((a.sound, ep.source.position, t + 4.0, n))
+                break
+            t += period
+        if a.pattern == "semi_periodic" and a.extra_positions and a.extra_from_step is not None:
+            t = a.extra_from_step * dt
+            k = 0
+            while t < horizon:
+                for p in a.extra_positions:
+                    events.append((a.sound, p, t, 1000 + k))
+                    k += 1
+                t += 4.0 if burst else period
+        for i, d in enumerate(ep.distractors):
+            t_d = 1.0 + _unit(ep.seed, "distractor", i) * min(horizon, 60.0)
+            xy = self._random_free_point(("distractor", i))
+            events.append((d, xy, t_d, 2000 + i))
+        return events
+
+    def _random_free_point(self, key: object) -> tuple[float, float]:
+        rows, cols = np.nonzero(self._free)
+        k = int(_unit(self.episode.seed, key) * rows.size)
+        return self.grid.to_world((int(rows[k]), int(cols[k])))
+
+    def _signal(self, sound: str, variant: int) -> NDArray[np.float32]:
+        key = (sound, variant)
+        if key not in self._signals:
+            rng = np.random.default_rng([self.episode.seed, variant, len(sound)])
+            self._signals[key] = render_source(sound, self.settings.audio_rate, rng)
+        return self._signals[key]
+
+    def listen(self) -> tuple[NDArray[np.float32], AudioFrameHeader]:
+        """The window the robot just collected: the last few seconds at its microphones."""
+        s = self.settings
+        t_end = self.t
+        t_start = t_end - s.listen_window_s
+        level = 10.0 ** (self.episode.audio.level_db / 20.0)
+        sources = []
+        sounding: list[tuple[float, float]] = []
+        for sound, pos, t0, variant in self._audio_events:
+            sig = self._signal(sound, variant)
+            if t0 < t_end and t0 + len(sig) / s.audio_rate > t_start:
+                sources.append((sig * level if variant < 2000 else sig, pos, t0))
+                if variant < 2000:
+                    sounding.append(pos)
+        rng = np.random.default_rng([self.episode.seed, self.steps, 7])
+        pcm = acoustics.render_at_robot(
+            self.scene, self.grid, sources, (self.x, self.y, self.yaw), (t_start, t_end), rng,
+            model=acoustics.AcousticModel(rate=s.audio_rate),
+        )
+        direction = None
+        if sounding:
+            # The loudest emergency-class sound is the one whose doorway the research's pseudo-truth points to.
+            nearest = min(sounding, key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius))
+            direction = acoustics.pseudo_truth_direction(self.grid, nearest, (self.x, self.y), s.robot_radius)
+        header = AudioFrameHeader(
+            rate=s.audio_rate,
+            channels=int(pcm.shape[1]),
+            dtype="float32",
+            t_start=t_start,
+            seq=self.steps,
+            source="sim",
+            privileged_direction=direction,
+            robot_pose=self.pose(),
+        )
+        return pcm, header
+
+    # --- camera and verification ------------------------------------------------------
+
+    def _items(self) -> list[camera.Item]:
+        return [self.source_item]
+
+    def capture(self) -> tuple[bytes, ImageHeader]:
+        frame = camera.render(self.scene, self.grid, (self.x, self.y, self.yaw), self._items(), self.camera)
+        jpeg, att = frame.to_image_message(self.t, self.steps, self.pose())
+        from robot_app.schemas import decode
+
+        return jpeg, decode(ImageHeader, att)
+
+    def _maybe_visible(self, item: camera.Item) -> bool:
+        """Cheap rejection before rendering: distance, field of view, walls in between."""
+        d = camera.footprint_distance(item, self.x, self.y)
+        if d > self.settings.view_max_distance:
+            return False
+        dx, dy = item.position[0] - self.x, item.position[1] - self.y
+        half = 0.5 * math.hypot(*item.size)
+        spread = math.atan2(half, max(1e-3, math.hypot(dx, dy)))
+        if abs(wrap(math.atan2(dy, dx) - self.yaw)) > math.radians(self.settings.hfov_deg) / 2 + spread:
+            return False
+        walls = camera.CameraScene.prepare(self.scene).walls
+        corners = _corners(item)
+        return any(camera.count_wall_crossings(walls, (self.x, self.y), c) == 0 for c in [item.position, *corners])
+
+    def view_of(self, item: camera.Item) -> camera.ViewInfo | None:
+        if not self._maybe_visible(item):
+            return None
+        others = [] if item is self.source_item else [self.source_item]
+        return camera.item_in_view(
+            self.scene, self.grid, (self.x, self.y, self.yaw), item, self.camera,
+            self.settings.view_min_fraction, self.settings.view_max_distance, others=others,
+        )
+
+    def source_visible(self) -> bool:
+        view = self.view_of(self.source_item)
+        return view is not None and view.visible
+
+    def _check_seen(self) -> None:
+        if self.seen_step is None and self.source_visible():
+            self.seen_step = self.steps
+            self.seen_path_length = self.path_length
+
+    def verify(self) -> ViewVerdict:
+        """What the simulated VLM says about the current view (errors modelled, seeded)."""
+        m = self.settings.verifier
+        self.verify_calls += 1
+        call = self.verify_calls
+        src = self.episode.source
+        view = self.view_of(self.source_item)
+        if src.is_emergency and view is not None and view.visible:
+            p_miss = m.p_miss(view.fraction, view.distance, view.occluded_fraction)
+            if _unit(self.episode.seed, "miss", call) >= p_miss:
+                cls = "fall" if src.kind == "person" else "fire"
+                what = "A person is lying on the floor" if cls == "fall" else "There are open flames and smoke"
+                return self._report(ViewVerdict(True, cls, 1.0 - p_miss, f"Yes. {what} about {view.distance:.1f} m ahead.", True))
+            return ViewVerdict(False, "", 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True)
+        for decoy in self._decoys:
+            dv = self.view_of(decoy)
+            if dv is None or not dv.visible:
+                continue
+            vp = (
+                round(self.x / m.viewpoint_cell_m),
+                round(self.y / m.viewpoint_cell_m),
+                round(self.yaw / m.viewpoint_yaw_rad) % round(2 * math.pi / m.viewpoint_yaw_rad),
+            )
+            if _unit(self.episode.seed, "decoy", decoy.id, vp) < m.p_false_decoy:
+                cls = DECOYS[decoy.category]
+                text = {
+                    "clothes_pile": "Yes. Something that may be a person is lying on the floor.",
+                    "candle": "Yes. There is an open flame.",
+                    "tv": "Yes. Flames are visible.",
+                    "fireplace": "Yes. There is a fire in the room.",
+                }[decoy.category]
+                return self._report(ViewVerdict(True, cls, 0.6, text, bool(view and view.visible)))
+        if _unit(self.episode.seed, "false", call) < m.p_false_other:
+            return self._report(ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", bool(view and view.visible)))
+        return ViewVerdict(False, "", 0.9, "No. The room looks normal; nobody is on the floor and nothing is burning.", bool(view and view.visible))
+
+    def _report(self, v: ViewVerdict) -> ViewVerdict:
+        self.reported.append((self.steps, v.emergency_class))
+        return v
+
+
+def _corners(item: camera.Item) -> list[tuple[float, float]]:
+    w, d = item.size[0] / 2, item.size[1] / 2
+    c, s = math.cos(item.yaw), math.sin(item.yaw)
+    x, y = item.position
+    return [(x + c * a - s * b, y + s * a + c * b) for a, b in ((-w, -d), (w, -d), (w, d), (-w, d))]

@@ -1,0 +1,346 @@
+"""One action protocol for every skill, over Zenoh.
+
+    client ── goal (query on skill/<name>/goal) ──► server     reply: accepted / rejected
+    client ◄── feedback (skill/<name>/feedback) ─── server
+    client ◄── result   (skill/<name>/result)   ─── server     status + typed error code
+    client ── cancel    (skill/<name>/cancel)   ──► server
+
+Each server holds a liveliness token at ``alive/<name>``; a client watching it
+fails an active goal with ``SERVER_DIED`` as soon as the token goes (a killed
+process: milliseconds; a hung one: when its Zenoh lease expires). Every goal
+has a deadline after which the client fails it with ``TIMEOUT`` and cancels it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from robot_app.keys import Keys
+from robot_app.schemas import (
+    ErrorCode,
+    SchemaError,
+    SkillAck,
+    SkillCancel,
+    SkillFeedback,
+    SkillGoal,
+    SkillResult,
+    decode,
+)
+from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler
+
+log = logging.getLogger(__name__)
+
+
+class SkillFailure(Exception):
+    """Raised inside a skill to end its goal with a typed error code."""
+
+    def __init__(self, code: str, message: str, data: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.data = data or {}
+
+
+class GoalContext:
+    """What a running goal can do: report progress, notice cancellation."""
+
+    def __init__(self, server: ActionServer, goal: SkillGoal) -> None:
+        self._server = server
+        self.goal = goal
+        self.cancel_event = threading.Event()
+
+    @property
+    def cancelled(self) -> bool:
+        return self.cancel_event.is_set() or self._server.stopping
+
+    def feedback(self, **data: Any) -> None:
+        self._server.publish(self._server.keys.skill_feedback(self._server.name), SkillFeedback(self.goal.goal_id, data))
+
+    def check(self) -> None:
+        """Raise if the goal was cancelled or its deadline passed (call between steps)."""
+        if self.cancelled:
+            raise SkillFailure(ErrorCode.CANCELLED, "cancelled")
+        if time.time() > self.goal.deadline:
+            raise SkillFailure(ErrorCode.TIMEOUT, "deadline passed")
+
+
+Execute = Callable[[SkillGoal, GoalContext], dict[str, Any]]
+Validate = Callable[[SkillGoal], str | None]
+
+
+class ActionServer:
+    """Serves one skill: accepts goals, runs them one at a time on a worker thread.
+
+    A new goal pre-empts the running one (it ends ``cancelled``), as a robot
+    told to go somewhere else should stop going to the first place.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        name: str,
+        execute: Execute,
+        validate: Validate | None = None,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.name = name
+        self._execute = execute
+        self._validate = validate
+        self.stopping = False
+        self.dropped = DropCounter()
+        self._queue: queue.Queue[GoalContext | None] = queue.Queue()
+        self._current: GoalContext | None = None
+        self._lock = threading.Lock()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._worker = threading.Thread(target=self._run, name=f"skill-{name}", daemon=True)
+        self._worker.start()
+        self._queryable = session.declare_queryable(keys.skill_goal(name), self._on_goal)
+        self._cancel_sub = session.declare_subscriber(
+            keys.skill_cancel(name),
+            safe_handler(lambda s: decode(SkillCancel, payload_bytes(s)), self._on_cancel, f"skill {name}", self.dropped),
+        )
+        self._token = session.liveliness().declare_token(keys.alive(name))
+
+    def publish(self, key: str, msg: SkillFeedback | SkillResult) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(key, encoding=JSON)
+        pub.put(msg.encode())
+
+    def _on_goal(self, query: zenoh.Query) -> None:
+        try:
+            goal = decode(SkillGoal, payload_bytes(query))
+        except SchemaError as exc:
+            self.dropped.add(str(exc))
+            log.warning("skill %s: rejected malformed goal: %s", self.name, exc)
+            query.reply(query.key_expr, SkillAck("", False, ErrorCode.INVALID_GOAL, str(exc)).encode())
+            return
+        reason = self._validate(goal) if self._validate else None
+        if goal.skill != self.name:
+            reason = f"goal for skill {goal.skill!r} sent to {self.name!r}"
+        if reason is None and goal.deadline <= time.time():
+            reason = "deadline already passed"
+        if reason is not None:
+            query.reply(query.key_expr, SkillAck(goal.goal_id, False, ErrorCode.INVALID_GOAL, reason).encode())
+            return
+        ctx = GoalContext(self, goal)
+        with self._lock:
+            if self._current is not None:
+                self._current.cancel_event.set()
+        self._queue.put(ctx)
+        query.reply(query.key_expr, SkillAck(goal.goal_id, True).encode())
+
+    def _on_cancel(self, msg: SkillCancel) -> None:
+        with self._lock:
+            if self._current is not None and self._current.goal.goal_id == msg.goal_id:
+                self._current.cancel_event.set()
+
+    def _run(self) -> None:
+        while True:
+            ctx = self._queue.get()
+            if ctx is None:
+                return
+            with self._lock:
+                self._current = ctx
+            goal = ctx.goal
+            try:
+                if ctx.cancelled:
+                    raise SkillFailure(ErrorCode.CANCELLED, "pre-empted before start")
+                data = self._execute(goal, ctx)
+                result = SkillResult(goal.goal_id, "succeeded", ErrorCode.OK, "", data)
+            except SkillFailure as exc:
+                status = "cancelled" if exc.code == ErrorCode.CANCELLED else "failed"
+                result = SkillResult(goal.goal_id, status, exc.code, str(exc), exc.data)
+            except Exception as exc:  # a bug in a skill must end the goal, not the server
+                log.exception("skill %s: goal %s crashed", self.name, goal.goal_id)
+                result = SkillResult(goal.goal_id, "failed", ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+            with self._lock:
+                self._current = None
+            if not self.stopping:
+                self.publish(self.keys.skill_result(self.name), result)
+
+    def close(self) -> None:
+        self.stopping = True
+        self._queue.put(None)
+        self._worker.join(timeout=5.0)
+        for entity in (self._token, self._queryable, self._cancel_sub, *self._pubs.values()):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass  # the session is already closed
+
+
+@dataclass
+class GoalHandle:
+    goal: SkillGoal
+    sent_at: float
+    ack: SkillAck | None = None
+    result: SkillResult | None = None
+    feedback: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None
+
+    def _finish(self, status: str, code: str, message: str) -> None:
+        if self.result is None:
+            self.result = SkillResult(self.goal.goal_id, status, code, message)  # type: ignore[arg-type]
+
+
+class ActionClient:
+    """Sends goals to one skill and tracks them; never blocks except in :meth:`wait_for_server`."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        name: str,
+        ack_timeout_s: float = 2.0,
+        wake: threading.Event | None = None,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.name = name
+        self.ack_timeout_s = ack_timeout_s
+        self.dropped = DropCounter()
+        self._lock = threading.Lock()
+        self._handles: dict[str, GoalHandle] = {}
+        self._alive = threading.Event()
+        self._changed = threading.Event()
+        # Set on every ack, result or liveliness change so a tick loop can wake at once.
+        self._wake = wake
+        self._result_sub = session.declare_subscriber(
+            keys.skill_result(name),
+            safe_handler(lambda s: decode(SkillResult, payload_bytes(s)), self._on_result, f"client {name}", self.dropped),
+        )
+        self._feedback_sub = session.declare_subscriber(
+            keys.skill_feedback(name),
+            safe_handler(lambda s: decode(SkillFeedback, payload_bytes(s)), self._on_feedback, f"client {name}", self.dropped),
+        )
+        self._live_sub = session.liveliness().declare_subscriber(keys.alive(name), self._on_liveliness, history=True)
+
+    @property
+    def server_alive(self) -> bool:
+        return self._alive.is_set()
+
+    def wait_for_server(self, timeout_s: float) -> bool:
+        return self._alive.wait(timeout_s)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._alive.set()
+            self._notify()
+            return
+        self._alive.clear()
+        with self._lock:
+            for h in self._handles.values():
+                h._finish("failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
+        self._notify()
+
+    def _notify(self) -> None:
+        self._changed.set()
+        if self._wake is not None:
+            self._wake.set()
+
+    def _on_result(self, msg: SkillResult) -> None:
+        with self._lock:
+            h = self._handles.get(msg.goal_id)
+            if h is not None and h.result is None:
+                h.result = msg
+        self._notify()
+
+    def _on_feedback(self, msg: SkillFeedback) -> None:
+        with self._lock:
+            h = self._handles.get(msg.goal_id)
+            if h is not None:
+                h.feedback.append(msg.data)
+
+    def send(self, params: dict[str, Any], timeout_s: float) -> GoalHandle:
+        goal = SkillGoal(uuid.uuid4().hex[:12], self.name, time.time() + timeout_s, params)
+        handle = GoalHandle(goal, time.time())
+        with self._lock:
+            self._handles[goal.goal_id] = handle
+        if not self.server_alive:
+            handle._finish("failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running")
+            return handle
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            try:
+                if reply.ok is None:
+                    raise SchemaError(f"error reply: {reply.err}")
+                ack = decode(SkillAck, payload_bytes(reply.ok))
+            except SchemaError as exc:
+                log.warning("client %s: bad ack: %s", self.name, exc)
+                return
+            with self._lock:
+                handle.ack = ack
+                if not ack.accepted:
+                    handle._finish("failed", ack.code or ErrorCode.REJECTED, ack.message)
+            self._notify()
+
+        self.session.get(
+            self.keys.skill_goal(self.name),
+            on_reply,
+            payload=goal.encode(),
+            encoding=JSON,
+            timeout=self.ack_timeout_s,
+        )
+        return handle
+
+    def poll(self, handle: GoalHandle) -> SkillResult | None:
+        """The result once there is one; enforces the ack timeout and the deadline."""
+        with self._lock:
+            if handle.result is None:
+                now = time.time()
+                if handle.ack is None and now - handle.sent_at > self.ack_timeout_s:
+                    handle._finish("failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} did not answer the goal")
+                elif now > handle.goal.deadline:
+                    handle._finish("failed", ErrorCode.TIMEOUT, f"skill {self.name!r} took longer than its deadline")
+                    self._cancel_locked(handle)
+                elif not self._alive.is_set():
+                    handle._finish("failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
+            result = handle.result
+            if result is not None:
+                self._handles.pop(handle.goal.goal_id, None)
+            return result
+
+    def wait(self, handle: GoalHandle, timeout_s: float | None = None) -> SkillResult:
+        """Block until the goal ends (for scripts and tests; behaviours use :meth:`poll`)."""
+        end = time.time() + (timeout_s if timeout_s is not None else handle.goal.deadline - time.time() + 1.0)
+        while True:
+            result = self.poll(handle)
+            if result is not None:
+                return result
+            if time.time() > end:
+                self.cancel(handle)
+                return SkillResult(handle.goal.goal_id, "failed", ErrorCode.TIMEOUT, "wait timed out")
+            self._changed.wait(0.05)
+            self._changed.clear()
+
+    def cancel(self, handle: GoalHandle) -> None:
+        with self._lock:
+            self._cancel_locked(handle)
+            self._handles.pop(handle.goal.goal_id, None)
+
+    def _cancel_locked(self, handle: GoalHandle) -> None:
+        try:
+            self.session.put(self.keys.skill_cancel(self.name), SkillCancel(handle.goal.goal_id).encode(), encoding=JSON)
+        except zenoh.ZError:
+            pass  # session closing: the server is going too
+
+    def close(self) -> None:
+        for entity in (self._result_sub, self._feedback_sub, self._live_sub):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass

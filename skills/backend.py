@@ -1,0 +1,117 @@
+"""The backend interface skills act through, and its Zenoh client.
+
+A backend is the robot's body: the real robot or the simulator. It serves
+three queryables (``backend/info``, ``backend/step``, ``backend/capture``) and
+publishes pose, audio and camera frames; skills only ever see this client, so
+the same skill code drives either.
+"""
+
+from __future__ import annotations
+
+import base64
+import threading
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import zenoh
+
+from robot_app.keys import Keys
+from robot_app.schemas import (
+    BackendInfo,
+    ImageHeader,
+    Pose,
+    SchemaError,
+    StepReply,
+    StepRequest,
+    decode,
+)
+from robot_app.zenoh_session import JSON, attachment_bytes, payload_bytes
+from world_model.maps import GridMap
+
+ACTIONS = ("turn_left", "turn_right", "forward", "listen")
+
+
+class BackendError(RuntimeError):
+    """The backend did not answer, or answered something unusable."""
+
+
+class Backend(Protocol):
+    def info(self) -> BackendInfo: ...
+
+    def step(self, action: str) -> StepReply: ...
+
+    def pose(self) -> Pose: ...
+
+    def capture(self) -> tuple[bytes, ImageHeader]: ...
+
+
+def grid_from_info(info: BackendInfo) -> GridMap:
+    """The occupancy and room maps a backend hands the robot."""
+    rows, cols = info.map_shape
+    occ = np.frombuffer(base64.b64decode(info.occupancy_b64), dtype=np.uint8)
+    rooms = np.frombuffer(base64.b64decode(info.room_index_b64), dtype="<i2")
+    if occ.size != rows * cols or rooms.size != rows * cols:
+        raise SchemaError(f"backend_info/1: maps are not {rows}×{cols}")
+    return GridMap(
+        (info.map_origin[0], info.map_origin[1]),
+        info.map_resolution,
+        occ.reshape(rows, cols).astype(bool),
+        rooms.reshape(rows, cols).astype(np.int16),
+        tuple(info.room_ids),
+    )
+
+
+def encode_grid(grid: GridMap) -> dict[str, object]:
+    return {
+        "map_origin": (float(grid.origin[0]), float(grid.origin[1])),
+        "map_resolution": float(grid.resolution),
+        "map_shape": grid.shape,
+        "occupancy_b64": base64.b64encode(grid.occupied.astype(np.uint8).tobytes()).decode(),
+        "room_index_b64": base64.b64encode(grid.room_index.astype("<i2").tobytes()).decode(),
+        "room_ids": list(grid.room_ids),
+    }
+
+
+@dataclass
+class ZenohBackend:
+    """Backend client over Zenoh queries (blocking: call from skill worker threads)."""
+
+    session: zenoh.Session
+    keys: Keys
+    timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        self._info: BackendInfo | None = None
+        self._lock = threading.Lock()
+
+    def _query(self, key: str, payload: bytes | None = None) -> tuple[bytes, bytes | None]:
+        replies = self.session.get(key, payload=payload, encoding=JSON, timeout=self.timeout_s)
+        for reply in replies:
+            if reply.ok is None:
+                raise BackendError(f"{key}: {reply.err.payload.to_string() if reply.err else 'error'}")
+            return payload_bytes(reply.ok), attachment_bytes(reply.ok)
+        raise BackendError(f"{key}: no backend answered within {self.timeout_s} s")
+
+    def info(self, refresh: bool = False) -> BackendInfo:
+        with self._lock:
+            if self._info is None or refresh:
+                data, _ = self._query(self.keys.backend_info)
+                self._info = decode(BackendInfo, data)
+            return self._info
+
+    def step(self, action: str) -> StepReply:
+        if action not in ACTIONS:
+            raise ValueError(f"action: {action!r} is not one of {', '.join(ACTIONS)}")
+        data, _ = self._query(self.keys.backend_step, StepRequest(action).encode())  # type: ignore[arg-type]
+        return decode(StepReply, data)
+
+    def pose(self) -> Pose:
+        data, _ = self._query(self.keys.backend_pose)
+        return decode(Pose, data)
+
+    def capture(self) -> tuple[bytes, ImageHeader]:
+        data, att = self._query(self.keys.backend_capture)
+        if att is None:
+            raise BackendError("capture: image without header")
+        return data, decode(ImageHeader, att)

@@ -1,0 +1,131 @@
+"""The navigate skill: plan with OMPL, then follow the path with discrete actions.
+
+A goal drives at most ``max_steps`` actions (a *leg*) and reports how far it
+got, so the tree can look around between legs (verification while moving) and
+decide again. The follower never drives into an obstacle: before every forward
+step it checks the move on the map and replans if the move is not clear.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from robot_app.schemas import ErrorCode, Pose, SkillGoal
+from skills.action import GoalContext, SkillFailure
+from skills.backend import Backend, grid_from_info
+from skills.planning import OmplPlanner, PlanningError
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class _Cache:
+    planner: OmplPlanner
+    episode: str
+
+
+def validate_navigate(goal: SkillGoal) -> str | None:
+    target = goal.params.get("target")
+    if not (isinstance(target, list) and len(target) == 2 and all(isinstance(v, int | float) for v in target)):
+        return "params.target: expected [x, y] in metres"
+    steps = goal.params.get("max_steps", 10_000)
+    if not isinstance(steps, int) or steps < 1:
+        return "params.max_steps: expected a positive integer"
+    return None
+
+
+class NavigateSkill:
+    def __init__(
+        self,
+        backend: Backend,
+        planner_name: str = "RRTConnect",
+        plan_time_s: float = 0.5,
+        clearance_margin: float = 0.05,
+        tolerance: float = 0.3,
+        seed: int = 1,
+    ) -> None:
+        self.backend = backend
+        self.planner_name = planner_name
+        self.plan_time_s = plan_time_s
+        self.margin = clearance_margin
+        self.tolerance = tolerance
+        self.seed = seed
+        self._cache: _Cache | None = None
+        self.plans = 0
+
+    def _planner(self) -> OmplPlanner:
+        info = self.backend.info()
+        if self._cache is None or self._cache.episode != info.episode_id:
+            grid = grid_from_info(info)
+            planner = OmplPlanner(grid, info.robot_radius + self.margin, self.planner_name, self.plan_time_s)
+            self._cache = _Cache(planner, info.episode_id)
+        return self._cache.planner
+
+    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+        info = self.backend.info()
+        planner = self._planner()
+        target = (float(goal.params["target"][0]), float(goal.params["target"][1]))
+        max_steps = int(goal.params.get("max_steps", 10_000))
+        pose = self.backend.pose()
+        turn = math.radians(info.turn_deg)
+        steps = 0
+        replans = 0
+        waypoints = self._plan(planner, pose, target, goal, replans)
+        k = 1
+        while True:
+            ctx.check()
+            if math.dist((pose.x, pose.y), target) <= self.tolerance or k >= len(waypoints):
+                return {"arrived": True, "steps": steps, "pose": pose.to_dict(), "replans": replans}
+            if steps >= max_steps:
+                return {"arrived": False, "steps": steps, "pose": pose.to_dict(), "replans": replans}
+            # Look ahead to the farthest waypoint in a clear straight line.
+            while k + 1 < len(waypoints) and planner.grid.segment_clear(
+                (pose.x, pose.y), waypoints[k + 1], planner.radius
+            ):
+                k += 1
+            wx, wy = waypoints[k]
+            if math.dist((pose.x, pose.y), (wx, wy)) < info.forward_m * 0.6:
+                k += 1
+                continue
+            err = wrap(math.atan2(wy - pose.y, wx - pose.x) - pose.yaw)
+            if abs(err) > turn / 2:
+                action = "turn_left" if err > 0 else "turn_right"
+            else:
+                nx = pose.x + info.forward_m * math.cos(pose.yaw)
+                ny = pose.y + info.forward_m * math.sin(pose.yaw)
+                if not planner.grid.segment_clear((pose.x, pose.y), (nx, ny), info.robot_radius):
+                    replans += 1
+                    if replans > 5:
+                        raise SkillFailure(ErrorCode.BLOCKED, f"cannot make progress towards {target}", {"steps": steps, "pose": pose.to_dict()})
+                    waypoints = self._plan(planner, pose, target, goal, replans)
+                    k = 1
+                    continue
+                action = "forward"
+            reply = self.backend.step(action)
+            if reply.error:
+                raise SkillFailure(
+                    ErrorCode.BUDGET_EXHAUSTED if reply.error == "BUDGET_EXHAUSTED" else ErrorCode.BACKEND_ERROR,
+                    f"backend refused {action}: {reply.error}",
+                    {"steps": steps, "pose": pose.to_dict()},
+                )
+            steps += 1
+            pose = reply.pose
+            if reply.collided:
+                raise SkillFailure(ErrorCode.COLLISION, f"collided moving towards {target}", {"steps": steps, "pose": pose.to_dict()})
+            if steps % 4 == 0:
+                ctx.feedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw)
+
+    def _plan(self, planner: OmplPlanner, pose: Pose, target: tuple[float, float], goal: SkillGoal, attempt: int) -> list[tuple[float, float]]:
+        try:
+            self.plans += 1
+            # The seed depends on where the robot is, so a replan from the same place
+            # is the same plan and a replan from elsewhere is a fresh one.
+            seed = self.seed + attempt * 7919 + int(abs(pose.x) * 1000) * 31 + int(abs(pose.y) * 1000)
+            plan = planner.plan((pose.x, pose.y), target, seed=seed)
+        except PlanningError as exc:
+            raise SkillFailure(ErrorCode.PLAN_FAILED, str(exc), {"pose": pose.to_dict()}) from exc
+        return list(plan.waypoints)

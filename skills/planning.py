@@ -1,0 +1,139 @@
+"""Path planning with OMPL on the occupancy map inflated by the robot radius."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from world_model.maps import GridMap
+
+ou.setLogLevel(ou.LOG_WARN)
+
+# OMPL draws every planner's seed from one process-wide generator: re-seeding it
+# before each plan makes a plan depend only on (map, start, goal, seed), and the
+# lock keeps concurrent plans in one process from interleaving their draws.
+_OMPL_LOCK = threading.Lock()
+
+_PLANNERS = {
+    "RRTConnect": og.RRTConnect,
+    "RRTstar": og.RRTstar,
+    "PRM": og.PRM,
+    "KPIECE1": og.KPIECE1,
+}
+
+
+class PlanningError(RuntimeError):
+    """No path: the start or goal is blocked, or the planner found none in time."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class Plan:
+    waypoints: tuple[tuple[float, float], ...]
+    length: float
+    plan_ms: float
+    simplify_ms: float
+
+
+class OmplPlanner:
+    """Plans 2-D paths for a disc robot: OMPL sampling planner + simplification."""
+
+    def __init__(
+        self,
+        grid: GridMap,
+        radius: float,
+        planner: str = "RRTConnect",
+        plan_time_s: float = 0.5,
+        simplify: bool = True,
+    ) -> None:
+        if planner not in _PLANNERS:
+            raise ValueError(f"planner: {planner!r} is not one of {', '.join(_PLANNERS)}")
+        self.grid = grid
+        self.radius = radius
+        self.planner_name = planner
+        self.plan_time_s = plan_time_s
+        self.simplify = simplify
+        self._free: NDArray[np.bool_] = grid.free_for(radius)
+        rows, cols = grid.shape
+        self._bounds = (
+            grid.origin[0],
+            grid.origin[1],
+            grid.origin[0] + cols * grid.resolution,
+            grid.origin[1] + rows * grid.resolution,
+        )
+
+    def valid(self, x: float, y: float) -> bool:
+        col = int(math.floor((x - self._bounds[0]) / self.grid.resolution))
+        row = int(math.floor((y - self._bounds[1]) / self.grid.resolution))
+        rows, cols = self._free.shape
+        # OMPL's bindings need a plain bool (numpy.bool_ raises std::bad_cast).
+        return bool(0 <= row < rows and 0 <= col < cols and self._free[row, col])
+
+    def snap(self, x: float, y: float) -> tuple[float, float] | None:
+        """The nearest point where the robot fits (None if the map has none)."""
+        if self.valid(x, y):
+            return (x, y)
+        cell = self.grid.nearest_free(x, y, self.radius)
+        return None if cell is None else self.grid.to_world(cell)
+
+    def plan(self, start: tuple[float, float], goal: tuple[float, float], seed: int = 1) -> Plan:
+        if not self.valid(*start):
+            snapped = self.snap(*start)
+            if snapped is None or math.dist(snapped, start) > 0.5:
+                raise PlanningError("PLAN_FAILED", f"start {start} is not free for radius {self.radius}")
+            start = snapped
+        snapped_goal = self.snap(*goal)
+        if snapped_goal is None:
+            raise PlanningError("PLAN_FAILED", f"goal {goal} has no free space near it")
+        goal = snapped_goal
+        if math.dist(start, goal) < 1e-6:
+            return Plan((start,), 0.0, 0.0, 0.0)
+        if self.grid.segment_clear(start, goal, self.radius):
+            return Plan((start, goal), math.dist(start, goal), 0.0, 0.0)
+        with _OMPL_LOCK:
+            ou.RNG.setSeed(max(1, int(seed)))
+            return self._plan_locked(start, goal)
+
+    def _plan_locked(self, start: tuple[float, float], goal: tuple[float, float]) -> Plan:
+        import time
+
+        space = ob.RealVectorStateSpace(2)
+        bounds = ob.RealVectorBounds(2)
+        x0, y0, x1, y1 = self._bounds
+        bounds.setLow(0, x0)
+        bounds.setLow(1, y0)
+        bounds.setHigh(0, x1)
+        bounds.setHigh(1, y1)
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        ss.setStateValidityChecker(lambda s: self.valid(s[0], s[1]))
+        si = ss.getSpaceInformation()
+        # OMPL checks motions every 1 % of the extent by default (~0.2 m): that clips
+        # wall corners, so check at the cell size instead.
+        si.setStateValidityCheckingResolution(self.grid.resolution / max(x1 - x0, y1 - y0))
+        ss.setPlanner(_PLANNERS[self.planner_name](si))
+        s, g = space.allocState(), space.allocState()
+        s[0], s[1] = start
+        g[0], g[1] = goal
+        ss.setStartAndGoalStates(s, g)
+        t0 = time.perf_counter()
+        solved = ss.solve(self.plan_time_s)
+        t1 = time.perf_counter()
+        if not solved or not ss.haveExactSolutionPath():
+            raise PlanningError("PLAN_FAILED", f"no path from {start} to {goal} in {self.plan_time_s} s")
+        if self.simplify:
+            ss.simplifySolution()
+        t2 = time.perf_counter()
+        path = ss.getSolutionPath()
+        pts = tuple((float(path.getState(i)[0]), float(path.getState(i)[1])) for i in range(path.getStateCount()))
+        return Plan(pts, float(path.length()), (t1 - t0) * 1e3, (t2 - t1) * 1e3)

@@ -1,0 +1,93 @@
+"""The verify skill: is there an emergency in the robot's view right now?
+
+Two verifiers behind one skill: the VLM (an OpenAI-compatible chat endpoint
+with the camera's JPEG) on a real robot, and, in simulation, the simulator's
+privileged verifier that reads what is really in view (with modelled errors),
+so the benchmark measures search rather than a model that cannot run here.
+Either way the result is ``emergency``, ``no_emergency`` or ``unverified`` —
+a verifier that cannot answer is never taken as "no".
+"""
+
+from __future__ import annotations
+
+import base64
+import logging
+from typing import Any, Protocol
+
+import zenoh
+
+from robot_app.keys import Keys
+from robot_app.schemas import ErrorCode, SimVerdict, SkillGoal, decode
+from robot_app.zenoh_session import payload_bytes
+from skills.action import GoalContext, SkillFailure
+from skills.backend import Backend
+
+log = logging.getLogger(__name__)
+
+
+class Verifier(Protocol):
+    def verify(self, context: str) -> dict[str, Any]: ...
+
+
+class SimVerifier:
+    """Asks the simulator's privileged verifier (``sim/privileged/verify``)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, timeout_s: float = 5.0) -> None:
+        self.session = session
+        self.keys = keys
+        self.timeout_s = timeout_s
+
+    def verify(self, context: str) -> dict[str, Any]:
+        for reply in self.session.get(self.keys.sim_verify, timeout=self.timeout_s):
+            if reply.ok is None:
+                break
+            v = decode(SimVerdict, payload_bytes(reply.ok))
+            return {
+                "outcome": "emergency" if v.emergency else "no_emergency",
+                "emergency_class": v.emergency_class,
+                "confidence": v.confidence,
+                "reasoning": v.reasoning,
+            }
+        return {"outcome": "unverified", "emergency_class": "", "confidence": 0.0, "reasoning": "the simulator's verifier did not answer"}
+
+
+class VlmVerifier:
+    """Sends the current camera frame to a VLM (see :mod:`perception.vlm`)."""
+
+    def __init__(self, backend: Backend, client: Any) -> None:
+        self.backend = backend
+        self.client = client
+
+    def verify(self, context: str) -> dict[str, Any]:
+        jpeg, _ = self.backend.capture()
+        verdict = self.client.verify([jpeg], context=context)
+        return {
+            "outcome": verdict.outcome,
+            "emergency_class": verdict.emergency_class,
+            "confidence": verdict.confidence,
+            "reasoning": verdict.reasoning,
+        }
+
+
+class VerifySkill:
+    def __init__(self, backend: Backend, verifier: Verifier, attach_image: bool = True) -> None:
+        self.backend = backend
+        self.verifier = verifier
+        self.attach_image = attach_image
+
+    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+        ctx.check()
+        context = str(goal.params.get("context", ""))
+        try:
+            result = self.verifier.verify(context)
+        except Exception as exc:  # the verifier is an outside service: any failure is "could not verify"
+            log.warning("verify: verifier failed: %s", exc)
+            raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
+        pose = self.backend.pose()
+        result["pose"] = pose.to_dict()
+        if result["outcome"] == "emergency" and self.attach_image:
+            jpeg, _ = self.backend.capture()
+            result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()
+        if result["outcome"] == "unverified":
+            raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, result.get("reasoning", "could not verify"), result)
+        return result

@@ -1,0 +1,163 @@
+"""Which room did the sound come from? Bayesian inference over the P-DSG (paper §IV-C).
+
+    P(r_i | a) ∝ P(r_i) · P(a_l | r_i) · P(a_dir | r_i)
+
+``P(r_i)`` starts uniform and is lowered for every room checked without an
+emergency; each new sound replaces ``P(a | r_i)`` (it is recomputed, not
+multiplied in again). Labels of falls and calls for help are grounded in the
+person (``P(a_l | r) ≈ P(Ag | r)``), fire alarms in objects (the summed
+"likelihood of causing a fire" per room). The pieces and their named option
+sets live in :mod:`world_model.inference_options`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from world_model import search_order
+from world_model.inference_options import (
+    DirectionObservation,
+    InferenceOptions,
+    normalise,
+    object_label_likelihood,
+)
+from world_model.pdsg import SceneGraph
+from world_model.places import PlacesGraph, RoomPath
+
+# Emergency classes whose labels are grounded in the person, and in objects.
+AGENT_GROUNDED = ("falls", "distress")
+OBJECT_GROUNDED = {"fires": "fire"}
+
+
+@dataclass
+class AudioObservation:
+    emergency_class: str
+    robot_xy: tuple[float, float]
+    direction: float | None
+    sigma: float | None = None
+
+
+@dataclass
+class SourceInference:
+    """The search state of one incident: prior, checked rooms, latest sound likelihood."""
+
+    graph: SceneGraph
+    places: PlacesGraph
+    options: InferenceOptions
+    scan_cost_m: float = 3.0
+    room_ids: tuple[str, ...] = field(init=False)
+    prior: NDArray[np.float64] = field(init=False)
+    likelihood: NDArray[np.float64] = field(init=False)
+    checked: NDArray[np.bool_] = field(init=False)
+    unreachable: NDArray[np.bool_] = field(init=False)
+    grounding: str = field(init=False, default="")
+    observations: list[AudioObservation] = field(init=False, default_factory=list)
+    directions: list[DirectionObservation] = field(init=False, default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.room_ids = self.graph.room_ids
+        self.reset()
+
+    def reset(self) -> None:
+        n = len(self.room_ids)
+        self.prior = np.full(n, 1.0 / n)
+        self.likelihood = np.ones(n)
+        self.checked = np.zeros(n, dtype=np.bool_)
+        self.unreachable = np.zeros(n, dtype=np.bool_)
+        self.observations = []
+        self.directions = []
+        self.grounding = ""
+
+    # --- likelihoods ------------------------------------------------------------
+
+    def label_likelihood(self, emergency_class: str) -> NDArray[np.float64]:
+        n = len(self.room_ids)
+        if emergency_class in OBJECT_GROUNDED:
+            trait = OBJECT_GROUNDED[emergency_class]
+            self.grounding = f"objects:{trait}"
+            rooms = [self.room_ids.index(o.room) for o in self.graph.objects if o.room in self.room_ids]
+            values = [o.traits.get(trait, 0.0) for o in self.graph.objects if o.room in self.room_ids]
+            if sum(values) <= 0:
+                return np.ones(n)
+            return object_label_likelihood(rooms, values, n)
+        self.grounding = "agent:person"
+        probs = self.graph.person().room_probs
+        return normalise([probs.get(r, 0.0) for r in self.room_ids])
+
+    def bearings(self, paths: dict[str, RoomPath]) -> NDArray[np.float64]:
+        """Initial bearing of the path to each room (nan: the robot's own room or unreachable)."""
+        out = np.full(len(self.room_ids), np.nan)
+        for i, r in enumerate(self.room_ids):
+            p = paths.get(r)
+            if p is not None and p.initial_bearing is not None:
+                out[i] = p.initial_bearing
+        return out
+
+    # --- updates ----------------------------------------------------------------
+
+    def observe_audio(self, obs: AudioObservation) -> NDArray[np.float64]:
+        """A new sound: recompute P(a | r) and return the posterior."""
+        paths = self.places.paths_to_rooms(*obs.robot_xy)
+        lik_l = self.label_likelihood(obs.emergency_class)
+        if self.options.label == "none":
+            lik_l = np.ones(len(self.room_ids))
+        lik_d: NDArray[np.float64] = np.ones(len(self.room_ids))
+        if obs.direction is not None:
+            sigma = obs.sigma if obs.sigma is not None else math.radians(self.options.von_mises_sigma_deg)
+            self.directions.append(
+                DirectionObservation(obs.robot_xy, obs.direction, sigma, tuple(self.bearings(paths).tolist()))
+            )
+            if self.options.direction != "none":
+                lik_d = self.options.directions_likelihood(self.directions)
+        self.observations.append(obs)
+        for i, r in enumerate(self.room_ids):
+            if r not in paths:
+                # No path: the sound cannot have come along one (nan would read as "own room").
+                self.unreachable[i] = True
+                lik_d[i] = min(lik_d[i], self.options.step_miss)
+        self.likelihood = lik_l * lik_d
+        return self.posterior()
+
+    def room_checked(self, room: str, coverage: float = 1.0) -> NDArray[np.float64]:
+        i = self.room_ids.index(room)
+        self.prior = self.options.room_checked(self.prior, i, coverage, self.checked)
+        self.checked[i] = True
+        return self.posterior()
+
+    def room_unreachable(self, room: str) -> NDArray[np.float64]:
+        self.unreachable[self.room_ids.index(room)] = True
+        return self.posterior()
+
+    def posterior(self) -> NDArray[np.float64]:
+        return normalise(self.prior * self.likelihood, self.checked)
+
+    # --- decisions ----------------------------------------------------------------
+
+    def open_rooms(self) -> NDArray[np.bool_]:
+        return ~(self.checked | self.unreachable)
+
+    def next_room(self, robot_xy: tuple[float, float]) -> str | None:
+        """The room to search next, or None when every reachable room is cleared."""
+        open_mask = self.open_rooms()
+        if not open_mask.any():
+            return None
+        post = self.posterior()
+        idx = np.flatnonzero(open_mask)
+        if self.options.order == "expected_time" and idx.size > 1:
+            ids = [self.room_ids[i] for i in idx]
+            c0 = self.places.costs_from(robot_xy[0], robot_xy[1], ids)
+            cb = self.places.travel_cost_matrix(ids)
+            order = search_order.expected_time_order(post[idx], c0, cb, self.scan_cost_m)
+            return ids[order[0]]
+        # Ties (a uniform posterior) go to the nearest room rather than the first listed.
+        costs = self.places.costs_from(robot_xy[0], robot_xy[1], [self.room_ids[i] for i in idx])
+        best = max(range(idx.size), key=lambda k: (round(float(post[idx[k]]), 9), -float(costs[k])))
+        return self.room_ids[int(idx[best])]
+
+    def target_of(self, room: str, robot_xy: tuple[float, float]) -> tuple[float, float] | None:
+        path = self.places.paths_to_rooms(*robot_xy).get(room)
+        return path.waypoints[-1] if path is not None else None

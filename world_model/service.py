@@ -1,0 +1,130 @@
+"""The world model as a Zenoh service: the P-DSG and the source-room inference.
+
+``world/query`` answers :class:`WorldRequest` queries with a :class:`Posterior`
+(or the graph as JSON for ``op="graph"``); ``world/observation`` takes
+observations from any component; every change is published on
+``world/posterior`` for monitors.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+
+import zenoh
+
+from robot_app.keys import Keys
+from robot_app.schemas import (
+    Observation,
+    Posterior,
+    SchemaError,
+    WorldRequest,
+    decode,
+)
+from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler
+from world_model.inference import AudioObservation, SourceInference
+
+log = logging.getLogger(__name__)
+
+
+class WorldModelService:
+    def __init__(self, session: zenoh.Session, keys: Keys, inference: SourceInference, mode: str = "") -> None:
+        self.session = session
+        self.keys = keys
+        self.inference = inference
+        self.mode = mode
+        self.dropped = DropCounter()
+        self._lock = threading.Lock()
+        self._robot: tuple[float, float] | None = None
+        self._pub = session.declare_publisher(keys.world_posterior, encoding=JSON)
+        self._entities: list[object] = [
+            session.declare_queryable(keys.world_query, self._on_query),
+            session.declare_subscriber(
+                keys.world_observation,
+                safe_handler(lambda s: decode(Observation, payload_bytes(s)), self._on_observation, "world model", self.dropped),
+            ),
+            session.liveliness().declare_token(keys.alive("world_model")),
+            self._pub,
+        ]
+
+    def posterior_message(self) -> Posterior:
+        inf = self.inference
+        post = inf.posterior()
+        best = inf.next_room(self._robot) if self._robot is not None else None
+        target = inf.target_of(best, self._robot) if best is not None and self._robot is not None else None
+        return Posterior(
+            rooms={r: float(p) for r, p in zip(inf.room_ids, post, strict=True)},
+            checked=[r for r, c in zip(inf.room_ids, inf.checked, strict=True) if c],
+            unreachable=[r for r, u in zip(inf.room_ids, inf.unreachable, strict=True) if u],
+            best=best,
+            t=time.time(),
+            grounding=inf.grounding,
+            mode=self.mode,
+            target=target,
+        )
+
+    def handle(self, req: WorldRequest) -> Posterior:
+        with self._lock:
+            if req.robot is not None:
+                self._robot = (req.robot[0], req.robot[1])
+            if req.op == "reset":
+                self.inference.reset()
+            elif req.op == "observe_audio":
+                if req.event is None:
+                    raise SchemaError("world_request/1.event: required for observe_audio")
+                ev = req.event
+                xy = self._robot
+                if ev.robot_pose is not None:
+                    xy = (ev.robot_pose.x, ev.robot_pose.y)
+                if xy is None:
+                    raise SchemaError("world_request/1.robot: the robot position is needed to use a direction")
+                self.inference.observe_audio(AudioObservation(ev.emergency_class, xy, ev.direction, ev.direction_sigma))
+            elif req.op == "observe":
+                if req.observation is None:
+                    raise SchemaError("world_request/1.observation: required for observe")
+                self._apply(req.observation)
+            msg = self.posterior_message()
+        self._pub.put(msg.encode())
+        return msg
+
+    def _apply(self, obs: Observation) -> None:
+        if obs.room not in self.inference.room_ids:
+            raise SchemaError(f"world_observation/1.room: unknown room {obs.room!r}")
+        if obs.kind == "room_checked":
+            self.inference.room_checked(obs.room, obs.coverage)
+        elif obs.kind == "room_unreachable":
+            self.inference.room_unreachable(obs.room)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            req = decode(WorldRequest, payload_bytes(query))
+            if req.op == "graph":
+                query.reply(query.key_expr, json.dumps(self.inference.graph.to_json()).encode(), encoding=JSON)
+                return
+            msg = self.handle(req)
+        except SchemaError as exc:
+            self.dropped.add(str(exc))
+            log.warning("world model: bad request: %s", exc)
+            query.reply_err(str(exc).encode())
+            return
+        query.reply(query.key_expr, msg.encode(), encoding=JSON)
+
+    def _on_observation(self, obs: Observation) -> None:
+        try:
+            with self._lock:
+                self._apply(obs)
+                msg = self.posterior_message()
+        except SchemaError as exc:
+            self.dropped.add(str(exc))
+            log.warning("world model: dropped observation: %s", exc)
+            return
+        self._pub.put(msg.encode())
+
+    def close(self) -> None:
+        for e in self._entities:
+            try:
+                e.undeclare()  # type: ignore[attr-defined]
+            except zenoh.ZError:
+                pass
