@@ -170,10 +170,11 @@ class RaiseAlert(SkillAction):
         found = inc.found or {}
         pose = found.get("pose") or {}
         trigger = inc.trigger or {}
+        point = found.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
         return {
             "emergency_class": found.get("emergency_class") or inc.emergency_class,
-            "room": inc.target_room or "",
-            "position": [float(pose.get("x", 0.0)), float(pose.get("y", 0.0))],
+            "room": found.get("view_room") or inc.target_room or "",
+            "position": [float(point[0]), float(point[1])],
             "confidence": float(found.get("confidence", 0.0)),
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
@@ -398,7 +399,7 @@ class ReportOutcome(IncidentBehaviour):
             rooms_checked=list(inc.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=inc.target_room if self.outcome == "alert" else None,
+            alert_room=(str((inc.found or {}).get("view_room") or inc.target_room)) if self.outcome == "alert" else None,
             emergency_class=str(found.get("emergency_class", "")) if self.outcome == "alert" else "",
             message=message,
         )

@@ -8,10 +8,12 @@ are resampled first):
   low-frequency alarm) carries most of the energy at a steady pitch, then the
   on/off timing: temporal-three (0.5 s on / 0.5 s off x3, 1.5 s off) is a smoke or
   fire alarm, temporal-four (four 0.1 s pulses) a CO alarm ("Alarm");
-- impacts: sharp onsets of unvoiced sound that decay within ~0.35 s, told apart by
-  where their energy lies: below 160 Hz a "Thump, thud" (a body), 160 Hz-1 kHz a
-  "Thunk" (a box, a suitcase), above 1 kHz a "Slam" or, ringing and repeated,
-  "Dishes, pots, and pans"; short regular impacts are "Walk, footsteps";
+- impacts: sharp onsets of unvoiced sound that only decay (no swelling again, as a
+  syllable or a note does) within ~0.35 s, told apart by where their energy lies:
+  below 160 Hz a "Thump, thud" (a body), 160 Hz-1 kHz a "Thunk" (a box, a suitcase;
+  noisy, not a pitched chime, and dead within ~0.15 s), above 1 kHz a "Slam" or,
+  ringing and repeated, "Dishes, pots, and pans"; short regular impacts are
+  "Walk, footsteps"; impacts count less while someone talks or a TV plays;
 - voices: frames with a harmonic pitch (autocorrelation); a high pitch is
   "Screaming", long loud voiced calls at 180-400 Hz a "Shout"/"Yell", short
   syllables "Speech"; continuous voice-and-music is "Television";
@@ -108,6 +110,12 @@ def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
     return out
 
 
+def _flatness(x: NDArray[np.float64]) -> float:
+    """Spectral flatness: geometric over arithmetic mean (1 for noise, near 0 for tones)."""
+    x = x + _EPS
+    return float(np.exp(np.mean(np.log(x))) / np.mean(x))
+
+
 def _ramp(x: float, lo: float, hi: float) -> float:
     """0 below ``lo``, 1 above ``hi``, linear between (``lo > hi`` inverts it)."""
     if lo == hi:
@@ -183,7 +191,7 @@ class DetectorBank:
         spread = float(np.percentile(frame_db, 90) - np.percentile(frame_db, 10))
         continuous = _ramp(spread, 14.0, 10.0)
         self.last_features["spread"] = spread
-        self._impacts(spec, snr, voiced_runs | periodic, out, alarm)
+        self._impacts(spec, snr, voiced_runs, periodic, out, alarm)
         self._voices(active, voiced_runs, f0, out, alarm, continuous)
         # Syllable and note onsets look like soft impacts: while someone talks (or a
         # TV plays) an impact needs to be more than that to count.
@@ -232,7 +240,7 @@ class DetectorBank:
                     axis=0,
                 )
                 on &= second < third
-            t3, t4 = _pattern_scores(_runs(on), peak)
+            t3, t4 = _pattern_scores(_runs(on), peak, energy)
             if high:
                 out["Smoke detector, smoke alarm"] = max(out["Smoke detector, smoke alarm"], t3)
                 out["Fire alarm"] = max(out["Fire alarm"], 0.8 * t3, 0.3 * t4)
@@ -308,6 +316,7 @@ class DetectorBank:
         spec: Spectrum,
         snr: NDArray[np.float64],
         voiced_runs: NDArray[np.bool_],
+        periodic: NDArray[np.bool_],
         out: dict[str, float],
         alarm: float,
     ) -> None:
@@ -334,7 +343,8 @@ class DetectorBank:
             # Decay: time to fall 15 dB, or back to the noise floor if it is quieter.
             below = np.flatnonzero(after < max(peak / 31.6, 2.0))
             # Voiced or sustained sounds are not impacts.
-            if below.size == 0 or voiced_runs[max(0, o - 2) : o + 8].mean() > 0.4:
+            around = slice(max(0, o - 2), o + 8)
+            if below.size == 0 or voiced_runs[around].mean() > 0.4 or periodic[around].mean() > 0.6:
                 continue
             decay_frames = int(below[0])
             s = spec.clean[o : o + max(2, min(decay_frames, 12))].sum(axis=0)
@@ -344,11 +354,15 @@ class DetectorBank:
             mid = float(s[_MID_BAND].sum()) / total
             # A box or a bag hitting the floor is noisy; a chime or a mallet note is a
             # few pure partials (spectral flatness near 0).
-            lows = s[_THUNK_BAND] + _EPS
-            flat = float(np.exp(np.mean(np.log(lows))) / np.mean(lows))
+            # Measured on the floor-subtracted spectrum and on one with only the mean
+            # noise removed (which keeps a faint impact's noisy part); the larger counts.
+            span = slice(o, o + max(2, min(decay_frames, 12)))
+            soft = np.maximum(spec.power[span] - spec.floor, 0.0).sum(axis=0)
+            flat = max(_flatness(s[_THUNK_BAND]), _flatness(soft[_THUNK_BAND]))
             hs = s[_ABOVE_1K]
             # A falling body only decays; a syllable or a note swells again.
-            tail = after[: min(decay_frames, 5)]
+            # (A running max over two frames: a 60 Hz thump beats against 32 ms frames.)
+            tail = np.maximum(after[:-1], after[1:])[: min(decay_frames, 5)]
             swells = tail.size > 1 and bool(
                 np.any(tail[1:] > 1.5 * np.minimum.accumulate(tail)[:-1])
             )
@@ -366,7 +380,9 @@ class DetectorBank:
         thudness = _ramp(high, 0.5, 0.2)
         sustained = _ramp(decay, 0.03, 0.06)
         thump = thudness * sustained * _ramp(low, 0.25, 0.5)
-        thunk = thudness * sustained * _ramp(low, 0.5, 0.25) * _ramp(flat, 0.03, 0.05)
+        # A box or a suitcase is dead within ~0.15 s; a chime or a word rings on.
+        short = _ramp(decay, 0.2, 0.15)
+        thunk = thudness * sustained * short * _ramp(low, 0.5, 0.25) * _ramp(flat, 0.008, 0.02)
         hf = _ramp(high, 0.3, 0.6)
         ringing = _ramp(peaky, 6.0, 12.0) * _ramp(decay, 0.06, 0.12)
         hf_events = sum(1 for e in events if e[1] > 0.5)
@@ -433,18 +449,31 @@ class DetectorBank:
         out["Music"] = 0.7 * tv
 
 
-def _pattern_scores(runs: Runs, peak: NDArray[np.int64]) -> tuple[float, float]:
+def _steady(peak: NDArray[np.int64], level: NDArray[np.float64], s: int, n: int) -> bool:
+    """A sounder's pulse keeps its pitch and its level; a ringing glass decays."""
+    if np.ptp(peak[s : s + n]) > 2:
+        return False
+    third = max(1, n // 3)
+    head = float(np.median(level[s : s + third]))
+    tail = float(np.median(level[s + n - third : s + n]))
+    return tail > 0.16 * head  # within 8 dB
+
+
+def _pattern_scores(
+    runs: Runs, peak: NDArray[np.int64], level: NDArray[np.float64]
+) -> tuple[float, float]:
     """Temporal-three and temporal-four scores from on-runs of a tonal band."""
     if runs.starts.size == 0:
         return 0.0, 0.0
     dur = runs.lengths * FRAME_S
-    # A sounder's pitch is steady within a pulse.
     steady = np.array(
-        [np.ptp(peak[s : s + n]) <= 2 for s, n in zip(runs.starts, runs.lengths, strict=True)]
+        [_steady(peak, level, s, n) for s, n in zip(runs.starts, runs.lengths, strict=True)]
     )
     gaps = (runs.starts[1:] - (runs.starts[:-1] + runs.lengths[:-1])) * FRAME_S
 
-    def score(on: tuple[float, float], off: list[tuple[float, float]], need: int) -> float:
+    def score(
+        on: tuple[float, float], off: list[tuple[float, float]], need: int, min_on: int
+    ) -> float:
         full = ~runs.clipped
         good_on = steady & (dur >= on[0]) & (dur <= on[1])
         # A run cut by the window edge may be short, never long.
@@ -455,11 +484,11 @@ def _pattern_scores(runs: Runs, peak: NDArray[np.int64]) -> tuple[float, float]:
             good_gap |= (gaps >= lo) & (gaps <= hi)
         n_on = int(np.sum(full & good_on))
         n_gap = int(np.sum(good_gap))
-        if n_on == 0 or n_gap == 0:
+        if n_on < min_on or n_gap == 0:
             return 0.0
         regular = 1.0 - float(bad.sum()) / float(runs.starts.size)
         return float(min(1.0, (n_on + n_gap) / need)) * regular
 
-    t3 = score((0.35, 0.7), [(0.35, 0.7), (1.2, 1.8)], 4)
-    t4 = score((0.05, 0.17), [(0.05, 0.17)], 5)
+    t3 = score((0.4, 0.65), [(0.35, 0.7), (1.2, 1.8)], 4, min_on=2)
+    t4 = score((0.05, 0.17), [(0.05, 0.17)], 5, min_on=3)
     return t3, t4

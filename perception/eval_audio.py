@@ -1,6 +1,7 @@
 """Audio trigger evaluation: precision/recall per emergency class and false alarms per hour.
 
     home-emergency eval audio [--out DIR] [--seconds-of-background N] [--seeds K]
+                              [--no-cnn] [--rendered-only]
 
 Each sample is one 4 s window at 16 kHz: a source at 0, 10, 20 or 30 dB of
 attenuation (as if heard from another room) in white or pink noise at -50 dBFS,
@@ -106,7 +107,9 @@ def espeak_clips(notes: list[str]) -> list[Clip]:
     help_voices = (("90", "170", "en-us"), ("75", "160", "en-gb"), ("99", "180", "en-us+f3"))
     normal_voices = (("50", "160", "en-us"), ("40", "150", "en-gb"), ("60", "170", "en-us+f3"))
     with tempfile.TemporaryDirectory() as tmp:
-        jobs = [(p, v, "distress") for p in HELP_PHRASES for v in help_voices]
+        jobs: list[tuple[str, tuple[str, str, str], str | None]] = [
+            (p, v, "distress") for p in HELP_PHRASES for v in help_voices
+        ]
         jobs += [(s, v, None) for s in SENTENCES for v in normal_voices]
         for i, (text, (pitch, speed, voice), truth) in enumerate(jobs):
             path = Path(tmp) / f"{i}.wav"
@@ -115,7 +118,8 @@ def espeak_clips(notes: list[str]) -> list[Clip]:
             if done.returncode != 0 or not path.exists():
                 notes.append(f"espeak-ng failed for {text!r}: {done.stderr.decode()[:100]}")
                 continue
-            clips.append(Clip(read_wav(path)[: int(WINDOW_S * RATE)], truth, f"espeak:{text}"))
+            group = "espeak_help" if truth else "espeak_sentence"
+            clips.append(Clip(read_wav(path)[: int(WINDOW_S * RATE)], truth, f"{group}:{text}"))
     return clips
 
 
@@ -136,8 +140,9 @@ def freedesktop_clips(notes: list[str]) -> list[Clip]:
     with tempfile.TemporaryDirectory() as tmp:
         for f in files:
             out = Path(tmp) / (f.stem + ".wav")
-            done = subprocess.run([exe, "-Q", "-o", str(out), str(f)], capture_output=True,
-                                  timeout=30, check=False)
+            done = subprocess.run(
+                [exe, "-Q", "-o", str(out), str(f)], capture_output=True, timeout=30, check=False
+            )
             if done.returncode != 0:
                 notes.append(f"oggdec failed on {f.name}")
                 continue
@@ -213,9 +218,18 @@ def false_alarms_per_hour(clf: SoundClassifier, stream: NDArray[np.float32]) -> 
     return count / hours, count
 
 
-def evaluate(seconds_of_background: float, seeds: int, time_cnn: bool) -> tuple[dict, str]:
+def _group(clip: Clip) -> str:
+    return clip.source.split(":")[0]
+
+
+def evaluate(
+    seconds_of_background: float, seeds: int, time_cnn: bool, real_sounds: bool = True
+) -> tuple[dict[str, object], str]:
+    """The ``audio_eval.json`` report and a Markdown summary."""
     notes: list[str] = []
-    real = espeak_clips(notes) + freedesktop_clips(notes)
+    real = espeak_clips(notes) + freedesktop_clips(notes) if real_sounds else []
+    if not real_sounds:
+        notes.append("--rendered-only: espeak-ng and recorded sounds left out")
     clips = rendered_clips(seeds) + real
     bank = DetectorBank()
     rows = list(classify_all(bank, clips, seed=7))
@@ -230,14 +244,16 @@ def evaluate(seconds_of_background: float, seeds: int, time_cnn: bool) -> tuple[
         report[cls] = {"precision": round(precision, 4), "recall": round(recall, 4)}
         table.append(f"| {cls} | {precision:.3f} | {recall:.3f} | {pos} | {tp + fp} |")
     # Recall by attenuation and by source, to show where it breaks down.
-    by_level = ["", "| source | " + " | ".join(f"{a:.0f} dB" for a in ATTENUATIONS_DB) + " |",
-                "|---|" + "---|" * len(ATTENUATIONS_DB)]
-    sources = sorted({c.source.split(":")[0] if ":" in c.source else c.source for c in clips})
+    by_level = [
+        "",
+        "| source | " + " | ".join(f"{a:.0f} dB" for a in ATTENUATIONS_DB) + " |",
+        "|---|" + "---|" * len(ATTENUATIONS_DB),
+    ]
+    sources = sorted({_group(c) for c in clips})
     for src in sources:
         cells = []
         for atten in ATTENUATIONS_DB:
-            sel = [(c, p) for c, a, _, p in rows if a == atten
-                   and (c.source.split(":")[0] if ":" in c.source else c.source) == src]
+            sel = [(c, p) for c, a, _, p in rows if a == atten and _group(c) == src]
             if sel[0][0].truth is None:
                 cells.append(f"{sum(p is not None for _, p in sel)}/{len(sel)} FA")
             else:
@@ -246,31 +262,43 @@ def evaluate(seconds_of_background: float, seeds: int, time_cnn: bool) -> tuple[
     stream = background_stream(seconds_of_background, [c for c in real if c.truth is None], 11)
     fa_rate, fa_count = false_alarms_per_hour(bank, stream)
     report["false_alarms_per_hour"] = round(fa_rate, 3)
-    report["ms_per_window"] = {k: round(v, 3) for k, v in measure(50, cnn=time_cnn).items()}
+    timings = measure(50, cnn=time_cnn)
+    report["ms_per_window"] = {k: round(v, 3) for k, v in timings.items()}
     lines = table + by_level
     lines.append("")
     lines.append(
         f"False alarms: {fa_count} in {seconds_of_background:.0f} s of non-emergency audio "
         f"({fa_rate:.2f} per hour); ms per 4 s window: "
-        + ", ".join(f"{k} {v:.2f}" for k, v in report["ms_per_window"].items())  # type: ignore[union-attr]
+        + ", ".join(f"{k} {v:.2f}" for k, v in timings.items())
     )
     lines += [f"Note: {n}" for n in notes]
     return report, "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="home-emergency eval audio", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="home-emergency eval audio", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", type=Path, help="write DIR/audio_eval.json")
-    parser.add_argument("--seconds-of-background", type=float, default=1800.0,
-                        help="length of the non-emergency stream for false alarms per hour")
+    parser.add_argument(
+        "--seconds-of-background",
+        type=float,
+        default=1800.0,
+        help="length of the non-emergency stream for false alarms per hour",
+    )
     parser.add_argument("--seeds", type=int, default=5, help="renderings per source kind")
     parser.add_argument("--no-cnn", action="store_true", help="skip timing the CNN backend")
+    parser.add_argument(
+        "--rendered-only", action="store_true", help="leave out espeak-ng and recorded sounds"
+    )
     args = parser.parse_args(argv)
     if args.seconds_of_background < WINDOW_S:
         parser.error(f"--seconds-of-background must be at least {WINDOW_S:.0f}")
     if args.seeds < 1:
         parser.error("--seeds must be >= 1")
-    report, table = evaluate(args.seconds_of_background, args.seeds, not args.no_cnn)
+    report, table = evaluate(
+        args.seconds_of_background, args.seeds, not args.no_cnn, not args.rendered_only
+    )
     print(table)
     if args.out is not None:
         from robot_app.state import atomic_write_text

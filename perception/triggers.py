@@ -62,8 +62,15 @@ class TriggerSettings:
             raise ValueError(f"triggers.debounce_s must be >= 0 seconds, got {self.debounce_s}")
 
     @classmethod
+    def from_dict(cls, doc: Mapping[str, Any] | None) -> TriggerSettings:
+        """Same as :meth:`from_mapping`; ``None`` (an empty YAML section) gives the defaults."""
+        return cls() if doc is None else cls.from_mapping(doc)
+
+    @classmethod
     def from_mapping(cls, doc: Mapping[str, Any]) -> TriggerSettings:
         """Build from the ``triggers`` section of a YAML document (missing keys default)."""
+        if not isinstance(doc, Mapping):
+            raise ValueError(f"triggers must be a mapping, got {type(doc).__name__}")
         unknown = set(doc) - {"classes", "debounce_s"}
         if unknown:
             raise ValueError(f"triggers: unknown keys {sorted(unknown)}")

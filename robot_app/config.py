@@ -62,7 +62,8 @@ def build(cls: type[T], doc: Mapping[str, Any] | None, source: str, prefix: str 
     doc = {} if doc is None else doc
     where = f"{source}: {prefix}" if prefix else f"{source}: "
     if not isinstance(doc, Mapping):
-        raise ConfigError(f"{where.rstrip(': ')}: expected a mapping, got {type(doc).__name__}")
+        section = prefix.rstrip(".") or "top level"
+        raise ConfigError(f"{source}: {section}: expected a mapping, got {type(doc).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for key in doc:
@@ -157,7 +158,7 @@ class TreeSettings:
     listen_every_legs: int = 3
     # A candidate emergency is raised only after this many positive views from different viewpoints.
     confirm_views: int = 2
-    confirm_turn_deg: float = 30.0
+    confirm_turn_deg: float = 15.0
     navigate_retries: int = 2
     skill_retries: int = 1
     snapshot_every_ticks: int = 10

@@ -75,6 +75,11 @@ class Keys:
     def sim_episode(self) -> str:
         return f"{self.root}/sim/privileged/episode"
 
+    @property
+    def sim_semantic(self) -> str:
+        """Ground-truth semantic + depth view (a real robot runs an object detector instead)."""
+        return f"{self.root}/sim/privileged/semantic"
+
     # skills: one action protocol
     def skill_goal(self, skill: str) -> str:
         return f"{self.root}/skill/{_check(skill, 'skill')}/goal"

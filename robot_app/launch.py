@@ -194,7 +194,12 @@ def run_episode(
         runner = TreeRunner(context)
         try:
             runner.setup()
-            outcome = runner.run_incident(max_wall_s=max_wall_s)
+            # An episode whose sound has ended unheard can never start an incident.
+            outcome = runner.run(
+                until=lambda r: r.outcome is not None,
+                max_wall_s=max_wall_s,
+                stop=lambda: not runner.incident.active and world.nothing_more_to_hear(),
+            )
             incident = runner.incident
             ticks = runner.ticks
         finally:

@@ -481,3 +481,29 @@ class TreeSnapshot(Message):
     t: float
     ascii: str
     statuses: dict[str, str] = field(default_factory=dict)
+
+
+@message
+@dataclass
+class SemanticFrame(Message):
+    """The simulator's ground-truth semantic view with depth (privileged: on a real
+    robot an object detector on the RGB-D camera provides the same observations).
+
+    ``semantic_b64`` holds little-endian int16 ids and ``depth_b64`` little-endian
+    float32 z-depth in metres (0 = no return), both row-major ``height × width``.
+    ``labels``/``categories`` map a semantic id (as text) to an object's id and
+    category, for objects only: every other id is background (floor, wall, nothing).
+    """
+
+    SCHEMA: ClassVar[str] = "semantic_frame/1"
+    width: int
+    height: int
+    hfov_deg: float
+    pitch_deg: float
+    eye_height: float
+    max_range: float
+    pose: Pose
+    semantic_b64: str
+    depth_b64: str
+    labels: dict[str, str] = field(default_factory=dict)
+    categories: dict[str, str] = field(default_factory=dict)

@@ -123,6 +123,23 @@ def safe_handler(
     return callback
 
 
+def declare_queryable(session: zenoh.Session, key: str, handler: Callable[[zenoh.Query], None]) -> zenoh.Queryable[None]:
+    """A queryable whose queries always end as soon as the handler returns.
+
+    Zenoh finalises a query when the Python object is released; a traceback or
+    a log record that keeps it alive (pytest's log capture does) would leave
+    the querier waiting for its full timeout. Dropping it explicitly avoids that.
+    """
+
+    def callback(query: zenoh.Query) -> None:
+        try:
+            handler(query)
+        finally:
+            query.drop()
+
+    return session.declare_queryable(key, callback)
+
+
 def payload_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes:
     payload = sample.payload
     return payload.to_bytes() if payload is not None else b""

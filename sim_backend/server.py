@@ -2,12 +2,14 @@
 
 Queryables ``backend/info``, ``backend/step`` and ``backend/capture`` are what a
 real robot's driver serves too; ``sim/privileged/verify`` is the simulator's
-ground-truth verifier, under a key that says it is privileged. The pose is
+ground-truth verifier, under a key that says it is privileged (as is
+``sim/privileged/semantic``, the ground-truth semantic view exploration uses). The pose is
 published after every step and the audio window after every ``listen``.
 """
 
 from __future__ import annotations
 
+import base64
 import logging
 import threading
 
@@ -17,13 +19,15 @@ from robot_app.keys import Keys
 from robot_app.schemas import (
     BackendInfo,
     SchemaError,
+    SemanticFrame,
     SimVerdict,
     StepReply,
     StepRequest,
     decode,
     encode_audio,
 )
-from robot_app.zenoh_session import JSON, DropCounter, payload_bytes
+from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes
+from sim_backend import camera
 from sim_backend.world import SimWorld
 from skills.backend import encode_grid
 
@@ -41,11 +45,12 @@ class SimBackendServer:
         self._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
         self._audio_pub = session.declare_publisher(keys.audio)
         self._entities = [
-            session.declare_queryable(keys.backend_info, self._on_info),
-            session.declare_queryable(keys.backend_step, self._on_step),
-            session.declare_queryable(keys.backend_pose, self._on_pose),
-            session.declare_queryable(keys.backend_capture, self._on_capture),
-            session.declare_queryable(keys.sim_verify, self._on_verify),
+            declare_queryable(session, keys.backend_info, self._on_info),
+            declare_queryable(session, keys.backend_step, self._on_step),
+            declare_queryable(session, keys.backend_pose, self._on_pose),
+            declare_queryable(session, keys.backend_capture, self._on_capture),
+            declare_queryable(session, keys.sim_verify, self._on_verify),
+            declare_queryable(session, keys.sim_semantic, self._on_semantic),
             session.liveliness().declare_token(keys.alive("backend")),
             self._pose_pub,
             self._audio_pub,
@@ -105,6 +110,28 @@ class SimBackendServer:
         with self._lock:
             v = self.world.verify()
         msg = SimVerdict(v.emergency, v.emergency_class, v.confidence, v.reasoning)
+        query.reply(query.key_expr, msg.encode(), encoding=JSON)
+
+    def _on_semantic(self, query: zenoh.Query) -> None:
+        with self._lock:
+            w = self.world
+            frame = camera.render(w.scene, w.grid, (w.x, w.y, w.yaw), [w.source_item], w.camera)
+            pose = w.pose()
+        objects = {k: v for k, v in frame.labels.items() if k >= camera.FIRST_ITEM_ID}
+        cam = w.camera
+        msg = SemanticFrame(
+            width=cam.width,
+            height=cam.height,
+            hfov_deg=cam.hfov_deg,
+            pitch_deg=cam.pitch_deg,
+            eye_height=cam.eye_height,
+            max_range=cam.max_range,
+            pose=pose,
+            semantic_b64=base64.b64encode(frame.semantic.astype("<i2").tobytes()).decode(),
+            depth_b64=base64.b64encode(frame.depth.astype("<f4").tobytes()).decode(),
+            labels={str(k): v for k, v in objects.items()},
+            categories={str(k): frame.categories[k] for k in objects},
+        )
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 
     def close(self) -> None:

@@ -51,7 +51,7 @@ class VerifierModel:
     p_false_other: float = 0.002
     # Viewpoints closer than this (m, rad) draw the same decoy verdict.
     viewpoint_cell_m: float = 0.75
-    viewpoint_yaw_rad: float = math.pi / 6
+    viewpoint_yaw_rad: float = math.pi / 12
 
     def p_miss(self, fraction: float, distance: float, occluded: float) -> float:
         p = self.p_miss_base
@@ -186,7 +186,8 @@ class SimWorld:
         """(sound, position, start time, variant) of every sound in the episode."""
         ep, a, dt = self.episode, self.episode.audio, self.settings.step_dt
         horizon = ep.step_budget * dt + self.settings.listen_window_s
-        t0 = 0.2
+        # The sound has just happened when the episode starts: the first listen hears all of it.
+        t0 = -1.0
         events: list[tuple[str, tuple[float, float], float, int]] = []
         if a.sound in ALARM_SOUNDS:
             period = 4.0 if a.pattern != "aperiodic" else horizon
@@ -220,6 +221,16 @@ class SimWorld:
             xy = self._random_free_point(("distractor", i))
             events.append((d, xy, t_d, 2000 + i))
         return events
+
+    def nothing_more_to_hear(self) -> bool:
+        """Whether every emergency-class sound of the episode has ended (distractors aside)."""
+        rate = self.settings.audio_rate
+        ends = [
+            t0 + len(self._signal(sound, variant)) / rate
+            for sound, _, t0, variant in self._audio_events
+            if variant < 2000
+        ]
+        return not ends or self.t > max(ends) + self.settings.listen_window_s
 
     def _random_free_point(self, key: object) -> tuple[float, float]:
         rows, cols = np.nonzero(self._free)

@@ -35,7 +35,7 @@ from robot_app.schemas import (
     SkillResult,
     decode,
 )
-from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler
+from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, safe_handler
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ class ActionServer:
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._worker = threading.Thread(target=self._run, name=f"skill-{name}", daemon=True)
         self._worker.start()
-        self._queryable = session.declare_queryable(keys.skill_goal(name), self._on_goal)
+        self._queryable = declare_queryable(session, keys.skill_goal(name), self._on_goal)
         self._cancel_sub = session.declare_subscriber(
             keys.skill_cancel(name),
             safe_handler(lambda s: decode(SkillCancel, payload_bytes(s)), self._on_cancel, f"skill {name}", self.dropped),

@@ -22,6 +22,7 @@ from robot_app.schemas import (
     ImageHeader,
     Pose,
     SchemaError,
+    SemanticFrame,
     StepReply,
     StepRequest,
     decode,
@@ -115,3 +116,8 @@ class ZenohBackend:
         if att is None:
             raise BackendError("capture: image without header")
         return data, decode(ImageHeader, att)
+
+    def semantic_frame(self) -> SemanticFrame:
+        """The simulator's privileged semantic + depth view (no real robot serves it)."""
+        data, _ = self._query(self.keys.sim_semantic)
+        return decode(SemanticFrame, data)

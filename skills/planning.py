@@ -14,7 +14,8 @@ from ompl import util as ou
 
 from world_model.maps import GridMap
 
-ou.setLogLevel(ou.LOG_WARN)
+# OMPL logs to stderr from C++; failures surface as PlanningError instead.
+ou.setLogLevel(ou.LOG_NONE)
 
 # OMPL draws every planner's seed from one process-wide generator: re-seeding it
 # before each plan makes a plan depend only on (map, start, goal, seed), and the

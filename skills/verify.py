@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import logging
+import math
 from typing import Any, Protocol
 
 import zenoh
@@ -20,7 +21,8 @@ from robot_app.keys import Keys
 from robot_app.schemas import ErrorCode, SimVerdict, SkillGoal, decode
 from robot_app.zenoh_session import payload_bytes
 from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend
+from skills.backend import Backend, grid_from_info
+from world_model.maps import GridMap
 
 log = logging.getLogger(__name__)
 
@@ -70,10 +72,37 @@ class VlmVerifier:
 
 
 class VerifySkill:
-    def __init__(self, backend: Backend, verifier: Verifier, attach_image: bool = True) -> None:
+    def __init__(self, backend: Backend, verifier: Verifier, attach_image: bool = True, reach_m: float = 2.5) -> None:
         self.backend = backend
         self.verifier = verifier
         self.attach_image = attach_image
+        self.reach_m = reach_m
+        self._grid: tuple[str, GridMap] | None = None
+
+    def looking_at(self, x: float, y: float, yaw: float) -> tuple[str | None, tuple[float, float]]:
+        """The room and point the camera looks at: along the heading until a wall, at most ``reach_m``.
+
+        A VLM says *that* something is wrong, not where; the alert names the
+        room in front of the robot, which may differ from the room it is in
+        (it saw the person through a door).
+        """
+        info = self.backend.info()
+        if self._grid is None or self._grid[0] != info.episode_id:
+            self._grid = (info.episode_id, grid_from_info(info))
+        grid = self._grid[1]
+        step = grid.resolution
+        last = (x, y)
+        d = step
+        while d <= self.reach_m:
+            px, py = x + d * math.cos(yaw), y + d * math.sin(yaw)
+            cell = grid.to_cell(px, py)
+            if not grid.in_bounds(cell) or grid.room_index[cell] < 0:
+                break
+            if grid.occupied[cell] and grid.room_at(px, py) != grid.room_at(*last):
+                break  # a wall between rooms
+            last = (px, py)
+            d += step
+        return grid.room_at(*last), last
 
     def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
         ctx.check()
@@ -85,6 +114,8 @@ class VerifySkill:
             raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
         pose = self.backend.pose()
         result["pose"] = pose.to_dict()
+        room, point = self.looking_at(pose.x, pose.y, pose.yaw)
+        result["view_room"], result["view_point"] = room, list(point)
         if result["outcome"] == "emergency" and self.attach_image:
             jpeg, _ = self.backend.capture()
             result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()

@@ -219,6 +219,8 @@ class SceneGraph:
             raise GraphFileError(f"{path}: cannot read ({exc.strerror})") from exc
         except json.JSONDecodeError as exc:
             raise GraphFileError(f"{path}: corrupted (not JSON: {exc.msg} at line {exc.lineno})") from exc
+        except UnicodeDecodeError as exc:
+            raise GraphFileError(f"{path}: corrupted (not UTF-8 text at byte {exc.start})") from exc
         return cls.from_json(doc, str(path))
 
     @classmethod

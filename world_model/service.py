@@ -23,7 +23,7 @@ from robot_app.schemas import (
     WorldRequest,
     decode,
 )
-from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler
+from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, safe_handler
 from world_model.inference import AudioObservation, SourceInference
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,7 @@ class WorldModelService:
         self._robot: tuple[float, float] | None = None
         self._pub = session.declare_publisher(keys.world_posterior, encoding=JSON)
         self._entities: list[object] = [
-            session.declare_queryable(keys.world_query, self._on_query),
+            declare_queryable(session, keys.world_query, self._on_query),
             session.declare_subscriber(
                 keys.world_observation,
                 safe_handler(lambda s: decode(Observation, payload_bytes(s)), self._on_observation, "world model", self.dropped),
@@ -106,8 +106,8 @@ class WorldModelService:
             msg = self.handle(req)
         except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("world model: bad request: %s", exc)
             query.reply_err(str(exc).encode())
+            log.warning("world model: bad request: %s", exc)
             return
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 

@@ -284,3 +284,13 @@ def test_whisper_at_missing_says_what_to_install() -> None:
     with pytest.raises(ModuleNotFoundError, match="pip install whisper-at") as err:
         load_classifier(ClassifierSettings(backend="whisper_at"))
     assert "classifier.backend: detectors" in str(err.value)
+
+
+@pytest.mark.parametrize("kind", ["smoke_alarm_t3", "low_freq_alarm_520"])
+def test_t3_found_wherever_the_window_starts_in_the_cycle(bank: DetectorBank, kind: str) -> None:
+    rng = np.random.default_rng(4)
+    audio = mix_at(noise_floor(RATE, 8.5, -50, rng), render_source(kind, RATE, rng, 8.5), 0, -25)
+    for offset in np.arange(0.0, 4.0, 0.5):
+        i = int(offset * RATE)
+        top = bank.classify(audio[i : i + 4 * RATE, None], RATE)[0]
+        assert top[0] == SOURCE_LABELS[kind] and top[1] >= 0.5, (offset, top)

@@ -103,3 +103,10 @@ def test_a_fall_in_a_stream_of_windows_triggers_once() -> None:
         if hit:
             hits.append(hit)
     assert [h[0] for h in hits] == ["falls"]
+
+
+def test_from_dict_accepts_an_empty_section() -> None:
+    assert TriggerSettings.from_dict(None) == TriggerSettings()
+    assert TriggerSettings.from_dict({"debounce_s": 5}).debounce_s == 5.0
+    with pytest.raises(ValueError, match="mapping"):
+        TriggerSettings.from_dict(["falls"])  # type: ignore[arg-type]

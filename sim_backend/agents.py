@@ -1,0 +1,367 @@
+"""Baseline agents for the HomeEmergency benchmark.
+
+Every agent acts only through ``world.step(action)`` (turn 15°, forward 0.15 m,
+listen) within the episode's step budget, and uses the same verification as the
+tree: ``world.verify()`` on the current view, a positive confirmed from a second
+viewpoint (a 15° turn) before it is reported. Moves are checked on the map
+before they are made, so the baselines never collide.
+
+- ``df``: the research's privileged Direction Following. It reads the
+  pseudo-truth direction from the audio header and follows it through the local
+  geometry; when the sound is gone it keeps the last heading, then explores the
+  nearest unvisited rooms. No map-level inference, no heatmap.
+- ``oracle``: drives the geodesic to the nearest pose that sees the source,
+  faces it and verifies (an upper bound on AG SR).
+- ``random``: no audio; visits the rooms in a random order (a lower bound).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_backend import camera
+from sim_backend.episode import Episode
+from sim_backend.metrics import EpisodeResult, nearest_view, result_from_world
+from sim_backend.scene import Scene
+from sim_backend.world import SimSettings, SimWorld, wrap
+from world_model.maps import GridMap
+
+AGENTS = ("df", "oracle", "random")
+
+
+@dataclass(frozen=True)
+class BaselineSettings:
+    verify_every: int = 12  # steps between verifications while moving
+    listen_every: int = 20  # steps between listens (df)
+    confirm_views: int = 2  # positives from different viewpoints before reporting
+    scan_turns: int = 24  # a 360° scan in 15° turns ...
+    scan_verify_every: int = 3  # ... verifying every 45°
+    lookahead_steps: int = 3  # df: a heading is open if this many steps ahead are clear
+    stuck_window: int = 30  # df: steps without 0.3 m of progress mean "stuck"
+
+    def __post_init__(self) -> None:
+        for name in ("verify_every", "listen_every", "confirm_views", "scan_turns",
+                     "scan_verify_every", "lookahead_steps", "stuck_window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+
+
+class _Done(Exception):
+    """The episode is over for the agent: budget spent or an emergency confirmed."""
+
+
+class _Body:
+    """Moves and looks through the world's discrete actions, checking moves first."""
+
+    def __init__(self, world: SimWorld, settings: BaselineSettings) -> None:
+        self.w = world
+        self.s = settings
+        self.grid: GridMap = world.grid
+        self.r = world.settings.robot_radius
+        self.step_m = world.settings.forward_m
+        self.turn = math.radians(world.settings.turn_deg)
+        self.n_headings = max(1, round(2 * math.pi / self.turn))
+        self.confirmed = False
+        self.confirmed_room: str | None = None
+        self.since_verify = 0
+        self.visited: set[str] = set()
+        self.on_step: Callable[[], None] | None = None
+
+    # --- primitive actions ----------------------------------------------------------
+
+    def act(self, action: str) -> None:
+        if self.w.budget_left <= 0:
+            raise _Done
+        reply = self.w.step(action)
+        if reply.collided:  # cannot happen: every forward is checked first
+            raise RuntimeError(f"baseline collided at step {self.w.steps}")
+        self.since_verify += 1
+        if self.on_step is not None:
+            self.on_step()
+
+    def room(self) -> str | None:
+        return self.grid.room_at(self.w.x, self.w.y)
+
+    def clear_ahead(self, yaw: float, steps: int = 1) -> bool:
+        x, y = self.w.x, self.w.y
+        for _ in range(steps):
+            nx, ny = x + self.step_m * math.cos(yaw), y + self.step_m * math.sin(yaw)
+            if not self.grid.segment_clear((x, y), (nx, ny), self.r):
+                return False
+            x, y = nx, ny
+        return True
+
+    def headings(self) -> list[float]:
+        """The yaws the robot can reach by whole turns from where it faces now."""
+        return [wrap(self.w.yaw + k * self.turn) for k in range(self.n_headings)]
+
+    def face(self, yaw: float) -> None:
+        while True:
+            d = wrap(yaw - self.w.yaw)
+            if abs(d) <= self.turn / 2 + 1e-6:
+                return
+            self.act("turn_left" if d > 0 else "turn_right")
+
+    def forward(self) -> bool:
+        if not self.clear_ahead(self.w.yaw):
+            return False
+        self.act("forward")
+        return True
+
+    # --- verification ---------------------------------------------------------------
+
+    def verify(self) -> bool:
+        """Verify this view; a positive is confirmed from further viewpoints before it counts."""
+        self.since_verify = 0
+        v = self.w.verify()
+        if not v.emergency:
+            return False
+        for _ in range(self.s.confirm_views - 1):
+            self.act("turn_left")
+            self.since_verify = 0
+            if not self.w.verify().emergency:
+                return False
+        self.confirmed = True
+        self.confirmed_room = self.w.episode.source.room if v.source_visible else self.room()
+        raise _Done
+
+    def maybe_verify(self) -> None:
+        if self.since_verify >= self.s.verify_every:
+            self.verify()
+
+    def scan(self) -> None:
+        """A 360° look in 15° turns, verifying every 45°."""
+        room = self.room()
+        if room is not None:
+            self.visited.add(room)
+        self.verify()
+        for k in range(1, self.s.scan_turns + 1):
+            self.act("turn_left")
+            if k % self.s.scan_verify_every == 0 and k < self.s.scan_turns:
+                self.verify()
+
+    def enter_check(self) -> None:
+        room = self.room()
+        if room is not None and room not in self.visited:
+            self.scan()
+
+    # --- driving on a geodesic field -------------------------------------------------
+
+    def field_to(self, x: float, y: float) -> NDArray[np.float64]:
+        dist, _ = self.grid.distance_field(x, y, self.r)
+        return dist
+
+    def value(self, field: NDArray[np.float64], x: float, y: float) -> float:
+        cell = self.grid.to_cell(x, y)
+        if not self.grid.in_bounds(cell):
+            return math.inf
+        return float(field[cell])
+
+    def drive(self, field: NDArray[np.float64], stop: Callable[[], bool] | None = None,
+              tolerance: float = 0.2) -> bool:
+        """Descend the field to its source; True when within ``tolerance`` m of it."""
+        while True:
+            here = self.value(field, self.w.x, self.w.y)
+            if here <= tolerance:
+                return True
+            if stop is not None and stop():
+                return False
+            best: tuple[float, float] | None = None
+            for k, yaw in enumerate(self.headings()):
+                turns = min(k, self.n_headings - k)
+                for ahead in (1, 2, 3):
+                    if not self.clear_ahead(yaw, ahead):
+                        break
+                    nx = self.w.x + ahead * self.step_m * math.cos(yaw)
+                    ny = self.w.y + ahead * self.step_m * math.sin(yaw)
+                    gain = (here - self.value(field, nx, ny)) / ahead
+                    if gain > 0.02:
+                        score = -gain + 0.01 * turns
+                        if best is None or score < best[0]:
+                            best = (score, yaw)
+                        break
+            if best is None:
+                return False  # no heading makes progress: as near as the robot gets
+            self.face(best[1])
+            self.maybe_verify()
+            if not self.forward():
+                return False
+            self.maybe_verify()
+
+    # --- rooms -------------------------------------------------------------------------
+
+    def room_goal(self, room_id: str) -> tuple[float, float] | None:
+        """The most open free cell of a room (a good place to scan from)."""
+        mask = self.grid.room_mask(room_id) & self.grid.free_for(self.r)
+        if not mask.any():
+            return None
+        clearance = np.where(mask, self.grid.clearance(), -1.0)
+        cell = np.unravel_index(int(np.argmax(clearance)), clearance.shape)
+        return self.grid.to_world((int(cell[0]), int(cell[1])))
+
+    def explore(self, order: Callable[[], list[str]], stop: Callable[[], bool] | None = None) -> None:
+        """Visit unvisited rooms in the given order, scanning each on entering it."""
+        failed: set[str] = set()
+        while True:
+            if stop is not None and stop():
+                return
+            todo = [r for r in order() if r not in self.visited and r not in failed]
+            if not todo:
+                return
+            target = todo[0]
+            goal = self.room_goal(target)
+            if goal is None:
+                failed.add(target)
+                continue
+            field = self.field_to(*goal)
+            if not math.isfinite(self.value(field, self.w.x, self.w.y)):
+                failed.add(target)
+                continue
+            reached = self.drive(field, stop=lambda: bool(stop and stop()) or self._entered(target))
+            if self.room() == target and target not in self.visited:
+                self.scan()
+            elif not reached and target not in self.visited:
+                failed.add(target)
+
+    def _entered(self, target: str) -> bool:
+        room = self.room()
+        if room is not None and room not in self.visited:
+            # Any new room on the way gets its scan; the target stays the target.
+            self.scan()
+        return target in self.visited
+
+    def nearest_rooms(self) -> list[str]:
+        dist = self.field_to(self.w.x, self.w.y)
+        out = []
+        for rid in self.grid.room_ids:
+            goal = self.room_goal(rid)
+            if goal is not None:
+                out.append((self.value(dist, *goal), rid))
+        return [rid for d, rid in sorted(out) if math.isfinite(d)]
+
+
+# --- the agents --------------------------------------------------------------------------
+
+
+def _run_df(body: _Body, world: SimWorld) -> None:
+    s = body.s
+    state: dict[str, float | None] = {"dir": None}
+    fresh = {"heard": False, "since_listen": 0}
+
+    def listen() -> float | None:
+        body.act("listen")
+        fresh["since_listen"] = 0
+        _, header = world.listen()
+        d = header.privileged_direction
+        if d is not None:
+            state["dir"] = float(d)
+            fresh["heard"] = True
+        return None if d is None else float(d)
+
+    listen()
+    body.scan()
+    # Follow the sound while it keeps telling where it comes from; once it falls
+    # silent, keep the last heading until it is blocked or leads into another room.
+    progress: list[tuple[float, float]] = []
+    silent_in: str | None = None
+    silent = False
+    while state["dir"] is not None:
+        fresh["since_listen"] += 1
+        if fresh["since_listen"] >= s.listen_every and not silent:
+            if listen() is None:
+                silent, silent_in = True, body.room()
+        direction = float(state["dir"])
+        if silent and body.room() != silent_in:
+            break
+        open_headings = [h for h in body.headings() if body.clear_ahead(h, s.lookahead_steps)]
+        if not open_headings:
+            open_headings = [h for h in body.headings() if body.clear_ahead(h, 1)]
+        if not open_headings:
+            break
+        best = min(open_headings, key=lambda h: abs(wrap(h - direction)))
+        limit = math.pi / 4 if silent else math.pi / 2
+        if abs(wrap(best - direction)) > limit:
+            break  # the sound's way is closed here: nothing local leads there
+        body.face(best)
+        if not body.forward():
+            break
+        body.maybe_verify()
+        body.enter_check()
+        progress.append((world.x, world.y))
+        if len(progress) > s.stuck_window:
+            x0, y0 = progress[-s.stuck_window]
+            if math.hypot(world.x - x0, world.y - y0) < 0.3:
+                break
+    # Direction spent: the nearest rooms not yet seen.
+    body.explore(body.nearest_rooms)
+
+
+def _run_oracle(body: _Body, world: SimWorld) -> None:
+    goal = nearest_view(world.scene, world.grid, world.episode, body.r, world.camera,
+                        world.settings.view_min_fraction, world.settings.view_max_distance,
+                        world.settings.turn_deg)
+    if goal is None:
+        body.explore(body.nearest_rooms)
+        return
+    body.drive(body.field_to(goal.x, goal.y), tolerance=0.1)
+    sx, sy = world.episode.source.position
+    item = world.source_item
+    # From the first view, close in so the verifier gets a good look (as a person would).
+    body.drive(body.field_to(sx, sy),
+               stop=lambda: camera.footprint_distance(item, world.x, world.y) <= 1.2)
+    for _ in range(4):
+        body.face(math.atan2(sy - world.y, sx - world.x))
+        body.verify()
+        body.act("turn_left")
+
+
+def _run_random(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
+    rooms = list(world.grid.room_ids)
+    order = [rooms[i] for i in rng.permutation(len(rooms))]
+    body.scan()
+    body.explore(lambda: order)
+
+
+def run_baseline(
+    name: str,
+    scene: Scene,
+    episode: Episode,
+    sim: SimSettings | None = None,
+    grid: GridMap | None = None,
+    settings: BaselineSettings | None = None,
+) -> tuple[EpisodeResult, SimWorld]:
+    """Run baseline ``name`` on one episode; deterministic for a given episode."""
+    if name not in AGENTS:
+        raise ValueError(f"agent: expected one of {', '.join(AGENTS)}, got {name!r}")
+    t0 = time.perf_counter()
+    world = SimWorld(scene, episode, sim, grid=grid)
+    body = _Body(world, settings or BaselineSettings())
+    rng = np.random.default_rng([episode.seed, 4242])
+    try:
+        if name == "df":
+            _run_df(body, world)
+        elif name == "oracle":
+            _run_oracle(body, world)
+        else:
+            _run_random(body, world, rng)
+    except _Done:
+        pass
+    if body.confirmed:
+        outcome = "alert"
+    elif world.budget_left <= 0:
+        outcome = "budget_exhausted"
+    else:
+        outcome = "all_clear"
+    shortest = nearest_view(scene, world.grid, episode, body.r, world.camera,
+                            world.settings.view_min_fraction, world.settings.view_max_distance,
+                            world.settings.turn_deg)
+    length = shortest.length if shortest is not None else math.inf
+    result = result_from_world(world, name, outcome, body.confirmed, body.confirmed_room,
+                               time.perf_counter() - t0, length)
+    return result, world

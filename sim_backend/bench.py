@@ -1,0 +1,361 @@
+"""``home-emergency bench``: run agents over HomeEmergency episodes and tabulate.
+
+    home-emergency bench --generate 64 --agents ours,df,oracle,random --workers 2 --out DIR
+    home-emergency bench --episodes FILE --agents df --out DIR [--limit N] [--trajectory ID]
+
+Every (agent, episode) pair runs in a process pool ('spawn' context: Zenoh
+sessions must not be forked; each ``ours`` episode opens its own embedded
+session). Results are appended to ``DIR/episodes.jsonl`` as they finish, so an
+interrupted run loses nothing and a rerun skips the pairs already done. At the
+end: ``results.json`` / ``.csv`` / ``.md``, ``metrics.png`` and ``outcomes.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from sim_backend.episode import Episode, EpisodeError, load_episodes, save_episodes
+from sim_backend.metrics import (
+    CLASSES,
+    EpisodeResult,
+    aggregate,
+    nearest_view,
+    result_from_world,
+)
+from sim_backend.scene import Scene, SceneError, load_scene
+
+ALL_AGENTS = ("ours", "df", "oracle", "random")
+RESULTS_FILE = "episodes.jsonl"
+GENERATED_FILE = "benchmark_episodes.jsonl"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--episodes", type=Path, help="episodes file (JSON Lines)")
+    src.add_argument("--generate", type=int, metavar="N",
+                     help="generate N episodes (and N // 32 homes, at least 1) into --out")
+    parser.add_argument("--seed", type=int, default=0, help="seed for --generate (default 0)")
+    parser.add_argument("--agents", default="ours,df,oracle,random",
+                        help=f"comma-separated, from {', '.join(ALL_AGENTS)}")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--inference", default=None,
+                        help="inference preset for 'ours' (default: the config's)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N episodes")
+    parser.add_argument("--trajectory", default=None, metavar="EPISODE_ID",
+                        help="also draw each agent's path in this episode")
+
+
+# --- running one pair (in a worker) ---------------------------------------------------
+
+_CFG: Any = None
+_SCENES: dict[str, Scene] = {}
+
+
+def _init_worker(cfg: Any) -> None:
+    global _CFG
+    _CFG = cfg
+    import logging
+
+    logging.getLogger().setLevel(logging.ERROR)
+
+
+def _scene(path: str) -> Scene:
+    if path not in _SCENES:
+        _SCENES[path] = load_scene(path)
+    return _SCENES[path]
+
+
+def run_pair(agent: str, scene: Scene, episode: Episode, cfg: Any) -> tuple[EpisodeResult, Any]:
+    """Run one agent on one episode; returns the result and the finished SimWorld."""
+    if agent != "ours":
+        from sim_backend.agents import run_baseline
+
+        return run_baseline(agent, scene, episode)
+    from robot_app.launch import run_episode
+
+    run = run_episode(scene, episode, cfg)
+    w = run.world
+    out = run.outcome
+    goal = nearest_view(scene, w.grid, episode, w.settings.robot_radius, w.camera,
+                        w.settings.view_min_fraction, w.settings.view_max_distance,
+                        w.settings.turn_deg)
+    shortest = goal.length if goal is not None else math.inf
+    outcome = out.outcome if out is not None else "failed"
+    result = result_from_world(w, "ours", outcome, outcome == "alert",
+                               out.alert_room if out is not None else None, run.wall_s, shortest)
+    return result, w
+
+
+def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
+    from sim_backend.episode import parse_episode
+
+    agent, doc, scene_path = job
+    episode = parse_episode(doc)
+    t0 = time.perf_counter()
+    try:
+        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG)
+    except Exception as exc:  # one broken episode must not stop the benchmark
+        return {"error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
+                "agent": agent, "episode_id": episode.id, "wall_s": time.perf_counter() - t0}
+    return result.to_json()
+
+
+# --- the command -------------------------------------------------------------------------
+
+
+def _with_preset(cfg: Any, name: str | None) -> Any:
+    if name is None:
+        return cfg
+    return replace(cfg, inference=replace(cfg.inference, preset=name))
+
+
+def _parse_agents(text: str) -> list[str]:
+    agents = [a.strip() for a in text.split(",") if a.strip()]
+    bad = [a for a in agents if a not in ALL_AGENTS]
+    if bad or not agents:
+        raise ValueError(f"--agents: expected names from {', '.join(ALL_AGENTS)}, got {text!r}")
+    return list(dict.fromkeys(agents))
+
+
+def _generate(n: int, seed: int, out: Path) -> Path:
+    from sim_backend.episodegen import generate_episodes
+    from sim_backend.homegen import generate_homes
+
+    if n < 1:
+        raise ValueError(f"--generate: expected at least 1 episode, got {n}")
+    paths = generate_homes(max(1, n // 32), seed, out / "homes")
+    scenes = [(p.relative_to(out).as_posix(), load_scene(p)) for p in paths]
+    episodes = generate_episodes(scenes, n, seed)
+    target = out / GENERATED_FILE
+    save_episodes(episodes, target)
+    return target
+
+
+def read_results(path: Path) -> list[EpisodeResult]:
+    """The results recorded so far (a torn last line from an interrupt is skipped)."""
+    out: list[EpisodeResult] = []
+    if not path.exists():
+        return out
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            doc = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(doc, dict) and "error" not in doc:
+            out.append(EpisodeResult.from_json(doc))
+    return out
+
+
+def main(args: argparse.Namespace, cfg: Any) -> int:
+    try:
+        agents = _parse_agents(args.agents)
+        if args.workers < 1:
+            raise ValueError(f"--workers: expected at least 1, got {args.workers}")
+        if args.limit is not None and args.limit < 1:
+            raise ValueError(f"--limit: expected at least 1, got {args.limit}")
+        out: Path = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        ep_file = _generate(args.generate, args.seed, out) if args.generate is not None else args.episodes
+        episodes = load_episodes(ep_file)
+        if args.limit is not None:
+            episodes = episodes[: args.limit]
+        if not episodes:
+            raise ValueError(f"{ep_file}: no episodes")
+        base = Path(ep_file).resolve().parent
+        scene_paths = {e.id: str(e.scene_path(base)) for e in episodes}
+        for p in sorted(set(scene_paths.values())):
+            load_scene(p)  # fail early, naming the bad file and field
+    except (ValueError, EpisodeError, SceneError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    cfg = _with_preset(cfg, args.inference)
+    results_path = out / RESULTS_FILE
+    done = {(r.agent, r.episode_id) for r in read_results(results_path)}
+    # Grouped by scene so each worker mostly reuses the scenes it has loaded.
+    jobs = [
+        (a, e.to_json(), scene_paths[e.id])
+        for e in sorted(episodes, key=lambda e: scene_paths[e.id])
+        for a in agents
+        if (a, e.id) not in done
+    ]
+    t0 = time.perf_counter()
+    errors = _run_jobs(jobs, cfg, args.workers, results_path)
+    run_s = time.perf_counter() - t0
+    ids = {e.id for e in episodes}
+    results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
+    summary = summarise(results, agents, args.workers)
+    summary["_run"] = {"episodes_file": str(ep_file), "episodes": len(episodes), "workers": args.workers,
+                       "pairs_run": len(jobs), "run_s": round(run_s, 2), "errors": errors,
+                       "inference": args.inference or cfg.inference.preset}
+    write_outputs(out, summary, results, agents)
+    if args.trajectory:
+        match = [e for e in episodes if e.id == args.trajectory]
+        if not match:
+            print(f"error: --trajectory: no episode {args.trajectory!r}", file=sys.stderr)
+            return 2
+        for a in agents:
+            draw_trajectory(a, match[0], _scene(scene_paths[match[0].id]), cfg, out)
+    print(markdown_table(summary, agents))
+    for e in errors[:10]:
+        print(f"error: {e}", file=sys.stderr)
+    return 0 if not errors else 1
+
+
+def _run_jobs(jobs: list[tuple[str, dict[str, Any], str]], cfg: Any, workers: int,
+              results_path: Path) -> list[str]:
+    from tqdm import tqdm
+
+    errors: list[str] = []
+    with results_path.open("a", encoding="utf-8") as fh, \
+            tqdm(total=len(jobs), desc="bench", unit="ep", disable=not jobs) as bar:
+        def record(doc: dict[str, Any]) -> None:
+            if "error" in doc:
+                errors.append(str(doc["error"]))
+            fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
+            fh.flush()
+            bar.update(1)
+
+        if workers == 1 or len(jobs) <= 1:
+            _init_worker(cfg)
+            for job in jobs:
+                record(_task(job))
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
+                for doc in pool.imap_unordered(_task, jobs, chunksize=1):
+                    record(doc)
+    return errors
+
+
+# --- summaries, tables and plots ---------------------------------------------------------
+
+
+def summarise(results: Sequence[EpisodeResult], agents: Iterable[str], workers: int) -> dict[str, Any]:
+    """agent -> class -> metrics, plus throughput per agent."""
+    out: dict[str, Any] = {}
+    for a in agents:
+        rs = [r for r in results if r.agent == a]
+        agg: dict[str, Any] = aggregate(rs)
+        mean_wall = sum(r.wall_s for r in rs) / len(rs) if rs else math.nan
+        agg["mean_wall_s"] = round(mean_wall, 4)
+        # Throughput of this run's pool on this agent's episodes.
+        agg["episodes_per_minute"] = round(60.0 * workers / mean_wall, 2) if rs and mean_wall > 0 else 0.0
+        out[a] = agg
+    return out
+
+
+def _f(v: Any) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+
+
+def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
+    head = ("| Agent | Falls AG SR | Falls AG SPL | Falls EDFNR | Falls EDFPR "
+            "| Fires AG SR | Fires AG SPL | Fires EDFNR | Fires EDFPR | n |")
+    lines = [head, "|" + "---|" * 10]
+    for a in agents:
+        s = summary[a]
+        cells = [a]
+        for c in ("falls", "fires"):
+            cells += [_f(s[c]["sr"]), _f(s[c]["spl"]), _f(s[c]["edfnr"]), _f(s[c]["edfpr"])]
+        cells.append(str(s["all"]["n"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_outputs(out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult],
+                  agents: Sequence[str]) -> None:
+    from robot_app.state import atomic_write_text
+
+    atomic_write_text(out / "results.json", json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    keys = ["sr", "sr_ci", "spl", "spl_ci", "edfnr", "edfnr_ci", "edfpr", "edfpr_ci", "n",
+            "collisions", "mean_steps"]
+    w.writerow(["agent", "class", *keys])
+    for a in agents:
+        for c in CLASSES:
+            row = summary[a][c]
+            w.writerow([a, c, *[";".join(f"{x:.4f}" for x in row[k]) if isinstance(row[k], list)
+                                else row[k] for k in keys]])
+    atomic_write_text(out / "results.csv", buf.getvalue())
+    md = ["# HomeEmergency benchmark results", "", markdown_table(summary, agents), "",
+          "AG SR / AG SPL: source seen (oracle stopping); EDFNR: positives not reported; "
+          "EDFPR: negatives reported.", ""]
+    atomic_write_text(out / "results.md", "\n".join(md))
+    plot_metrics(summary, agents, out / "metrics.png")
+    plot_outcomes(results, agents, out / "outcomes.png")
+
+
+def plot_metrics(summary: dict[str, Any], agents: Sequence[str], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    metrics = ("sr", "spl", "edfnr", "edfpr")
+    fig = Figure(figsize=(10, 4), constrained_layout=True)
+    axes = fig.subplots(1, 2, sharey=True)
+    width = 0.8 / max(1, len(agents))
+    for ax, cls in zip(axes, ("falls", "fires"), strict=True):
+        for i, a in enumerate(agents):
+            s = summary[a][cls]
+            vals = [0.0 if math.isnan(s[m]) else s[m] for m in metrics]
+            lo = [max(0.0, v - s[f"{m}_ci"][0]) for m, v in zip(metrics, vals, strict=True)]
+            hi = [max(0.0, s[f"{m}_ci"][1] - v) for m, v in zip(metrics, vals, strict=True)]
+            xs = [k + (i - (len(agents) - 1) / 2) * width for k in range(len(metrics))]
+            ax.bar(xs, vals, width, yerr=[lo, hi], capsize=2, label=a)
+        ax.set_xticks(range(len(metrics)), ["AG SR", "AG SPL", "EDFNR", "EDFPR"])
+        ax.set_title(cls.capitalize())
+        ax.set_ylim(0, 1.05)
+    axes[0].legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+
+
+def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path: Path) -> None:
+    """One dot per episode and agent: seen or not (fill), reported correctly or not (colour)."""
+    from matplotlib.figure import Figure
+
+    ids = sorted({r.episode_id for r in results})
+    col = {e: i for i, e in enumerate(ids)}
+    fig = Figure(figsize=(max(6.0, min(30.0, len(ids) * 0.05 + 2)), 1.2 + 0.5 * len(agents)),
+                 constrained_layout=True)
+    ax = fig.subplots()
+    for row, a in enumerate(agents):
+        rs = [r for r in results if r.agent == a]
+        for ok, colour, label in ((True, "tab:green", "right call"), (False, "tab:red", "wrong call")):
+            sel = [r for r in rs if (r.reported == r.positive) == ok]
+            seen = [r for r in sel if r.success]
+            unseen = [r for r in sel if not r.success]
+            ax.scatter([col[r.episode_id] for r in seen], [row] * len(seen), s=14, c=colour,
+                       label=f"{label}, source seen" if row == 0 else None)
+            ax.scatter([col[r.episode_id] for r in unseen], [row] * len(unseen), s=14,
+                       facecolors="none", edgecolors=colour,
+                       label=f"{label}, not seen" if row == 0 else None)
+    ax.set_yticks(range(len(agents)), list(agents))
+    ax.set_xlabel("episode")
+    ax.set_ylim(-0.5, len(agents) - 0.5)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.savefig(path, dpi=110)
+
+
+def draw_trajectory(agent: str, episode: Episode, scene: Scene, cfg: Any, out: Path) -> Path:
+    from sim_backend.drawing import draw_home
+
+    result, world = run_pair(agent, scene, episode, cfg)
+    path = out / f"trajectory_{episode.id}_{agent}.png"
+    draw_home(scene, path, grid=world.grid, trajectory=[(x, y) for x, y, _ in world.trajectory],
+              source=episode.source.position, start=episode.start,
+              title=f"{episode.id} · {agent}: {result.outcome}, seen={result.success}")
+    return path
+
+
+__all__ = ["add_arguments", "main", "run_pair", "summarise", "markdown_table", "read_results"]

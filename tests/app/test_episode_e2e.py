@@ -1,0 +1,51 @@
+"""The tree answering simulated emergencies over real Zenoh, every component in one process."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+
+import zenoh
+
+from robot_app.config import load_config
+from robot_app.demo import demo_episode
+from robot_app.keys import Keys
+from robot_app.launch import run_episode
+from robot_app.schemas import Alert, decode
+from robot_app.zenoh_session import payload_bytes
+
+
+def test_fallen_person_raises_an_alert_in_the_right_room(example_scene, session: zenoh.Session) -> None:
+    alerts: list[Alert] = []
+    got = threading.Event()
+
+    def on_alert(sample: zenoh.Sample) -> None:
+        alerts.append(decode(Alert, payload_bytes(sample)))
+        got.set()
+
+    sub = session.declare_subscriber(Keys().alert, on_alert)
+    run = run_episode(example_scene, demo_episode(positive=True), load_config(), session=session)
+    sub.undeclare()
+    assert run.outcome is not None and run.outcome.outcome == "alert"
+    assert run.outcome.alert_room == "office" == run.world.episode.source.room
+    assert run.world.collisions == 0
+    assert run.world.seen_step is not None  # it really saw the person
+    assert got.is_set() and alerts[0].room == "office" and alerts[0].emergency_class == "fall"
+    assert alerts[0].image_jpeg_b64, "the alert carries the image that was verified"
+
+
+def test_fallen_box_clears_every_room_without_an_alert(example_scene) -> None:
+    episode = dataclasses.replace(demo_episode(positive=False), step_budget=2500)
+    run = run_episode(example_scene, episode, load_config())
+    assert run.outcome is not None
+    assert run.outcome.outcome == "all_clear", run.outcome
+    assert sorted(run.outcome.rooms_checked) == sorted(example_scene.room_ids)
+    assert run.world.collisions == 0
+
+
+def test_same_seed_gives_the_same_trajectory(example_scene) -> None:
+    cfg = load_config()
+    a = run_episode(example_scene, demo_episode(positive=True), cfg)
+    b = run_episode(example_scene, demo_episode(positive=True), cfg)
+    assert a.world.actions == b.world.actions
+    assert a.world.trajectory == b.world.trajectory
