@@ -12,10 +12,19 @@ from py_trees.common import Access, Status
 
 from behaviours.base import IncidentBehaviour, SkillAction
 from behaviours.context import TreeContext
-from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_POSE, WORLD_POSTERIOR, Incident
+from behaviours.state import (
+    INCIDENT,
+    OUTCOME,
+    SENSORS_AUDIO_EVENT,
+    SENSORS_HEALTH,
+    SENSORS_POSE,
+    WORLD_POSTERIOR,
+    Incident,
+)
 from robot_app.keys import Keys
 from robot_app.schemas import (
     AudioEvent,
+    Health,
     Observation,
     Outcome,
     Pose,
@@ -411,3 +420,42 @@ class ReportOutcome(IncidentBehaviour):
             self.session.put(self.keys.outcome, msg.encode(), encoding=JSON)
         return Status.SUCCESS
 
+
+
+class ReportDeaf(py_trees.behaviour.Behaviour):
+    """The robot cannot hear: say so on ``health/tree`` (once per change) and hold.
+
+    While the microphone is deaf there is nothing to listen for; the tree keeps
+    this branch RUNNING, so an operator watching health sees why the robot is idle.
+    """
+
+    def __init__(self, name: str = "Report deaf") -> None:
+        super().__init__(name)
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=SENSORS_HEALTH, access=Access.READ)
+        self.session: zenoh.Session | None = None
+        self.keys: Keys | None = None
+        self._reported = ""
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self.session = context.session
+        self.keys = context.keys
+
+    def initialise(self) -> None:
+        self._reported = ""
+
+    def update(self) -> Status:
+        health: dict[str, Health] = self.bb.get(SENSORS_HEALTH)
+        deaf = sorted(c for c, h in health.items() if h.state in ("deaf", "dead"))
+        message = "cannot hear: " + ", ".join(f"{c} {health[c].state} ({health[c].message})" for c in deaf)
+        if message != self._reported and self.session is not None and self.keys is not None:
+            self.session.put(self.keys.health("tree"), Health("tree", "degraded", time.time(), message).encode(), encoding=JSON)
+            self._reported = message
+        self.feedback_message = message
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        if self._reported and self.session is not None and self.keys is not None and new_status == Status.INVALID:
+            self.session.put(self.keys.health("tree"), Health("tree", "ok", time.time(), "hearing again").encode(), encoding=JSON)
+        self._reported = ""

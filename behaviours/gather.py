@@ -17,9 +17,9 @@ import zenoh
 from py_trees.common import Access, Status
 
 from behaviours.context import TreeContext
-from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_POSE, WORLD_POSTERIOR
+from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_HEALTH, SENSORS_POSE, WORLD_POSTERIOR
 from robot_app.keys import Keys
-from robot_app.schemas import AudioEvent, Message, Pose, Posterior, decode
+from robot_app.schemas import AudioEvent, Health, Message, Pose, Posterior, decode
 from robot_app.zenoh_session import DropCounter, payload_bytes, safe_handler
 
 M = TypeVar("M", bound=Message)
@@ -71,6 +71,48 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
             self._sub = None
 
 
+class HealthToBlackboard(py_trees.behaviour.Behaviour):
+    """The newest Health message of every component, as ``{component: Health}``."""
+
+    def __init__(self, name: str = "Health2BB") -> None:
+        super().__init__(name)
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=SENSORS_HEALTH, access=Access.WRITE)
+        self.dropped = DropCounter()
+        self._lock = threading.Lock()
+        self._latest: dict[str, Health] = {}
+        self._sub: zenoh.Subscriber | None = None
+        self._wake: threading.Event | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self._wake = context.wake
+        self._sub = context.session.declare_subscriber(
+            context.keys.health_all,
+            safe_handler(lambda s: decode(Health, payload_bytes(s)), self._on_message, self.name, self.dropped),
+        )
+
+    def _on_message(self, msg: Health) -> None:
+        with self._lock:
+            self._latest[msg.component] = msg
+        if self._wake is not None:
+            self._wake.set()
+
+    def update(self) -> Status:
+        with self._lock:
+            snapshot = dict(self._latest)
+        self.bb.set(SENSORS_HEALTH, snapshot)
+        return Status.SUCCESS
+
+    def shutdown(self) -> None:
+        if self._sub is not None:
+            try:
+                self._sub.undeclare()
+            except zenoh.ZError:
+                pass
+            self._sub = None
+
+
 def create_gather() -> py_trees.behaviour.Behaviour:
     gather = py_trees.composites.Sequence("Gather", memory=False)
     gather.add_children(
@@ -78,6 +120,7 @@ def create_gather() -> py_trees.behaviour.Behaviour:
             ToBlackboard("Pose2BB", lambda k: k.pose, Pose, SENSORS_POSE),
             ToBlackboard("AudioEvent2BB", lambda k: k.audio_event, AudioEvent, SENSORS_AUDIO_EVENT),
             ToBlackboard("Posterior2BB", lambda k: k.world_posterior, Posterior, WORLD_POSTERIOR),
+            HealthToBlackboard(),
         ]
     )
     return gather

@@ -13,6 +13,7 @@
         │   ├── All clear         every reachable room checked → report "all_clear"
         │   └── Search next room  infer room → go there (legs: drive, look, listen) → scan 360° → mark checked
         ├── Out of steps (idle)
+        ├── Deaf                  a microphone reports deaf → say so on health/tree, hold
         ├── Listen for trouble    listen → a trigger? → open an incident
         └── Idle
 
@@ -33,6 +34,7 @@ from behaviours.actions import (
     NavigateLeg,
     QueueNewAudio,
     RaiseAlert,
+    ReportDeaf,
     ReportOutcome,
     ReportRoom,
     StartIncident,
@@ -41,7 +43,7 @@ from behaviours.actions import (
 )
 from behaviours.base import Condition, IncidentStep
 from behaviours.gather import create_gather
-from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, Incident
+from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_HEALTH, Incident
 from robot_app.config import TreeSettings
 from robot_app.schemas import AudioEvent, ErrorCode
 
@@ -171,6 +173,23 @@ class NewTrigger(py_trees.behaviour.Behaviour):
         return py_trees.common.Status.SUCCESS
 
 
+class Deaf(py_trees.behaviour.Behaviour):
+    """SUCCESS while a microphone reports itself deaf (or dead)."""
+
+    def __init__(self, name: str = "Microphone deaf?") -> None:
+        super().__init__(name)
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=SENSORS_HEALTH, access=Access.READ)
+
+    def update(self) -> py_trees.common.Status:
+        try:
+            health = self.bb.get(SENSORS_HEALTH)
+        except KeyError:
+            return py_trees.common.Status.FAILURE
+        deaf = any(h.state in ("deaf", "dead") and h.component != "tree" for h in health.values())
+        return py_trees.common.Status.SUCCESS if deaf else py_trees.common.Status.FAILURE
+
+
 def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Behaviour:
     """Build the tree (no middleware needed: connect it with ``setup(context=...)``)."""
     settings = settings or TreeSettings()
@@ -187,6 +206,7 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
                     ReportOutcome("Report budget exhausted (idle)", "budget_exhausted"),
                 ],
             ),
+            Sequence("Deaf", memory=False, children=[Deaf(), ReportDeaf()]),
             Sequence("Listen for trouble", memory=True, children=[Listen("Listen"), NewTrigger(), StartIncident()]),
             py_trees.behaviours.Running("Idle"),
         ],

@@ -110,6 +110,25 @@ def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
     return out
 
 
+# A reverberant room keeps an alarm's band lit after each pulse ends (RT60 0.3 s
+# stretched the simulator's 0.5 s T3 pulses to 0.75 s, past the pattern's limits);
+# an on-run is cut to the frames within this many dB of its median level.
+_REVERB_TRIM_DB = 10.0
+
+
+def _trim_reverb(
+    mask: NDArray[np.bool_], level: NDArray[np.float64], drop_db: float
+) -> NDArray[np.bool_]:
+    """``mask`` with each run's frames more than ``drop_db`` below the run's median removed."""
+    runs = _runs(mask)
+    out = np.zeros_like(mask)
+    ratio = 10.0 ** (-drop_db / 10.0)
+    for s, n in zip(runs.starts, runs.lengths, strict=True):
+        seg = level[s : s + n]
+        out[s : s + n] = seg >= float(np.median(seg)) * ratio
+    return out
+
+
 def _flatness(x: NDArray[np.float64]) -> float:
     """Spectral flatness: geometric over arithmetic mean (1 for noise, near 0 for tones)."""
     x = x + _EPS
@@ -219,6 +238,7 @@ class DetectorBank:
             on: NDArray[np.bool_] = (energy / total > (0.55 if high else 0.45)) & (
                 energy > 10.0 * spec.floor[band].sum()
             )
+            on = _trim_reverb(on, energy, _REVERB_TRIM_DB)
             peak = np.argmax(band_power, axis=1)
             if not high:
                 # The 520 Hz sounder is a square wave: odd harmonics only. A musical note

@@ -29,8 +29,16 @@ from perception.audio_in import Windower, WindowSettings
 from perception.classifier import SoundClassifier
 from perception.triggers import TriggerRules
 from robot_app.keys import Keys
-from robot_app.schemas import AudioEvent, AudioFrameHeader, ErrorCode, Pose, SkillGoal, decode_audio
-from robot_app.zenoh_session import JSON, DropCounter, attachment_bytes, payload_bytes
+from robot_app.schemas import (
+    AudioEvent,
+    AudioFrameHeader,
+    ErrorCode,
+    Pose,
+    SkillGoal,
+    decode,
+    decode_audio,
+)
+from robot_app.zenoh_session import JSON, DropCounter, attachment_bytes, payload_bytes, safe_handler
 from skills.action import GoalContext, SkillFailure
 from skills.backend import Backend
 
@@ -145,6 +153,20 @@ class ListenSkill:
         self._window_settings = window or WindowSettings()
         self._event_pub = session.declare_publisher(keys.audio_event, encoding=JSON)
         self._sub = session.declare_subscriber(keys.audio, self._on_audio)
+        # A microphone's frames carry no robot pose (the sim's do): in stream mode the
+        # newest pose on ``state/pose`` turns the array-frame direction into the world frame.
+        self._pose: Pose | None = None
+        self._pose_sub = (
+            session.declare_subscriber(
+                keys.pose,
+                safe_handler(_decode_pose, self._on_pose, "listen", self.dropped),
+            )
+            if mode == "stream"
+            else None
+        )
+
+    def _on_pose(self, pose: Pose) -> None:
+        self._pose = pose
 
     def _on_audio(self, sample: zenoh.Sample) -> None:
         try:
@@ -176,7 +198,7 @@ class ListenSkill:
             hdr = AudioFrameHeader(
                 rate=win.rate, channels=samples.shape[1], dtype="float32", t_start=win.t_start,
                 seq=header.seq, source=header.source, privileged_direction=header.privileged_direction,
-                robot_pose=header.robot_pose,
+                robot_pose=header.robot_pose or self._pose,
             )
             try:
                 event = self.pipeline.process(win.samples, hdr, win.t_start)
@@ -228,11 +250,17 @@ class ListenSkill:
         return {"event": event.to_dict() if event else None, "pose": None}
 
     def close(self) -> None:
-        for e in (self._sub, self._event_pub):
+        for e in (self._sub, self._event_pub, self._pose_sub):
+            if e is None:
+                continue
             try:
                 e.undeclare()
             except zenoh.ZError:
                 pass
+
+
+def _decode_pose(sample: zenoh.Sample) -> Pose:
+    return decode(Pose, payload_bytes(sample))
 
 
 def _pose_dict(pose: Pose | None) -> dict[str, Any] | None:

@@ -35,10 +35,8 @@ from sim_backend.episode import AudioSpec, Episode, Source
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene, load_scene
 from sim_backend.world import SimSettings
-from skills.action import ActionClient, ActionServer, GoalHandle
-from skills.backend import ZenohBackend
-from skills.explore import ExploreSettings, ExploreSkill, validate_explore
-from skills.navigate import NavigateSkill
+from skills.action import ActionClient, GoalHandle
+from skills.explore import ExploreSettings
 from world_model.pdsg import GraphFileError, SceneGraph
 from world_model.traits import TraitProvider
 
@@ -116,16 +114,8 @@ def run_exploration(
     stack = new_stack()
     try:
         start_backend(stack, scene, exploration_episode(scene, sim), sim)
-        start_skills(stack, cfg)
-        backend = ZenohBackend(stack.session, stack.keys)
-        nav = cfg.navigation
-        navigate = NavigateSkill(
-            backend, nav.planner, nav.plan_time_s, nav.clearance_margin, seed=nav.seed
-        )
-        skill = ExploreSkill(backend, navigate, settings, traits, graph_path)
-        stack.parts.append(
-            ActionServer(stack.session, stack.keys, "explore", skill.execute, validate_explore)
-        )
+        # start_skills serves "explore" with the shared planner and follower.
+        start_skills(stack, cfg, explore_graph_path=graph_path, explore_settings=settings, traits=traits)
         wake = threading.Event()
         client = ActionClient(stack.session, stack.keys, "explore", wake=wake)
         stack.parts.append(client)

@@ -139,6 +139,10 @@ class Keys:
         return f"{self.root}/alive/{_check(component, 'component')}"
 
     @property
+    def health_all(self) -> str:
+        return f"{self.root}/health/*"
+
+    @property
     def alive_all(self) -> str:
         return f"{self.root}/alive/*"
 

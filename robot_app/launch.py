@@ -96,7 +96,15 @@ def start_backend(stack: Stack, scene: Scene, episode: Episode, sim: SimSettings
     return world
 
 
-def start_skills(stack: Stack, cfg: AppConfig, state_dir: Path | str | None = None) -> None:
+def start_skills(
+    stack: Stack,
+    cfg: AppConfig,
+    state_dir: Path | str | None = None,
+    explore_graph_path: Path | str | None = None,
+    explore_settings: Any = None,
+    traits: TraitProvider | None = None,
+) -> None:
+    """navigate, scan, verify, alert and explore, acting through the backend on the network."""
     s, k = stack.session, stack.keys
     backend = ZenohBackend(s, k)
     nav_cfg = cfg.navigation
@@ -119,6 +127,15 @@ def start_skills(stack: Stack, cfg: AppConfig, state_dir: Path | str | None = No
     stack.parts.append(outbox)
     stack.parts.append(alert)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
+    from robot_app import explore as explore_cmd
+    from skills.explore import ExploreSkill, validate_explore
+
+    graph_path = explore_graph_path
+    if graph_path is None and state_dir is not None:
+        graph_path = Path(state_dir).expanduser() / "pdsg.json"
+    settings = explore_settings or explore_cmd.explore_settings(cfg)
+    explore = ExploreSkill(backend, navigate, settings, traits, graph_path)
+    stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
 
 
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
@@ -144,9 +161,18 @@ def build_world_model(session: zenoh.Session, keys: Keys, cfg: AppConfig, object
     return SourceInference(graph, places, inference_options(cfg))
 
 
-def start_world_model(stack: Stack, cfg: AppConfig, scene: Scene, traits: TraitProvider | None = None) -> WorldModelService:
+def start_world_model(
+    stack: Stack,
+    cfg: AppConfig,
+    scene: Scene,
+    traits: TraitProvider | None = None,
+    objects: list[ObjectNode] | None = None,
+) -> WorldModelService:
+    """The world model service; ``objects`` from an exploration, else the scene file's (given)."""
     room_types = {r.id: r.type for r in scene.rooms}
-    inference = build_world_model(stack.session, stack.keys, cfg, scene_objects(scene, traits or default_traits()), room_types)
+    if objects is None:
+        objects = scene_objects(scene, traits or default_traits())
+    inference = build_world_model(stack.session, stack.keys, cfg, objects, room_types)
     service = WorldModelService(stack.session, stack.keys, inference, mode=cfg.inference.preset)
     stack.parts.append(service)
     stack.world_model = service
@@ -179,8 +205,13 @@ def run_episode(
     sim: SimSettings | None = None,
     session: zenoh.Session | None = None,
     max_wall_s: float = 120.0,
+    objects: list[ObjectNode] | None = None,
 ) -> EpisodeRun:
-    """One episode, every component in this process, all talking over Zenoh."""
+    """One episode, every component in this process, all talking over Zenoh.
+
+    ``objects``: what the world model knows of the home's objects (from an
+    exploration, see :func:`robot_app.explore.cached_graph`); default the scene file's.
+    """
     import time
 
     t0 = time.perf_counter()
@@ -189,7 +220,7 @@ def run_episode(
         world = start_backend(stack, scene, episode, sim)
         start_skills(stack, cfg)
         start_perception(stack, cfg)
-        start_world_model(stack, cfg, scene)
+        start_world_model(stack, cfg, scene, objects=objects)
         context = TreeContext(stack.session, stack.keys, cfg.tree)
         runner = TreeRunner(context)
         try:

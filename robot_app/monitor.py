@@ -48,7 +48,7 @@ class Monitor:
             session.declare_subscriber(keys.alert, self._on_alert),
             session.declare_subscriber(keys.outcome, lambda s: self._show("outcome", s, Outcome)),
             session.declare_subscriber(keys.world_posterior, lambda s: self._show("posterior", s, Posterior)),
-            session.declare_subscriber(keys.health("*"), lambda s: self._show("health", s, Health)),
+            session.declare_subscriber(keys.health_all, lambda s: self._show("health", s, Health)),
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
         ]
 

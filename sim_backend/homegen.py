@@ -28,6 +28,8 @@ from sim_backend.raster import MIN_BLOCKING_HEIGHT, rasterize
 from sim_backend.scene import OUTSIDE, Door, Room, Scene, SceneObject, save_scene
 
 ROBOT_RADIUS = 0.25
+# Homes are checked at the radius the planner keeps clear (robot plus its 5 cm margin).
+CHECK_RADIUS = ROBOT_RADIUS + 0.05
 MIN_FREE_AREA = 1.5  # m² of floor in each room where the robot's disc fits
 RESOLUTION = 0.05
 AREA_RANGE = (93.0, 140.0)
@@ -204,7 +206,7 @@ def generate_home(seed: int, name: str | None = None) -> Scene:
     raise RuntimeError(f"seed {seed}: no valid home after {_MAX_ATTEMPTS} attempts")
 
 
-def check_home(scene: Scene, radius: float = ROBOT_RADIUS) -> list[str]:
+def check_home(scene: Scene, radius: float = CHECK_RADIUS) -> list[str]:
     """Problems that make a home unusable for the benchmark (empty when it is fine).
 
     Every room needs ``MIN_FREE_AREA`` of floor where a disc of ``radius`` fits,
@@ -216,7 +218,8 @@ def check_home(scene: Scene, radius: float = ROBOT_RADIUS) -> list[str]:
 def _room_problems(scene: Scene, radius: float) -> dict[str, str]:
     grid = rasterize(scene, RESOLUTION)
     free = grid.free_for(radius)
-    labels, n = ndi.label(free, structure=np.ones((3, 3), dtype=bool))
+    # 4-connected: a continuous path cannot squeeze diagonally between two blocked cells.
+    labels, n = ndi.label(free)
     if n == 0:
         return {rid: "no free space for the robot" for rid in grid.room_ids}
     sizes = np.bincount(labels.ravel())
@@ -298,7 +301,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
     # Rooms left without enough reachable floor are furnished again, then sparser.
     for tries in range(1, _REFURNISH_TRIES + 1):
         scene = _assemble(name, rooms, doors, furniture)
-        bad = _room_problems(scene, ROBOT_RADIUS)
+        bad = _room_problems(scene, CHECK_RADIUS)
         if not bad:
             return scene
         if tries == _REFURNISH_TRIES:

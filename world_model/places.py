@@ -21,7 +21,7 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from world_model.maps import GridMap
 
@@ -187,7 +187,9 @@ class PlacesGraph:
                 places.append(Place(len(places), x, y, grid.room_ids[int(ri[rows[i], cols[i]])]))
 
         edges = _connect(grid, radius, places, settings.spacing * settings.connect_factor)
-        viewpoints = _viewpoints(grid, places)
+        # A viewpoint must be reachable: choose among places of the largest connected
+        # component (a lattice place wedged behind furniture can be an island).
+        viewpoints = _viewpoints(grid, [places[i] for i in _main_component(len(places), edges)])
         return cls(grid, radius, places, edges, viewpoints, settings)
 
     # --- queries ------------------------------------------------------------------
@@ -321,6 +323,17 @@ def _connect(grid: GridMap, radius: float, places: list[Place], reach: float) ->
     ii, jj = ii[allowed], jj[allowed]
     ok = segments_clear(grid, xy[ii], xy[jj], radius)
     return np.stack([ii[ok], jj[ok]], axis=1).astype(np.int64)
+
+
+def _main_component(n: int, edges: NDArray[np.int64]) -> list[int]:
+    if n == 0:
+        return []
+    if len(edges) == 0:
+        return list(range(n))
+    adj = csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    main = int(np.argmax(np.bincount(labels)))
+    return [i for i in range(n) if labels[i] == main]
 
 
 def _viewpoints(grid: GridMap, places: list[Place]) -> dict[str, int]:

@@ -1,0 +1,53 @@
+# Two commands on a fresh machine: `make demo` and `make test`.
+VENV   ?= .venv
+PYTHON ?= python3
+BIN    := $(VENV)/bin
+APT    := libportaudio2 espeak-ng
+
+.PHONY: demo test test-fast bench lint typecheck clean system-deps
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+# The core install: enough for the demo, the simulator and the service.
+$(VENV)/.core: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e .
+	touch $@
+
+# Everything the tests exercise: torch (CNN classifier), sounddevice, pyroomacoustics, pytest.
+$(VENV)/.dev: pyproject.toml $(VENV)/.core
+	$(BIN)/pip install -q -e ".[dev,torch,audio,acoustics]"
+	touch $@
+
+# PortAudio for sounddevice and espeak-ng for spoken test audio; best effort,
+# tests that need them say so and skip when they cannot be installed.
+system-deps:
+	@missing=""; for p in $(APT); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing) >/dev/null 2>&1 \
+	      || echo "note: could not install$$missing; the tests that need them will be skipped"; \
+	  else echo "note: not root, not installing$$missing; the tests that need them will be skipped"; fi; \
+	fi
+
+demo: $(VENV)/.core
+	$(BIN)/home-emergency demo
+
+test: $(VENV)/.dev system-deps
+	$(BIN)/pytest -q
+
+test-fast: $(VENV)/.dev
+	$(BIN)/pytest -q -m "not slow"
+
+bench: $(VENV)/.core
+	$(BIN)/home-emergency bench --generate 1152 --seed 0 --agents ours,df,oracle,random --workers 2 --out out/bench
+
+lint: $(VENV)/.dev
+	$(BIN)/ruff check .
+
+typecheck: $(VENV)/.dev
+	$(BIN)/mypy robot_app behaviours skills perception world_model sim_backend
+
+clean:
+	rm -rf $(VENV) out build *.egg-info
