@@ -107,7 +107,7 @@ class Monitor:
 
 
 def main(args: argparse.Namespace) -> int:
-    settings = ZenohSettings(connect=tuple(args.connect), robot_id=args.robot_id, namespace=args.namespace, config_file=str(args.zenoh) if args.zenoh else "")
+    settings = ZenohSettings(mode="client" if args.connect else "peer", connect=tuple(args.connect), robot_id=args.robot_id, namespace=args.namespace, config_file=str(args.zenoh) if args.zenoh else "")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

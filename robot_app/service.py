@@ -88,8 +88,11 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
     if unknown:
         raise ConfigError(f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}")
     robot_id = args.robot_id or cfg.robot.robot_id
+    # A process that only connects is a client of the peer it connects to: Zenoh
+    # peers do not forward between other peers without gossip, clients route via their peer.
+    mode = "client" if args.connect and not args.listen else "peer"
     settings = ZenohSettings(
-        listen=tuple(args.listen), connect=tuple(args.connect), robot_id=robot_id,
+        mode=mode, listen=tuple(args.listen), connect=tuple(args.connect), robot_id=robot_id,
         config_file=str(args.zenoh) if args.zenoh else "",
     )
     needs_scene = "backend" in parts or "world_model" in parts

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,17 +67,36 @@ def build_config(settings: ZenohSettings) -> zenoh.Config:
     return conf
 
 
-def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
-    """A Zenoh session for ``settings`` (embedded, no sockets, when it names no endpoints)."""
-    return zenoh.open(build_config(settings or ZenohSettings()))
+def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) -> zenoh.Session:
+    """A Zenoh session for ``settings`` (embedded, no sockets, when it names no endpoints).
+
+    A client cannot open before the peer it connects to listens; processes of
+    one robot start in any order, so a client retries for up to ``wait_s``.
+    """
+    settings = settings or ZenohSettings()
+    deadline = time.monotonic() + wait_s
+    delay = 0.1
+    while True:
+        try:
+            return zenoh.open(build_config(settings))
+        except zenoh.ZError as exc:
+            if settings.mode != "client" or time.monotonic() + delay > deadline:
+                raise
+            log.info("zenoh: %s; retrying in %.1f s", exc, delay)
+            time.sleep(delay)
+            delay = min(2.0, delay * 2)
 
 
 def loopback_pair_settings(port: int, robot_id: str = "robot") -> tuple[ZenohSettings, ZenohSettings]:
-    """Settings for a listening and a connecting peer on 127.0.0.1 (tests, multi-process runs)."""
+    """Settings for a hub peer listening on 127.0.0.1 and a client connecting to it.
+
+    Connecting processes are clients: with scouting off, Zenoh peers learn of
+    each other only through gossip, so peer-to-peer through a hub would not route.
+    """
     ep = f"tcp/127.0.0.1:{port}"
     return (
         ZenohSettings(listen=(ep,), robot_id=robot_id),
-        ZenohSettings(connect=(ep,), robot_id=robot_id),
+        ZenohSettings(mode="client", connect=(ep,), robot_id=robot_id),
     )
 
 

@@ -205,7 +205,9 @@ class _Body:
         cell = np.unravel_index(int(np.argmax(clearance)), clearance.shape)
         return self.grid.to_world((int(cell[0]), int(cell[1])))
 
-    def explore(self, order: Callable[[], list[str]], stop: Callable[[], bool] | None = None) -> None:
+    def explore(
+        self, order: Callable[[], list[str]], stop: Callable[[], bool] | None = None
+    ) -> None:
         """Visit unvisited rooms in the given order, scanning each on entering it."""
         failed: set[str] = set()
         while True:
@@ -223,7 +225,10 @@ class _Body:
             if not math.isfinite(self.value(field, self.w.x, self.w.y)):
                 failed.add(target)
                 continue
-            reached = self.drive(field, stop=lambda: bool(stop and stop()) or self._entered(target))
+            def halt(target: str = target) -> bool:
+                return bool(stop and stop()) or self._entered(target)
+
+            reached = self.drive(field, stop=halt)
             if self.room() == target and target not in self.visited:
                 self.scan()
             elif not reached and target not in self.visited:
@@ -273,9 +278,8 @@ def _run_df(body: _Body, world: SimWorld) -> None:
     silent = False
     while state["dir"] is not None:
         fresh["since_listen"] += 1
-        if fresh["since_listen"] >= s.listen_every and not silent:
-            if listen() is None:
-                silent, silent_in = True, body.room()
+        if fresh["since_listen"] >= s.listen_every and not silent and listen() is None:
+            silent, silent_in = True, body.room()
         direction = float(state["dir"])
         if silent and body.room() != silent_in:
             break

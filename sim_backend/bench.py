@@ -167,7 +167,8 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
             raise ValueError(f"--limit: expected at least 1, got {args.limit}")
         out: Path = args.out
         out.mkdir(parents=True, exist_ok=True)
-        ep_file = _generate(args.generate, args.seed, out) if args.generate is not None else args.episodes
+        generated = args.generate is not None
+        ep_file = _generate(args.generate, args.seed, out) if generated else args.episodes
         episodes = load_episodes(ep_file)
         if args.limit is not None:
             episodes = episodes[: args.limit]
@@ -185,7 +186,7 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
     done = {(r.agent, r.episode_id) for r in read_results(results_path)}
     # Grouped by scene so each worker mostly reuses the scenes it has loaded.
     jobs = [
-        (a, e.to_json(), scene_paths[e.id])
+        (a, json.loads(json.dumps(e.to_json())), scene_paths[e.id])
         for e in sorted(episodes, key=lambda e: scene_paths[e.id])
         for a in agents
         if (a, e.id) not in done
@@ -196,8 +197,9 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
     summary = summarise(results, agents, args.workers)
-    summary["_run"] = {"episodes_file": str(ep_file), "episodes": len(episodes), "workers": args.workers,
-                       "pairs_run": len(jobs), "run_s": round(run_s, 2), "errors": errors,
+    summary["_run"] = {"episodes_file": str(ep_file), "episodes": len(episodes),
+                       "workers": args.workers, "pairs_run": len(jobs),
+                       "run_s": round(run_s, 2), "errors": errors,
                        "inference": args.inference or cfg.inference.preset}
     write_outputs(out, summary, results, agents)
     if args.trajectory:
@@ -242,7 +244,9 @@ def _run_jobs(jobs: list[tuple[str, dict[str, Any], str]], cfg: Any, workers: in
 # --- summaries, tables and plots ---------------------------------------------------------
 
 
-def summarise(results: Sequence[EpisodeResult], agents: Iterable[str], workers: int) -> dict[str, Any]:
+def summarise(
+    results: Sequence[EpisodeResult], agents: Iterable[str], workers: int
+) -> dict[str, Any]:
     """agent -> class -> metrics, plus throughput per agent."""
     out: dict[str, Any] = {}
     for a in agents:
@@ -251,7 +255,8 @@ def summarise(results: Sequence[EpisodeResult], agents: Iterable[str], workers: 
         mean_wall = sum(r.wall_s for r in rs) / len(rs) if rs else math.nan
         agg["mean_wall_s"] = round(mean_wall, 4)
         # Throughput of this run's pool on this agent's episodes.
-        agg["episodes_per_minute"] = round(60.0 * workers / mean_wall, 2) if rs and mean_wall > 0 else 0.0
+        rate = 60.0 * workers / mean_wall if rs and mean_wall > 0 else 0.0
+        agg["episodes_per_minute"] = round(rate, 2)
         out[a] = agg
     return out
 
@@ -331,7 +336,8 @@ def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path:
     ax = fig.subplots()
     for row, a in enumerate(agents):
         rs = [r for r in results if r.agent == a]
-        for ok, colour, label in ((True, "tab:green", "right call"), (False, "tab:red", "wrong call")):
+        calls = ((True, "tab:green", "right call"), (False, "tab:red", "wrong call"))
+        for ok, colour, label in calls:
             sel = [r for r in rs if (r.reported == r.positive) == ok]
             seen = [r for r in sel if r.success]
             unseen = [r for r in sel if not r.success]

@@ -150,7 +150,9 @@ def nearest_view(
     return found
 
 
-def shortest_view_path(scene: Scene, grid: GridMap, episode: Episode, radius: float = 0.25) -> float:
+def shortest_view_path(
+    scene: Scene, grid: GridMap, episode: Episode, radius: float = 0.25
+) -> float:
     """Geodesic length (m) from the start to the nearest pose that sees the source (inf if none)."""
     goal = nearest_view(scene, grid, episode, radius)
     return goal.length if goal is not None else math.inf
@@ -234,7 +236,8 @@ def result_from_world(
     """An :class:`EpisodeResult` from a finished :class:`~sim_backend.world.SimWorld`."""
     ep: Episode = world.episode
     success = world.seen_step is not None
-    taken = float(world.seen_path_length) if world.seen_path_length is not None else world.path_length
+    seen_len = world.seen_path_length
+    taken = float(seen_len) if seen_len is not None else float(world.path_length)
     if success and not shortest <= taken:
         # The driven path itself reaches a view, so the true shortest is at most its length
         # (the grid geodesic overestimates by up to 8 %, and the candidate search is sampled).

@@ -266,7 +266,11 @@ class SimWorld:
         direction = None
         if sounding:
             # The loudest emergency-class sound is the one whose doorway the research's pseudo-truth points to.
-            nearest = min(sounding, key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius))
+            # Repeats of one sound share a position: measure each place once.
+            unique = list(dict.fromkeys(sounding))
+            nearest = unique[0] if len(unique) == 1 else min(
+                unique, key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius)
+            )
             direction = acoustics.pseudo_truth_direction(self.grid, nearest, (self.x, self.y), s.robot_radius)
         header = AudioFrameHeader(
             rate=s.audio_rate,
@@ -315,9 +319,19 @@ class SimWorld:
             self.settings.view_min_fraction, self.settings.view_max_distance, others=others,
         )
 
+    def is_visible(self, item: camera.Item) -> bool:
+        """``view_of(item).visible`` with one render: the hidden fraction is not needed here."""
+        if not self._maybe_visible(item):
+            return False
+        if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
+            return False
+        others = [] if item is self.source_item else [self.source_item]
+        frame = camera.render(self.scene, self.grid, (self.x, self.y, self.yaw), [*others, item], self.camera)
+        sid = camera.FIRST_ITEM_ID + len(camera.CameraScene.prepare(self.scene).objects) + len(others)
+        return camera.visible_fraction(frame, sid) >= self.settings.view_min_fraction
+
     def source_visible(self) -> bool:
-        view = self.view_of(self.source_item)
-        return view is not None and view.visible
+        return self.is_visible(self.source_item)
 
     def _check_seen(self) -> None:
         if self.seen_step is None and self.source_visible():
@@ -330,7 +344,11 @@ class SimWorld:
         self.verify_calls += 1
         call = self.verify_calls
         src = self.episode.source
-        view = self.view_of(self.source_item)
+        # The hidden fraction matters only for a real emergency's miss rate.
+        view = self.view_of(self.source_item) if src.is_emergency else None
+        src_visible = view.visible if view is not None else (
+            not src.is_emergency and self.is_visible(self.source_item)
+        )
         if src.is_emergency and view is not None and view.visible:
             p_miss = m.p_miss(view.fraction, view.distance, view.occluded_fraction)
             if _unit(self.episode.seed, "miss", call) >= p_miss:
@@ -339,8 +357,7 @@ class SimWorld:
                 return self._report(ViewVerdict(True, cls, 1.0 - p_miss, f"Yes. {what} about {view.distance:.1f} m ahead.", True))
             return ViewVerdict(False, "", 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True)
         for decoy in self._decoys:
-            dv = self.view_of(decoy)
-            if dv is None or not dv.visible:
+            if not self.is_visible(decoy):
                 continue
             vp = (
                 round(self.x / m.viewpoint_cell_m),
@@ -355,10 +372,10 @@ class SimWorld:
                     "tv": "Yes. Flames are visible.",
                     "fireplace": "Yes. There is a fire in the room.",
                 }[decoy.category]
-                return self._report(ViewVerdict(True, cls, 0.6, text, bool(view and view.visible)))
+                return self._report(ViewVerdict(True, cls, 0.6, text, src_visible))
         if _unit(self.episode.seed, "false", call) < m.p_false_other:
-            return self._report(ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", bool(view and view.visible)))
-        return ViewVerdict(False, "", 0.9, "No. The room looks normal; nobody is on the floor and nothing is burning.", bool(view and view.visible))
+            return self._report(ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", src_visible))
+        return ViewVerdict(False, "", 0.9, "No. The room looks normal; nobody is on the floor and nothing is burning.", src_visible)
 
     def _report(self, v: ViewVerdict) -> ViewVerdict:
         self.reported.append((self.steps, v.emergency_class))

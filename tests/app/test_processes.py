@@ -21,7 +21,7 @@ from robot_app.zenoh_session import ZenohSettings
 from sim_backend.episode import save_episodes
 from tests.conftest import EXAMPLE_HOME, free_port
 
-CLI = [sys.executable, "-m", "robot_app.cli", "run"]
+CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run"]
 
 
 def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
@@ -53,7 +53,7 @@ def test_positive_episode_across_processes(tmp_path: Path) -> None:
     ]
     try:
         tree = subprocess.run(
-            CLI + ["--only", "tree", "--connect", hub, "--json", "--max-wall-s", "120"],
+            CLI + ["--only", "tree", "--connect", hub, "--json", "--max-wall-s", "120", "--set", "tree.setup_timeout_s=60"],
             capture_output=True, text=True, timeout=180,
         )
         logs = {p.name: p.read_text(errors="replace")[-2000:] for p in tmp_path.glob("*.log")}

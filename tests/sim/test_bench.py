@@ -1,0 +1,95 @@
+"""The benchmark command end to end: output files, results structure, resuming, determinism."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from robot_app.config import load_config
+from sim_backend import bench
+from sim_backend.metrics import EpisodeResult
+
+
+def _args(out: Path, **kw: object) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    argv = ["--out", str(out)]
+    for k, v in kw.items():
+        argv += [f"--{k}", str(v)]
+    return p.parse_args(argv)
+
+
+def _stable(rs: list[EpisodeResult]) -> list[EpisodeResult]:
+    return sorted((replace(r, wall_s=0.0) for r in rs), key=lambda r: (r.agent, r.episode_id))
+
+
+def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None:
+    cfg = load_config(None)
+    out = tmp_path / "run"
+    rc = bench.main(_args(out, generate=4, agents="df,oracle,random", workers=2,
+                          trajectory="home_000-falls-pos-0000"), cfg)
+    assert rc == 0
+    for name in ("episodes.jsonl", "results.json", "results.csv", "results.md", "metrics.png",
+                 "outcomes.png", "benchmark_episodes.jsonl",
+                 "trajectory_home_000-falls-pos-0000_df.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "results.json").read_text())
+    for agent in ("df", "oracle", "random"):
+        for cls in ("falls", "fires", "all"):
+            block = summary[agent][cls]
+            for key in ("sr", "spl", "edfnr", "edfpr", "n", "collisions", "mean_steps", "sr_ci"):
+                assert key in block, (agent, cls, key)
+        assert summary[agent]["all"]["n"] == 4
+        assert summary[agent]["all"]["collisions"] == 0
+        assert summary[agent]["episodes_per_minute"] > 0
+    assert "| oracle |" in (out / "results.md").read_text()
+    first = bench.read_results(out / "episodes.jsonl")
+    assert len(first) == 12
+
+    # A rerun skips every pair already done.
+    assert bench.main(_args(out, episodes=out / "benchmark_episodes.jsonl",
+                            agents="df,oracle,random", workers=1), cfg) == 0
+    assert json.loads((out / "results.json").read_text())["_run"]["pairs_run"] == 0
+    assert len(bench.read_results(out / "episodes.jsonl")) == 12
+
+    # The same episodes in a fresh directory give the same results.
+    again = tmp_path / "again"
+    assert bench.main(_args(again, episodes=out / "benchmark_episodes.jsonl",
+                            agents="df,oracle,random", workers=1), cfg) == 0
+    assert _stable(bench.read_results(again / "episodes.jsonl")) == _stable(first)
+
+
+def test_bad_episode_file_names_the_line_and_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"format": "homeemergency-episode", "version": 1, "id": "x"}\n')
+    rc = bench.main(_args(tmp_path / "o", episodes=bad, agents="df", workers=1), load_config(None))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "bad.jsonl:1" in err and "scene" in err
+    rc = bench.main(_args(tmp_path / "o", episodes=tmp_path / "missing.jsonl", agents="df"),
+                    load_config(None))
+    assert rc == 2 and "cannot read" in capsys.readouterr().err
+
+
+def test_unknown_agent_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = bench.main(_args(tmp_path / "o", generate=1, agents="df,ppo"), load_config(None))
+    assert rc == 2 and "--agents" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
+    cfg = load_config(None)
+    out = tmp_path / "ours"
+    assert bench.main(_args(out, generate=2, agents="ours,oracle", workers=2), cfg) == 0
+    summary = json.loads((out / "results.json").read_text())
+    assert summary["ours"]["all"]["n"] == 2
+    rs = [r for r in bench.read_results(out / "episodes.jsonl") if r.agent == "ours"]
+    assert len(rs) == 2 and all(r.outcome in ("alert", "all_clear", "budget_exhausted", "failed")
+                                for r in rs)
+    assert all(r.steps > 0 for r in rs)

@@ -1,0 +1,134 @@
+"""Benchmark metrics: the research's formulas on hand-built cases."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from robot_app.demo import demo_episode, example_scene_path
+from sim_backend.metrics import (
+    EpisodeResult,
+    aggregate,
+    result_from_world,
+    shortest_view_path,
+    spl,
+    wilson,
+)
+from sim_backend.raster import rasterize
+from sim_backend.scene import load_scene
+from sim_backend.world import SimWorld
+
+
+def _result(cls: str, positive: bool, success: bool, reported: bool, s: float = 0.0,
+            steps: int = 100, collisions: int = 0) -> EpisodeResult:
+    return EpisodeResult(
+        episode_id=f"e{id(object())}", scene="s.json", emergency_class=cls, positive=positive,
+        agent="a", success=success, spl=s, reported=reported,
+        reported_correct_room=reported and positive, steps=steps, collisions=collisions,
+        path_length=1.0, shortest_path=1.0, seen_step=1 if success else None,
+        outcome="alert" if reported else "all_clear", verify_calls=3, wall_s=0.1,
+    )
+
+
+def test_spl_is_success_times_shortest_over_the_longer_path() -> None:
+    assert spl(True, 4.0, 8.0) == pytest.approx(0.5)
+    assert spl(True, 4.0, 3.0) == pytest.approx(1.0)  # never above 1
+    assert spl(False, 4.0, 4.0) == 0.0
+    assert spl(True, 0.0, 0.0) == 1.0  # seen from the start
+
+
+def test_wilson_interval_matches_a_hand_computed_case() -> None:
+    lo, hi = wilson(8, 10)
+    # p = 0.8, n = 10, z = 1.96: centre 0.7166, half-width 0.2262.
+    assert lo == pytest.approx(0.4902, abs=1e-3)
+    assert hi == pytest.approx(0.9433, abs=1e-3)
+    assert wilson(0, 0) == (0.0, 1.0)
+    lo0, hi0 = wilson(0, 20)
+    assert lo0 == 0.0 and 0.0 < hi0 < 0.2
+
+
+def test_aggregate_rates_per_class() -> None:
+    rs = [
+        # falls: 2 positives (one reported), 2 negatives (one reported)
+        _result("falls", True, True, True, 0.8, collisions=1),
+        _result("falls", True, False, False, 0.0),
+        _result("falls", False, True, True, 0.5),
+        _result("falls", False, False, False, 0.0, collisions=2),
+        # fires: 1 positive reported, 1 negative not reported
+        _result("fires", True, True, True, 1.0),
+        _result("fires", False, True, False, 0.6),
+    ]
+    agg = aggregate(rs)
+    f = agg["falls"]
+    assert f["n"] == 4 and f["sr"] == pytest.approx(0.5)
+    assert f["spl"] == pytest.approx((0.8 + 0.5) / 4)
+    assert f["edfnr"] == pytest.approx(0.5) and f["edfpr"] == pytest.approx(0.5)
+    assert f["collisions"] == 3 and f["mean_steps"] == pytest.approx(100.0)
+    assert f["sr_ci"][0] < 0.5 < f["sr_ci"][1]
+    assert agg["fires"]["edfnr"] == 0.0 and agg["fires"]["edfpr"] == 0.0
+    assert agg["fires"]["sr"] == 1.0
+    assert agg["all"]["n"] == 6 and agg["all"]["sr"] == pytest.approx(4 / 6)
+    assert agg["all"]["edfnr"] == pytest.approx(1 / 3)
+
+
+def test_aggregate_of_nothing_is_nan_not_an_error() -> None:
+    agg = aggregate([])
+    assert agg["all"]["n"] == 0 and math.isnan(agg["all"]["sr"])
+
+
+def test_result_round_trips_through_json() -> None:
+    r = _result("fires", True, True, True, 0.7)
+    assert EpisodeResult.from_json(r.to_json()) == r
+    doc = r.to_json()
+    del doc["spl"]
+    with pytest.raises(ValueError, match="spl"):
+        EpisodeResult.from_json(doc)
+
+
+@pytest.fixture(scope="module")
+def home():  # type: ignore[no-untyped-def]
+    scene = load_scene(example_scene_path())
+    return scene, rasterize(scene, 0.05)
+
+
+def test_shortest_view_path_is_zero_when_seen_from_the_start(home) -> None:  # type: ignore[no-untyped-def]
+    scene, grid = home
+    ep = demo_episode(positive=True)
+    sx, sy = ep.source.position
+    # A start about 1.5 m from the person, facing it, from which it is in view.
+    near = None
+    for k in range(8):
+        a = k * math.pi / 4
+        x, y = sx + 1.5 * math.cos(a), sy + 1.5 * math.sin(a)
+        if grid.is_free(x, y, 0.25):
+            cand = replace(ep, id=f"near-{k}", start=(x, y, a + math.pi))
+            if SimWorld(scene, cand, grid=grid).seen_step == 0:
+                near = cand
+                break
+    assert near is not None
+    assert shortest_view_path(scene, grid, near) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(home) -> None:  # type: ignore[no-untyped-def]
+    scene, grid = home
+    ep = demo_episode(positive=True)  # living room start, person in the office
+    d = shortest_view_path(scene, grid, ep)
+    sx, sy = ep.source.position
+    straight = math.dist(ep.start[:2], (sx, sy))
+    assert math.isfinite(d)
+    assert straight - 5.0 - 1.0 <= d <= 3 * straight
+
+
+def test_spl_from_a_world_uses_the_path_until_first_seen(home) -> None:  # type: ignore[no-untyped-def]
+    scene, grid = home
+    ep = demo_episode(positive=True)
+    w = SimWorld(scene, ep, grid=grid)
+    w.seen_step, w.seen_path_length, w.path_length = 40, 6.0, 9.0
+    r = result_from_world(w, "x", "alert", True, "office", 0.1, 3.0)
+    assert r.success and r.spl == pytest.approx(0.5)
+    assert r.reported_correct_room
+    # An estimate longer than the driven path is clamped: that path reached a view.
+    r2 = result_from_world(w, "x", "alert", True, "kitchen", 0.1, 7.5)
+    assert r2.spl == pytest.approx(1.0) and not r2.reported_correct_room
