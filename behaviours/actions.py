@@ -89,7 +89,13 @@ class Turn(SkillAction):
 
     skill = "scan"
 
-    def __init__(self, name: str, degrees: float | None = None, direction: str = "left", counts_for_scan: bool = True) -> None:
+    def __init__(
+        self,
+        name: str,
+        degrees: float | None = None,
+        direction: str = "left",
+        counts_for_scan: bool = True,
+    ) -> None:
         super().__init__(name)
         self.degrees = degrees
         self.direction = direction
@@ -137,7 +143,13 @@ class VerifyView(SkillAction):
         inc = self.incident
         inc.verify_calls += 1
         positive = data.get("outcome") == "emergency"
-        inc.log("verify", context=self.context_label, outcome=data.get("outcome"), reasoning=data.get("reasoning", ""), pose=data.get("pose"))
+        inc.log(
+            "verify",
+            context=self.context_label,
+            outcome=data.get("outcome"),
+            reasoning=data.get("reasoning", ""),
+            pose=data.get("pose"),
+        )
         if positive:
             if inc.candidate is None:
                 inc.candidate = data
@@ -146,7 +158,11 @@ class VerifyView(SkillAction):
                 inc.confirmations += 1
                 # Keep the clearest view for the alert.
                 if float(data.get("confidence", 0)) >= float(inc.candidate.get("confidence", 0)):
-                    inc.candidate = {**data, "image_jpeg_b64": data.get("image_jpeg_b64") or inc.candidate.get("image_jpeg_b64", "")}
+                    inc.candidate = {
+                        **data,
+                        "image_jpeg_b64": data.get("image_jpeg_b64")
+                        or inc.candidate.get("image_jpeg_b64", ""),
+                    }
             if inc.confirmations >= self.confirm_views:
                 inc.found = inc.candidate
         elif self.context_label == "confirm" and inc.candidate is not None:
@@ -199,7 +215,9 @@ class WorldQuery(IncidentBehaviour):
     """A non-blocking query of the world model; subclasses build the request and use the reply."""
 
     def __init__(self, name: str) -> None:
-        super().__init__(name, write=True, keys={SENSORS_POSE: Access.READ, WORLD_POSTERIOR: Access.WRITE})
+        super().__init__(
+            name, write=True, keys={SENSORS_POSE: Access.READ, WORLD_POSTERIOR: Access.WRITE}
+        )
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self.timeout_s = 5.0
@@ -214,6 +232,11 @@ class WorldQuery(IncidentBehaviour):
         self.keys = context.keys
         self._wake = context.wake
         self.timeout_s = context.settings.setup_timeout_s
+        if not context.wait_alive("world_model", context.settings.setup_timeout_s):
+            raise RuntimeError(
+                f"{self.name}: the world model is not running "
+                f"(no liveliness token within {context.settings.setup_timeout_s} s)"
+            )
 
     def pose(self) -> Pose | None:
         try:
@@ -229,7 +252,9 @@ class WorldQuery(IncidentBehaviour):
         return Status.SUCCESS
 
     def initialise(self) -> None:
-        assert self.session is not None and self.keys is not None, f"{self.name}: setup() was not called"
+        assert self.session is not None and self.keys is not None, (
+            f"{self.name}: setup() was not called"
+        )
         with self._lock:
             self._reply = None
         self._sent = time.monotonic()
@@ -247,14 +272,24 @@ class WorldQuery(IncidentBehaviour):
             if self._wake is not None:
                 self._wake.set()
 
-        self.session.get(self.keys.world_query, on_reply, payload=self.request().encode(), encoding=JSON, timeout=self.timeout_s)
+        self.session.get(
+            self.keys.world_query,
+            on_reply,
+            payload=self.request().encode(),
+            encoding=JSON,
+            timeout=self.timeout_s,
+        )
 
     def update(self) -> Status:
         with self._lock:
             reply = self._reply
         if reply is None:
             if time.monotonic() - self._sent > self.timeout_s:
-                self.incident.fatal = {"skill": "world_model", "code": "TIMEOUT", "message": "the world model did not answer"}
+                self.incident.fatal = {
+                    "skill": "world_model",
+                    "code": "TIMEOUT",
+                    "message": "the world model did not answer",
+                }
                 return Status.FAILURE
             return Status.RUNNING
         if isinstance(reply, str):
@@ -278,14 +313,21 @@ class InferRoom(WorldQuery):
         robot = (pose.x, pose.y) if pose is not None else None
         self._sent_event = inc.pending_audio[0] if inc.pending_audio else None
         if self._sent_event is not None:
-            return WorldRequest("observe_audio", event=decode(AudioEvent, self._sent_event), robot=robot)
+            return WorldRequest(
+                "observe_audio", event=decode(AudioEvent, self._sent_event), robot=robot
+            )
         return WorldRequest("posterior", robot=robot)
 
     def use(self, posterior: Posterior) -> Status:
         inc = self.incident
         if self._sent_event is not None:
             inc.pending_audio.pop(0)
-            inc.log("posterior", rooms=posterior.rooms, best=posterior.best, grounding=posterior.grounding)
+            inc.log(
+                "posterior",
+                rooms=posterior.rooms,
+                best=posterior.best,
+                grounding=posterior.grounding,
+            )
             if inc.pending_audio:
                 # More sounds queued: take them one by one before deciding.
                 return Status.RUNNING if self._resend() else Status.FAILURE
@@ -336,7 +378,7 @@ class ReportRoom(WorldQuery):
 
 
 class StartIncident(WorldQuery):
-    """A triggering sound was heard while idle: open an incident and reset the world model's search."""
+    """A triggering sound was heard while idle: open an incident, reset the search."""
 
     def __init__(self, name: str = "StartIncident") -> None:
         super().__init__(name)
@@ -345,9 +387,20 @@ class StartIncident(WorldQuery):
 
     def initialise(self) -> None:
         event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        inc = Incident(active=True, trigger=event.to_dict(), emergency_class=event.emergency_class, last_event_seq=event.seq)
+        inc = Incident(
+            active=True,
+            trigger=event.to_dict(),
+            emergency_class=event.emergency_class,
+            last_event_seq=event.seq,
+        )
         inc.pending_audio.append(event.to_dict())
-        inc.log("heard", label=event.label, score=event.score, emergency_class=event.emergency_class, direction=event.direction)
+        inc.log(
+            "heard",
+            label=event.label,
+            score=event.score,
+            emergency_class=event.emergency_class,
+            direction=event.direction,
+        )
         self.bb.set(INCIDENT, inc)
         self.bb.set(OUTCOME, None)
         super().initialise()
@@ -373,7 +426,13 @@ class QueueNewAudio(IncidentBehaviour):
             return Status.FAILURE
         inc.last_event_seq = event.seq
         inc.pending_audio.append(event.to_dict())
-        inc.log("heard", label=event.label, score=event.score, emergency_class=event.emergency_class, direction=event.direction)
+        inc.log(
+            "heard",
+            label=event.label,
+            score=event.score,
+            emergency_class=event.emergency_class,
+            direction=event.direction,
+        )
         return Status.SUCCESS
 
 
@@ -408,8 +467,12 @@ class ReportOutcome(IncidentBehaviour):
             rooms_checked=list(inc.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=(str((inc.found or {}).get("view_room") or inc.target_room)) if self.outcome == "alert" else None,
-            emergency_class=str(found.get("emergency_class", "")) if self.outcome == "alert" else "",
+            alert_room=(str((inc.found or {}).get("view_room") or inc.target_room))
+            if self.outcome == "alert"
+            else None,
+            emergency_class=str(found.get("emergency_class", ""))
+            if self.outcome == "alert"
+            else "",
             message=message,
         )
         inc.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
@@ -419,7 +482,6 @@ class ReportOutcome(IncidentBehaviour):
         if self.session is not None and self.keys is not None:
             self.session.put(self.keys.outcome, msg.encode(), encoding=JSON)
         return Status.SUCCESS
-
 
 
 class ReportDeaf(py_trees.behaviour.Behaviour):
@@ -448,14 +510,29 @@ class ReportDeaf(py_trees.behaviour.Behaviour):
     def update(self) -> Status:
         health: dict[str, Health] = self.bb.get(SENSORS_HEALTH)
         deaf = sorted(c for c, h in health.items() if h.state in ("deaf", "dead"))
-        message = "cannot hear: " + ", ".join(f"{c} {health[c].state} ({health[c].message})" for c in deaf)
+        message = "cannot hear: " + ", ".join(
+            f"{c} {health[c].state} ({health[c].message})" for c in deaf
+        )
         if message != self._reported and self.session is not None and self.keys is not None:
-            self.session.put(self.keys.health("tree"), Health("tree", "degraded", time.time(), message).encode(), encoding=JSON)
+            self.session.put(
+                self.keys.health("tree"),
+                Health("tree", "degraded", time.time(), message).encode(),
+                encoding=JSON,
+            )
             self._reported = message
         self.feedback_message = message
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        if self._reported and self.session is not None and self.keys is not None and new_status == Status.INVALID:
-            self.session.put(self.keys.health("tree"), Health("tree", "ok", time.time(), "hearing again").encode(), encoding=JSON)
+        if (
+            self._reported
+            and self.session is not None
+            and self.keys is not None
+            and new_status == Status.INVALID
+        ):
+            self.session.put(
+                self.keys.health("tree"),
+                Health("tree", "ok", time.time(), "hearing again").encode(),
+                encoding=JSON,
+            )
         self._reported = ""

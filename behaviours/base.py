@@ -17,13 +17,20 @@ from skills.action import ActionClient, GoalHandle
 log = logging.getLogger(__name__)
 
 # Errors after which the response cannot go on: a skill is gone or hung.
-FATAL_CODES = (ErrorCode.SERVER_DIED, ErrorCode.SERVER_UNAVAILABLE, ErrorCode.TIMEOUT, ErrorCode.INTERNAL)
+FATAL_CODES = (
+    ErrorCode.SERVER_DIED,
+    ErrorCode.SERVER_UNAVAILABLE,
+    ErrorCode.TIMEOUT,
+    ErrorCode.INTERNAL,
+)
 
 
 class IncidentBehaviour(py_trees.behaviour.Behaviour):
     """A behaviour that reads (and maybe writes) the incident record."""
 
-    def __init__(self, name: str, write: bool = False, keys: dict[str, Access] | None = None) -> None:
+    def __init__(
+        self, name: str, write: bool = False, keys: dict[str, Access] | None = None
+    ) -> None:
         super().__init__(name)
         self.bb = self.attach_blackboard_client(name=name)
         self.bb.register_key(key=INCIDENT, access=Access.WRITE if write else Access.READ)

@@ -32,6 +32,20 @@ class TreeContext:
             self._clients[skill] = ActionClient(self.session, self.keys, skill, wake=self.wake)
         return self._clients[skill]
 
+    def wait_alive(self, component: str, timeout_s: float) -> bool:
+        """Whether ``component``'s liveliness token shows up within ``timeout_s``."""
+        import time
+
+        key = self.keys.alive(component)
+        end = time.monotonic() + timeout_s
+        while True:
+            replies = self.session.liveliness().get(key, timeout=min(1.0, max(0.05, timeout_s)))
+            if any(r.ok is not None for r in replies):
+                return True
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.05)
+
     def close(self) -> None:
         for c in self._clients.values():
             c.close()

@@ -20,7 +20,7 @@ from behaviours.context import TreeContext
 from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_HEALTH, SENSORS_POSE, WORLD_POSTERIOR
 from robot_app.keys import Keys
 from robot_app.schemas import AudioEvent, Health, Message, Pose, Posterior, decode
-from robot_app.zenoh_session import DropCounter, payload_bytes, safe_handler
+from robot_app.zenoh_session import DropCounter, payload_bytes, safe_handler, undeclare
 
 M = TypeVar("M", bound=Message)
 
@@ -28,7 +28,9 @@ M = TypeVar("M", bound=Message)
 class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
     """Copies the newest message on a key to a blackboard variable."""
 
-    def __init__(self, name: str, key_of: Callable[[Keys], str], schema: type[M], bb_key: str) -> None:
+    def __init__(
+        self, name: str, key_of: Callable[[Keys], str], schema: type[M], bb_key: str
+    ) -> None:
         super().__init__(name)
         self.key_of = key_of
         self.schema = schema
@@ -38,7 +40,7 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
         self.dropped = DropCounter()
         self._lock = threading.Lock()
         self._latest: M | None = None
-        self._sub: zenoh.Subscriber | None = None
+        self._sub: zenoh.Subscriber[None] | None = None
         self._wake: threading.Event | None = None
 
     def setup(self, **kwargs: Any) -> None:
@@ -46,7 +48,12 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
         self._wake = context.wake
         self._sub = context.session.declare_subscriber(
             self.key_of(context.keys),
-            safe_handler(lambda s: decode(self.schema, payload_bytes(s)), self._on_message, self.name, self.dropped),
+            safe_handler(
+                lambda s: decode(self.schema, payload_bytes(s)),
+                self._on_message,
+                self.name,
+                self.dropped,
+            ),
         )
 
     def _on_message(self, msg: M) -> None:
@@ -64,10 +71,7 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
 
     def shutdown(self) -> None:
         if self._sub is not None:
-            try:
-                self._sub.undeclare()
-            except zenoh.ZError:
-                pass
+            undeclare(self._sub)
             self._sub = None
 
 
@@ -81,7 +85,7 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
         self.dropped = DropCounter()
         self._lock = threading.Lock()
         self._latest: dict[str, Health] = {}
-        self._sub: zenoh.Subscriber | None = None
+        self._sub: zenoh.Subscriber[None] | None = None
         self._wake: threading.Event | None = None
 
     def setup(self, **kwargs: Any) -> None:
@@ -89,7 +93,12 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
         self._wake = context.wake
         self._sub = context.session.declare_subscriber(
             context.keys.health_all,
-            safe_handler(lambda s: decode(Health, payload_bytes(s)), self._on_message, self.name, self.dropped),
+            safe_handler(
+                lambda s: decode(Health, payload_bytes(s)),
+                self._on_message,
+                self.name,
+                self.dropped,
+            ),
         )
 
     def _on_message(self, msg: Health) -> None:
@@ -106,10 +115,7 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
 
     def shutdown(self) -> None:
         if self._sub is not None:
-            try:
-                self._sub.undeclare()
-            except zenoh.ZError:
-                pass
+            undeclare(self._sub)
             self._sub = None
 
 

@@ -26,7 +26,9 @@ class Incident:
     active: bool = False
     trigger: dict[str, Any] | None = None  # the AudioEvent that started it
     emergency_class: str = ""
-    pending_audio: list[dict[str, Any]] = field(default_factory=list)  # events not yet given to the world model
+    pending_audio: list[dict[str, Any]] = field(
+        default_factory=list
+    )  # events not yet given to the world model
     last_event_seq: int = -1
     target_room: str | None = None
     target: tuple[float, float] | None = None
@@ -43,7 +45,9 @@ class Incident:
     rooms_skipped: list[str] = field(default_factory=list)
     all_cleared: bool = False
     budget_exhausted: bool = False
-    fatal: dict[str, str] | None = None  # {skill, code, message} of an error the tree cannot recover from
+    fatal: dict[str, str] | None = (
+        None  # {skill, code, message} of an error the tree cannot recover from
+    )
     unverified: int = 0
     verify_calls: int = 0
     alert_id: str = ""

@@ -11,7 +11,8 @@
         │   ├── Out of steps      → report "budget_exhausted"
         │   ├── Confirm candidate turn, look again from a new viewpoint
         │   ├── All clear         every reachable room checked → report "all_clear"
-        │   └── Search next room  infer room → go there (legs: drive, look, listen) → scan 360° → mark checked
+        │   └── Search next room  infer room → go there in legs (drive, look, listen)
+        │                         → scan 360° → mark checked
         ├── Out of steps (idle)
         ├── Deaf                  a microphone reports deaf → say so on health/tree, hold
         ├── Listen for trouble    listen → a trigger? → open an incident
@@ -56,7 +57,9 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
 
     def count_failure(i: Incident) -> None:
         i.nav_failures += 1
-        i.log("recovery", action="back_off_and_replan", code=i.last_error_code, attempt=i.nav_failures)
+        i.log(
+            "recovery", action="back_off_and_replan", code=i.last_error_code, attempt=i.nav_failures
+        )
 
     back_off = Sequence(
         "Back off and replan",
@@ -71,7 +74,11 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     drive = Selector(
         "Drive",
         memory=True,
-        children=[NavigateLeg("Drive leg"), back_off, ReportRoom("Skip unreachable room", "room_unreachable")],
+        children=[
+            NavigateLeg("Drive leg"),
+            back_off,
+            ReportRoom("Skip unreachable room", "room_unreachable"),
+        ],
     )
     listen_due = Sequence(
         "Listen if due",
@@ -95,7 +102,10 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     return Selector(
         "Go to room",
         memory=False,
-        children=[Condition("Arrived?", lambda i: i.arrived), SuccessIsRunning("Keep driving", leg)],
+        children=[
+            Condition("Arrived?", lambda i: i.arrived),
+            SuccessIsRunning("Keep driving", leg),
+        ],
     )
 
 
@@ -103,12 +113,18 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
     slice_ = Sequence(
         "Scan slice",
         memory=True,
-        children=[Turn("Turn slice"), FailureIsSuccess("Look (optional)", VerifyView("Look around", "scan"))],
+        children=[
+            Turn("Turn slice"),
+            FailureIsSuccess("Look (optional)", VerifyView("Look around", "scan")),
+        ],
     )
     return Selector(
         "Scan 360°",
         memory=False,
-        children=[Condition("Scanned 360°?", lambda i: i.scan_done_deg >= 360.0 - 1e-6), SuccessIsRunning("Keep scanning", slice_)],
+        children=[
+            Condition("Scanned 360°?", lambda i: i.scan_done_deg >= 360.0 - 1e-6),
+            SuccessIsRunning("Keep scanning", slice_),
+        ],
     )
 
 
@@ -116,23 +132,44 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     search = Sequence(
         "Search next room",
         memory=True,
-        children=[InferRoom(), _go_to_room(settings), _scan_room(), ReportRoom("Mark room checked", "room_checked")],
+        children=[
+            InferRoom(),
+            _go_to_room(settings),
+            _scan_room(),
+            ReportRoom("Mark room checked", "room_checked"),
+        ],
     )
     branches = Selector(
         "Response",
         memory=False,
         children=[
-            Sequence("Failed", memory=True, children=[Condition("Fatal error?", lambda i: i.fatal is not None), ReportOutcome("Report failure", "failed")]),
+            Sequence(
+                "Failed",
+                memory=True,
+                children=[
+                    Condition("Fatal error?", lambda i: i.fatal is not None),
+                    ReportOutcome("Report failure", "failed"),
+                ],
+            ),
             Sequence(
                 "Emergency found",
                 memory=True,
                 children=[
                     Condition("Confirmed?", lambda i: i.found is not None),
-                    Retry("Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)),
+                    Retry(
+                        "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
+                    ),
                     ReportOutcome("Report alert", "alert"),
                 ],
             ),
-            Sequence("Out of steps", memory=True, children=[Condition("Budget exhausted?", lambda i: i.budget_exhausted), ReportOutcome("Report budget exhausted", "budget_exhausted")]),
+            Sequence(
+                "Out of steps",
+                memory=True,
+                children=[
+                    Condition("Budget exhausted?", lambda i: i.budget_exhausted),
+                    ReportOutcome("Report budget exhausted", "budget_exhausted"),
+                ],
+            ),
             Sequence(
                 "Confirm candidate",
                 memory=True,
@@ -142,14 +179,24 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                     VerifyView("Look again", "confirm"),
                 ],
             ),
-            Sequence("All clear", memory=True, children=[Condition("All rooms cleared?", lambda i: i.all_cleared), ReportOutcome("Report all clear", "all_clear")]),
+            Sequence(
+                "All clear",
+                memory=True,
+                children=[
+                    Condition("All rooms cleared?", lambda i: i.all_cleared),
+                    ReportOutcome("Report all clear", "all_clear"),
+                ],
+            ),
             search,
         ],
     )
     return Sequence(
         "Respond",
         memory=False,
-        children=[Condition("Incident open?", lambda i: i.active), FailureIsRunning("Keep responding", branches)],
+        children=[
+            Condition("Incident open?", lambda i: i.active),
+            FailureIsRunning("Keep responding", branches),
+        ],
     )
 
 
@@ -202,12 +249,19 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
                 "Out of steps (idle)",
                 memory=True,
                 children=[
-                    Condition("Budget exhausted, unreported?", lambda i: i.budget_exhausted and not i.active and not i.reported),
+                    Condition(
+                        "Budget exhausted, unreported?",
+                        lambda i: i.budget_exhausted and not i.active and not i.reported,
+                    ),
                     ReportOutcome("Report budget exhausted (idle)", "budget_exhausted"),
                 ],
             ),
             Sequence("Deaf", memory=False, children=[Deaf(), ReportDeaf()]),
-            Sequence("Listen for trouble", memory=True, children=[Listen("Listen"), NewTrigger(), StartIncident()]),
+            Sequence(
+                "Listen for trouble",
+                memory=True,
+                children=[Listen("Listen"), NewTrigger(), StartIncident()],
+            ),
             py_trees.behaviours.Running("Idle"),
         ],
     )

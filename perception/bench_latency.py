@@ -345,6 +345,7 @@ class BenchSettings:
     lead_s: float = 4.5  # the first window needs 4 s of audio
     spacing_s: float = 7.0  # between onsets: past the debounce and the windows still hearing it
     cpu_s: float = 20.0
+    cpu_spans: int = 4  # the CPU run is cut into spans; the median span is reported
     distractors_per_minute: float = 6.0
     seed: int = 0
 
@@ -360,6 +361,8 @@ class BenchSettings:
             raise ValueError(f"spacing_s: expected >= 6 s, got {self.spacing_s}")
         if self.cpu_s <= 0:
             raise ValueError(f"cpu_s: expected > 0, got {self.cpu_s}")
+        if self.cpu_spans < 1:
+            raise ValueError(f"cpu_spans: expected >= 1, got {self.cpu_spans}")
 
 
 @dataclass(frozen=True)
@@ -455,19 +458,23 @@ def run_latency(
 @dataclass(frozen=True)
 class CpuResult:
     seconds: float
-    process_cpu_pct: float  # of one core, whole process, with the live path running
-    stand_in_cpu_pct: float  # of one core, the stand-in sound card alone (no consumer)
+    # Percent of one core for the whole process, one figure per span (median reported).
+    process_cpu_pct: list[float]  # with the live path running
+    stand_in_cpu_pct: list[float]  # the stand-in sound card alone (no consumer)
     windows: int
     classify_ms_median: float
     classify_cpu_pct: float  # of one core
     events: int  # triggers on the background (distractors only: false alarms)
 
 
-def _process_cpu_pct(seconds: float) -> float:
-    """Percent of one core this process uses over the next ``seconds`` (all threads)."""
-    cpu0, wall0 = time.process_time(), time.perf_counter()
-    threading.Event().wait(seconds)  # a measuring span, idle on purpose
-    return 100.0 * (time.process_time() - cpu0) / (time.perf_counter() - wall0)
+def _process_cpu_pct(seconds: float, spans: int) -> list[float]:
+    """Percent of one core this process uses (all threads) in each of ``spans`` equal spans."""
+    out = []
+    for _ in range(spans):
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        threading.Event().wait(seconds / spans)  # a measuring span, idle on purpose
+        out.append(100.0 * (time.process_time() - cpu0) / (time.perf_counter() - wall0))
+    return out
 
 
 def run_cpu(settings: BenchSettings, scene: Any, session: zenoh.Session) -> CpuResult:
@@ -492,7 +499,7 @@ def run_cpu(settings: BenchSettings, scene: Any, session: zenoh.Session) -> CpuR
     )
     stream.start()
     try:
-        stand_in = _process_cpu_pct(min(settings.cpu_s, 10.0))
+        stand_in = _process_cpu_pct(min(settings.cpu_s, 10.0), settings.cpu_spans)
     finally:
         stream.close()
 
@@ -503,7 +510,7 @@ def run_cpu(settings: BenchSettings, scene: Any, session: zenoh.Session) -> CpuR
         wait_for(lambda: path.listen.pipeline.windows >= 1, timeout=10.0)
         n0 = len(path.classifier.cpu_s)
         wall0 = time.perf_counter()
-        total = _process_cpu_pct(settings.cpu_s)
+        total = _process_cpu_pct(settings.cpu_s, settings.cpu_spans)
         wall = time.perf_counter() - wall0
         calls = path.classifier.cpu_s[n0:]
         events = len(path.received())
@@ -522,6 +529,11 @@ def run_cpu(settings: BenchSettings, scene: Any, session: zenoh.Session) -> CpuR
 
 def _fmt(x: float | None, digits: int = 2) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _spread(xs: list[float]) -> str:
+    """Median (min–max) of per-span figures."""
+    return f"{float(np.median(xs)):.2f} ({min(xs):.2f}–{max(xs):.2f})"
 
 
 def _q(xs: list[float], p: float) -> float | None:
@@ -556,22 +568,23 @@ def summarise(
     if results:
         lines.append(f"\nOther events during the trials (repeats, wrong class): {extra}")
     if cpu is not None:
+        total, stand_in = _spread(cpu.process_cpu_pct), _spread(cpu.stand_in_cpu_pct)
+        path = float(np.median(cpu.process_cpu_pct)) - float(np.median(cpu.stand_in_cpu_pct))
         lines += [
             "",
             "| always-on path, background audio | value |",
             "| --- | --- |",
-            f"| measured span | {cpu.seconds:.1f} s |",
+            f"| measured | {cpu.seconds:.1f} s in {len(cpu.process_cpu_pct)} spans |",
             "| process CPU, live path running (stand-in card, mic worker, Zenoh, windows, "
-            f"classifier) | {cpu.process_cpu_pct:.2f} % of a core |",
-            f"| process CPU, stand-in card alone | {cpu.stand_in_cpu_pct:.2f} % of a core |",
-            f"| the path (difference) | {cpu.process_cpu_pct - cpu.stand_in_cpu_pct:.2f} % "
-            "of a core |",
+            f"classifier) | {total} % of a core |",
+            f"| process CPU, stand-in card alone | {stand_in} % of a core |",
+            f"| the path (difference of medians) | {path:.2f} % of a core |",
             f"| classifier per 4 s window (median) | {cpu.classify_ms_median:.1f} ms |",
             f"| classifier alone | {cpu.classify_cpu_pct:.2f} % of a core "
             f"({cpu.windows} windows) |",
             f"| triggers on the background (false alarms) | {cpu.events} |",
         ]
-    return "\n".join(lines)
+    return "\n".join(lines).strip()
 
 
 def trial_lines(results: list[TrialResult]) -> str:

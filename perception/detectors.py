@@ -111,21 +111,22 @@ def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
 
 
 # A reverberant room keeps an alarm's band lit after each pulse ends (RT60 0.3 s
-# stretched the simulator's 0.5 s T3 pulses to 0.75 s, past the pattern's limits);
-# an on-run is cut to the frames within this many dB of its median level.
+# stretched the simulator's 0.5 s T3 pulses to 0.75 s, past the pattern's limits, or
+# split off the tail as a short pulse of its own): a frame is "on" only within this many
+# dB of the loudest frame in the preceding ``_REVERB_LOOKBACK`` frames (0.3 s).
 _REVERB_TRIM_DB = 10.0
+_REVERB_LOOKBACK = 19
 
 
 def _trim_reverb(
     mask: NDArray[np.bool_], level: NDArray[np.float64], drop_db: float
 ) -> NDArray[np.bool_]:
-    """``mask`` with each run's frames more than ``drop_db`` below the run's median removed."""
-    runs = _runs(mask)
-    out = np.zeros_like(mask)
-    ratio = 10.0 ** (-drop_db / 10.0)
-    for s, n in zip(runs.starts, runs.lengths, strict=True):
-        seg = level[s : s + n]
-        out[s : s + n] = seg >= float(np.median(seg)) * ratio
+    """``mask`` without frames more than ``drop_db`` below the recent peak of ``level``."""
+    if mask.size == 0:
+        return mask
+    padded = np.concatenate([np.zeros(_REVERB_LOOKBACK - 1), level])
+    recent = sliding_window_view(padded, _REVERB_LOOKBACK).max(axis=1)
+    out: NDArray[np.bool_] = mask & (level >= recent * 10.0 ** (-drop_db / 10.0))
     return out
 
 

@@ -2,10 +2,10 @@
 
     home-emergency demo [--json] [--negative]        a simulated fall, end to end
     home-emergency tree [--dot FILE]                 render the tree (no Zenoh)
-    home-emergency run  --scene S --episode E        the tree on the sim, optionally split into processes
+    home-emergency run  --scene S --episode E        the tree on the sim, in one or many processes
     home-emergency generate scenes|episodes ...      procedural homes, benchmark episodes
     home-emergency bench ...                         the HomeEmergency benchmark
-    home-emergency monitor                           watch a robot: alerts, outcomes, health; acknowledge alerts
+    home-emergency monitor                           watch a robot; acknowledge its alerts
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
@@ -50,7 +50,9 @@ def cmd_tree(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     root = create_root(cfg.tree)
-    print(py_trees.display.unicode_tree(root) if not args.ascii else py_trees.display.ascii_tree(root))
+    print(
+        py_trees.display.unicode_tree(root) if not args.ascii else py_trees.display.ascii_tree(root)
+    )
     if args.dot:
         graph = py_trees.display.dot_tree(root)
         Path(args.dot).write_text(graph.to_string(), encoding="utf-8")
@@ -95,17 +97,40 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="home-emergency", description="A home robot that finds and reports emergencies by sound.")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    p = argparse.ArgumentParser(
+        prog="home-emergency",
+        description="A home robot that finds and reports emergencies by sound.",
+    )
+    p.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)"
+    )
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", type=Path, default=None, help="robot config YAML (default: the shipped config/robot.yaml)")
-    common.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value, e.g. --set tree.leg_steps=8")
+    common.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="robot config YAML (default: the shipped config/robot.yaml)",
+    )
+    common.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set tree.leg_steps=8",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", parents=[common], help="run one simulated emergency end to end over Zenoh")
-    d.add_argument("--json", action="store_true", help="print one JSON object instead of the timeline")
-    d.add_argument("--out", type=Path, default=Path("out"), help="where the picture goes (default out/)")
-    d.add_argument("--negative", action="store_true", help="a box falls instead of a person: expect all clear")
+    d = sub.add_parser(
+        "demo", parents=[common], help="run one simulated emergency end to end over Zenoh"
+    )
+    d.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the timeline"
+    )
+    d.add_argument(
+        "--out", type=Path, default=Path("out"), help="where the picture goes (default out/)"
+    )
+    d.add_argument(
+        "--negative", action="store_true", help="a box falls instead of a person: expect all clear"
+    )
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser("tree", parents=[common], help="render the behaviour tree (no Zenoh needed)")
@@ -113,7 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--ascii", action="store_true", help="plain ASCII instead of Unicode")
     t.set_defaults(func=cmd_tree)
 
-    r = sub.add_parser("run", parents=[common], help="run the tree and its components (sim backend, or as a service)")
+    r = sub.add_parser(
+        "run",
+        parents=[common],
+        help="run the tree and its components (sim backend, or as a service)",
+    )
     from robot_app import service
 
     service.add_arguments(r)

@@ -111,7 +111,11 @@ def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
             raise fail("an integer")
         return value
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
             raise fail("a number")
         return float(value)
     if tp is str:
@@ -128,7 +132,10 @@ def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
         if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
             if len(value) != len(args):
                 raise fail(f"a list of {len(args)} items")
-            return tuple(_coerce(a, v, source, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+            return tuple(
+                _coerce(a, v, source, f"{key}[{i}]")
+                for i, (a, v) in enumerate(zip(args, value, strict=True))
+            )
         item = args[0] if args else Any
         items = [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
@@ -247,7 +254,6 @@ class AppConfig:
     sections: dict[str, Any] = field(default_factory=dict)
 
 
-
 _SECTIONS: dict[str, type[Any]] = {
     "robot": RobotSettings,
     "tree": TreeSettings,
@@ -258,7 +264,9 @@ _SECTIONS: dict[str, type[Any]] = {
 }
 
 
-def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> AppConfig:
+def load_config(
+    path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> AppConfig:
     """Read the app config (default ``config/robot.yaml``) with dotted-key overrides.
 
     Sections not owned by the app itself (``sim``, ``perception``, ``triggers`` …)

@@ -79,20 +79,38 @@ def summarise(run: EpisodeRun) -> dict[str, Any]:
 def _deg(rad: float | None) -> str:
     if rad is None:
         return "unknown"
-    compass = ["east", "north-east", "north", "north-west", "west", "south-west", "south", "south-east"]
+    compass = [
+        "east",
+        "north-east",
+        "north",
+        "north-west",
+        "west",
+        "south-west",
+        "south",
+        "south-east",
+    ]
     return f"{math.degrees(rad):.0f}° ({compass[int(round(math.degrees(rad) / 45.0)) % 8]})"
 
 
 def print_timeline(run: EpisodeRun, file: TextIO = sys.stdout) -> None:
     """A readable account of the episode from the incident's timeline."""
-    p = lambda *a: print(*a, file=file)  # noqa: E731
+
+    def p(*parts: object) -> None:
+        print(*parts, file=file)
+
     ep = run.world.episode
-    p(f"Episode {ep.id}: {ep.source.kind} in the {ep.source.room} (hidden from the robot); robot starts at "
-      f"({ep.start[0]:.1f}, {ep.start[1]:.1f}) in the {run.world.scene.room_at(ep.start[0], ep.start[1])}.")
+    p(
+        f"Episode {ep.id}: {ep.source.kind} in the {ep.source.room} (hidden from the robot); "
+        f"robot starts at ({ep.start[0]:.1f}, {ep.start[1]:.1f}) "
+        f"in the {run.world.scene.room_at(ep.start[0], ep.start[1])}."
+    )
     for e in run.runner_incident.timeline:
         kind = e["kind"]
         if kind == "heard":
-            p(f"  heard    {e['label']!r} (score {e['score']:.2f}) → {e['emergency_class']}; direction {_deg(e.get('direction'))}")
+            p(
+                f"  heard    {e['label']!r} (score {e['score']:.2f}) → {e['emergency_class']}; "
+                f"direction {_deg(e.get('direction'))}"
+            )
         elif kind == "posterior":
             ranked = sorted(e["rooms"].items(), key=lambda kv: -kv[1])
             p("  infer    P(room | sound): " + ", ".join(f"{r} {v:.2f}" for r, v in ranked))
@@ -116,8 +134,11 @@ def print_timeline(run: EpisodeRun, file: TextIO = sys.stdout) -> None:
             room = f" in the {e['room']}" if e.get("room") else ""
             p(f"  OUTCOME  {e['outcome'].upper()}{room} {e.get('message') or ''}".rstrip())
     w = run.world
-    p(f"Steps used {w.steps}/{ep.step_budget}, collisions {w.collisions}, path {w.path_length:.1f} m, "
-      f"verifier calls {w.verify_calls}, {run.ticks} ticks in {run.wall_s:.1f} s.")
+    p(
+        f"Steps used {w.steps}/{ep.step_budget}, collisions {w.collisions}, "
+        f"path {w.path_length:.1f} m, "
+        f"verifier calls {w.verify_calls}, {run.ticks} ticks in {run.wall_s:.1f} s."
+    )
 
 
 def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None) -> Path:
@@ -150,7 +171,13 @@ def first_posterior(run: EpisodeRun) -> dict[str, float] | None:
     return None
 
 
-def main(cfg: AppConfig, as_json: bool = False, out_dir: Path = Path("out"), negative: bool = False, scene: Scene | None = None) -> int:
+def main(
+    cfg: AppConfig,
+    as_json: bool = False,
+    out_dir: Path = Path("out"),
+    negative: bool = False,
+    scene: Scene | None = None,
+) -> int:
     scene = scene or load_scene(example_scene_path())
     episode = demo_episode(positive=not negative)
     t0 = time.perf_counter()

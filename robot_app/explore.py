@@ -115,7 +115,9 @@ def run_exploration(
     try:
         start_backend(stack, scene, exploration_episode(scene, sim), sim)
         # start_skills serves "explore" with the shared planner and follower.
-        start_skills(stack, cfg, explore_graph_path=graph_path, explore_settings=settings, traits=traits)
+        start_skills(
+            stack, cfg, explore_graph_path=graph_path, explore_settings=settings, traits=traits
+        )
         wake = threading.Event()
         client = ActionClient(stack.session, stack.keys, "explore", wake=wake)
         stack.parts.append(client)

@@ -47,7 +47,7 @@ COMPONENTS = ("backend", "skills", "world_model", "perception", "tree")
 
 
 def inference_options(cfg: AppConfig, name: str | None = None) -> InferenceOptions:
-    """The named preset (config ``inference.preset`` unless ``name``) with the config's overrides."""
+    """The named preset (``inference.preset`` unless ``name``) with the config's overrides."""
     if name is not None:
         return preset(name)
     return replace(preset(cfg.inference.preset), **cfg.inference.options)
@@ -56,7 +56,17 @@ def inference_options(cfg: AppConfig, name: str | None = None) -> InferenceOptio
 def scene_objects(scene: Scene, traits: TraitProvider) -> list[ObjectNode]:
     """Objects as the world model knows them when taken from a scene file (``source="given"``)."""
     return [
-        ObjectNode("", o.id, o.category, o.room, o.position, o.size, o.height, object_traits(o, traits), "given")
+        ObjectNode(
+            "",
+            o.id,
+            o.category,
+            o.room,
+            o.position,
+            o.size,
+            o.height,
+            object_traits(o, traits),
+            "given",
+        )
         for o in scene.objects
     ]
 
@@ -86,10 +96,12 @@ class Stack:
                 log.exception("closing %s failed", type(part).__name__)
         self.parts.clear()
         if self.owns_session:
-            self.session.close()
+            self.session.close()  # type: ignore[no-untyped-call]
 
 
-def start_backend(stack: Stack, scene: Scene, episode: Episode, sim: SimSettings | None = None) -> SimWorld:
+def start_backend(
+    stack: Stack, scene: Scene, episode: Episode, sim: SimSettings | None = None
+) -> SimWorld:
     world = SimWorld(scene, episode, sim)
     stack.parts.append(SimBackendServer(stack.session, stack.keys, world))
     stack.world = world
@@ -108,7 +120,9 @@ def start_skills(
     s, k = stack.session, stack.keys
     backend = ZenohBackend(s, k)
     nav_cfg = cfg.navigation
-    navigate = NavigateSkill(backend, nav_cfg.planner, nav_cfg.plan_time_s, nav_cfg.clearance_margin, seed=nav_cfg.seed)
+    navigate = NavigateSkill(
+        backend, nav_cfg.planner, nav_cfg.plan_time_s, nav_cfg.clearance_margin, seed=nav_cfg.seed
+    )
     stack.navigate = navigate
     stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
     stack.parts.append(ActionServer(s, k, "scan", ScanSkill(backend).execute, validate_scan))
@@ -119,8 +133,14 @@ def start_skills(
         verifier: Any = VlmVerifier(backend, VlmClient(vlm_settings))
     else:
         verifier = SimVerifier(s, k, cfg.verify.timeout_s)
-    stack.parts.append(ActionServer(s, k, "verify", VerifySkill(backend, verifier, cfg.alert.include_image).execute))
-    outbox_path = ":memory:" if state_dir is None else Path(state_dir).expanduser() / "alerts.sqlite"
+    stack.parts.append(
+        ActionServer(
+            s, k, "verify", VerifySkill(backend, verifier, cfg.alert.include_image).execute
+        )
+    )
+    outbox_path = (
+        ":memory:" if state_dir is None else Path(state_dir).expanduser() / "alerts.sqlite"
+    )
     outbox = Outbox(outbox_path)
     stack.outbox = outbox
     alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
@@ -141,9 +161,17 @@ def start_skills(
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
     s, k = stack.session, stack.keys
     section = cfg.sections.get("perception", {}) or {}
-    classifier = load_classifier(build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier."))
-    triggers = TriggerSettings.from_dict(cfg.sections.get("triggers")) if "triggers" in cfg.sections else TriggerSettings()
-    direction = build(DirectionSettings, section.get("direction", {}), "config", "perception.direction.")
+    classifier = load_classifier(
+        build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier.")
+    )
+    triggers = (
+        TriggerSettings.from_dict(cfg.sections.get("triggers"))
+        if "triggers" in cfg.sections
+        else TriggerSettings()
+    )
+    direction = build(
+        DirectionSettings, section.get("direction", {}), "config", "perception.direction."
+    )
     pipeline = AudioPipeline(classifier, TriggerRules(triggers), direction)
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
@@ -152,7 +180,13 @@ def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> Listen
     return listen
 
 
-def build_world_model(session: zenoh.Session, keys: Keys, cfg: AppConfig, objects: list[ObjectNode], room_types: dict[str, str]) -> SourceInference:
+def build_world_model(
+    session: zenoh.Session,
+    keys: Keys,
+    cfg: AppConfig,
+    objects: list[ObjectNode],
+    room_types: dict[str, str],
+) -> SourceInference:
     """The P-DSG for the backend's maps and heatmap, and its inference engine."""
     info = ZenohBackend(session, keys).info()
     grid = grid_from_info(info)
@@ -179,7 +213,9 @@ def start_world_model(
     return service
 
 
-def new_stack(zenoh_settings: ZenohSettings | None = None, session: zenoh.Session | None = None) -> Stack:
+def new_stack(
+    zenoh_settings: ZenohSettings | None = None, session: zenoh.Session | None = None
+) -> Stack:
     settings = zenoh_settings or ZenohSettings()
     keys = Keys(settings.robot_id, settings.namespace)
     if session is not None:

@@ -20,21 +20,31 @@ import zenoh
 
 from robot_app.keys import Keys
 from robot_app.schemas import Alert, AlertAck, Health, Outcome, Posterior, SchemaError, decode
-from robot_app.zenoh_session import JSON, ZenohSettings, open_session, payload_bytes
+from robot_app.zenoh_session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447",
+    )
     p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file")
     p.add_argument("--robot-id", default="robot")
     p.add_argument("--namespace", default="homeemergency")
     p.add_argument("--ack", action="store_true", help="acknowledge every alert received")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
-    p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument(
+        "--seconds", type=float, default=0.0, help="stop after this long (default: until Ctrl-C)"
+    )
 
 
 class Monitor:
-    def __init__(self, session: zenoh.Session, keys: Keys, ack: bool, as_json: bool, name: str = "monitor") -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, ack: bool, as_json: bool, name: str = "monitor"
+    ) -> None:
         self.session = session
         self.keys = keys
         self.ack = ack
@@ -47,7 +57,9 @@ class Monitor:
         self._subs = [
             session.declare_subscriber(keys.alert, self._on_alert),
             session.declare_subscriber(keys.outcome, lambda s: self._show("outcome", s, Outcome)),
-            session.declare_subscriber(keys.world_posterior, lambda s: self._show("posterior", s, Posterior)),
+            session.declare_subscriber(
+                keys.world_posterior, lambda s: self._show("posterior", s, Posterior)
+            ),
             session.declare_subscriber(keys.health_all, lambda s: self._show("health", s, Health)),
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
         ]
@@ -62,14 +74,21 @@ class Monitor:
         try:
             msg = decode(schema, payload_bytes(sample))
         except SchemaError as exc:
-            self._emit("malformed", {"key": str(sample.key_expr), "error": str(exc)}, f"[malformed] {sample.key_expr}: {exc}")
+            self._emit(
+                "malformed",
+                {"key": str(sample.key_expr), "error": str(exc)},
+                f"[malformed] {sample.key_expr}: {exc}",
+            )
             return
         doc = msg.to_dict()
         if kind == "posterior":
             best = msg.best or "-"
-            text = f"[posterior] best {best}: " + ", ".join(f"{r} {p:.2f}" for r, p in sorted(msg.rooms.items(), key=lambda kv: -kv[1])[:4])
+            text = f"[posterior] best {best}: " + ", ".join(
+                f"{r} {p:.2f}" for r, p in sorted(msg.rooms.items(), key=lambda kv: -kv[1])[:4]
+            )
         elif kind == "outcome":
-            text = f"[outcome] {msg.outcome} {msg.alert_room or ''} checked={','.join(msg.rooms_checked)} {msg.message}"
+            checked = ",".join(msg.rooms_checked)
+            text = f"[outcome] {msg.outcome} {msg.alert_room or ''} checked={checked} {msg.message}"
         else:
             text = f"[health] {msg.component}: {msg.state} {msg.message}"
         self._emit(kind, doc, text)
@@ -78,7 +97,11 @@ class Monitor:
         try:
             alert = decode(Alert, payload_bytes(sample))
         except SchemaError as exc:
-            self._emit("malformed", {"key": str(sample.key_expr), "error": str(exc)}, f"[malformed] alert: {exc}")
+            self._emit(
+                "malformed",
+                {"key": str(sample.key_expr), "error": str(exc)},
+                f"[malformed] alert: {exc}",
+            )
             return
         with self._lock:
             new = alert.alert_id not in self._acked
@@ -86,28 +109,42 @@ class Monitor:
                 self.alerts.append(alert)
         if new:
             doc = alert.to_dict()
-            doc["image_jpeg_b64"] = f"<{len(alert.image_jpeg_b64)} chars>" if alert.image_jpeg_b64 else ""
-            self._emit("alert", doc, f"[ALERT] {alert.emergency_class} in the {alert.room} at ({alert.position[0]:.1f}, {alert.position[1]:.1f}), confidence {alert.confidence:.2f}: {alert.reasoning}")
+            doc["image_jpeg_b64"] = (
+                f"<{len(alert.image_jpeg_b64)} chars>" if alert.image_jpeg_b64 else ""
+            )
+            self._emit(
+                "alert",
+                doc,
+                f"[ALERT] {alert.emergency_class} in the {alert.room} at "
+                f"({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
+                f"confidence {alert.confidence:.2f}: {alert.reasoning}",
+            )
         if self.ack:
-            self.session.put(self.keys.alert_ack, AlertAck(alert.alert_id, self.name).encode(), encoding=JSON)
+            self.session.put(
+                self.keys.alert_ack, AlertAck(alert.alert_id, self.name).encode(), encoding=JSON
+            )
             with self._lock:
                 self._acked.add(alert.alert_id)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         state = "up" if sample.kind == zenoh.SampleKind.PUT else "DOWN"
         component = str(sample.key_expr).rsplit("/", 1)[-1]
-        self._emit("alive", {"component": component, "state": state}, f"[alive] {component} {state}")
+        self._emit(
+            "alive", {"component": component, "state": state}, f"[alive] {component} {state}"
+        )
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare(*self._subs)
 
 
 def main(args: argparse.Namespace) -> int:
-    settings = ZenohSettings(mode="client" if args.connect else "peer", connect=tuple(args.connect), robot_id=args.robot_id, namespace=args.namespace, config_file=str(args.zenoh) if args.zenoh else "")
+    settings = ZenohSettings(
+        mode="client" if args.connect else "peer",
+        connect=tuple(args.connect),
+        robot_id=args.robot_id,
+        namespace=args.namespace,
+        config_file=str(args.zenoh) if args.zenoh else "",
+    )
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

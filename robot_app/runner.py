@@ -19,13 +19,15 @@ from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, OUTCOME, Incident
 from behaviours.tree import create_root, init_blackboard
 from robot_app.schemas import Outcome, TreeSnapshot
-from robot_app.zenoh_session import JSON
+from robot_app.zenoh_session import JSON, undeclare
 
 log = logging.getLogger(__name__)
 
 
 class TreeRunner:
-    def __init__(self, context: TreeContext, root: py_trees.behaviour.Behaviour | None = None) -> None:
+    def __init__(
+        self, context: TreeContext, root: py_trees.behaviour.Behaviour | None = None
+    ) -> None:
         self.context = context
         py_trees.blackboard.Blackboard.clear()
         init_blackboard()
@@ -34,7 +36,9 @@ class TreeRunner:
         self.bb = py_trees.blackboard.Client(name="runner")
         self.bb.register_key(key=OUTCOME, access=py_trees.common.Access.READ)
         self.bb.register_key(key=INCIDENT, access=py_trees.common.Access.READ)
-        self._snapshot_pub = context.session.declare_publisher(context.keys.tree_snapshot, encoding=JSON)
+        self._snapshot_pub = context.session.declare_publisher(
+            context.keys.tree_snapshot, encoding=JSON
+        )
         self.ticks = 0
 
     def setup(self) -> None:
@@ -62,7 +66,10 @@ class TreeRunner:
     def publish_snapshot(self) -> None:
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
-            self.ticks, time.time(), py_trees.display.unicode_tree(self.root, show_status=True), statuses
+            self.ticks,
+            time.time(),
+            py_trees.display.unicode_tree(self.root, show_status=True),
+            statuses,
         )
         try:
             self._snapshot_pub.put(snap.encode())
@@ -97,7 +104,4 @@ class TreeRunner:
     def shutdown(self) -> None:
         self.tree.interrupt()
         self.tree.shutdown()
-        try:
-            self._snapshot_pub.undeclare()
-        except zenoh.ZError:
-            pass
+        undeclare(self._snapshot_pub)

@@ -88,7 +88,9 @@ def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
     if cls.SCHEMA and schema != cls.SCHEMA:
         name, _, version = cls.SCHEMA.partition("/")
         if isinstance(schema, str) and schema.startswith(name + "/"):
-            raise SchemaError(f"{where}: schema version {schema!r} is not supported (expected {version})")
+            raise SchemaError(
+                f"{where}: schema version {schema!r} is not supported (expected {version})"
+            )
         raise SchemaError(f"{where}: expected schema {cls.SCHEMA!r}, got {schema!r}")
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}
@@ -126,7 +128,11 @@ def _check(tp: Any, value: Any, where: str) -> Any:
             raise SchemaError(f"{where}: expected an integer, got {value!r}")
         return value
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
             raise SchemaError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if tp is str:
@@ -148,7 +154,9 @@ def _check(tp: Any, value: Any, where: str) -> Any:
             return tuple(_check(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise SchemaError(f"{where}: expected {len(args)} items, got {len(value)}")
-        return tuple(_check(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _check(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is dict:
         if not isinstance(value, dict):
             raise SchemaError(f"{where}: expected an object, got {type(value).__name__}")
@@ -192,7 +200,9 @@ class AudioFrameHeader(Message):
     robot_pose: Pose | None = None
 
 
-def encode_audio(samples: NDArray[np.floating[Any]], header: AudioFrameHeader) -> tuple[bytes, bytes]:
+def encode_audio(
+    samples: NDArray[np.floating[Any]], header: AudioFrameHeader
+) -> tuple[bytes, bytes]:
     """(payload, attachment) for an audio frame of shape (frames, channels)."""
     arr = np.asarray(samples)
     if arr.ndim == 1:
@@ -206,7 +216,9 @@ def encode_audio(samples: NDArray[np.floating[Any]], header: AudioFrameHeader) -
     return pcm.tobytes(), header.encode()
 
 
-def decode_audio(payload: bytes, attachment: bytes | None) -> tuple[NDArray[np.float32], AudioFrameHeader]:
+def decode_audio(
+    payload: bytes, attachment: bytes | None
+) -> tuple[NDArray[np.float32], AudioFrameHeader]:
     """Samples as float32 in [-1, 1], shape (frames, channels), and the header."""
     if attachment is None:
         raise SchemaError("audio_frame/1: missing attachment header")

@@ -69,30 +69,70 @@ class SystemdNotifier:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--only", default=",".join(COMPONENTS), help=f"components to run here, comma-separated from {', '.join(COMPONENTS)}")
-    p.add_argument("--scene", type=Path, help="scene file (the sim backend and the world model need it)")
+    p.add_argument(
+        "--only",
+        default=",".join(COMPONENTS),
+        help=f"components to run here, comma-separated from {', '.join(COMPONENTS)}",
+    )
+    p.add_argument(
+        "--scene", type=Path, help="scene file (the sim backend and the world model need it)"
+    )
     p.add_argument("--episode", type=Path, help="episode file (JSON Lines) for the sim backend")
     p.add_argument("--index", type=int, default=0, help="which episode of the file (default 0)")
-    p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file (scouting stays off unless it says otherwise)")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="listen on this Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="connect to this Zenoh endpoint")
-    p.add_argument("--robot-id", default=None, help="robot id in the key expressions (default: config robot.robot_id)")
-    p.add_argument("--service", action="store_true", help="run until SIGTERM with systemd readiness and watchdog")
+    p.add_argument(
+        "--zenoh",
+        type=Path,
+        help="a Zenoh JSON5 config file (scouting stays off unless it says otherwise)",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="listen on this Zenoh endpoint, e.g. tcp/127.0.0.1:7447",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="connect to this Zenoh endpoint",
+    )
+    p.add_argument(
+        "--robot-id",
+        default=None,
+        help="robot id in the key expressions (default: config robot.robot_id)",
+    )
+    p.add_argument(
+        "--service",
+        action="store_true",
+        help="run until SIGTERM with systemd readiness and watchdog",
+    )
     p.add_argument("--json", action="store_true", help="print the outcome as JSON (tree component)")
-    p.add_argument("--max-wall-s", type=float, default=300.0, help="give up on an episode after this long (not with --service)")
+    p.add_argument(
+        "--max-wall-s",
+        type=float,
+        default=300.0,
+        help="give up on an episode after this long (not with --service)",
+    )
 
 
 def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
     parts = [c.strip() for c in args.only.split(",") if c.strip()]
     unknown = [c for c in parts if c not in COMPONENTS]
     if unknown:
-        raise ConfigError(f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}")
+        raise ConfigError(
+            f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
+        )
     robot_id = args.robot_id or cfg.robot.robot_id
     # A process that only connects is a client of the peer it connects to: Zenoh
     # peers do not forward between other peers without gossip, clients route via their peer.
     mode = "client" if args.connect and not args.listen else "peer"
     settings = ZenohSettings(
-        mode=mode, listen=tuple(args.listen), connect=tuple(args.connect), robot_id=robot_id,
+        mode=mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        robot_id=robot_id,
         config_file=str(args.zenoh) if args.zenoh else "",
     )
     needs_scene = "backend" in parts or "world_model" in parts
@@ -105,7 +145,9 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             raise ConfigError("--episode: the sim backend needs an episode file")
         episodes = load_episodes(args.episode)
         if not 0 <= args.index < len(episodes):
-            raise ConfigError(f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}")
+            raise ConfigError(
+                f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}"
+            )
         episode = episodes[args.index]
 
     stop = threading.Event()
@@ -139,9 +181,19 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         notifier.notify("READY=1")
         log.info("running: %s", ", ".join(parts))
         if runner is not None and not args.service:
-            outcome = runner.run(until=lambda r: r.outcome is not None, max_wall_s=args.max_wall_s, stop=stop.is_set)
-            doc = outcome.to_dict() if outcome is not None else {"outcome": "failed", "message": "no outcome in time"}
-            print(json.dumps(doc) if args.json else f"outcome: {doc['outcome']} {doc.get('alert_room') or ''}".rstrip())
+            outcome = runner.run(
+                until=lambda r: r.outcome is not None, max_wall_s=args.max_wall_s, stop=stop.is_set
+            )
+            doc = (
+                outcome.to_dict()
+                if outcome is not None
+                else {"outcome": "failed", "message": "no outcome in time"}
+            )
+            print(
+                json.dumps(doc)
+                if args.json
+                else f"outcome: {doc['outcome']} {doc.get('alert_room') or ''}".rstrip()
+            )
             return 0 if outcome is not None else 1
         last_dog = 0.0
         while not stop.is_set():
@@ -175,5 +227,7 @@ def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> 
             return
         except BackendError:
             if time.monotonic() > end:
-                raise ConfigError(f"no backend answered on {stack.keys.backend_info} within {timeout_s} s") from None
+                raise ConfigError(
+                    f"no backend answered on {stack.keys.backend_info} within {timeout_s} s"
+                ) from None
             time.sleep(0.2)

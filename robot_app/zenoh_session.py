@@ -87,7 +87,9 @@ def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) ->
             delay = min(2.0, delay * 2)
 
 
-def loopback_pair_settings(port: int, robot_id: str = "robot") -> tuple[ZenohSettings, ZenohSettings]:
+def loopback_pair_settings(
+    port: int, robot_id: str = "robot"
+) -> tuple[ZenohSettings, ZenohSettings]:
     """Settings for a hub peer listening on 127.0.0.1 and a client connecting to it.
 
     Connecting processes are clients: with scouting off, Zenoh peers learn of
@@ -143,7 +145,9 @@ def safe_handler(
     return callback
 
 
-def declare_queryable(session: zenoh.Session, key: str, handler: Callable[[zenoh.Query], None]) -> zenoh.Queryable[None]:
+def declare_queryable(
+    session: zenoh.Session, key: str, handler: Callable[[zenoh.Query], None]
+) -> zenoh.Queryable[None]:
     """A queryable whose queries always end as soon as the handler returns.
 
     Zenoh finalises a query when the Python object is released; a traceback or
@@ -155,9 +159,18 @@ def declare_queryable(session: zenoh.Session, key: str, handler: Callable[[zenoh
         try:
             handler(query)
         finally:
-            query.drop()
+            query.drop()  # type: ignore[no-untyped-call]
 
     return session.declare_queryable(key, callback)
+
+
+def undeclare(*entities: Any) -> None:
+    """Undeclare Zenoh entities, ignoring those whose session is already closed."""
+    for entity in entities:
+        try:
+            entity.undeclare()
+        except zenoh.ZError:
+            log.debug("undeclare after session close: %s", type(entity).__name__)
 
 
 def payload_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes:

@@ -95,12 +95,16 @@ def parse_episode(doc: Any, where: str = "episode") -> Episode:
     if not isinstance(doc, dict):
         raise EpisodeError(f"{where}: expected a JSON object")
     if doc.get("format") != EPISODE_FORMAT:
-        raise EpisodeError(f"{where}.format: expected {EPISODE_FORMAT!r}, got {doc.get('format')!r}")
+        raise EpisodeError(
+            f"{where}.format: expected {EPISODE_FORMAT!r}, got {doc.get('format')!r}"
+        )
     version = doc.get("version")
     if not isinstance(version, int) or version < 1:
         raise EpisodeError(f"{where}.version: expected a positive integer, got {version!r}")
     if version > EPISODE_VERSION:
-        raise EpisodeError(f"{where}.version: {version} is newer than this program reads ({EPISODE_VERSION})")
+        raise EpisodeError(
+            f"{where}.version: {version} is newer than this program reads ({EPISODE_VERSION})"
+        )
     eid = _str(doc, "id", where)
     scene = _str(doc, "scene", where)
     seed = _int(doc, "seed", where)
@@ -128,7 +132,9 @@ def parse_episode(doc: Any, where: str = "episode") -> Episode:
         raise EpisodeError(f"{where}.source: expected an object")
     kind = _str(sd, "kind", f"{where}.source")
     if kind not in SOURCE_KINDS:
-        raise EpisodeError(f"{where}.source.kind: expected one of {', '.join(SOURCE_KINDS)}, got {kind!r}")
+        raise EpisodeError(
+            f"{where}.source.kind: expected one of {', '.join(SOURCE_KINDS)}, got {kind!r}"
+        )
     source = Source(
         kind=kind,
         room=_str(sd, "room", f"{where}.source"),
@@ -145,7 +151,9 @@ def parse_episode(doc: Any, where: str = "episode") -> Episode:
         raise EpisodeError(f"{where}.audio: expected an object")
     pattern = _str(ad, "pattern", f"{where}.audio")
     if pattern not in PATTERNS:
-        raise EpisodeError(f"{where}.audio.pattern: expected one of {', '.join(PATTERNS)}, got {pattern!r}")
+        raise EpisodeError(
+            f"{where}.audio.pattern: expected one of {', '.join(PATTERNS)}, got {pattern!r}"
+        )
     extra = ad.get("extra_positions", [])
     if not isinstance(extra, list):
         raise EpisodeError(f"{where}.audio.extra_positions: expected a list of [x, y]")
@@ -168,8 +176,19 @@ def parse_episode(doc: Any, where: str = "episode") -> Episode:
     if not isinstance(meta, dict):
         raise EpisodeError(f"{where}.meta: expected an object")
     return Episode(
-        eid, scene, seed, start, hour, heatmap, eclass, positive, source, audio, budget,
-        tuple(distractors), meta,
+        eid,
+        scene,
+        seed,
+        start,
+        hour,
+        heatmap,
+        eclass,
+        positive,
+        source,
+        audio,
+        budget,
+        tuple(distractors),
+        meta,
     )
 
 
@@ -215,7 +234,9 @@ def _num(v: Any, where: str) -> float:
     return float(v)
 
 
-def _int(doc: dict[str, Any], key: str, where: str, default: int | None = None, minimum: int = 0) -> int:
+def _int(
+    doc: dict[str, Any], key: str, where: str, default: int | None = None, minimum: int = 0
+) -> int:
     v = doc.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise EpisodeError(f"{where}.{key}: expected an integer >= {minimum}, got {v!r}")

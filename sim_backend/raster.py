@@ -32,7 +32,9 @@ def rasterize(scene: Scene, resolution: float = 0.05) -> GridMap:
 
     def px(points: tuple[Point, ...] | list[Point]) -> NDArray[np.int32]:
         # Sub-pixel shift of 4 bits keeps edges where they belong at fine resolutions.
-        arr = np.array([[(x - origin[0]) / resolution, (y - origin[1]) / resolution] for x, y in points])
+        arr = np.array(
+            [[(x - origin[0]) / resolution, (y - origin[1]) / resolution] for x, y in points]
+        )
         return np.round((arr - 0.5) * 16).astype(np.int32)
 
     room_index = np.full((rows, cols), -1, dtype=np.int16)
@@ -49,7 +51,8 @@ def rasterize(scene: Scene, resolution: float = 0.05) -> GridMap:
             cv2.polylines(walls, [px(poly)], True, 1, thickness=thick, lineType=cv2.LINE_8, shift=4)
     for wall in scene.walls:
         t = max(1, int(round(wall.thickness / resolution)))
-        cv2.line(walls, *[tuple(int(v) for v in p) for p in px(list(wall.segment))], 1, thickness=t, shift=4)
+        p0, p1 = ((int(p[0]), int(p[1])) for p in px(list(wall.segment)))
+        cv2.line(walls, p0, p1, 1, thickness=t, shift=4)
 
     doors = np.zeros((rows, cols), dtype=np.uint8)
     for door in scene.doors:

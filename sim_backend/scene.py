@@ -154,7 +154,11 @@ class Scene:
             "name": self.name,
             "units": "m",
             "rooms": [
-                {"id": r.id, "type": r.type, "polygons": [[list(p) for p in poly] for poly in r.polygons]}
+                {
+                    "id": r.id,
+                    "type": r.type,
+                    "polygons": [[list(p) for p in poly] for poly in r.polygons],
+                }
                 for r in self.rooms
             ],
             "doors": [
@@ -162,7 +166,8 @@ class Scene:
                 for d in self.doors
             ],
             "walls": [
-                {"segment": [list(p) for p in w.segment], "thickness": w.thickness} for w in self.walls
+                {"segment": [list(p) for p in w.segment], "thickness": w.thickness}
+                for w in self.walls
             ],
             "objects": [
                 {
@@ -190,7 +195,9 @@ def load_scene(path: str | Path) -> Scene:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SceneError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+        raise SceneError(
+            f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from exc
     try:
         return parse_scene(doc)
     except SceneError as exc:
@@ -260,13 +267,17 @@ def parse_scene(doc: Any) -> Scene:
             if p != OUTSIDE and p not in room_ids:
                 raise SceneError(f"{where}.rooms: unknown room {p!r}")
         if pair[0] == pair[1]:
-            raise SceneError(f"{where}.rooms: a door joins two different rooms, got {pair[0]!r} twice")
+            raise SceneError(
+                f"{where}.rooms: a door joins two different rooms, got {pair[0]!r} twice"
+            )
         seg = _points(dd.get("segment"), f"{where}.segment")
         if len(seg) != 2:
             raise SceneError(f"{where}.segment: expected two points, got {len(seg)}")
         door = Door(did, (pair[0], pair[1]), (seg[0], seg[1]))
         if door.width < 0.5:
-            raise SceneError(f"{where}.segment: opening is {door.width:.2f} m wide, at least 0.5 m expected")
+            raise SceneError(
+                f"{where}.segment: opening is {door.width:.2f} m wide, at least 0.5 m expected"
+            )
         doors.append(door)
     _unique([d.id for d in doors], "doors")
 
@@ -329,7 +340,9 @@ def _str(doc: Mapping[str, Any], key: str, where: str) -> str:
     return value
 
 
-def _list(doc: Mapping[str, Any], key: str, where: str, default: list[Any] | None = None) -> list[Any]:
+def _list(
+    doc: Mapping[str, Any], key: str, where: str, default: list[Any] | None = None
+) -> list[Any]:
     if key not in doc and default is not None:
         return default
     value = doc.get(key)

@@ -26,7 +26,7 @@ from robot_app.schemas import (
     decode,
     encode_audio,
 )
-from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes
+from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, undeclare
 from sim_backend import camera
 from sim_backend.world import SimWorld
 from skills.backend import encode_grid
@@ -135,8 +135,4 @@ class SimBackendServer:
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 
     def close(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare(*self._entities)

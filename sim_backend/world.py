@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,6 +117,7 @@ class SimWorld:
         self.camera = camera.CameraModel(
             width=self.settings.image_width, height=self.settings.image_height, hfov_deg=self.settings.hfov_deg
         )
+        self._coarse_camera = replace(self.camera, width=64, height=48)
         x, y, yaw = episode.start
         if not self.grid.is_free(x, y, self.settings.robot_radius):
             raise ValueError(f"episode {episode.id}: start ({x:.2f}, {y:.2f}) is not free for the robot")
@@ -260,7 +261,7 @@ class SimWorld:
                     sounding.append(pos)
         rng = np.random.default_rng([self.episode.seed, self.steps, 7])
         pcm = acoustics.render_at_robot(
-            self.scene, self.grid, sources, (self.x, self.y, self.yaw), (t_start, t_end), rng,
+            self.scene, self.grid, _merge_same_place(sources, s.audio_rate), (self.x, self.y, self.yaw), (t_start, t_end), rng,
             model=acoustics.AcousticModel(rate=s.audio_rate),
         )
         direction = None
@@ -307,8 +308,7 @@ class SimWorld:
         if abs(wrap(math.atan2(dy, dx) - self.yaw)) > math.radians(self.settings.hfov_deg) / 2 + spread:
             return False
         walls = camera.CameraScene.prepare(self.scene).walls
-        corners = _corners(item)
-        return any(camera.count_wall_crossings(walls, (self.x, self.y), c) == 0 for c in [item.position, *corners])
+        return _any_clear_line(walls, (self.x, self.y), [item.position, *_corners(item)])
 
     def view_of(self, item: camera.Item) -> camera.ViewInfo | None:
         if not self._maybe_visible(item):
@@ -326,8 +326,14 @@ class SimWorld:
         if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
             return False
         others = [] if item is self.source_item else [self.source_item]
-        frame = camera.render(self.scene, self.grid, (self.x, self.y, self.yaw), [*others, item], self.camera)
         sid = camera.FIRST_ITEM_ID + len(camera.CameraScene.prepare(self.scene).objects) + len(others)
+        pose = (self.x, self.y, self.yaw)
+        # A coarse frame first (6x fewer pixels): an item filling the threshold at full size
+        # cannot shrink below a quarter of it there, so "far below" is a safe no.
+        coarse = camera.render(self.scene, self.grid, pose, [*others, item], self._coarse_camera)
+        if camera.visible_fraction(coarse, sid) < 0.25 * self.settings.view_min_fraction:
+            return False
+        frame = camera.render(self.scene, self.grid, pose, [*others, item], self.camera)
         return camera.visible_fraction(frame, sid) >= self.settings.view_min_fraction
 
     def source_visible(self) -> bool:
@@ -345,7 +351,8 @@ class SimWorld:
         call = self.verify_calls
         src = self.episode.source
         # The hidden fraction matters only for a real emergency's miss rate.
-        view = self.view_of(self.source_item) if src.is_emergency else None
+        seen = src.is_emergency and self.is_visible(self.source_item)
+        view = self.view_of(self.source_item) if seen else None
         src_visible = view.visible if view is not None else (
             not src.is_emergency and self.is_visible(self.source_item)
         )
@@ -380,6 +387,47 @@ class SimWorld:
     def _report(self, v: ViewVerdict) -> ViewVerdict:
         self.reported.append((self.steps, v.emergency_class))
         return v
+
+
+def _merge_same_place(
+    sources: list[tuple[NDArray[np.float32], tuple[float, float], float]], rate: int
+) -> list[tuple[NDArray[np.float32], tuple[float, float], float]]:
+    """Repeats of a sound from one place as one signal: rendering is linear and the path
+    (delay, filters, reverberant tail) is the same, so one render replaces several."""
+    groups: dict[tuple[float, float], list[tuple[NDArray[np.float32], float]]] = {}
+    for sig, pos, t0 in sources:
+        groups.setdefault(pos, []).append((sig, t0))
+    out: list[tuple[NDArray[np.float32], tuple[float, float], float]] = []
+    for pos, parts in groups.items():
+        t_first = min(t0 for _, t0 in parts)
+        offsets = [(t0 - t_first) * rate for _, t0 in parts]
+        if len(parts) == 1 or any(abs(o - round(o)) > 1e-6 for o in offsets):
+            out.extend((sig, pos, t0) for sig, t0 in parts)
+            continue
+        length = max(round(o) + sig.size for o, (sig, _) in zip(offsets, parts, strict=True))
+        merged = np.zeros(length, dtype=np.float32)
+        for o, (sig, _) in zip(offsets, parts, strict=True):
+            merged[round(o) : round(o) + sig.size] += sig
+        out.append((merged, pos, t_first))
+    return out
+
+
+def _any_clear_line(
+    walls: NDArray[np.float64], a: tuple[float, float], points: list[tuple[float, float]]
+) -> bool:
+    """Whether some segment a→p crosses no wall (``count_wall_crossings``, all points at once)."""
+    if walls.shape[0] == 0:
+        return True
+    b = np.asarray(points, dtype=float)[:, None, :]  # (P, 1, 2)
+    px, py = walls[:, 0] - a[0], walls[:, 1] - a[1]
+    ex, ey = walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]
+    dx, dy = b[..., 0] - a[0], b[..., 1] - a[1]
+    denom = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (px * ey - py * ex) / denom
+        u = (px * dy - py * dx) / denom
+    hits = (np.abs(denom) > 1e-12) & (t > 1e-9) & (t < 1.0 - 1e-9) & (u >= 0.0) & (u <= 1.0)
+    return bool(np.any(~np.any(hits, axis=1)))
 
 
 def _corners(item: camera.Item) -> list[tuple[float, float]]:

@@ -13,6 +13,7 @@ has a deadline after which the client fails it with ``TIMEOUT`` and cancels it.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -20,7 +21,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 
@@ -35,7 +36,14 @@ from robot_app.schemas import (
     SkillResult,
     decode,
 )
-from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, safe_handler
+from robot_app.zenoh_session import (
+    JSON,
+    DropCounter,
+    declare_queryable,
+    payload_bytes,
+    safe_handler,
+    undeclare,
+)
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +70,10 @@ class GoalContext:
         return self.cancel_event.is_set() or self._server.stopping
 
     def feedback(self, **data: Any) -> None:
-        self._server.publish(self._server.keys.skill_feedback(self._server.name), SkillFeedback(self.goal.goal_id, data))
+        self._server.publish(
+            self._server.keys.skill_feedback(self._server.name),
+            SkillFeedback(self.goal.goal_id, data),
+        )
 
     def check(self) -> None:
         """Raise if the goal was cancelled or its deadline passed (call between steps)."""
@@ -107,7 +118,12 @@ class ActionServer:
         self._queryable = declare_queryable(session, keys.skill_goal(name), self._on_goal)
         self._cancel_sub = session.declare_subscriber(
             keys.skill_cancel(name),
-            safe_handler(lambda s: decode(SkillCancel, payload_bytes(s)), self._on_cancel, f"skill {name}", self.dropped),
+            safe_handler(
+                lambda s: decode(SkillCancel, payload_bytes(s)),
+                self._on_cancel,
+                f"skill {name}",
+                self.dropped,
+            ),
         )
         self._token = session.liveliness().declare_token(keys.alive(name))
 
@@ -123,7 +139,9 @@ class ActionServer:
         except SchemaError as exc:
             self.dropped.add(str(exc))
             log.warning("skill %s: rejected malformed goal: %s", self.name, exc)
-            query.reply(query.key_expr, SkillAck("", False, ErrorCode.INVALID_GOAL, str(exc)).encode())
+            query.reply(
+                query.key_expr, SkillAck("", False, ErrorCode.INVALID_GOAL, str(exc)).encode()
+            )
             return
         reason = self._validate(goal) if self._validate else None
         if goal.skill != self.name:
@@ -131,7 +149,10 @@ class ActionServer:
         if reason is None and goal.deadline <= time.time():
             reason = "deadline already passed"
         if reason is not None:
-            query.reply(query.key_expr, SkillAck(goal.goal_id, False, ErrorCode.INVALID_GOAL, reason).encode())
+            query.reply(
+                query.key_expr,
+                SkillAck(goal.goal_id, False, ErrorCode.INVALID_GOAL, reason).encode(),
+            )
             return
         ctx = GoalContext(self, goal)
         with self._lock:
@@ -159,11 +180,15 @@ class ActionServer:
                 data = self._execute(goal, ctx)
                 result = SkillResult(goal.goal_id, "succeeded", ErrorCode.OK, "", data)
             except SkillFailure as exc:
-                status = "cancelled" if exc.code == ErrorCode.CANCELLED else "failed"
+                status: Literal["cancelled", "failed"] = (
+                    "cancelled" if exc.code == ErrorCode.CANCELLED else "failed"
+                )
                 result = SkillResult(goal.goal_id, status, exc.code, str(exc), exc.data)
             except Exception as exc:  # a bug in a skill must end the goal, not the server
                 log.exception("skill %s: goal %s crashed", self.name, goal.goal_id)
-                result = SkillResult(goal.goal_id, "failed", ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+                result = SkillResult(
+                    goal.goal_id, "failed", ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"
+                )
             with self._lock:
                 self._current = None
             if not self.stopping:
@@ -173,11 +198,7 @@ class ActionServer:
         self.stopping = True
         self._queue.put(None)
         self._worker.join(timeout=5.0)
-        for entity in (self._token, self._queryable, self._cancel_sub, *self._pubs.values()):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass  # the session is already closed
+        undeclare(*(self._token, self._queryable, self._cancel_sub, *self._pubs.values()))
 
 
 @dataclass
@@ -221,13 +242,25 @@ class ActionClient:
         self._wake = wake
         self._result_sub = session.declare_subscriber(
             keys.skill_result(name),
-            safe_handler(lambda s: decode(SkillResult, payload_bytes(s)), self._on_result, f"client {name}", self.dropped),
+            safe_handler(
+                lambda s: decode(SkillResult, payload_bytes(s)),
+                self._on_result,
+                f"client {name}",
+                self.dropped,
+            ),
         )
         self._feedback_sub = session.declare_subscriber(
             keys.skill_feedback(name),
-            safe_handler(lambda s: decode(SkillFeedback, payload_bytes(s)), self._on_feedback, f"client {name}", self.dropped),
+            safe_handler(
+                lambda s: decode(SkillFeedback, payload_bytes(s)),
+                self._on_feedback,
+                f"client {name}",
+                self.dropped,
+            ),
         )
-        self._live_sub = session.liveliness().declare_subscriber(keys.alive(name), self._on_liveliness, history=True)
+        self._live_sub = session.liveliness().declare_subscriber(
+            keys.alive(name), self._on_liveliness, history=True
+        )
 
     @property
     def server_alive(self) -> bool:
@@ -271,7 +304,9 @@ class ActionClient:
         with self._lock:
             self._handles[goal.goal_id] = handle
         if not self.server_alive:
-            handle._finish("failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running")
+            handle._finish(
+                "failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running"
+            )
             return handle
 
         def on_reply(reply: zenoh.Reply) -> None:
@@ -303,12 +338,22 @@ class ActionClient:
             if handle.result is None:
                 now = time.time()
                 if handle.ack is None and now - handle.sent_at > self.ack_timeout_s:
-                    handle._finish("failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} did not answer the goal")
+                    handle._finish(
+                        "failed",
+                        ErrorCode.SERVER_UNAVAILABLE,
+                        f"skill {self.name!r} did not answer the goal",
+                    )
                 elif now > handle.goal.deadline:
-                    handle._finish("failed", ErrorCode.TIMEOUT, f"skill {self.name!r} took longer than its deadline")
+                    handle._finish(
+                        "failed",
+                        ErrorCode.TIMEOUT,
+                        f"skill {self.name!r} took longer than its deadline",
+                    )
                     self._cancel_locked(handle)
                 elif not self._alive.is_set():
-                    handle._finish("failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
+                    handle._finish(
+                        "failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away"
+                    )
             result = handle.result
             if result is not None:
                 self._handles.pop(handle.goal.goal_id, None)
@@ -316,14 +361,18 @@ class ActionClient:
 
     def wait(self, handle: GoalHandle, timeout_s: float | None = None) -> SkillResult:
         """Block until the goal ends (for scripts and tests; behaviours use :meth:`poll`)."""
-        end = time.time() + (timeout_s if timeout_s is not None else handle.goal.deadline - time.time() + 1.0)
+        end = time.time() + (
+            timeout_s if timeout_s is not None else handle.goal.deadline - time.time() + 1.0
+        )
         while True:
             result = self.poll(handle)
             if result is not None:
                 return result
             if time.time() > end:
                 self.cancel(handle)
-                return SkillResult(handle.goal.goal_id, "failed", ErrorCode.TIMEOUT, "wait timed out")
+                return SkillResult(
+                    handle.goal.goal_id, "failed", ErrorCode.TIMEOUT, "wait timed out"
+                )
             self._changed.wait(0.05)
             self._changed.clear()
 
@@ -333,14 +382,13 @@ class ActionClient:
             self._handles.pop(handle.goal.goal_id, None)
 
     def _cancel_locked(self, handle: GoalHandle) -> None:
-        try:
-            self.session.put(self.keys.skill_cancel(self.name), SkillCancel(handle.goal.goal_id).encode(), encoding=JSON)
-        except zenoh.ZError:
-            pass  # session closing: the server is going too
+        # A closing session means the server is going too: nothing left to cancel.
+        with contextlib.suppress(zenoh.ZError):
+            self.session.put(
+                self.keys.skill_cancel(self.name),
+                SkillCancel(handle.goal.goal_id).encode(),
+                encoding=JSON,
+            )
 
     def close(self) -> None:
-        for entity in (self._result_sub, self._feedback_sub, self._live_sub):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare(*(self._result_sub, self._feedback_sub, self._live_sub))

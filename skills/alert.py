@@ -21,7 +21,7 @@ import zenoh
 
 from robot_app.keys import Keys
 from robot_app.schemas import Alert, AlertAck, ErrorCode, SkillGoal, decode
-from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler
+from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 from skills.action import GoalContext, SkillFailure
 
 log = logging.getLogger(__name__)
@@ -48,10 +48,16 @@ class Outbox:
         self._lock = threading.Lock()
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-            self._db.execute("PRAGMA journal_mode=WAL" if self.path != ":memory:" else "PRAGMA journal_mode=MEMORY")
+            self._db.execute(
+                "PRAGMA journal_mode=WAL"
+                if self.path != ":memory:"
+                else "PRAGMA journal_mode=MEMORY"
+            )
             self._db.execute(_SCHEMA)
         except sqlite3.DatabaseError as exc:
-            raise RuntimeError(f"alert outbox {self.path}: not a usable SQLite database ({exc})") from exc
+            raise RuntimeError(
+                f"alert outbox {self.path}: not a usable SQLite database ({exc})"
+            ) from exc
 
     def add(self, alert: Alert) -> None:
         with self._lock:
@@ -62,25 +68,35 @@ class Outbox:
 
     def pending(self) -> list[Alert]:
         with self._lock:
-            rows = self._db.execute("SELECT body FROM alerts WHERE acked_at IS NULL ORDER BY created").fetchall()
+            rows = self._db.execute(
+                "SELECT body FROM alerts WHERE acked_at IS NULL ORDER BY created"
+            ).fetchall()
         return [decode(Alert, r[0]) for r in rows]
 
     def mark_sent(self, alert_id: str) -> None:
         with self._lock:
-            self._db.execute("UPDATE alerts SET attempts = attempts + 1 WHERE alert_id = ?", (alert_id,))
+            self._db.execute(
+                "UPDATE alerts SET attempts = attempts + 1 WHERE alert_id = ?", (alert_id,)
+            )
 
     def ack(self, alert_id: str, by: str = "") -> bool:
         with self._lock:
             cur = self._db.execute(
-                "UPDATE alerts SET acked_at = ?, acked_by = ? WHERE alert_id = ? AND acked_at IS NULL",
+                "UPDATE alerts SET acked_at = ?, acked_by = ?"
+                " WHERE alert_id = ? AND acked_at IS NULL",
                 (time.time(), by, alert_id),
             )
             return cur.rowcount > 0
 
     def all(self) -> list[dict[str, Any]]:
         with self._lock:
-            rows = self._db.execute("SELECT alert_id, body, attempts, acked_at, acked_by FROM alerts ORDER BY created").fetchall()
-        return [{"alert_id": a, "alert": json.loads(b), "attempts": n, "acked_at": t, "acked_by": by} for a, b, n, t, by in rows]
+            rows = self._db.execute(
+                "SELECT alert_id, body, attempts, acked_at, acked_by FROM alerts ORDER BY created"
+            ).fetchall()
+        return [
+            {"alert_id": a, "alert": json.loads(b), "attempts": n, "acked_at": t, "acked_by": by}
+            for a, b, n, t, by in rows
+        ]
 
     def close(self) -> None:
         with self._lock:
@@ -98,7 +114,9 @@ def validate_alert(goal: SkillGoal) -> str | None:
 
 
 class AlertSkill:
-    def __init__(self, session: zenoh.Session, keys: Keys, outbox: Outbox, resend_s: float = 5.0) -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, outbox: Outbox, resend_s: float = 5.0
+    ) -> None:
         self.session = session
         self.keys = keys
         self.outbox = outbox
@@ -107,7 +125,9 @@ class AlertSkill:
         self._pub = session.declare_publisher(keys.alert, encoding=JSON)
         self._ack_sub = session.declare_subscriber(
             keys.alert_ack,
-            safe_handler(lambda s: decode(AlertAck, payload_bytes(s)), self._on_ack, "alert", self.dropped),
+            safe_handler(
+                lambda s: decode(AlertAck, payload_bytes(s)), self._on_ack, "alert", self.dropped
+            ),
         )
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._resend_loop, name="alert-resend", daemon=True)
@@ -150,15 +170,13 @@ class AlertSkill:
         except sqlite3.Error as exc:
             # Still tell whoever listens now; the failure is reported to the tree.
             self._pub.put(alert.encode())
-            raise SkillFailure(ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}") from exc
+            raise SkillFailure(
+                ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}"
+            ) from exc
         self._send(alert)
         return {"alert_id": alert.alert_id}
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        for e in (self._pub, self._ack_sub):
-            try:
-                e.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare(*(self._pub, self._ack_sub))

@@ -90,7 +90,9 @@ class ZenohBackend:
         replies = self.session.get(key, payload=payload, encoding=JSON, timeout=self.timeout_s)
         for reply in replies:
             if reply.ok is None:
-                raise BackendError(f"{key}: {reply.err.payload.to_string() if reply.err else 'error'}")
+                raise BackendError(
+                    f"{key}: {reply.err.payload.to_string() if reply.err else 'error'}"
+                )
             return payload_bytes(reply.ok), attachment_bytes(reply.ok)
         raise BackendError(f"{key}: no backend answered within {self.timeout_s} s")
 

@@ -30,7 +30,11 @@ class _Cache:
 
 def validate_navigate(goal: SkillGoal) -> str | None:
     target = goal.params.get("target")
-    if not (isinstance(target, list) and len(target) == 2 and all(isinstance(v, int | float) for v in target)):
+    if not (
+        isinstance(target, list)
+        and len(target) == 2
+        and all(isinstance(v, int | float) for v in target)
+    ):
         return "params.target: expected [x, y] in metres"
     steps = goal.params.get("max_steps", 10_000)
     if not isinstance(steps, int) or steps < 1:
@@ -61,7 +65,9 @@ class NavigateSkill:
         info = self.backend.info()
         if self._cache is None or self._cache.episode != info.episode_id:
             grid = grid_from_info(info)
-            planner = OmplPlanner(grid, info.robot_radius + self.margin, self.planner_name, self.plan_time_s)
+            planner = OmplPlanner(
+                grid, info.robot_radius + self.margin, self.planner_name, self.plan_time_s
+            )
             self._cache = _Cache(planner, info.episode_id)
         return self._cache.planner
 
@@ -81,7 +87,12 @@ class NavigateSkill:
             if math.dist((pose.x, pose.y), target) <= self.tolerance or k >= len(waypoints):
                 return {"arrived": True, "steps": steps, "pose": pose.to_dict(), "replans": replans}
             if steps >= max_steps:
-                return {"arrived": False, "steps": steps, "pose": pose.to_dict(), "replans": replans}
+                return {
+                    "arrived": False,
+                    "steps": steps,
+                    "pose": pose.to_dict(),
+                    "replans": replans,
+                }
             # Look ahead to the farthest waypoint in a clear straight line.
             while k + 1 < len(waypoints) and planner.grid.segment_clear(
                 (pose.x, pose.y), waypoints[k + 1], planner.radius
@@ -100,7 +111,11 @@ class NavigateSkill:
                 if not planner.grid.segment_clear((pose.x, pose.y), (nx, ny), info.robot_radius):
                     replans += 1
                     if replans > 5:
-                        raise SkillFailure(ErrorCode.BLOCKED, f"cannot make progress towards {target}", {"steps": steps, "pose": pose.to_dict()})
+                        raise SkillFailure(
+                            ErrorCode.BLOCKED,
+                            f"cannot make progress towards {target}",
+                            {"steps": steps, "pose": pose.to_dict()},
+                        )
                     waypoints = self._plan(planner, pose, target, goal, replans)
                     k = 1
                     continue
@@ -108,23 +123,38 @@ class NavigateSkill:
             reply = self.backend.step(action)
             if reply.error:
                 raise SkillFailure(
-                    ErrorCode.BUDGET_EXHAUSTED if reply.error == "BUDGET_EXHAUSTED" else ErrorCode.BACKEND_ERROR,
+                    ErrorCode.BUDGET_EXHAUSTED
+                    if reply.error == "BUDGET_EXHAUSTED"
+                    else ErrorCode.BACKEND_ERROR,
                     f"backend refused {action}: {reply.error}",
                     {"steps": steps, "pose": pose.to_dict()},
                 )
             steps += 1
             pose = reply.pose
             if reply.collided:
-                raise SkillFailure(ErrorCode.COLLISION, f"collided moving towards {target}", {"steps": steps, "pose": pose.to_dict()})
+                raise SkillFailure(
+                    ErrorCode.COLLISION,
+                    f"collided moving towards {target}",
+                    {"steps": steps, "pose": pose.to_dict()},
+                )
             if steps % 4 == 0:
                 ctx.feedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw)
 
-    def _plan(self, planner: OmplPlanner, pose: Pose, target: tuple[float, float], goal: SkillGoal, attempt: int) -> list[tuple[float, float]]:
+    def _plan(
+        self,
+        planner: OmplPlanner,
+        pose: Pose,
+        target: tuple[float, float],
+        goal: SkillGoal,
+        attempt: int,
+    ) -> list[tuple[float, float]]:
         try:
             self.plans += 1
             # The seed depends on where the robot is, so a replan from the same place
             # is the same plan and a replan from elsewhere is a fresh one.
-            seed = self.seed + attempt * 7919 + int(abs(pose.x) * 1000) * 31 + int(abs(pose.y) * 1000)
+            seed = (
+                self.seed + attempt * 7919 + int(abs(pose.x) * 1000) * 31 + int(abs(pose.y) * 1000)
+            )
             plan = planner.plan((pose.x, pose.y), target, seed=seed)
         except PlanningError as exc:
             raise SkillFailure(ErrorCode.PLAN_FAILED, str(exc), {"pose": pose.to_dict()}) from exc

@@ -91,7 +91,9 @@ class OmplPlanner:
         if not self.valid(*start):
             snapped = self.snap(*start)
             if snapped is None or math.dist(snapped, start) > 0.5:
-                raise PlanningError("PLAN_FAILED", f"start {start} is not free for radius {self.radius}")
+                raise PlanningError(
+                    "PLAN_FAILED", f"start {start} is not free for radius {self.radius}"
+                )
             start = snapped
         snapped_goal = self.snap(*goal)
         if snapped_goal is None:
@@ -131,10 +133,15 @@ class OmplPlanner:
         solved = ss.solve(self.plan_time_s)
         t1 = time.perf_counter()
         if not solved or not ss.haveExactSolutionPath():
-            raise PlanningError("PLAN_FAILED", f"no path from {start} to {goal} in {self.plan_time_s} s")
+            raise PlanningError(
+                "PLAN_FAILED", f"no path from {start} to {goal} in {self.plan_time_s} s"
+            )
         if self.simplify:
             ss.simplifySolution()
         t2 = time.perf_counter()
         path = ss.getSolutionPath()
-        pts = tuple((float(path.getState(i)[0]), float(path.getState(i)[1])) for i in range(path.getStateCount()))
+        pts = tuple(
+            (float(path.getState(i)[0]), float(path.getState(i)[1]))
+            for i in range(path.getStateCount())
+        )
         return Plan(pts, float(path.length()), (t1 - t0) * 1e3, (t2 - t1) * 1e3)

@@ -38,7 +38,11 @@ class ScanSkill:
             ctx.check()
             reply = self.backend.step(action)
             if reply.error:
-                code = ErrorCode.BUDGET_EXHAUSTED if reply.error == "BUDGET_EXHAUSTED" else ErrorCode.BACKEND_ERROR
+                code = (
+                    ErrorCode.BUDGET_EXHAUSTED
+                    if reply.error == "BUDGET_EXHAUSTED"
+                    else ErrorCode.BACKEND_ERROR
+                )
                 raise SkillFailure(code, f"backend refused {action}: {reply.error}", {"turns": i})
             pose = reply.pose
         assert pose is not None

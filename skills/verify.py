@@ -50,7 +50,12 @@ class SimVerifier:
                 "confidence": v.confidence,
                 "reasoning": v.reasoning,
             }
-        return {"outcome": "unverified", "emergency_class": "", "confidence": 0.0, "reasoning": "the simulator's verifier did not answer"}
+        return {
+            "outcome": "unverified",
+            "emergency_class": "",
+            "confidence": 0.0,
+            "reasoning": "the simulator's verifier did not answer",
+        }
 
 
 class VlmVerifier:
@@ -72,7 +77,9 @@ class VlmVerifier:
 
 
 class VerifySkill:
-    def __init__(self, backend: Backend, verifier: Verifier, attach_image: bool = True, reach_m: float = 2.5) -> None:
+    def __init__(
+        self, backend: Backend, verifier: Verifier, attach_image: bool = True, reach_m: float = 2.5
+    ) -> None:
         self.backend = backend
         self.verifier = verifier
         self.attach_image = attach_image
@@ -80,7 +87,7 @@ class VerifySkill:
         self._grid: tuple[str, GridMap] | None = None
 
     def looking_at(self, x: float, y: float, yaw: float) -> tuple[str | None, tuple[float, float]]:
-        """The room and point the camera looks at: along the heading until a wall, at most ``reach_m``.
+        """The room and point the camera looks at: along the heading to a wall or ``reach_m``.
 
         A VLM says *that* something is wrong, not where; the alert names the
         room in front of the robot, which may differ from the room it is in
@@ -109,7 +116,9 @@ class VerifySkill:
         context = str(goal.params.get("context", ""))
         try:
             result = self.verifier.verify(context)
-        except Exception as exc:  # the verifier is an outside service: any failure is "could not verify"
+        except (
+            Exception
+        ) as exc:  # the verifier is an outside service: any failure is "could not verify"
             log.warning("verify: verifier failed: %s", exc)
             raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
         pose = self.backend.pose()
@@ -120,5 +129,7 @@ class VerifySkill:
             jpeg, _ = self.backend.capture()
             result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()
         if result["outcome"] == "unverified":
-            raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, result.get("reasoning", "could not verify"), result)
+            raise SkillFailure(
+                ErrorCode.VERIFY_UNAVAILABLE, result.get("reasoning", "could not verify"), result
+            )
         return result

@@ -79,8 +79,12 @@ class SourceInference:
         if emergency_class in OBJECT_GROUNDED:
             trait = OBJECT_GROUNDED[emergency_class]
             self.grounding = f"objects:{trait}"
-            rooms = [self.room_ids.index(o.room) for o in self.graph.objects if o.room in self.room_ids]
-            values = [o.traits.get(trait, 0.0) for o in self.graph.objects if o.room in self.room_ids]
+            rooms = [
+                self.room_ids.index(o.room) for o in self.graph.objects if o.room in self.room_ids
+            ]
+            values = [
+                o.traits.get(trait, 0.0) for o in self.graph.objects if o.room in self.room_ids
+            ]
             if sum(values) <= 0:
                 return np.ones(n)
             return object_label_likelihood(rooms, values, n)
@@ -107,9 +111,15 @@ class SourceInference:
             lik_l = np.ones(len(self.room_ids))
         lik_d: NDArray[np.float64] = np.ones(len(self.room_ids))
         if obs.direction is not None:
-            sigma = obs.sigma if obs.sigma is not None else math.radians(self.options.von_mises_sigma_deg)
+            sigma = (
+                obs.sigma
+                if obs.sigma is not None
+                else math.radians(self.options.von_mises_sigma_deg)
+            )
             self.directions.append(
-                DirectionObservation(obs.robot_xy, obs.direction, sigma, tuple(self.bearings(paths).tolist()))
+                DirectionObservation(
+                    obs.robot_xy, obs.direction, sigma, tuple(self.bearings(paths).tolist())
+                )
             )
             if self.options.direction != "none":
                 lik_d = self.options.directions_likelihood(self.directions)

@@ -30,7 +30,9 @@ class GridMap:
     room_index: NDArray[np.int16]
     room_ids: tuple[str, ...]
     _clearance: NDArray[np.float32] | None = field(default=None, repr=False)
-    _graphs: dict[float, tuple[csr_matrix, NDArray[np.int64]]] = field(default_factory=dict, repr=False)
+    _graphs: dict[float, tuple[csr_matrix, NDArray[np.int64]]] = field(
+        default_factory=dict, repr=False
+    )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -76,7 +78,9 @@ class GridMap:
         idx = int(self.room_index[cell])
         return self.room_ids[idx] if idx >= 0 else None
 
-    def segment_clear(self, a: tuple[float, float], b: tuple[float, float], radius: float = 0.0) -> bool:
+    def segment_clear(
+        self, a: tuple[float, float], b: tuple[float, float], radius: float = 0.0
+    ) -> bool:
         """Whether the straight segment a→b stays in cells with clearance > radius."""
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         n = max(2, int(math.ceil(length / (self.resolution * 0.5))) + 1)
@@ -84,7 +88,12 @@ class GridMap:
         ys = np.linspace(a[1], b[1], n)
         cols = np.floor((xs - self.origin[0]) / self.resolution).astype(np.int64)
         rows = np.floor((ys - self.origin[1]) / self.resolution).astype(np.int64)
-        if rows.min() < 0 or cols.min() < 0 or rows.max() >= self.shape[0] or cols.max() >= self.shape[1]:
+        if (
+            rows.min() < 0
+            or cols.min() < 0
+            or rows.max() >= self.shape[0]
+            or cols.max() >= self.shape[1]
+        ):
             return False
         return bool(np.all(self.clearance()[rows, cols] > radius))
 
@@ -102,7 +111,7 @@ class GridMap:
         src: list[NDArray[np.int64]] = []
         dst: list[NDArray[np.int64]] = []
         wts: list[NDArray[np.float64]] = []
-        for dr, dc, w in _NEIGHBOURS:
+        for dr, dc, step in _NEIGHBOURS:
             r0, r1 = max(0, -dr), rows_n - max(0, dr)
             c0, c1 = max(0, -dc), cols_n - max(0, dc)
             a = index[r0:r1, c0:c1]
@@ -110,10 +119,12 @@ class GridMap:
             ok = (a >= 0) & (b >= 0)
             src.append(a[ok])
             dst.append(b[ok])
-            wts.append(np.full(int(ok.sum()), w * self.resolution))
+            wts.append(np.full(int(ok.sum()), step * self.resolution))
         s, d, w = np.concatenate(src), np.concatenate(dst), np.concatenate(wts)
         n = int(free.sum())
-        graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([s, d]), np.concatenate([d, s]))), shape=(n, n))
+        graph = csr_matrix(
+            (np.concatenate([w, w]), (np.concatenate([s, d]), np.concatenate([d, s]))), shape=(n, n)
+        )
         self._graphs[key] = (graph, index)
         return graph, index
 
@@ -130,7 +141,9 @@ class GridMap:
         k = int(np.argmin(d2))
         return (int(rows[k]), int(cols[k]))
 
-    def distance_field(self, x: float, y: float, radius: float) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    def distance_field(
+        self, x: float, y: float, radius: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """Geodesic distance (m) from (x, y) to every cell, and predecessors.
 
         Unreachable or blocked cells get ``inf``. Predecessors are in the flat
@@ -141,11 +154,15 @@ class GridMap:
         dist = np.full(self.shape, np.inf)
         if start is None:
             return dist, np.full(0, -9999, dtype=np.int64)
-        d, pred = dijkstra(graph, directed=False, indices=int(index[start]), return_predecessors=True)
+        d, pred = dijkstra(
+            graph, directed=False, indices=int(index[start]), return_predecessors=True
+        )
         dist[index >= 0] = d
         return dist, pred
 
-    def path_from_field(self, pred: NDArray[np.int64], radius: float, goal: Cell) -> list[tuple[float, float]]:
+    def path_from_field(
+        self, pred: NDArray[np.int64], radius: float, goal: Cell
+    ) -> list[tuple[float, float]]:
         """Walk predecessors back from ``goal`` to the field's source (in world coordinates)."""
         _, index = self._graph(radius)
         cells = np.argwhere(index >= 0)
@@ -160,7 +177,8 @@ class GridMap:
         return out
 
     def room_mask(self, room_id: str) -> NDArray[np.bool_]:
-        return self.room_index == self.room_ids.index(room_id)
+        mask: NDArray[np.bool_] = self.room_index == self.room_ids.index(room_id)
+        return mask
 
     def downsample(self, factor: int) -> GridMap:
         """A coarser copy (a cell is blocked if any fine cell is; room by majority)."""
@@ -168,7 +186,14 @@ class GridMap:
             return self
         r, c = self.shape
         r2, c2 = r // factor, c // factor
-        occ = self.occupied[: r2 * factor, : c2 * factor].reshape(r2, factor, c2, factor).any(axis=(1, 3))
+        occ: NDArray[np.bool_] = np.asarray(
+            self.occupied[: r2 * factor, : c2 * factor]
+            .reshape(r2, factor, c2, factor)
+            .any(axis=(1, 3)),
+            dtype=np.bool_,
+        )
         rooms = self.room_index[: r2 * factor, : c2 * factor].reshape(r2, factor, c2, factor)
         centre = rooms[:, factor // 2, :, factor // 2]
-        return GridMap(self.origin, self.resolution * factor, occ, centre.astype(np.int16), self.room_ids)
+        return GridMap(
+            self.origin, self.resolution * factor, occ, centre.astype(np.int16), self.room_ids
+        )

@@ -128,9 +128,17 @@ class SceneGraph:
         for i, rid in enumerate(grid.room_ids):
             mask = grid.room_index == i
             rows, cols = mask.nonzero()
-            cx, cy = grid.to_world((int(rows.mean()), int(cols.mean()))) if rows.size else (0.0, 0.0)
+            cx, cy = (
+                grid.to_world((int(rows.mean()), int(cols.mean()))) if rows.size else (0.0, 0.0)
+            )
             g.rooms.append(
-                RoomNode(f"R{i}", rid, room_types.get(rid, "other"), (cx, cy), float((mask & free).sum()) * cell_area)
+                RoomNode(
+                    f"R{i}",
+                    rid,
+                    room_types.get(rid, "other"),
+                    (cx, cy),
+                    float((mask & free).sum()) * cell_area,
+                )
             )
         symbol_of_room = {r.id: r.symbol for r in g.rooms}
         for p in places.places:
@@ -144,7 +152,17 @@ class SceneGraph:
             if a in symbol_of_room and b in symbol_of_room:
                 g.intra_edges.append(Edge(symbol_of_room[a], symbol_of_room[b], "door"))
         for k, o in enumerate(objects):
-            obj = ObjectNode(f"O{k}", o.id, o.category, o.room, o.position, o.size, o.height, dict(o.traits), o.source)
+            obj = ObjectNode(
+                f"O{k}",
+                o.id,
+                o.category,
+                o.room,
+                o.position,
+                o.size,
+                o.height,
+                dict(o.traits),
+                o.source,
+            )
             g.objects.append(obj)
             g.inter_edges.append(Edge(obj.symbol, symbol_of_room.get(o.room, ""), "in_room"))
             near = places.nearest_place(*o.position)
@@ -177,22 +195,46 @@ class SceneGraph:
         if not isinstance(version, int) or version < 1:
             raise GraphFileError(f"{where}: version must be a positive integer, got {version!r}")
         if version > GRAPH_VERSION:
-            raise GraphFileError(f"{where}: version {version} is newer than this program reads ({GRAPH_VERSION})")
+            raise GraphFileError(
+                f"{where}: version {version} is newer than this program reads ({GRAPH_VERSION})"
+            )
         try:
             return cls(
-                rooms=[RoomNode(r["symbol"], r["id"], r["type"], tuple(r["centroid"]), float(r["free_area"])) for r in doc["rooms"]],
+                rooms=[
+                    RoomNode(
+                        r["symbol"], r["id"], r["type"], tuple(r["centroid"]), float(r["free_area"])
+                    )
+                    for r in doc["rooms"]
+                ],
                 places=[
-                    PlaceNode(p["symbol"], tuple(p["position"]), p["room"], tuple(p["door"]) if p.get("door") else None)
+                    PlaceNode(
+                        p["symbol"],
+                        tuple(p["position"]),
+                        p["room"],
+                        tuple(p["door"]) if p.get("door") else None,
+                    )
                     for p in doc["places"]
                 ],
                 objects=[
                     ObjectNode(
-                        o["symbol"], o["id"], o["category"], o["room"], tuple(o["position"]), tuple(o["size"]),
-                        float(o["height"]), {k: float(v) for k, v in o.get("traits", {}).items()}, o.get("source", "observed"),
+                        o["symbol"],
+                        o["id"],
+                        o["category"],
+                        o["room"],
+                        tuple(o["position"]),
+                        tuple(o["size"]),
+                        float(o["height"]),
+                        {k: float(v) for k, v in o.get("traits", {}).items()},
+                        o.get("source", "observed"),
                     )
                     for o in doc["objects"]
                 ],
-                agents=[AgentNode(a["symbol"], a["kind"], {k: float(v) for k, v in a["room_probs"].items()}) for a in doc["agents"]],
+                agents=[
+                    AgentNode(
+                        a["symbol"], a["kind"], {k: float(v) for k, v in a["room_probs"].items()}
+                    )
+                    for a in doc["agents"]
+                ],
                 intra_edges=[Edge(e["source"], e["target"], e["kind"]) for e in doc["intra_edges"]],
                 inter_edges=[Edge(e["source"], e["target"], e["kind"]) for e in doc["inter_edges"]],
             )
@@ -205,7 +247,9 @@ class SceneGraph:
         if path.exists():
             try:
                 SceneGraph.load(path)
-                atomic_write_text(path.with_suffix(path.suffix + ".bak"), path.read_text(encoding="utf-8"))
+                atomic_write_text(
+                    path.with_suffix(path.suffix + ".bak"), path.read_text(encoding="utf-8")
+                )
             except GraphFileError:
                 pass  # never let a corrupt file replace the last good backup
         atomic_write_text(path, json.dumps(self.to_json(), indent=1))
@@ -218,7 +262,9 @@ class SceneGraph:
         except OSError as exc:
             raise GraphFileError(f"{path}: cannot read ({exc.strerror})") from exc
         except json.JSONDecodeError as exc:
-            raise GraphFileError(f"{path}: corrupted (not JSON: {exc.msg} at line {exc.lineno})") from exc
+            raise GraphFileError(
+                f"{path}: corrupted (not JSON: {exc.msg} at line {exc.lineno})"
+            ) from exc
         except UnicodeDecodeError as exc:
             raise GraphFileError(f"{path}: corrupted (not UTF-8 text at byte {exc.start})") from exc
         return cls.from_json(doc, str(path))

@@ -23,14 +23,23 @@ from robot_app.schemas import (
     WorldRequest,
     decode,
 )
-from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, safe_handler
+from robot_app.zenoh_session import (
+    JSON,
+    DropCounter,
+    declare_queryable,
+    payload_bytes,
+    safe_handler,
+    undeclare,
+)
 from world_model.inference import AudioObservation, SourceInference
 
 log = logging.getLogger(__name__)
 
 
 class WorldModelService:
-    def __init__(self, session: zenoh.Session, keys: Keys, inference: SourceInference, mode: str = "") -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, inference: SourceInference, mode: str = ""
+    ) -> None:
         self.session = session
         self.keys = keys
         self.inference = inference
@@ -43,7 +52,12 @@ class WorldModelService:
             declare_queryable(session, keys.world_query, self._on_query),
             session.declare_subscriber(
                 keys.world_observation,
-                safe_handler(lambda s: decode(Observation, payload_bytes(s)), self._on_observation, "world model", self.dropped),
+                safe_handler(
+                    lambda s: decode(Observation, payload_bytes(s)),
+                    self._on_observation,
+                    "world model",
+                    self.dropped,
+                ),
             ),
             session.liveliness().declare_token(keys.alive("world_model")),
             self._pub,
@@ -53,7 +67,11 @@ class WorldModelService:
         inf = self.inference
         post = inf.posterior()
         best = inf.next_room(self._robot) if self._robot is not None else None
-        target = inf.target_of(best, self._robot) if best is not None and self._robot is not None else None
+        target = (
+            inf.target_of(best, self._robot)
+            if best is not None and self._robot is not None
+            else None
+        )
         return Posterior(
             rooms={r: float(p) for r, p in zip(inf.room_ids, post, strict=True)},
             checked=[r for r, c in zip(inf.room_ids, inf.checked, strict=True) if c],
@@ -79,8 +97,12 @@ class WorldModelService:
                 if ev.robot_pose is not None:
                     xy = (ev.robot_pose.x, ev.robot_pose.y)
                 if xy is None:
-                    raise SchemaError("world_request/1.robot: the robot position is needed to use a direction")
-                self.inference.observe_audio(AudioObservation(ev.emergency_class, xy, ev.direction, ev.direction_sigma))
+                    raise SchemaError(
+                        "world_request/1.robot: the robot position is needed to use a direction"
+                    )
+                self.inference.observe_audio(
+                    AudioObservation(ev.emergency_class, xy, ev.direction, ev.direction_sigma)
+                )
             elif req.op == "observe":
                 if req.observation is None:
                     raise SchemaError("world_request/1.observation: required for observe")
@@ -101,7 +123,11 @@ class WorldModelService:
         try:
             req = decode(WorldRequest, payload_bytes(query))
             if req.op == "graph":
-                query.reply(query.key_expr, json.dumps(self.inference.graph.to_json()).encode(), encoding=JSON)
+                query.reply(
+                    query.key_expr,
+                    json.dumps(self.inference.graph.to_json()).encode(),
+                    encoding=JSON,
+                )
                 return
             msg = self.handle(req)
         except SchemaError as exc:
@@ -123,8 +149,4 @@ class WorldModelService:
         self._pub.put(msg.encode())
 
     def close(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()  # type: ignore[attr-defined]
-            except zenoh.ZError:
-                pass
+        undeclare(*self._entities)

@@ -27,10 +27,16 @@ def test_shipped_config_loads() -> None:
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
-        ("tree:\n  leg_steps: twelve\n", "robot.yaml: tree.leg_steps: expected an integer, got 'twelve'"),
+        (
+            "tree:\n  leg_steps: twelve\n",
+            "robot.yaml: tree.leg_steps: expected an integer, got 'twelve'",
+        ),
         ("tree:\n  leg_stepz: 3\n", "robot.yaml: tree.leg_stepz: unknown key (expected one of"),
         ("robot:\n  radius: 3.0\n", "robot.yaml: robot.radius: expected 0.05–1.0 m, got 3.0"),
-        ("verify:\n  backend: magic\n", "robot.yaml: verify.backend: expected one of 'sim', 'vlm', got 'magic'"),
+        (
+            "verify:\n  backend: magic\n",
+            "robot.yaml: verify.backend: expected one of 'sim', 'vlm', got 'magic'",
+        ),
         ("inference:\n  preset: clever\n", "inference preset 'clever' is unknown"),
         ("tree: [1, 2]\n", "robot.yaml: tree: expected a mapping"),
         ("tree:\n  leg_steps: 3\n bad-indent\n", "robot.yaml: not valid YAML"),
@@ -52,8 +58,12 @@ def test_cli_prints_one_line_and_exits_2(tmp_path: Path) -> None:
     bad = _write(tmp_path, "tree:\n  tick_hz: -1\n")
     proc = subprocess.run(
         [sys.executable, "-m", "robot_app.cli", "tree", "--config", str(bad)],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines() == [f"home-emergency: error: {bad}: tree.tick_hz: expected > 0, got -1.0"]
+    assert proc.stderr.strip().splitlines() == [
+        f"home-emergency: error: {bad}: tree.tick_hz: expected > 0, got -1.0"
+    ]

@@ -15,7 +15,9 @@ from robot_app.schemas import Alert, decode
 from robot_app.zenoh_session import payload_bytes
 
 
-def test_fallen_person_raises_an_alert_in_the_right_room(example_scene, session: zenoh.Session) -> None:
+def test_fallen_person_raises_an_alert_in_the_right_room(
+    example_scene, session: zenoh.Session
+) -> None:
     alerts: list[Alert] = []
     got = threading.Event()
 

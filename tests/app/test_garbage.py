@@ -1,17 +1,30 @@
-"""Malformed messages from any peer are logged and dropped; nothing crashes, the job still gets done."""
+"""Malformed messages from any peer are dropped; nothing crashes, the job still gets done."""
 
 from __future__ import annotations
-
-import zenoh
 
 from behaviours.context import TreeContext
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
-SKILLS = ("listen", "navigate", "scan", "verify", "alert")
-from robot_app.launch import new_stack, start_backend, start_perception, start_skills, start_world_model
+from robot_app.launch import (
+    new_stack,
+    start_backend,
+    start_perception,
+    start_skills,
+    start_world_model,
+)
 from robot_app.runner import TreeRunner
 
-GARBAGE = [b"", b"\x00\xff\xfe", b"not json", b"[1,2,3]", b'{"schema": "skill_goal/9"}', b'{"schema": "pose/1", "x": "NaN"}', b"{" * 1000]
+SKILLS = ("listen", "navigate", "scan", "verify", "alert")
+
+GARBAGE = [
+    b"",
+    b"\x00\xff\xfe",
+    b"not json",
+    b"[1,2,3]",
+    b'{"schema": "skill_goal/9"}',
+    b'{"schema": "pose/1", "x": "NaN"}',
+    b"{" * 1000,
+]
 
 
 def test_garbage_on_every_key_is_dropped(example_scene) -> None:
@@ -27,7 +40,15 @@ def test_garbage_on_every_key_is_dropped(example_scene) -> None:
         context = TreeContext(s, k, cfg.tree)
         runner = TreeRunner(context)
         runner.setup()
-        put_keys = [k.audio, k.pose, k.audio_event, k.world_posterior, k.world_observation, k.alert_ack, k.alert]
+        put_keys = [
+            k.audio,
+            k.pose,
+            k.audio_event,
+            k.world_posterior,
+            k.world_observation,
+            k.alert_ack,
+            k.alert,
+        ]
         for skill in SKILLS:
             put_keys += [k.skill_cancel(skill), k.skill_result(skill), k.skill_feedback(skill)]
         query_keys = [k.world_query, k.backend_step, *[k.skill_goal(x) for x in SKILLS]]
@@ -37,7 +58,9 @@ def test_garbage_on_every_key_is_dropped(example_scene) -> None:
             for key in query_keys:
                 replies = list(s.get(key, payload=payload, timeout=2.0))
                 # Every queryable answers at once (an error or a rejection): none goes silent.
-                assert len(replies) == 1 and replies[0].ok is not None or replies[0].err is not None, key
+                assert (
+                    len(replies) == 1 and replies[0].ok is not None or replies[0].err is not None
+                ), key
         assert listen.dropped.dropped >= len(GARBAGE) - 1
         assert service.dropped.dropped >= len(GARBAGE)
         outcome = runner.run_incident(max_wall_s=60)

@@ -46,15 +46,43 @@ def test_positive_episode_across_processes(tmp_path: Path) -> None:
     save_episodes([demo_episode(positive=True)], episodes)
     hub = f"tcp/127.0.0.1:{free_port()}"
     procs = [
-        _spawn(["--only", "backend", "--listen", hub, "--scene", str(EXAMPLE_HOME), "--episode", str(episodes)], tmp_path / "backend.log"),
+        _spawn(
+            [
+                "--only",
+                "backend",
+                "--listen",
+                hub,
+                "--scene",
+                str(EXAMPLE_HOME),
+                "--episode",
+                str(episodes),
+            ],
+            tmp_path / "backend.log",
+        ),
         _spawn(["--only", "skills", "--connect", hub], tmp_path / "skills.log"),
-        _spawn(["--only", "world_model", "--connect", hub, "--scene", str(EXAMPLE_HOME)], tmp_path / "world.log"),
+        _spawn(
+            ["--only", "world_model", "--connect", hub, "--scene", str(EXAMPLE_HOME)],
+            tmp_path / "world.log",
+        ),
         _spawn(["--only", "perception", "--connect", hub], tmp_path / "perception.log"),
     ]
     try:
         tree = subprocess.run(
-            CLI + ["--only", "tree", "--connect", hub, "--json", "--max-wall-s", "120", "--set", "tree.setup_timeout_s=60"],
-            capture_output=True, text=True, timeout=180,
+            CLI
+            + [
+                "--only",
+                "tree",
+                "--connect",
+                hub,
+                "--json",
+                "--max-wall-s",
+                "120",
+                "--set",
+                "tree.setup_timeout_s=60",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=180,
         )
         logs = {p.name: p.read_text(errors="replace")[-2000:] for p in tmp_path.glob("*.log")}
         assert tree.returncode == 0, (tree.stdout, tree.stderr, logs)
@@ -66,7 +94,9 @@ def test_positive_episode_across_processes(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_killed_skill_process_fails_the_tree_within_two_seconds(example_scene, tmp_path: Path) -> None:
+def test_killed_skill_process_fails_the_tree_within_two_seconds(
+    example_scene, tmp_path: Path
+) -> None:
     cfg = load_config()
     hub = f"tcp/127.0.0.1:{free_port()}"
     stack = new_stack(ZenohSettings(listen=(hub,)))
@@ -87,12 +117,16 @@ def test_killed_skill_process_fails_the_tree_within_two_seconds(example_scene, t
                 killed_at.append(time.monotonic())
             return False
 
-        outcome = runner.run(until=lambda r: r.outcome is not None, max_wall_s=60, stop=kill_mid_goal)
+        outcome = runner.run(
+            until=lambda r: r.outcome is not None, max_wall_s=60, stop=kill_mid_goal
+        )
         noticed = time.monotonic() - killed_at[0]
         runner.shutdown()
         context.close()
         assert outcome is not None and outcome.outcome == "failed"
-        assert "SERVER_DIED" in outcome.message or "SERVER_UNAVAILABLE" in outcome.message, outcome.message
+        assert "SERVER_DIED" in outcome.message or "SERVER_UNAVAILABLE" in outcome.message, (
+            outcome.message
+        )
         assert noticed < 2.0, f"took {noticed:.2f} s to notice"
     finally:
         _stop([skills])

@@ -22,19 +22,36 @@ def _doc() -> dict:
         (lambda d: d.update(format="something-else"), "format: expected 'homeemergency-scene'"),
         (lambda d: d.update(version=99), "version: 99 is newer"),
         (lambda d: d["rooms"][2].update(type="garage"), "rooms[2].type: 'garage' is not one of"),
-        (lambda d: d["rooms"][1]["polygons"][0].__setitem__(slice(None), [[0, 0], [1, 1]]), "rooms[1].polygons[0]: needs at least 3 points"),
-        (lambda d: d["doors"][0].update(rooms=["kitchen", "attic"]), "doors[0].rooms: unknown room 'attic'"),
-        (lambda d: d["doors"][3].update(segment=[[7.0, 5.5], [7.2, 5.5]]), "doors[3].segment: opening is 0.20 m wide"),
-        (lambda d: d["objects"][4].update(position=[1.0, "x"]), "objects[4].position[0][1]: expected a finite number"),
+        (
+            lambda d: d["rooms"][1]["polygons"][0].__setitem__(slice(None), [[0, 0], [1, 1]]),
+            "rooms[1].polygons[0]: needs at least 3 points",
+        ),
+        (
+            lambda d: d["doors"][0].update(rooms=["kitchen", "attic"]),
+            "doors[0].rooms: unknown room 'attic'",
+        ),
+        (
+            lambda d: d["doors"][3].update(segment=[[7.0, 5.5], [7.2, 5.5]]),
+            "doors[3].segment: opening is 0.20 m wide",
+        ),
+        (
+            lambda d: d["objects"][4].update(position=[1.0, "x"]),
+            "objects[4].position[0][1]: expected a finite number",
+        ),
         (lambda d: d["objects"][0].update(room="garage"), "objects[0].room: unknown room 'garage'"),
-        (lambda d: d["objects"][2].update(traits={"fire": 1.5}), "objects[2].traits.fire: expected a probability"),
+        (
+            lambda d: d["objects"][2].update(traits={"fire": 1.5}),
+            "objects[2].traits.fire: expected a probability",
+        ),
         (lambda d: d["objects"].append(dict(d["objects"][0])), "duplicate id 'stove_0'"),
     ],
 )
 def test_bad_field_is_named(mutate, expected: str) -> None:
     doc = _doc()
     mutate(doc)
-    with pytest.raises(SceneError, match=expected.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")):
+    with pytest.raises(
+        SceneError, match=expected.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")
+    ):
         parse_scene(doc)
 
 

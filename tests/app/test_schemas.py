@@ -35,8 +35,16 @@ def test_nested_messages_round_trip_and_are_plain_json() -> None:
         (b"[1, 2]", "expected a JSON object"),
         (b'{"schema": "audio_event/2"}', "schema version 'audio_event/2' is not supported"),
         (b'{"schema": "pose/1", "x": 1}', "audio_event/1"),
-        (b'{"schema": "audio_event/1", "label": "Thunk", "score": "high", "emergency_class": "falls", "t": 1, "window_start": 0}', "audio_event/1.score: expected a finite number"),
-        (b'{"schema": "audio_event/1", "label": "Thunk", "score": 0.9, "emergency_class": "falls", "t": 1}', "audio_event/1.window_start: missing"),
+        (
+            b'{"schema": "audio_event/1", "label": "Thunk", "score": "high",'
+            b' "emergency_class": "falls", "t": 1, "window_start": 0}',
+            "audio_event/1.score: expected a finite number",
+        ),
+        (
+            b'{"schema": "audio_event/1", "label": "Thunk", "score": 0.9,'
+            b' "emergency_class": "falls", "t": 1}',
+            "audio_event/1.window_start: missing",
+        ),
     ],
 )
 def test_malformed_events_name_the_field(payload: bytes, expected: str) -> None:

@@ -15,7 +15,13 @@ from behaviours.context import TreeContext
 from behaviours.tree import create_root
 from robot_app.config import TreeSettings, load_config
 from robot_app.demo import demo_episode
-from robot_app.launch import new_stack, start_backend, start_perception, start_skills, start_world_model
+from robot_app.launch import (
+    new_stack,
+    start_backend,
+    start_perception,
+    start_skills,
+    start_world_model,
+)
 from robot_app.runner import TreeRunner
 from robot_app.schemas import Health, decode
 from robot_app.zenoh_session import JSON, payload_bytes
@@ -25,7 +31,15 @@ from sim_backend.episode import AudioSpec
 def test_tree_renders_without_zenoh() -> None:
     root = create_root(TreeSettings())
     text = py_trees.display.unicode_tree(root)
-    for name in ("Gather", "Respond", "Search next room", "Back off and replan", "Scan 360°", "Confirm candidate", "Listen for trouble"):
+    for name in (
+        "Gather",
+        "Respond",
+        "Search next room",
+        "Back off and replan",
+        "Scan 360°",
+        "Confirm candidate",
+        "Listen for trouble",
+    ):
         assert name in text
     dot = py_trees.display.dot_tree(root).to_string()
     assert "Skip unreachable room" in dot
@@ -33,7 +47,12 @@ def test_tree_renders_without_zenoh() -> None:
 
 def test_tree_command_writes_dot(tmp_path) -> None:
     out = tmp_path / "tree.dot"
-    proc = subprocess.run([sys.executable, "-m", "robot_app.cli", "tree", "--dot", str(out)], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "robot_app.cli", "tree", "--dot", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "Respond" in proc.stdout and out.read_text().startswith("digraph")
 
@@ -58,7 +77,11 @@ def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None
         start_world_model(stack, cfg, example_scene)
         runner = TreeRunner(TreeContext(s, k, cfg.tree))
         runner.setup()
-        s.put(k.health("microphone"), Health("microphone", "deaf", time.time(), "device vanished").encode(), encoding=JSON)
+        s.put(
+            k.health("microphone"),
+            Health("microphone", "deaf", time.time(), "device vanished").encode(),
+            encoding=JSON,
+        )
 
         def wait_for(state: str) -> Health:
             end = time.monotonic() + 10
@@ -73,7 +96,9 @@ def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None
 
         degraded = wait_for("degraded")
         assert "microphone deaf (device vanished)" in degraded.message
-        s.put(k.health("microphone"), Health("microphone", "ok", time.time()).encode(), encoding=JSON)
+        s.put(
+            k.health("microphone"), Health("microphone", "ok", time.time()).encode(), encoding=JSON
+        )
         assert wait_for("ok").message == "hearing again"
         runner.shutdown()
     finally:
