@@ -332,7 +332,12 @@ class InferRoom(WorldQuery):
                 # More sounds queued: take them one by one before deciding.
                 return Status.RUNNING if self._resend() else Status.FAILURE
         if posterior.best is None:
-            inc.all_cleared = True
+            # Only the world model's own account says the house is cleared.
+            inc.all_cleared = len(set(posterior.checked) | set(posterior.unreachable)) >= len(posterior.rooms)
+            return Status.FAILURE
+        if posterior.target is None:
+            self.feedback_message = f"no way into {posterior.best} from here"
+            inc.log("world_error", message=self.feedback_message)
             return Status.FAILURE
         if posterior.best != inc.target_room:
             inc.new_room(posterior.best, posterior.target)

@@ -112,8 +112,10 @@ def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
 
 # A reverberant room keeps an alarm's band lit after each pulse ends (RT60 0.3 s
 # stretched the simulator's 0.5 s T3 pulses to 0.75 s, past the pattern's limits, or
-# split off the tail as a short pulse of its own): a frame is "on" only within this many
-# dB of the loudest frame in the preceding ``_REVERB_LOOKBACK`` frames (0.3 s).
+# split the tail off as a short pulse of its own): a frame is "on" only within this many
+# dB of the median on-frame level over the preceding ``_REVERB_LOOKBACK`` frames (0.3 s).
+# A median, not a maximum: a tone's onset can stand 20 dB over its steady level when the
+# room's response has a notch at the tone's pitch.
 _REVERB_TRIM_DB = 10.0
 _REVERB_LOOKBACK = 19
 
@@ -121,12 +123,16 @@ _REVERB_LOOKBACK = 19
 def _trim_reverb(
     mask: NDArray[np.bool_], level: NDArray[np.float64], drop_db: float
 ) -> NDArray[np.bool_]:
-    """``mask`` without frames more than ``drop_db`` below the recent peak of ``level``."""
-    if mask.size == 0:
+    """``mask`` without frames more than ``drop_db`` below the recent on-frames' median level."""
+    if not mask.any():
         return mask
-    padded = np.concatenate([np.zeros(_REVERB_LOOKBACK - 1), level])
-    recent = sliding_window_view(padded, _REVERB_LOOKBACK).max(axis=1)
-    out: NDArray[np.bool_] = mask & (level >= recent * 10.0 ** (-drop_db / 10.0))
+    on_level = np.where(mask, level, np.nan)
+    padded = np.concatenate([np.full(_REVERB_LOOKBACK - 1, np.nan), on_level])
+    recent = sliding_window_view(padded, _REVERB_LOOKBACK)
+    ref = np.zeros(level.shape)
+    # Every masked frame's own window holds at least that frame, so no all-NaN rows.
+    ref[mask] = np.nanmedian(recent[mask], axis=1)
+    out: NDArray[np.bool_] = mask & (level >= ref * 10.0 ** (-drop_db / 10.0))
     return out
 
 

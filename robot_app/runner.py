@@ -15,6 +15,8 @@ from collections.abc import Callable
 import py_trees
 import zenoh
 
+from behaviours.actions import ReportDeaf, WorldQuery
+from behaviours.base import SkillAction
 from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, OUTCOME, Incident
 from behaviours.tree import create_root, init_blackboard
@@ -40,6 +42,8 @@ class TreeRunner:
             context.keys.tree_snapshot, encoding=JSON
         )
         self.ticks = 0
+        # Tick periods slept out with nothing arriving, by the behaviour waited on.
+        self.idle_waits: list[str] = []
 
     def setup(self) -> None:
         """Connect every behaviour; raises if a skill or service is not alive in time."""
@@ -64,6 +68,9 @@ class TreeRunner:
             self.publish_snapshot()
 
     def publish_snapshot(self) -> None:
+        # Rendering the tree costs more than a tick: only when someone watches.
+        if not self._snapshot_pub.matching_status.matching:
+            return
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
             self.ticks,
@@ -75,6 +82,21 @@ class TreeRunner:
             self._snapshot_pub.put(snap.encode())
         except zenoh.ZError:
             log.debug("snapshot not published: session closing")
+
+    def waiting(self) -> bool:
+        """Whether the tree waits on the world (a goal, a query, idling) rather than on itself.
+
+        A decorator that turns a finished leg into RUNNING ("keep driving")
+        needs another tick at once; sleeping out the period there would cost
+        a tick period per leg for nothing.
+        """
+        tip = self.root.tip()
+        if tip is None:
+            return True
+        # py_trees' tip follows a composite's last child even when it has finished.
+        return tip.status == py_trees.common.Status.RUNNING and isinstance(
+            tip, (SkillAction, WorldQuery, ReportDeaf, py_trees.behaviours.Running)
+        )
 
     def run(
         self,
@@ -94,7 +116,8 @@ class TreeRunner:
             if end is not None and time.monotonic() > end:
                 log.warning("tree stopped after %.1f s without an outcome", max_wall_s)
                 break
-            self.context.wake.wait(period)
+            if self.waiting() and not self.context.wake.wait(period):
+                self.idle_waits.append(type(self.root.tip()).__name__)
         return self.outcome
 
     def run_incident(self, max_wall_s: float = 120.0) -> Outcome | None:

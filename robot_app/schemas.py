@@ -14,6 +14,7 @@ messages (see :func:`robot_app.zenoh_session.safe_handler`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -83,6 +84,12 @@ def decode(cls: type[T], payload: bytes | str | dict[str, Any]) -> T:
     return _build(cls, doc, cls.SCHEMA)
 
 
+@functools.cache
+def _hints(cls: type[Message]) -> dict[str, Any]:
+    # Resolving annotations is the costly part of decoding: do it once per class.
+    return typing.get_type_hints(cls)
+
+
 def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
     schema = doc.get("schema")
     if cls.SCHEMA and schema != cls.SCHEMA:
@@ -92,7 +99,7 @@ def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
                 f"{where}: schema version {schema!r} is not supported (expected {version})"
             )
         raise SchemaError(f"{where}: expected schema {cls.SCHEMA!r}, got {schema!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         if f.name in doc:

@@ -21,7 +21,7 @@ from sim_backend import acoustics, camera
 from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene
-from sim_backend.sound_sources import render_source
+from sim_backend.sound_sources import DEFAULT_DURATION, render_source
 from world_model.maps import GridMap
 
 # Decoys: things a VLM may mistake for an emergency, and which emergency.
@@ -245,6 +245,11 @@ class SimWorld:
             self._signals[key] = render_source(sound, self.settings.audio_rate, rng)
         return self._signals[key]
 
+    def _length(self, sound: str) -> int:
+        """Samples in ``render_source(sound)`` at its default duration (inf-safe if unknown)."""
+        dur = DEFAULT_DURATION.get(sound)
+        return int(round(dur * self.settings.audio_rate)) if dur is not None else 1 << 40
+
     def listen(self) -> tuple[NDArray[np.float32], AudioFrameHeader]:
         """The window the robot just collected: the last few seconds at its microphones."""
         s = self.settings
@@ -254,14 +259,19 @@ class SimWorld:
         sources = []
         sounding: list[tuple[float, float]] = []
         for sound, pos, t0, variant in self._audio_events:
+            # Only sounds overlapping the window are rendered: their length is known
+            # beforehand, and rendering every scheduled repeat costs ~9 ms each.
+            if t0 >= t_end or t0 + self._length(sound) / s.audio_rate <= t_start:
+                continue
             sig = self._signal(sound, variant)
-            if t0 < t_end and t0 + len(sig) / s.audio_rate > t_start:
+            if t0 + len(sig) / s.audio_rate > t_start:
                 sources.append((sig * level if variant < 2000 else sig, pos, t0))
                 if variant < 2000:
                     sounding.append(pos)
         rng = np.random.default_rng([self.episode.seed, self.steps, 7])
         pcm = acoustics.render_at_robot(
-            self.scene, self.grid, _merge_same_place(sources, s.audio_rate), (self.x, self.y, self.yaw), (t_start, t_end), rng,
+            self.scene, self.grid, _merge_same_place(sources, s.audio_rate),
+            (self.x, self.y, self.yaw), (t_start, t_end), rng,
             model=acoustics.AcousticModel(rate=s.audio_rate),
         )
         direction = None
@@ -270,7 +280,8 @@ class SimWorld:
             # Repeats of one sound share a position: measure each place once.
             unique = list(dict.fromkeys(sounding))
             nearest = unique[0] if len(unique) == 1 else min(
-                unique, key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius)
+                unique,
+                key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius),
             )
             direction = acoustics.pseudo_truth_direction(self.grid, nearest, (self.x, self.y), s.robot_radius)
         header = AudioFrameHeader(
@@ -326,7 +337,8 @@ class SimWorld:
         if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
             return False
         others = [] if item is self.source_item else [self.source_item]
-        sid = camera.FIRST_ITEM_ID + len(camera.CameraScene.prepare(self.scene).objects) + len(others)
+        n_objects = len(camera.CameraScene.prepare(self.scene).objects)
+        sid = camera.FIRST_ITEM_ID + n_objects + len(others)
         pose = (self.x, self.y, self.yaw)
         # A coarse frame first (6x fewer pixels): an item filling the threshold at full size
         # cannot shrink below a quarter of it there, so "far below" is a safe no.

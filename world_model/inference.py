@@ -150,13 +150,15 @@ class SourceInference:
     def open_rooms(self) -> NDArray[np.bool_]:
         return ~(self.checked | self.unreachable)
 
-    def next_room(self, robot_xy: tuple[float, float]) -> str | None:
+    def next_room(self, robot_xy: tuple[float, float] | None) -> str | None:
         """The room to search next, or None when every reachable room is cleared."""
         open_mask = self.open_rooms()
         if not open_mask.any():
             return None
         post = self.posterior()
         idx = np.flatnonzero(open_mask)
+        if robot_xy is None:
+            return self.room_ids[int(idx[np.argmax(post[idx])])]
         if self.options.order == "expected_time" and idx.size > 1:
             ids = [self.room_ids[i] for i in idx]
             c0 = self.places.costs_from(robot_xy[0], robot_xy[1], ids)

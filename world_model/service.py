@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable
 import threading
 import time
 
@@ -38,7 +39,12 @@ log = logging.getLogger(__name__)
 
 class WorldModelService:
     def __init__(
-        self, session: zenoh.Session, keys: Keys, inference: SourceInference, mode: str = ""
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        inference: SourceInference,
+        mode: str = "",
+        robot_position: Callable[[], tuple[float, float]] | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
@@ -47,6 +53,10 @@ class WorldModelService:
         self.dropped = DropCounter()
         self._lock = threading.Lock()
         self._robot: tuple[float, float] | None = None
+        # Where the robot is, asked of the backend at each request: a pose a
+        # client copied earlier may be a step old, and decisions must not depend
+        # on message timing (the same episode must give the same trajectory).
+        self._robot_position = robot_position
         self._pub = session.declare_publisher(keys.world_posterior, encoding=JSON)
         self._entities: list[object] = [
             declare_queryable(session, keys.world_query, self._on_query),
@@ -66,7 +76,7 @@ class WorldModelService:
     def posterior_message(self) -> Posterior:
         inf = self.inference
         post = inf.posterior()
-        best = inf.next_room(self._robot) if self._robot is not None else None
+        best = inf.next_room(self._robot)
         target = (
             inf.target_of(best, self._robot)
             if best is not None and self._robot is not None
@@ -85,7 +95,14 @@ class WorldModelService:
 
     def handle(self, req: WorldRequest) -> Posterior:
         with self._lock:
-            if req.robot is not None:
+            if self._robot_position is not None:
+                try:
+                    self._robot = self._robot_position()
+                except Exception as exc:  # the backend is another process: fall back to the request
+                    log.warning("world model: robot position unavailable: %s", exc)
+                    if req.robot is not None:
+                        self._robot = (req.robot[0], req.robot[1])
+            elif req.robot is not None:
                 self._robot = (req.robot[0], req.robot[1])
             if req.op == "reset":
                 self.inference.reset()
@@ -93,6 +110,7 @@ class WorldModelService:
                 if req.event is None:
                     raise SchemaError("world_request/1.event: required for observe_audio")
                 ev = req.event
+                # The direction was heard where the robot was when it listened.
                 xy = self._robot
                 if ev.robot_pose is not None:
                     xy = (ev.robot_pose.x, ev.robot_pose.y)
@@ -108,8 +126,14 @@ class WorldModelService:
                     raise SchemaError("world_request/1.observation: required for observe")
                 self._apply(req.observation)
             msg = self.posterior_message()
-        self._pub.put(msg.encode())
+        self._publish(msg)
         return msg
+
+    def _publish(self, msg: Posterior) -> None:
+        try:
+            self._pub.put(msg.encode())
+        except zenoh.ZError:
+            log.debug("world model: posterior not published (closing)")
 
     def _apply(self, obs: Observation) -> None:
         if obs.room not in self.inference.room_ids:
@@ -146,7 +170,7 @@ class WorldModelService:
             self.dropped.add(str(exc))
             log.warning("world model: dropped observation: %s", exc)
             return
-        self._pub.put(msg.encode())
+        self._publish(msg)
 
     def close(self) -> None:
         undeclare(*self._entities)

@@ -133,9 +133,11 @@ def test_smoke_alarm_gives_a_fires_event_with_a_direction(played: dict[str, Play
     ev = fires[0]
     assert ev.label in FIRE_LABELS and ev.score >= 0.5
     assert ev.window_start <= run.path.device.stream_clock_origin() + run.placed[1].end / RATE
-    # A 3.1 kHz tone aliases on a 5 cm array: only that a direction and its spread come.
+    # The first window to recognise it holds two beeps heard through a doorway: the
+    # estimate can be poor (a 3.1 kHz tone is spatially aliased on a 5 cm array), but
+    # the spread it reports must own up to that.
     assert ev.direction is not None and ev.direction_sigma is not None
-    assert 0.0 < ev.direction_sigma <= math.pi
+    assert _angle_error(ev.direction, run.placed[1].bearing) <= 2.0 * ev.direction_sigma
 
 
 def test_speech_tv_and_a_door_slam_raise_no_event(played: dict[str, Played]) -> None:

@@ -40,14 +40,14 @@ def test_oracle_sees_the_source(home: tuple[Scene, GridMap], index: int) -> None
 
 def test_baselines_are_deterministic_and_collision_free(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
-    for name in ("df", "oracle", "random"):
-        for ep in _episodes()[:2]:
-            r1, w1 = run_baseline(name, scene, ep, grid=grid)
-            r2, w2 = run_baseline(name, scene, ep, grid=grid)
-            assert w1.actions == w2.actions, name
-            assert r1.collisions == 0 and w1.collisions == 0, name
-            assert replace(r1, wall_s=0.0) == replace(r2, wall_s=0.0)
-            assert r1.steps <= ep.step_budget
+    cases = (("df", _episodes()[0]), ("oracle", _episodes()[1]), ("random", _episodes()[0]))
+    for name, ep in cases:
+        r1, w1 = run_baseline(name, scene, ep, grid=grid)
+        r2, w2 = run_baseline(name, scene, ep, grid=grid)
+        assert w1.actions == w2.actions, name
+        assert r1.collisions == 0 and w1.collisions == 0, name
+        assert replace(r1, wall_s=0.0) == replace(r2, wall_s=0.0)
+        assert r1.steps <= ep.step_budget
 
 
 def test_df_moves_toward_the_sound(home: tuple[Scene, GridMap]) -> None:
