@@ -396,7 +396,7 @@ def _first_event(
 
 def run_latency(
     settings: BenchSettings, scene: Any, session: zenoh.Session
-) -> tuple[list[TrialResult], int]:
+) -> tuple[list[TrialResult], list[str]]:
     """Trial results, and how many other events came (repeats, wrong class, false triggers)."""
     from sim_backend.acoustics import random_point_in_room
 
@@ -428,12 +428,14 @@ def run_latency(
     finally:
         path.close()
     results = []
+    matched: set[int] = set()
     for (kind, room, _, _), p in zip(plan, placed, strict=True):
         hit = _first_event(events, p, origin)
         if hit is None:
             results.append(TrialResult(kind, room, False, None, None, None))
             continue
         received, ev = hit
+        matched.add(id(ev))
         t_end = device.delivery_time(p.end)
         t_onset = device.delivery_time(p.onset)
         err = sigma = None
@@ -452,7 +454,13 @@ def run_latency(
                 sigma,
             )
         )
-    return results, len(events) - sum(r.detected for r in results)
+    others = [
+        f"{ev.emergency_class}/{ev.label} ({ev.score:.2f}) window "
+        f"{ev.window_start - origin:.1f}-{ev.t - origin:.1f} s"
+        for _, ev in events
+        if id(ev) not in matched
+    ]
+    return results, others
 
 
 @dataclass(frozen=True)
@@ -541,7 +549,7 @@ def _q(xs: list[float], p: float) -> float | None:
 
 
 def summarise(
-    results: list[TrialResult], extra: int, cpu: CpuResult | None, robot_room: str = ""
+    results: list[TrialResult], others: list[str], cpu: CpuResult | None, robot_room: str = ""
 ) -> str:
     lines: list[str] = []
     if results:
@@ -566,7 +574,8 @@ def summarise(
             f"{sum(covered)}/{len(covered)} |"
         )
     if results:
-        lines.append(f"\nOther events during the trials (repeats, wrong class): {extra}")
+        lines.append(f"\nOther events during the trials (repeats, wrong class): {len(others)}")
+        lines += [f"- {o}" for o in others]
     if cpu is not None:
         total, stand_in = _spread(cpu.process_cpu_pct), _spread(cpu.stand_in_cpu_pct)
         path = float(np.median(cpu.process_cpu_pct)) - float(np.median(cpu.stand_in_cpu_pct))
@@ -617,14 +626,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     scene = load_scene(Path(sim_backend.__file__).parent / "homes" / "example_home.json")
     session = open_session()
     try:
-        results, extra = ([], 0) if args.no_latency else run_latency(settings, scene, session)
+        results, others = ([], []) if args.no_latency else run_latency(settings, scene, session)
         cpu = None if args.no_cpu else run_cpu(settings, scene, session)
     finally:
         session.close()  # type: ignore[no-untyped-call]
     if args.verbose:
         print(trial_lines(results), end="\n\n")
     robot_room = scene.room_at(*settings.robot_pose[:2]) or ""
-    print(summarise(results, extra, cpu, robot_room))
+    print(summarise(results, others, cpu, robot_room))
     return 0
 
 

@@ -117,7 +117,8 @@ _NEGATION = re.compile(r"\b(?:no|not|without|nor|never|any)\s+(?:\w+\s+){0,2}$",
 _CLASS_WORDS = {
     "fire": re.compile(r"\b(?:fire|flames?|burning|burnt|smoke|smoky|blaze|ablaze)\b", re.I),
     "fall": re.compile(
-        r"\b(?:fallen|fell|falls?|lying on the (?:floor|ground)|on the floor|on the ground|"
+        r"\b(?:fallen|fell|falls?|lying on the (?:\w+ )?(?:floor|ground)|on the (?:\w+ )?floor|"
+        r"on the ground|"
         r"collapsed|slumped|unconscious|lying motionless)\b",
         re.I,
     ),

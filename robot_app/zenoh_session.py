@@ -169,8 +169,9 @@ def undeclare(*entities: Any) -> None:
     for entity in entities:
         try:
             entity.undeclare()
-        except zenoh.ZError:
-            log.debug("undeclare after session close: %s", type(entity).__name__)
+        except (zenoh.ZError, RuntimeError) as exc:
+            # ZError: the session is closed; RuntimeError: a callback is using it right now.
+            log.debug("undeclare %s: %s", type(entity).__name__, exc)
 
 
 def payload_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes:

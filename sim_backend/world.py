@@ -279,9 +279,10 @@ class SimWorld:
             # The loudest emergency-class sound is the one whose doorway the research's pseudo-truth points to.
             # Repeats of one sound share a position: measure each place once.
             unique = list(dict.fromkeys(sounding))
+            r = s.robot_radius
             nearest = unique[0] if len(unique) == 1 else min(
                 unique,
-                key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), s.robot_radius),
+                key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), r),
             )
             direction = acoustics.pseudo_truth_direction(self.grid, nearest, (self.x, self.y), s.robot_radius)
         header = AudioFrameHeader(
@@ -330,23 +331,31 @@ class SimWorld:
             self.settings.view_min_fraction, self.settings.view_max_distance, others=others,
         )
 
-    def is_visible(self, item: camera.Item) -> bool:
-        """``view_of(item).visible`` with one render: the hidden fraction is not needed here."""
-        if not self._maybe_visible(item):
-            return False
-        if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
-            return False
+    def _frame_fraction(self, item: camera.Item, cam: camera.CameraModel) -> float:
         others = [] if item is self.source_item else [self.source_item]
         n_objects = len(camera.CameraScene.prepare(self.scene).objects)
-        sid = camera.FIRST_ITEM_ID + n_objects + len(others)
         pose = (self.x, self.y, self.yaw)
-        # A coarse frame first (6x fewer pixels): an item filling the threshold at full size
-        # cannot shrink below a quarter of it there, so "far below" is a safe no.
-        coarse = camera.render(self.scene, self.grid, pose, [*others, item], self._coarse_camera)
-        if camera.visible_fraction(coarse, sid) < 0.25 * self.settings.view_min_fraction:
+        frame = camera.render(self.scene, self.grid, pose, [*others, item], cam)
+        return camera.visible_fraction(frame, camera.FIRST_ITEM_ID + n_objects + len(others))
+
+    def _surely_hidden(self, item: camera.Item) -> bool:
+        """Cheap checks that prove ``view_of(item).visible`` is False.
+
+        Geometry first, then a coarse frame (6x fewer pixels): an item filling the
+        threshold at full size cannot shrink below a quarter of it there.
+        """
+        if not self._maybe_visible(item):
+            return True
+        if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
+            return True
+        coarse = self._frame_fraction(item, self._coarse_camera)
+        return coarse < 0.25 * self.settings.view_min_fraction
+
+    def is_visible(self, item: camera.Item) -> bool:
+        """``view_of(item).visible`` with one full render: the hidden fraction is not needed."""
+        if self._surely_hidden(item):
             return False
-        frame = camera.render(self.scene, self.grid, pose, [*others, item], self.camera)
-        return camera.visible_fraction(frame, sid) >= self.settings.view_min_fraction
+        return self._frame_fraction(item, self.camera) >= self.settings.view_min_fraction
 
     def source_visible(self) -> bool:
         return self.is_visible(self.source_item)
@@ -363,8 +372,8 @@ class SimWorld:
         call = self.verify_calls
         src = self.episode.source
         # The hidden fraction matters only for a real emergency's miss rate.
-        seen = src.is_emergency and self.is_visible(self.source_item)
-        view = self.view_of(self.source_item) if seen else None
+        maybe = src.is_emergency and not self._surely_hidden(self.source_item)
+        view = self.view_of(self.source_item) if maybe else None
         src_visible = view.visible if view is not None else (
             not src.is_emergency and self.is_visible(self.source_item)
         )

@@ -173,4 +173,5 @@ class WorldModelService:
         self._publish(msg)
 
     def close(self) -> None:
-        undeclare(*self._entities)
+        with self._lock:
+            undeclare(*self._entities)

@@ -1,0 +1,191 @@
+"""Skills over Zenoh: the action protocol, the VLM verify path, and the alert outbox."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from robot_app.demo import demo_episode
+from robot_app.keys import Keys
+from robot_app.launch import new_stack, start_backend
+from robot_app.schemas import Alert, AlertAck, ErrorCode, decode
+from robot_app.zenoh_session import JSON, payload_bytes
+from skills.action import ActionClient, ActionServer, GoalContext, SkillFailure
+from skills.alert import AlertSkill, Outbox
+from skills.backend import ZenohBackend
+from skills.verify import VerifySkill, VlmVerifier
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _vlm_server_module():
+    spec = importlib.util.spec_from_file_location(
+        "vlm_server", ROOT / "tests" / "perception" / "vlm_server.py"
+    )
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["vlm_server"] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_goal_result_cancel_and_deadline(session: zenoh.Session) -> None:
+    keys = Keys()
+    started = threading.Event()
+
+    def slow(goal, ctx: GoalContext) -> dict:
+        started.set()
+        while True:
+            ctx.check()  # raises CANCELLED or TIMEOUT
+            time.sleep(0.01)
+
+    def quick(goal, ctx: GoalContext) -> dict:
+        if goal.params.get("fail"):
+            raise SkillFailure(ErrorCode.PLAN_FAILED, "no path", {"tried": 3})
+        return {"echo": goal.params["x"]}
+
+    servers = [
+        ActionServer(session, keys, "scan", slow),
+        ActionServer(
+            session,
+            keys,
+            "verify",
+            quick,
+            validate=lambda g: (
+                None if "x" in g.params or g.params.get("fail") else "params.x: missing"
+            ),
+        ),
+    ]
+    try:
+        q = ActionClient(session, keys, "verify")
+        assert q.wait_for_server(2.0)
+        assert q.wait(q.send({"x": 7}, 5.0)).data == {"echo": 7}
+        failed = q.wait(q.send({"fail": True}, 5.0))
+        assert (failed.status, failed.code, failed.data) == (
+            "failed",
+            ErrorCode.PLAN_FAILED,
+            {"tried": 3},
+        )
+        rejected = q.wait(q.send({}, 5.0))
+        assert rejected.code == ErrorCode.INVALID_GOAL and "params.x" in rejected.message
+
+        s = ActionClient(session, keys, "scan")
+        assert s.wait_for_server(2.0)
+        h = s.send({}, 30.0)
+        assert started.wait(2.0)
+        s.cancel(h)
+        # A goal whose deadline passes fails with TIMEOUT on the client side.
+        t0 = time.monotonic()
+        timed = s.wait(s.send({}, 0.3))
+        assert timed.code == ErrorCode.TIMEOUT and time.monotonic() - t0 < 2.0
+    finally:
+        for srv in servers:
+            srv.close()
+
+
+def test_a_dead_server_fails_the_goal(session: zenoh.Session) -> None:
+    keys = Keys()
+    hold = threading.Event()
+    server = ActionServer(session, keys, "navigate", lambda g, ctx: (hold.wait(10), {})[1])
+    client = ActionClient(session, keys, "navigate")
+    assert client.wait_for_server(2.0)
+    handle = client.send({}, 30.0)
+    time.sleep(0.05)
+    server._token.undeclare()  # what a killed process looks like to its peers
+    result = client.wait(handle, 2.0)
+    hold.set()
+    server.close()
+    assert result.code == ErrorCode.SERVER_DIED
+
+
+def test_vlm_that_cannot_answer_is_unverified_never_no(example_scene) -> None:
+    vlm_server = _vlm_server_module()
+    from perception.vlm import VlmClient, VlmSettings
+
+    stack = new_stack()
+    try:
+        start_backend(stack, example_scene, demo_episode())
+        backend = ZenohBackend(stack.session, stack.keys)
+        with vlm_server.ScriptedVlmServer(vlm_server.Behaviour(kind="status", status=503)) as srv:
+            client = VlmClient(
+                VlmSettings(
+                    base_url=srv.base_url, model="llava", timeout_s=2.0, retries=1, backoff_s=0.01
+                )
+            )
+            skill = VerifySkill(backend, VlmVerifier(backend, client))
+            server = ActionServer(stack.session, stack.keys, "verify", skill.execute)
+            c = ActionClient(stack.session, stack.keys, "verify")
+            assert c.wait_for_server(2.0)
+            result = c.wait(c.send({"context": "scan"}, 10.0))
+            server.close()
+            assert srv.requests, "the VLM endpoint was really called over HTTP"
+        assert result.code == ErrorCode.VERIFY_UNAVAILABLE
+        with vlm_server.ScriptedVlmServer(
+            vlm_server.Behaviour(text="Yes. A person is lying on the kitchen floor.")
+        ) as srv:
+            client = VlmClient(VlmSettings(base_url=srv.base_url, model="llava", timeout_s=2.0))
+            skill = VerifySkill(backend, VlmVerifier(backend, client))
+            server = ActionServer(stack.session, stack.keys, "verify", skill.execute)
+            assert c.wait_for_server(2.0)
+            result = c.wait(c.send({"context": "scan"}, 10.0))
+            server.close()
+            assert srv.requests, result
+            image = srv.requests[0]["messages"][0]["content"]
+        assert result.status == "succeeded" and result.data["outcome"] == "emergency"
+        assert result.data["emergency_class"] == "fall"
+        assert any(part.get("type") == "image_url" for part in image), (
+            "the camera frame went to the VLM"
+        )
+    finally:
+        stack.close()
+
+
+def test_alerts_wait_in_the_outbox_until_acknowledged(
+    tmp_path: Path, session: zenoh.Session
+) -> None:
+    keys = Keys()
+    db = tmp_path / "alerts.sqlite"
+    received: list[Alert] = []
+    lock = threading.Lock()
+
+    def on_alert(sample: zenoh.Sample) -> None:
+        with lock:
+            received.append(decode(Alert, payload_bytes(sample)))
+
+    sub = session.declare_subscriber(keys.alert, on_alert)
+    outbox = Outbox(db)
+    skill = AlertSkill(session, keys, outbox, resend_s=0.1)
+    server = ActionServer(session, keys, "alert", skill.execute)
+    client = ActionClient(session, keys, "alert")
+    assert client.wait_for_server(2.0)
+    r = client.wait(
+        client.send({"emergency_class": "fire", "room": "kitchen", "position": [1.0, 8.0]}, 5.0)
+    )
+    alert_id = r.data["alert_id"]
+    # The robot restarts before anyone acknowledged: the alert is still there and goes out again.
+    server.close()
+    skill.close()
+    outbox.close()
+    outbox = Outbox(db)
+    assert [a.alert_id for a in outbox.pending()] == [alert_id]
+    skill = AlertSkill(session, keys, outbox, resend_s=0.1)
+    end = time.monotonic() + 5
+    while time.monotonic() < end:
+        with lock:
+            if sum(a.alert_id == alert_id for a in received) >= 3:
+                break
+        time.sleep(0.02)
+    session.put(keys.alert_ack, AlertAck(alert_id, "caregiver").encode(), encoding=JSON)
+    end = time.monotonic() + 5
+    while outbox.pending() and time.monotonic() < end:
+        time.sleep(0.02)
+    assert outbox.pending() == []
+    assert outbox.all()[0]["acked_by"] == "caregiver"
+    skill.close()
+    outbox.close()
+    sub.undeclare()
