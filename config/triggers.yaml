@@ -12,4 +12,6 @@ triggers:
     distress:
       labels: ["Screaming", "Shout", "Yell"]
       threshold: 0.5
-  debounce_s: 3.0
+  # 4.5 s: a thud on a window boundary is heard by windows spanning 4 s (measured:
+  # with 3 s, 2 of 10 live falls were reported twice).
+  debounce_s: 4.5

@@ -23,6 +23,7 @@ session, and reports:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import threading
 import time
@@ -224,11 +225,12 @@ class LivePath:
         mic_settings: MicrophoneSettings | None = None,
         direction: DirectionSettings | None = None,
         classifier: ClassifierSettings | None = None,
+        triggers: TriggerSettings | None = None,
     ) -> LivePath:
         inner = load_classifier(classifier or ClassifierSettings())
         timed = TimedClassifier(inner)
         direction = direction or DirectionSettings(method="gcc_phat")
-        pipeline = AudioPipeline(timed, TriggerRules(TriggerSettings()), direction)
+        pipeline = AudioPipeline(timed, TriggerRules(triggers or TriggerSettings()), direction)
         listen = ListenSkill(session, keys, pipeline, None, mode="stream")
         mic = MicrophoneBackend(
             mic_settings or MicrophoneSettings(rate=RATE, channels=device.source.shape[1]),
@@ -347,6 +349,7 @@ class BenchSettings:
     cpu_s: float = 20.0
     cpu_spans: int = 4  # the CPU run is cut into spans; the median span is reported
     distractors_per_minute: float = 6.0
+    debounce_s: float = TriggerSettings().debounce_s
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -417,7 +420,8 @@ def run_latency(
     )
     device = PacedArrayDevice(pcm)
     keys = Keys(robot_id="bench-latency")
-    path = LivePath.start(session, keys, device, settings.robot_pose)
+    triggers = dataclasses.replace(TriggerSettings(), debounce_s=settings.debounce_s)
+    path = LivePath.start(session, keys, device, settings.robot_pose, triggers=triggers)
     try:
         wait_for(device.finished.is_set, timeout=duration + 10.0, poll_s=0.1)
         # The windows still to come after the last sample: at most one hop plus processing.
@@ -614,11 +618,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=BenchSettings.trials, help="trials per kind")
     ap.add_argument("--cpu-seconds", type=float, default=BenchSettings.cpu_s)
     ap.add_argument("--seed", type=int, default=BenchSettings.seed)
+    ap.add_argument(
+        "--debounce", type=float, default=BenchSettings.debounce_s, help="triggers.debounce_s"
+    )
     ap.add_argument("--no-cpu", action="store_true", help="skip the CPU run")
     ap.add_argument("--no-latency", action="store_true", help="skip the latency trials")
     ap.add_argument("-v", "--verbose", action="store_true", help="also list every trial")
     args = ap.parse_args(argv)
-    settings = BenchSettings(trials=args.trials, cpu_s=args.cpu_seconds, seed=args.seed)
+    settings = BenchSettings(
+        trials=args.trials, cpu_s=args.cpu_seconds, seed=args.seed, debounce_s=args.debounce
+    )
 
     import sim_backend
     from sim_backend.scene import load_scene

@@ -55,7 +55,7 @@ class TriggerSettings:
     """``triggers:`` in config/triggers.yaml."""
 
     classes: TriggerClasses = field(default_factory=TriggerClasses)
-    debounce_s: float = 3.0
+    debounce_s: float = 4.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.debounce_s) and self.debounce_s >= 0.0):

@@ -19,7 +19,7 @@ from behaviours.context import TreeContext
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
-from robot_app.config import AppConfig, build, config_dir
+from robot_app.config import AppConfig, ConfigError, build, config_dir, read_yaml
 from robot_app.keys import Keys
 from robot_app.runner import TreeRunner
 from robot_app.schemas import Outcome
@@ -158,17 +158,26 @@ def start_skills(
     stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
 
 
+def trigger_settings(cfg: AppConfig) -> TriggerSettings:
+    """The ``triggers`` section of the robot config, else the shipped ``config/triggers.yaml``."""
+    if "triggers" in cfg.sections:
+        doc, source = cfg.sections["triggers"], "robot config"
+    else:
+        path = config_dir() / "triggers.yaml"
+        doc, source = read_yaml(path).get("triggers"), str(path)
+    try:
+        return TriggerSettings.from_dict(doc)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+
+
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
     s, k = stack.session, stack.keys
     section = cfg.sections.get("perception", {}) or {}
     classifier = load_classifier(
         build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier.")
     )
-    triggers = (
-        TriggerSettings.from_dict(cfg.sections.get("triggers"))
-        if "triggers" in cfg.sections
-        else TriggerSettings()
-    )
+    triggers = trigger_settings(cfg)
     direction = build(
         DirectionSettings, section.get("direction", {}), "config", "perception.direction."
     )
