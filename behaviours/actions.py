@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -84,6 +85,29 @@ class NavigateLeg(SkillAction):
         return Status.SUCCESS
 
 
+class ApproachCandidate(NavigateLeg):
+    """Drive a few steps towards what looked like an emergency: the next look is from a
+    genuinely different viewpoint (and closer, so a real emergency is clearer)."""
+
+    def __init__(self, name: str = "Approach", steps: int = 4) -> None:
+        super().__init__(name)
+        self.steps = steps
+
+    def goal(self) -> dict[str, Any]:
+        # Straight ahead, where the camera was looking, stopping a metre short of
+        # what it looked at (a person on the floor is not an obstacle on the map).
+        cand = self.incident.candidate or {}
+        pose = cand.get("last_pose") or cand.get("pose") or {}
+        point = cand.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
+        x, y, yaw = float(pose.get("x", 0.0)), float(pose.get("y", 0.0)), float(pose.get("yaw", 0.0))
+        ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
+        target = [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)]
+        return {"target": target, "max_steps": self.steps}
+
+    def on_success(self, data: dict[str, Any]) -> Status:
+        return Status.SUCCESS
+
+
 class Turn(SkillAction):
     """Turn on the spot (the scan skill): a slice of a 360° scan, or a confirming look."""
 
@@ -156,6 +180,7 @@ class VerifyView(SkillAction):
                 inc.confirmations = 1
             else:
                 inc.confirmations += 1
+                inc.candidate["last_pose"] = data.get("pose")
                 # Keep the clearest view for the alert.
                 if float(data.get("confidence", 0)) >= float(inc.candidate.get("confidence", 0)):
                     inc.candidate = {

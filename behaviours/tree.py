@@ -24,12 +24,15 @@ failed plan, skip a room that cannot be reached, retry the alert.
 
 from __future__ import annotations
 
+import math
+
 import py_trees
 from py_trees.common import Access
 from py_trees.composites import Selector, Sequence
 from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, SuccessIsRunning
 
 from behaviours.actions import (
+    ApproachCandidate,
     InferRoom,
     Listen,
     NavigateLeg,
@@ -128,6 +131,15 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
     )
 
 
+def _far_from_candidate(i: Incident) -> bool:
+    """Whether there is room to step closer to what the candidate view looked at."""
+    cand = i.candidate or {}
+    point, pose = cand.get("view_point"), cand.get("last_pose") or cand.get("pose")
+    if not point or not pose:
+        return False
+    return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
+
+
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     search = Sequence(
         "Search next room",
@@ -175,7 +187,18 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 memory=True,
                 children=[
                     Condition("Candidate?", lambda i: i.candidate is not None and i.found is None),
-                    Turn("New viewpoint", counts_for_scan=False),
+                    Selector(
+                        "New viewpoint",
+                        memory=True,
+                        children=[
+                            Sequence(
+                                "Closer",
+                                memory=True,
+                                children=[Condition("Far from it?", _far_from_candidate), ApproachCandidate()],
+                            ),
+                            Turn("Turn a little", counts_for_scan=False),
+                        ],
+                    ),
                     VerifyView("Look again", "confirm"),
                 ],
             ),

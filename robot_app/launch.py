@@ -7,6 +7,8 @@ or each in its own process on loopback TCP (``home-emergency run --only …``).
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import logging
 import tempfile
 from dataclasses import dataclass, field, replace
@@ -36,6 +38,7 @@ from skills.scan import ScanSkill, validate_scan
 from skills.verify import SimVerifier, VerifySkill, VlmVerifier
 from world_model.inference import SourceInference
 from world_model.inference_options import InferenceOptions, preset
+from world_model.maps import GridMap
 from world_model.pdsg import ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.service import WorldModelService
@@ -71,8 +74,30 @@ def scene_objects(scene: Scene, traits: TraitProvider) -> list[ObjectNode]:
     ]
 
 
+@functools.cache
 def default_traits() -> TableTraitProvider:
     return TableTraitProvider.from_yaml(config_dir() / "traits.yaml")
+
+
+_PLACES: dict[tuple[str, float], PlacesGraph] = {}
+
+
+def places_for(grid: GridMap, radius: float) -> PlacesGraph:
+    """The places graph of a map, built once per map in this process (benchmark workers
+    run many episodes in one home; the graph depends only on the map and the radius)."""
+    digest = hashlib.blake2b(digest_size=16)
+    for part in (
+        grid.occupied.tobytes(),
+        grid.room_index.tobytes(),
+        repr((grid.origin, grid.resolution, grid.shape, grid.room_ids)).encode(),
+    ):
+        digest.update(part)
+    key = (digest.hexdigest(), round(radius, 4))
+    if key not in _PLACES:
+        if len(_PLACES) >= 8:
+            _PLACES.pop(next(iter(_PLACES)))
+        _PLACES[key] = PlacesGraph.build(grid, radius)
+    return _PLACES[key]
 
 
 @dataclass
@@ -199,7 +224,7 @@ def build_world_model(
     """The P-DSG for the backend's maps and heatmap, and its inference engine."""
     info = ZenohBackend(session, keys).info()
     grid = grid_from_info(info)
-    places = PlacesGraph.build(grid, info.robot_radius)
+    places = places_for(grid, info.robot_radius)
     graph = SceneGraph.build(grid, places, room_types, objects, info.heatmap)
     return SourceInference(graph, places, inference_options(cfg))
 
@@ -223,7 +248,11 @@ def start_world_model(
         return (pose.x, pose.y)
 
     service = WorldModelService(
-        stack.session, stack.keys, inference, mode=cfg.inference.preset, robot_position=robot_position
+        stack.session,
+        stack.keys,
+        inference,
+        mode=cfg.inference.preset,
+        robot_position=robot_position,
     )
     stack.parts.append(service)
     stack.world_model = service

@@ -28,6 +28,7 @@ the source; output is float32 in [-1, 1] (full scale = 1), shape (frames, mics).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import weakref
 import zlib
@@ -365,6 +366,16 @@ def _tail(
 
 
 def _pink(rng: np.random.Generator, n: int, channels: int, rate: int) -> FloatArray:
+    """Pink noise: a random stretch of one long buffer (an FFT per window cost 15 ms)."""
+    buf = _pink_buffer(max(n, 16 * rate), channels, rate)
+    start = int(rng.integers(0, buf.shape[1] - n + 1))
+    sign = np.float32(1.0 if rng.random() < 0.5 else -1.0)
+    return np.asarray(buf[:, start : start + n] * sign)
+
+
+@functools.lru_cache(maxsize=4)
+def _pink_buffer(n: int, channels: int, rate: int) -> FloatArray:
+    rng = np.random.default_rng(0x9E3779B9)
     white = rng.standard_normal((channels, n), dtype=np.float32)
     spec = sfft.rfft(white, axis=1)
     f = sfft.rfftfreq(n, 1.0 / rate).astype(np.float32)

@@ -39,7 +39,7 @@ AGENTS = ("df", "oracle", "random")
 class BaselineSettings:
     verify_every: int = 12  # steps between verifications while moving
     listen_every: int = 20  # steps between listens (df)
-    confirm_views: int = 2  # positives from different viewpoints before reporting
+    confirm_views: int = 3  # positives from different viewpoints before reporting (as the tree)
     scan_turns: int = 24  # a 360° scan in 15° turns ...
     scan_verify_every: int = 3  # ... verifying every 45°
     lookahead_steps: int = 3  # df: a heading is open if this many steps ahead are clear

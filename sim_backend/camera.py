@@ -194,17 +194,17 @@ class Item:
         ``source.height`` is the top of what the camera must see, from the floor
         (the episode generator makes a fire a flame-coloured shell a little
         wider than its object and 0.3 m taller). A fire no taller than its
-        object instead burns on top of it, so it is never hidden inside it. An
-        alarm hangs just under the ceiling; a person, box or suitcase lies on
-        the floor.
+        object instead burns on top of it, so it is never hidden inside it. A
+        person, box or suitcase lies on the floor, and so does the alarm of a
+        fire negative: a portable unit standing where the sound is, so that
+        "finding the source" is possible for negatives as for positives (a
+        ceiling detector never fills 1 % of a forward-looking frame).
         """
         base = 0.0
         if source.kind == "fire" and scene is not None and source.object_id:
             top = next((o.height for o in scene.objects if o.id == source.object_id), 0.0)
             if source.height <= top:
                 base = top
-        elif source.kind == "alarm":
-            base = max(0.0, WALL_HEIGHT - 0.1 - source.height)
         return cls(
             item_id, source.kind, source.position, source.size, source.height, source.yaw, base
         )

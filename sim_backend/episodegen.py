@@ -82,7 +82,8 @@ _FALL_NEGATIVES = {
     "box": ("box_fall", (0.5, 0.4), 0.4),
     "suitcase": ("suitcase_fall", (0.45, 0.7), 0.7),
 }
-_ALARM_SIZE = ((0.2, 0.2), 0.1)
+# A portable alarm unit on the floor (what the camera must find for a fire negative).
+_ALARM_SIZE = ((0.35, 0.35), 0.35)
 
 
 class _Home:
