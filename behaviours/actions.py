@@ -99,7 +99,8 @@ class ApproachCandidate(NavigateLeg):
         cand = self.incident.candidate or {}
         pose = cand.get("last_pose") or cand.get("pose") or {}
         point = cand.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
-        x, y, yaw = float(pose.get("x", 0.0)), float(pose.get("y", 0.0)), float(pose.get("yaw", 0.0))
+        x, y = float(pose.get("x", 0.0)), float(pose.get("y", 0.0))
+        yaw = float(pose.get("yaw", 0.0))
         ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
         target = [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)]
         return {"target": target, "max_steps": self.steps}
@@ -358,7 +359,8 @@ class InferRoom(WorldQuery):
                 return Status.RUNNING if self._resend() else Status.FAILURE
         if posterior.best is None:
             # Only the world model's own account says the house is cleared.
-            inc.all_cleared = len(set(posterior.checked) | set(posterior.unreachable)) >= len(posterior.rooms)
+            done = set(posterior.checked) | set(posterior.unreachable)
+            inc.all_cleared = len(done) >= len(posterior.rooms)
             return Status.FAILURE
         if posterior.target is None:
             self.feedback_message = f"no way into {posterior.best} from here"
@@ -423,14 +425,7 @@ class StartIncident(WorldQuery):
             emergency_class=event.emergency_class,
             last_event_seq=event.seq,
         )
-        inc.pending_audio.append(event.to_dict())
-        inc.log(
-            "heard",
-            label=event.label,
-            score=event.score,
-            emergency_class=event.emergency_class,
-            direction=event.direction,
-        )
+        inc.hear(event)
         self.bb.set(INCIDENT, inc)
         self.bb.set(OUTCOME, None)
         super().initialise()
@@ -455,14 +450,7 @@ class QueueNewAudio(IncidentBehaviour):
         if event.seq <= inc.last_event_seq:
             return Status.FAILURE
         inc.last_event_seq = event.seq
-        inc.pending_audio.append(event.to_dict())
-        inc.log(
-            "heard",
-            label=event.label,
-            score=event.score,
-            emergency_class=event.emergency_class,
-            direction=event.direction,
-        )
+        inc.hear(event)
         return Status.SUCCESS
 
 

@@ -57,6 +57,17 @@ class Incident:
     def log(self, kind: str, **data: Any) -> None:
         self.timeline.append({"kind": kind, **data})
 
+    def hear(self, event: Any) -> None:
+        """Queue a triggering sound (an ``AudioEvent``) for the world model and log it."""
+        self.pending_audio.append(event.to_dict())
+        self.log(
+            "heard",
+            label=event.label,
+            score=event.score,
+            emergency_class=event.emergency_class,
+            direction=event.direction,
+        )
+
     def new_room(self, room: str | None, target: tuple[float, float] | None) -> None:
         self.target_room = room
         self.target = target

@@ -194,7 +194,10 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                             Sequence(
                                 "Closer",
                                 memory=True,
-                                children=[Condition("Far from it?", _far_from_candidate), ApproachCandidate()],
+                                children=[
+                                    Condition("Far from it?", _far_from_candidate),
+                                    ApproachCandidate(),
+                                ],
                             ),
                             Turn("Turn a little", counts_for_scan=False),
                         ],

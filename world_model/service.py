@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable
 import threading
 import time
+from collections.abc import Callable
 
 import zenoh
 
