@@ -273,17 +273,26 @@ class InferenceOptions:
         if not 0.0 < self.von_mises_sigma_deg <= 180.0:
             raise ValueError(f"von_mises_sigma_deg: expected 0–180, got {self.von_mises_sigma_deg}")
 
-    def direction_likelihood(self, bearings: Array, observed: float) -> Array:
-        """P(a_dir | r) per the selected model (all ones for ``"none"``)."""
+    def direction_likelihood(
+        self, bearings: Array, observed: float, sigma: float | None = None
+    ) -> Array:
+        """P(a_dir | r) per the selected model (all ones for ``"none"``).
+
+        ``sigma`` is the estimate's own uncertainty (rad): an uncertain direction
+        widens the step threshold to 2σ and the von Mises spread to σ, never
+        narrows them below the configured values.
+        """
         b = np.asarray(bearings, dtype=np.float64)
         if self.direction == "step":
-            return direction_likelihood_step(
-                b, observed, math.radians(self.step_threshold_deg), self.step_hit, self.step_miss
-            )
+            threshold = math.radians(self.step_threshold_deg)
+            if sigma is not None:
+                threshold = min(math.pi, max(threshold, 2.0 * sigma))
+            return direction_likelihood_step(b, observed, threshold, self.step_hit, self.step_miss)
         if self.direction == "von_mises":
-            return direction_likelihood_von_mises(
-                b, observed, math.radians(self.von_mises_sigma_deg), self.von_mises_floor
-            )
+            spread = math.radians(self.von_mises_sigma_deg)
+            if sigma is not None:
+                spread = max(spread, sigma)
+            return direction_likelihood_von_mises(b, observed, spread, self.von_mises_floor)
         return np.ones(b.shape)
 
     def directions_likelihood(self, observations: Sequence[DirectionObservation]) -> Array:
@@ -297,7 +306,9 @@ class InferenceOptions:
             raise ValueError("observations: expected at least one direction observation")
         latest = observations[-1]
         if not self.fuse_directions or len(observations) == 1:
-            return self.direction_likelihood(np.array(latest.room_bearings), latest.bearing)
+            return self.direction_likelihood(
+                np.array(latest.room_bearings), latest.bearing, latest.sigma
+            )
         if self.direction == "von_mises":
             return fuse_directions(observations, self.von_mises_floor)
         log_l = np.zeros(len(latest.room_bearings))
