@@ -38,7 +38,14 @@ from robot_app.schemas import (
     decode,
     decode_audio,
 )
-from robot_app.zenoh_session import JSON, DropCounter, attachment_bytes, payload_bytes, safe_handler
+from robot_app.zenoh_session import (
+    JSON,
+    DropCounter,
+    attachment_bytes,
+    payload_bytes,
+    safe_handler,
+    undeclare,
+)
 from skills.action import GoalContext, SkillFailure
 from skills.backend import Backend
 
@@ -66,20 +73,27 @@ class DirectionSettings:
 
     def __post_init__(self) -> None:
         if self.method not in ("privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"):
-            raise ValueError(f"method: expected privileged, loudest_mic, gcc_phat, srp_phat or none, got {self.method!r}")
+            raise ValueError(
+                "method: expected privileged, loudest_mic, gcc_phat, srp_phat or none, "
+                f"got {self.method!r}"
+            )
 
 
 class AudioPipeline:
     """Classify a window, apply the trigger rules, attach a world-frame direction."""
 
-    def __init__(self, classifier: SoundClassifier, rules: TriggerRules, direction: DirectionSettings) -> None:
+    def __init__(
+        self, classifier: SoundClassifier, rules: TriggerRules, direction: DirectionSettings
+    ) -> None:
         self.classifier = classifier
         self.rules = rules
         self.direction = direction
         self.windows = 0
         self._seq = 0
 
-    def process(self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float) -> AudioEvent | None:
+    def process(
+        self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float
+    ) -> AudioEvent | None:
         self.windows += 1
         labels = self.classifier.classify(samples, header.rate)
         t_end = t_start + samples.shape[0] / header.rate
@@ -102,17 +116,23 @@ class AudioPipeline:
             seq=header.seq,
         )
 
-    def _direction(self, samples: NDArray[np.float32], header: AudioFrameHeader) -> tuple[float | None, float | None]:
+    def _direction(
+        self, samples: NDArray[np.float32], header: AudioFrameHeader
+    ) -> tuple[float | None, float | None]:
         method = self.direction.method
         if method == "none":
             return None, None
         if method == "privileged":
             if header.privileged_direction is None:
                 return None, None
-            return wrap(header.privileged_direction), math.radians(self.direction.privileged_sigma_deg)
+            return wrap(header.privileged_direction), math.radians(
+                self.direction.privileged_sigma_deg
+            )
         from perception import doa
 
-        geometry = doa.MicArrayGeometry.circular(self.direction.mic_count, self.direction.mic_radius_m)
+        geometry = doa.MicArrayGeometry.circular(
+            self.direction.mic_count, self.direction.mic_radius_m
+        )
         if samples.shape[1] != geometry.n_mics:
             return None, None
         est = doa.estimate(method, samples, header.rate, geometry)
@@ -196,8 +216,13 @@ class ListenSkill:
             self._windower = Windower(self._window_settings, samples.shape[1])
         for win in self._windower.push(samples, header.t_start):
             hdr = AudioFrameHeader(
-                rate=win.rate, channels=samples.shape[1], dtype="float32", t_start=win.t_start,
-                seq=header.seq, source=header.source, privileged_direction=header.privileged_direction,
+                rate=win.rate,
+                channels=samples.shape[1],
+                dtype="float32",
+                t_start=win.t_start,
+                seq=header.seq,
+                source=header.source,
+                privileged_direction=header.privileged_direction,
                 robot_pose=header.robot_pose or self._pose,
             )
             try:
@@ -223,7 +248,11 @@ class ListenSkill:
         assert self.backend is not None
         reply = self.backend.step("listen")
         if reply.error:
-            code = ErrorCode.BUDGET_EXHAUSTED if reply.error == "BUDGET_EXHAUSTED" else ErrorCode.BACKEND_ERROR
+            code = (
+                ErrorCode.BUDGET_EXHAUSTED
+                if reply.error == "BUDGET_EXHAUSTED"
+                else ErrorCode.BACKEND_ERROR
+            )
             raise SkillFailure(code, f"backend could not listen: {reply.error}")
         seq = reply.steps_used
         deadline = time.monotonic() + self.frame_timeout_s
@@ -231,7 +260,10 @@ class ListenSkill:
             while seq not in self._frames:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise SkillFailure(ErrorCode.BACKEND_ERROR, f"no audio frame {seq} arrived within {self.frame_timeout_s} s")
+                    raise SkillFailure(
+                        ErrorCode.BACKEND_ERROR,
+                        f"no audio frame {seq} arrived within {self.frame_timeout_s} s",
+                    )
                 self._cond.wait(left)
             samples, header = self._frames.pop(seq)
         event = self.pipeline.process(samples, header, header.t_start)
@@ -250,13 +282,7 @@ class ListenSkill:
         return {"event": event.to_dict() if event else None, "pose": None}
 
     def close(self) -> None:
-        for e in (self._sub, self._event_pub, self._pose_sub):
-            if e is None:
-                continue
-            try:
-                e.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare(*(e for e in (self._sub, self._event_pub, self._pose_sub) if e is not None))
 
 
 def _decode_pose(sample: zenoh.Sample) -> Pose:

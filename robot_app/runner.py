@@ -69,7 +69,7 @@ class TreeRunner:
 
     def publish_snapshot(self) -> None:
         # Rendering the tree costs more than a tick: only when someone watches.
-        if not self._snapshot_pub.matching_status.matching:
+        if not self._snapshot_pub.matching_status.matching:  # type: ignore[attr-defined]
             return
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(

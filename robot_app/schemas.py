@@ -14,7 +14,6 @@ messages (see :func:`robot_app.zenoh_session.safe_handler`).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 import types
@@ -84,10 +83,14 @@ def decode(cls: type[T], payload: bytes | str | dict[str, Any]) -> T:
     return _build(cls, doc, cls.SCHEMA)
 
 
-@functools.cache
+_HINTS: dict[type[Message], dict[str, Any]] = {}
+
+
 def _hints(cls: type[Message]) -> dict[str, Any]:
     # Resolving annotations is the costly part of decoding: do it once per class.
-    return typing.get_type_hints(cls)
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
 
 
 def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:

@@ -46,8 +46,15 @@ class BaselineSettings:
     stuck_window: int = 30  # df: steps without 0.3 m of progress mean "stuck"
 
     def __post_init__(self) -> None:
-        for name in ("verify_every", "listen_every", "confirm_views", "scan_turns",
-                     "scan_verify_every", "lookahead_steps", "stuck_window"):
+        for name in (
+            "verify_every",
+            "listen_every",
+            "confirm_views",
+            "scan_turns",
+            "scan_verify_every",
+            "lookahead_steps",
+            "stuck_window",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
 
@@ -163,8 +170,12 @@ class _Body:
             return math.inf
         return float(field[cell])
 
-    def drive(self, field: NDArray[np.float64], stop: Callable[[], bool] | None = None,
-              tolerance: float = 0.2) -> bool:
+    def drive(
+        self,
+        field: NDArray[np.float64],
+        stop: Callable[[], bool] | None = None,
+        tolerance: float = 0.2,
+    ) -> bool:
         """Descend the field to its source; True when within ``tolerance`` m of it."""
         while True:
             here = self.value(field, self.w.x, self.w.y)
@@ -225,6 +236,7 @@ class _Body:
             if not math.isfinite(self.value(field, self.w.x, self.w.y)):
                 failed.add(target)
                 continue
+
             def halt(target: str = target) -> bool:
                 return bool(stop and stop()) or self._entered(target)
 
@@ -307,9 +319,16 @@ def _run_df(body: _Body, world: SimWorld) -> None:
 
 
 def _run_oracle(body: _Body, world: SimWorld) -> None:
-    goal = nearest_view(world.scene, world.grid, world.episode, body.r, world.camera,
-                        world.settings.view_min_fraction, world.settings.view_max_distance,
-                        world.settings.turn_deg)
+    goal = nearest_view(
+        world.scene,
+        world.grid,
+        world.episode,
+        body.r,
+        world.camera,
+        world.settings.view_min_fraction,
+        world.settings.view_max_distance,
+        world.settings.turn_deg,
+    )
     if goal is None:
         body.explore(body.nearest_rooms)
         return
@@ -317,8 +336,9 @@ def _run_oracle(body: _Body, world: SimWorld) -> None:
     sx, sy = world.episode.source.position
     item = world.source_item
     # From the first view, close in so the verifier gets a good look (as a person would).
-    body.drive(body.field_to(sx, sy),
-               stop=lambda: camera.footprint_distance(item, world.x, world.y) <= 1.2)
+    body.drive(
+        body.field_to(sx, sy), stop=lambda: camera.footprint_distance(item, world.x, world.y) <= 1.2
+    )
     for _ in range(4):
         body.face(math.atan2(sy - world.y, sx - world.x))
         body.verify()
@@ -362,10 +382,18 @@ def run_baseline(
         outcome = "budget_exhausted"
     else:
         outcome = "all_clear"
-    shortest = nearest_view(scene, world.grid, episode, body.r, world.camera,
-                            world.settings.view_min_fraction, world.settings.view_max_distance,
-                            world.settings.turn_deg)
+    shortest = nearest_view(
+        scene,
+        world.grid,
+        episode,
+        body.r,
+        world.camera,
+        world.settings.view_min_fraction,
+        world.settings.view_max_distance,
+        world.settings.turn_deg,
+    )
     length = shortest.length if shortest is not None else math.inf
-    result = result_from_world(world, name, outcome, body.confirmed, body.confirmed_room,
-                               time.perf_counter() - t0, length)
+    result = result_from_world(
+        world, name, outcome, body.confirmed, body.confirmed_room, time.perf_counter() - t0, length
+    )
     return result, world

@@ -43,18 +43,30 @@ GENERATED_FILE = "benchmark_episodes.jsonl"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--episodes", type=Path, help="episodes file (JSON Lines)")
-    src.add_argument("--generate", type=int, metavar="N",
-                     help="generate N episodes (and N // 32 homes, at least 1) into --out")
+    src.add_argument(
+        "--generate",
+        type=int,
+        metavar="N",
+        help="generate N episodes (and N // 32 homes, at least 1) into --out",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed for --generate (default 0)")
-    parser.add_argument("--agents", default="ours,df,oracle,random",
-                        help=f"comma-separated, from {', '.join(ALL_AGENTS)}")
+    parser.add_argument(
+        "--agents",
+        default="ours,df,oracle,random",
+        help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
+    )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--inference", default=None,
-                        help="inference preset for 'ours' (default: the config's)")
+    parser.add_argument(
+        "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
+    )
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes")
-    parser.add_argument("--trajectory", default=None, metavar="EPISODE_ID",
-                        help="also draw each agent's path in this episode")
+    parser.add_argument(
+        "--trajectory",
+        default=None,
+        metavar="EPISODE_ID",
+        help="also draw each agent's path in this episode",
+    )
 
 
 # --- running one pair (in a worker) ---------------------------------------------------
@@ -88,13 +100,27 @@ def run_pair(agent: str, scene: Scene, episode: Episode, cfg: Any) -> tuple[Epis
     run = run_episode(scene, episode, cfg)
     w = run.world
     out = run.outcome
-    goal = nearest_view(scene, w.grid, episode, w.settings.robot_radius, w.camera,
-                        w.settings.view_min_fraction, w.settings.view_max_distance,
-                        w.settings.turn_deg)
+    goal = nearest_view(
+        scene,
+        w.grid,
+        episode,
+        w.settings.robot_radius,
+        w.camera,
+        w.settings.view_min_fraction,
+        w.settings.view_max_distance,
+        w.settings.turn_deg,
+    )
     shortest = goal.length if goal is not None else math.inf
     outcome = out.outcome if out is not None else "failed"
-    result = result_from_world(w, "ours", outcome, outcome == "alert",
-                               out.alert_room if out is not None else None, run.wall_s, shortest)
+    result = result_from_world(
+        w,
+        "ours",
+        outcome,
+        outcome == "alert",
+        out.alert_room if out is not None else None,
+        run.wall_s,
+        shortest,
+    )
     return result, w
 
 
@@ -107,8 +133,12 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
     try:
         result, _ = run_pair(agent, _scene(scene_path), episode, _CFG)
     except Exception as exc:  # one broken episode must not stop the benchmark
-        return {"error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
-                "agent": agent, "episode_id": episode.id, "wall_s": time.perf_counter() - t0}
+        return {
+            "error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
+            "agent": agent,
+            "episode_id": episode.id,
+            "wall_s": time.perf_counter() - t0,
+        }
     return result.to_json()
 
 
@@ -197,10 +227,15 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
     summary = summarise(results, agents, args.workers)
-    summary["_run"] = {"episodes_file": str(ep_file), "episodes": len(episodes),
-                       "workers": args.workers, "pairs_run": len(jobs),
-                       "run_s": round(run_s, 2), "errors": errors,
-                       "inference": args.inference or cfg.inference.preset}
+    summary["_run"] = {
+        "episodes_file": str(ep_file),
+        "episodes": len(episodes),
+        "workers": args.workers,
+        "pairs_run": len(jobs),
+        "run_s": round(run_s, 2),
+        "errors": errors,
+        "inference": args.inference or cfg.inference.preset,
+    }
     write_outputs(out, summary, results, agents)
     if args.trajectory:
         match = [e for e in episodes if e.id == args.trajectory]
@@ -215,13 +250,17 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
     return 0 if not errors else 1
 
 
-def _run_jobs(jobs: list[tuple[str, dict[str, Any], str]], cfg: Any, workers: int,
-              results_path: Path) -> list[str]:
+def _run_jobs(
+    jobs: list[tuple[str, dict[str, Any], str]], cfg: Any, workers: int, results_path: Path
+) -> list[str]:
     from tqdm import tqdm
 
     errors: list[str] = []
-    with results_path.open("a", encoding="utf-8") as fh, \
-            tqdm(total=len(jobs), desc="bench", unit="ep", disable=not jobs) as bar:
+    with (
+        results_path.open("a", encoding="utf-8") as fh,
+        tqdm(total=len(jobs), desc="bench", unit="ep", disable=not jobs) as bar,
+    ):
+
         def record(doc: dict[str, Any]) -> None:
             if "error" in doc:
                 errors.append(str(doc["error"]))
@@ -266,8 +305,10 @@ def _f(v: Any) -> str:
 
 
 def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
-    head = ("| Agent | Falls AG SR | Falls AG SPL | Falls EDFNR | Falls EDFPR "
-            "| Fires AG SR | Fires AG SPL | Fires EDFNR | Fires EDFPR | n |")
+    head = (
+        "| Agent | Falls AG SR | Falls AG SPL | Falls EDFNR | Falls EDFPR "
+        "| Fires AG SR | Fires AG SPL | Fires EDFNR | Fires EDFPR | n |"
+    )
     lines = [head, "|" + "---|" * 10]
     for a in agents:
         s = summary[a]
@@ -279,25 +320,51 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult],
-                  agents: Sequence[str]) -> None:
+def write_outputs(
+    out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult], agents: Sequence[str]
+) -> None:
     from robot_app.state import atomic_write_text
 
     atomic_write_text(out / "results.json", json.dumps(summary, indent=2, allow_nan=True) + "\n")
     buf = io.StringIO()
     w = csv.writer(buf)
-    keys = ["sr", "sr_ci", "spl", "spl_ci", "edfnr", "edfnr_ci", "edfpr", "edfpr_ci", "n",
-            "collisions", "mean_steps"]
+    keys = [
+        "sr",
+        "sr_ci",
+        "spl",
+        "spl_ci",
+        "edfnr",
+        "edfnr_ci",
+        "edfpr",
+        "edfpr_ci",
+        "n",
+        "collisions",
+        "mean_steps",
+    ]
     w.writerow(["agent", "class", *keys])
     for a in agents:
         for c in CLASSES:
             row = summary[a][c]
-            w.writerow([a, c, *[";".join(f"{x:.4f}" for x in row[k]) if isinstance(row[k], list)
-                                else row[k] for k in keys]])
+            w.writerow(
+                [
+                    a,
+                    c,
+                    *[
+                        ";".join(f"{x:.4f}" for x in row[k]) if isinstance(row[k], list) else row[k]
+                        for k in keys
+                    ],
+                ]
+            )
     atomic_write_text(out / "results.csv", buf.getvalue())
-    md = ["# HomeEmergency benchmark results", "", markdown_table(summary, agents), "",
-          "AG SR / AG SPL: source seen (oracle stopping); EDFNR: positives not reported; "
-          "EDFPR: negatives reported.", ""]
+    md = [
+        "# HomeEmergency benchmark results",
+        "",
+        markdown_table(summary, agents),
+        "",
+        "AG SR / AG SPL: source seen (oracle stopping); EDFNR: positives not reported; "
+        "EDFPR: negatives reported.",
+        "",
+    ]
     atomic_write_text(out / "results.md", "\n".join(md))
     plot_metrics(summary, agents, out / "metrics.png")
     plot_outcomes(results, agents, out / "outcomes.png")
@@ -331,8 +398,10 @@ def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path:
 
     ids = sorted({r.episode_id for r in results})
     col = {e: i for i, e in enumerate(ids)}
-    fig = Figure(figsize=(max(6.0, min(30.0, len(ids) * 0.05 + 2)), 1.2 + 0.5 * len(agents)),
-                 constrained_layout=True)
+    fig = Figure(
+        figsize=(max(6.0, min(30.0, len(ids) * 0.05 + 2)), 1.2 + 0.5 * len(agents)),
+        constrained_layout=True,
+    )
     ax = fig.subplots()
     for row, a in enumerate(agents):
         rs = [r for r in results if r.agent == a]
@@ -341,11 +410,21 @@ def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path:
             sel = [r for r in rs if (r.reported == r.positive) == ok]
             seen = [r for r in sel if r.success]
             unseen = [r for r in sel if not r.success]
-            ax.scatter([col[r.episode_id] for r in seen], [row] * len(seen), s=14, c=colour,
-                       label=f"{label}, source seen" if row == 0 else None)
-            ax.scatter([col[r.episode_id] for r in unseen], [row] * len(unseen), s=14,
-                       facecolors="none", edgecolors=colour,
-                       label=f"{label}, not seen" if row == 0 else None)
+            ax.scatter(
+                [col[r.episode_id] for r in seen],
+                [row] * len(seen),
+                s=14,
+                c=colour,
+                label=f"{label}, source seen" if row == 0 else None,
+            )
+            ax.scatter(
+                [col[r.episode_id] for r in unseen],
+                [row] * len(unseen),
+                s=14,
+                facecolors="none",
+                edgecolors=colour,
+                label=f"{label}, not seen" if row == 0 else None,
+            )
     ax.set_yticks(range(len(agents)), list(agents))
     ax.set_xlabel("episode")
     ax.set_ylim(-0.5, len(agents) - 0.5)
@@ -358,9 +437,15 @@ def draw_trajectory(agent: str, episode: Episode, scene: Scene, cfg: Any, out: P
 
     result, world = run_pair(agent, scene, episode, cfg)
     path = out / f"trajectory_{episode.id}_{agent}.png"
-    draw_home(scene, path, grid=world.grid, trajectory=[(x, y) for x, y, _ in world.trajectory],
-              source=episode.source.position, start=episode.start,
-              title=f"{episode.id} · {agent}: {result.outcome}, seen={result.success}")
+    draw_home(
+        scene,
+        path,
+        grid=world.grid,
+        trajectory=[(x, y) for x, y, _ in world.trajectory],
+        source=episode.source.position,
+        start=episode.start,
+        title=f"{episode.id} · {agent}: {result.outcome}, seen={result.success}",
+    )
     return path
 
 

@@ -26,9 +26,28 @@ if TYPE_CHECKING:
 # Categories worth a label: possible fire sources and the verifier's decoys.
 NOTABLE_CATEGORIES = frozenset(
     {
-        "stove", "oven", "toaster", "skillet", "microwave", "kettle", "coffee_maker",
-        "candle", "fireplace", "space_heater", "hair_dryer", "lamp", "computer", "tv",
-        "clothes_pile", "box", "suitcase", "fridge", "bed", "sofa", "bathtub", "toilet",
+        "stove",
+        "oven",
+        "toaster",
+        "skillet",
+        "microwave",
+        "kettle",
+        "coffee_maker",
+        "candle",
+        "fireplace",
+        "space_heater",
+        "hair_dryer",
+        "lamp",
+        "computer",
+        "tv",
+        "clothes_pile",
+        "box",
+        "suitcase",
+        "fridge",
+        "bed",
+        "sofa",
+        "bathtub",
+        "toilet",
     }
 )
 _ROOM_FILL = {
@@ -89,8 +108,15 @@ def draw_home(
         rows, cols = grid.shape
         extent = (ox, ox + cols * grid.resolution, oy, oy + rows * grid.resolution)
         ax.imshow(
-            grid.occupied.astype(np.float32), origin="lower", extent=extent, cmap="Greys",
-            vmin=0.0, vmax=2.5, alpha=0.9, zorder=0, interpolation="nearest",
+            grid.occupied.astype(np.float32),
+            origin="lower",
+            extent=extent,
+            cmap="Greys",
+            vmin=0.0,
+            vmax=2.5,
+            alpha=0.9,
+            zorder=0,
+            interpolation="nearest",
         )
 
     norm = None
@@ -107,12 +133,28 @@ def draw_home(
             fill = _ROOM_FILL.get(room.type, "#f2f2f2")
         for poly in room.polygons:
             ax.add_patch(
-                Polygon(poly, closed=True, facecolor=fill, edgecolor="#333333", linewidth=2.0,
-                        alpha=0.55 if grid is not None else 1.0, zorder=1)
+                Polygon(
+                    poly,
+                    closed=True,
+                    facecolor=fill,
+                    edgecolor="#333333",
+                    linewidth=2.0,
+                    alpha=0.55 if grid is not None else 1.0,
+                    zorder=1,
+                )
             )
         cx, cy = room.centroid()
-        ax.text(cx, cy, f"{room.id}\n({room.type})", ha="center", va="center", fontsize=7,
-                color="#222222", zorder=6, alpha=0.8)
+        ax.text(
+            cx,
+            cy,
+            f"{room.id}\n({room.type})",
+            ha="center",
+            va="center",
+            fontsize=7,
+            color="#222222",
+            zorder=6,
+            alpha=0.8,
+        )
 
     for wall in scene.walls:
         (ax0, ay0), (bx0, by0) = wall.segment
@@ -122,37 +164,78 @@ def draw_home(
         (dx0, dy0), (dx1, dy1) = door.segment
         outside = OUTSIDE in door.rooms
         # A white gap in the wall, then a coloured marker for the opening.
-        ax.plot([dx0, dx1], [dy0, dy1], color="white", linewidth=4.0, zorder=3,
-                solid_capstyle="butt")
-        ax.plot([dx0, dx1], [dy0, dy1], color="#c0392b" if outside else "#2e86c1",
-                linewidth=1.5, zorder=4, solid_capstyle="butt")
+        ax.plot(
+            [dx0, dx1], [dy0, dy1], color="white", linewidth=4.0, zorder=3, solid_capstyle="butt"
+        )
+        ax.plot(
+            [dx0, dx1],
+            [dy0, dy1],
+            color="#c0392b" if outside else "#2e86c1",
+            linewidth=1.5,
+            zorder=4,
+            solid_capstyle="butt",
+        )
 
     for obj in scene.objects:
         low = obj.height < 0.05
         ax.add_patch(
-            Polygon(obj.footprint(), closed=True,
-                    facecolor=_LOW_OBJECT_FILL if low else _OBJECT_FILL, edgecolor="#4d4036",
-                    linewidth=0.6, alpha=0.5 if low else 0.85, zorder=2 if low else 3)
+            Polygon(
+                obj.footprint(),
+                closed=True,
+                facecolor=_LOW_OBJECT_FILL if low else _OBJECT_FILL,
+                edgecolor="#4d4036",
+                linewidth=0.6,
+                alpha=0.5 if low else 0.85,
+                zorder=2 if low else 3,
+            )
         )
         if label_objects and obj.category in NOTABLE_CATEGORIES:
-            ax.text(obj.position[0], obj.position[1], obj.category, fontsize=5, ha="center",
-                    va="center", color="#1a1a1a", zorder=7)
+            ax.text(
+                obj.position[0],
+                obj.position[1],
+                obj.category,
+                fontsize=5,
+                ha="center",
+                va="center",
+                color="#1a1a1a",
+                zorder=7,
+            )
 
     if trajectory:
         xs = [p[0] for p in trajectory]
         ys = [p[1] for p in trajectory]
         ax.plot(xs, ys, color="#27ae60", linewidth=1.8, zorder=8, label="trajectory")
     if start is not None:
-        ax.plot(start[0], start[1], marker="o", markersize=8, color="#2471a3", zorder=9,
-                linestyle="none", label="start")
+        ax.plot(
+            start[0],
+            start[1],
+            marker="o",
+            markersize=8,
+            color="#2471a3",
+            zorder=9,
+            linestyle="none",
+            label="start",
+        )
         if len(start) == 3:
             yaw = start[2]
-            ax.annotate("", xy=(start[0] + 0.6 * math.cos(yaw), start[1] + 0.6 * math.sin(yaw)),
-                        xytext=(start[0], start[1]),
-                        arrowprops={"arrowstyle": "->", "color": "#2471a3", "lw": 1.5}, zorder=9)
+            ax.annotate(
+                "",
+                xy=(start[0] + 0.6 * math.cos(yaw), start[1] + 0.6 * math.sin(yaw)),
+                xytext=(start[0], start[1]),
+                arrowprops={"arrowstyle": "->", "color": "#2471a3", "lw": 1.5},
+                zorder=9,
+            )
     if source is not None:
-        ax.plot(source[0], source[1], marker="*", markersize=14, color="#e74c3c", zorder=9,
-                linestyle="none", label="source")
+        ax.plot(
+            source[0],
+            source[1],
+            marker="*",
+            markersize=14,
+            color="#e74c3c",
+            zorder=9,
+            linestyle="none",
+            label="source",
+        )
     if trajectory or start is not None or source is not None:
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
 

@@ -42,8 +42,20 @@ from sim_backend.scene import Scene, SceneError, load_scene
 from world_model.maps import GridMap
 
 FIRE_SOURCES = (
-    "stove", "oven", "toaster", "skillet", "microwave", "kettle", "coffee_maker", "candle",
-    "fireplace", "space_heater", "hair_dryer", "lamp", "computer", "tv",
+    "stove",
+    "oven",
+    "toaster",
+    "skillet",
+    "microwave",
+    "kettle",
+    "coffee_maker",
+    "candle",
+    "fireplace",
+    "space_heater",
+    "hair_dryer",
+    "lamp",
+    "computer",
+    "tv",
 )
 DISTRACTOR_SOUNDS = ("door_slam", "dishes", "tv", "speech")
 CELLS = (("falls", True), ("falls", False), ("fires", True), ("fires", False))
@@ -200,8 +212,14 @@ def generate_episodes(
 
 
 def _episode(
-    home: _Home, eid: str, ep_seed: int, eclass: str, positive: bool, pattern_index: int,
-    sigma: float, periodic_falls: bool,
+    home: _Home,
+    eid: str,
+    ep_seed: int,
+    eclass: str,
+    positive: bool,
+    pattern_index: int,
+    sigma: float,
+    periodic_falls: bool,
 ) -> Episode:
     rng = np.random.default_rng(ep_seed)
     scene = home.scene
@@ -251,16 +269,23 @@ def _episode(
         picks = rng.choice(len(DISTRACTOR_SOUNDS), size=n, replace=False)
         distractors = tuple(DISTRACTOR_SOUNDS[int(i)] for i in sorted(picks))
     return Episode(
-        id=eid, scene=home.path, seed=ep_seed, start=start, hour=hour,
-        heatmap={k: round(v, 6) for k, v in heat.items()}, emergency_class=eclass,
-        positive=positive, source=source, audio=audio, step_budget=cfg.step_budget,
-        distractors=distractors, meta=meta,
+        id=eid,
+        scene=home.path,
+        seed=ep_seed,
+        start=start,
+        hour=hour,
+        heatmap={k: round(v, 6) for k, v in heat.items()},
+        emergency_class=eclass,
+        positive=positive,
+        source=source,
+        audio=audio,
+        step_budget=cfg.step_budget,
+        distractors=distractors,
+        meta=meta,
     )
 
 
-def _fallen_person(
-    home: _Home, rng: np.random.Generator, minute: int
-) -> tuple[Source, int, str]:
+def _fallen_person(home: _Home, rng: np.random.Generator, minute: int) -> tuple[Source, int, str]:
     """The person where their routine puts them at a time they are at home."""
     for _ in range(200):
         hour = minute / 60.0
@@ -285,7 +310,10 @@ def _fallen_person(
 
 
 def _alarm(
-    home: _Home, rng: np.random.Generator, sound: str, pattern_index: int,
+    home: _Home,
+    rng: np.random.Generator,
+    sound: str,
+    pattern_index: int,
     source: tuple[float, float],
 ) -> tuple[AudioSpec, str]:
     pattern = ("periodic", "aperiodic", "semi_periodic")[pattern_index]
@@ -295,8 +323,9 @@ def _alarm(
     if pattern == "aperiodic":
         return AudioSpec(sound, "aperiodic"), ""
     if rng.random() < 0.5:
-        return AudioSpec(sound, "semi_periodic", period_steps=period,
-                         stop_step=int(rng.integers(60, 201))), "stops"
+        return AudioSpec(
+            sound, "semi_periodic", period_steps=period, stop_step=int(rng.integers(60, 201))
+        ), "stops"
     # Further alarms elsewhere make later directions worthless.
     src_room = home.grid.room_at(*source)
     extras = []
@@ -306,8 +335,13 @@ def _alarm(
             if home.grid.room_at(x, y) != src_room:
                 extras.append((x, y))
                 break
-    return AudioSpec(sound, "semi_periodic", period_steps=period, extra_positions=tuple(extras),
-                     extra_from_step=int(rng.integers(40, 151))), "extra_alarms"
+    return AudioSpec(
+        sound,
+        "semi_periodic",
+        period_steps=period,
+        extra_positions=tuple(extras),
+        extra_from_step=int(rng.integers(40, 151)),
+    ), "extra_alarms"
 
 
 def _start(
@@ -344,8 +378,11 @@ def add_generate_parser(subparsers: argparse._SubParsersAction[argparse.Argument
     ep.add_argument("--seed", type=int, default=0)
     ep.add_argument("--out", type=Path, required=True, help="output .jsonl file")
     ep.add_argument("--sigma", type=float, default=0.05, help="heatmap noise std (default 0.05)")
-    ep.add_argument("--periodic-falls", action="store_true",
-                    help="falls call for help periodically (the ablation)")
+    ep.add_argument(
+        "--periodic-falls",
+        action="store_true",
+        help="falls call for help periodically (the ablation)",
+    )
     gen.set_defaults(func=run_generate)
 
 
@@ -372,11 +409,14 @@ def run_generate(args: argparse.Namespace) -> int:
         scenes = [
             (Path(os.path.relpath(f.resolve(), base)).as_posix(), load_scene(f)) for f in files
         ]
-        episodes = generate_episodes(scenes, args.count, args.seed, args.sigma, args.periodic_falls,
-                                     progress=True)
+        episodes = generate_episodes(
+            scenes, args.count, args.seed, args.sigma, args.periodic_falls, progress=True
+        )
         save_episodes(episodes, args.out)
-        print(f"wrote {len(episodes)} episodes over {len(scenes)} scenes to {args.out} "
-              f"in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"wrote {len(episodes)} episodes over {len(scenes)} scenes to {args.out} "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
         return 0
     except (ValueError, SceneError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

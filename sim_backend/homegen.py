@@ -562,8 +562,13 @@ def _furnish(
         item: _Item, x: float, y: float, yaw: float, height: float, box: _Rect, wall: int
     ) -> None:
         obj = SceneObject(
-            f"{item.category}_{len(out)}", item.category, room_id, (round(x, 3), round(y, 3)),
-            item.size, round(height, 3), yaw,
+            f"{item.category}_{len(out)}",
+            item.category,
+            room_id,
+            (round(x, 3), round(y, 3)),
+            item.size,
+            round(height, 3),
+            yaw,
         )
         out.append(obj)
         if item.mode != "on" and height >= MIN_BLOCKING_HEIGHT:
@@ -662,5 +667,3 @@ def _find_pose(
         if check(box, blocks):
             return (x, y, yaw, wall)
     return None
-
-

@@ -108,19 +108,29 @@ def wrap(a: float) -> float:
 class SimWorld:
     """One episode: the robot's state, the sound, the camera and the verifier."""
 
-    def __init__(self, scene: Scene, episode: Episode, settings: SimSettings | None = None, grid: GridMap | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        episode: Episode,
+        settings: SimSettings | None = None,
+        grid: GridMap | None = None,
+    ) -> None:
         self.scene = scene
         self.episode = episode
         self.settings = settings or SimSettings()
         self.grid = grid if grid is not None else rasterize(scene, self.settings.map_resolution)
         self._free = self.grid.free_for(self.settings.robot_radius)
         self.camera = camera.CameraModel(
-            width=self.settings.image_width, height=self.settings.image_height, hfov_deg=self.settings.hfov_deg
+            width=self.settings.image_width,
+            height=self.settings.image_height,
+            hfov_deg=self.settings.hfov_deg,
         )
         self._coarse_camera = replace(self.camera, width=64, height=48)
         x, y, yaw = episode.start
         if not self.grid.is_free(x, y, self.settings.robot_radius):
-            raise ValueError(f"episode {episode.id}: start ({x:.2f}, {y:.2f}) is not free for the robot")
+            raise ValueError(
+                f"episode {episode.id}: start ({x:.2f}, {y:.2f}) is not free for the robot"
+            )
         self.x, self.y, self.yaw = x, y, wrap(yaw)
         self.steps = 0
         self.collisions = 0
@@ -156,7 +166,9 @@ class SimWorld:
 
     def step(self, action: str) -> StepReply:
         if self.budget_left <= 0:
-            return StepReply(self.pose(), False, self.steps, self.episode.step_budget, "BUDGET_EXHAUSTED")
+            return StepReply(
+                self.pose(), False, self.steps, self.episode.step_budget, "BUDGET_EXHAUSTED"
+            )
         collided = False
         s = self.settings
         if action == "turn_left":
@@ -270,21 +282,31 @@ class SimWorld:
                     sounding.append(pos)
         rng = np.random.default_rng([self.episode.seed, self.steps, 7])
         pcm = acoustics.render_at_robot(
-            self.scene, self.grid, _merge_same_place(sources, s.audio_rate),
-            (self.x, self.y, self.yaw), (t_start, t_end), rng,
+            self.scene,
+            self.grid,
+            _merge_same_place(sources, s.audio_rate),
+            (self.x, self.y, self.yaw),
+            (t_start, t_end),
+            rng,
             model=acoustics.AcousticModel(rate=s.audio_rate),
         )
         direction = None
         if sounding:
-            # The loudest emergency-class sound is the one whose doorway the research's pseudo-truth points to.
+            # The research's pseudo-truth points to the doorway of the nearest (loudest) one.
             # Repeats of one sound share a position: measure each place once.
             unique = list(dict.fromkeys(sounding))
             r = s.robot_radius
-            nearest = unique[0] if len(unique) == 1 else min(
-                unique,
-                key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), r),
+            nearest = (
+                unique[0]
+                if len(unique) == 1
+                else min(
+                    unique,
+                    key=lambda p: acoustics.geodesic_length(self.grid, p, (self.x, self.y), r),
+                )
             )
-            direction = acoustics.pseudo_truth_direction(self.grid, nearest, (self.x, self.y), s.robot_radius)
+            direction = acoustics.pseudo_truth_direction(
+                self.grid, nearest, (self.x, self.y), s.robot_radius
+            )
         header = AudioFrameHeader(
             rate=s.audio_rate,
             channels=int(pcm.shape[1]),
@@ -303,7 +325,9 @@ class SimWorld:
         return [self.source_item]
 
     def capture(self) -> tuple[bytes, ImageHeader]:
-        frame = camera.render(self.scene, self.grid, (self.x, self.y, self.yaw), self._items(), self.camera)
+        frame = camera.render(
+            self.scene, self.grid, (self.x, self.y, self.yaw), self._items(), self.camera
+        )
         jpeg, att = frame.to_image_message(self.t, self.steps, self.pose())
         from robot_app.schemas import decode
 
@@ -317,7 +341,10 @@ class SimWorld:
         dx, dy = item.position[0] - self.x, item.position[1] - self.y
         half = 0.5 * math.hypot(*item.size)
         spread = math.atan2(half, max(1e-3, math.hypot(dx, dy)))
-        if abs(wrap(math.atan2(dy, dx) - self.yaw)) > math.radians(self.settings.hfov_deg) / 2 + spread:
+        if (
+            abs(wrap(math.atan2(dy, dx) - self.yaw))
+            > math.radians(self.settings.hfov_deg) / 2 + spread
+        ):
             return False
         walls = camera.CameraScene.prepare(self.scene).walls
         return _any_clear_line(walls, (self.x, self.y), [item.position, *_corners(item)])
@@ -327,8 +354,14 @@ class SimWorld:
             return None
         others = [] if item is self.source_item else [self.source_item]
         return camera.item_in_view(
-            self.scene, self.grid, (self.x, self.y, self.yaw), item, self.camera,
-            self.settings.view_min_fraction, self.settings.view_max_distance, others=others,
+            self.scene,
+            self.grid,
+            (self.x, self.y, self.yaw),
+            item,
+            self.camera,
+            self.settings.view_min_fraction,
+            self.settings.view_max_distance,
+            others=others,
         )
 
     def _frame_fraction(self, item: camera.Item, cam: camera.CameraModel) -> float:
@@ -374,16 +407,32 @@ class SimWorld:
         # The hidden fraction matters only for a real emergency's miss rate.
         maybe = src.is_emergency and not self._surely_hidden(self.source_item)
         view = self.view_of(self.source_item) if maybe else None
-        src_visible = view.visible if view is not None else (
-            not src.is_emergency and self.is_visible(self.source_item)
+        src_visible = (
+            view.visible
+            if view is not None
+            else (not src.is_emergency and self.is_visible(self.source_item))
         )
         if src.is_emergency and view is not None and view.visible:
             p_miss = m.p_miss(view.fraction, view.distance, view.occluded_fraction)
             if _unit(self.episode.seed, "miss", call) >= p_miss:
                 cls = "fall" if src.kind == "person" else "fire"
-                what = "A person is lying on the floor" if cls == "fall" else "There are open flames and smoke"
-                return self._report(ViewVerdict(True, cls, 1.0 - p_miss, f"Yes. {what} about {view.distance:.1f} m ahead.", True))
-            return ViewVerdict(False, "", 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True)
+                what = (
+                    "A person is lying on the floor"
+                    if cls == "fall"
+                    else "There are open flames and smoke"
+                )
+                return self._report(
+                    ViewVerdict(
+                        True,
+                        cls,
+                        1.0 - p_miss,
+                        f"Yes. {what} about {view.distance:.1f} m ahead.",
+                        True,
+                    )
+                )
+            return ViewVerdict(
+                False, "", 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True
+            )
         for decoy in self._decoys:
             if not self.is_visible(decoy):
                 continue
@@ -402,8 +451,16 @@ class SimWorld:
                 }[decoy.category]
                 return self._report(ViewVerdict(True, cls, 0.6, text, src_visible))
         if _unit(self.episode.seed, "false", call) < m.p_false_other:
-            return self._report(ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", src_visible))
-        return ViewVerdict(False, "", 0.9, "No. The room looks normal; nobody is on the floor and nothing is burning.", src_visible)
+            return self._report(
+                ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", src_visible)
+            )
+        return ViewVerdict(
+            False,
+            "",
+            0.9,
+            "No. The room looks normal; nobody is on the floor and nothing is burning.",
+            src_visible,
+        )
 
     def _report(self, v: ViewVerdict) -> ViewVerdict:
         self.reported.append((self.steps, v.emergency_class))

@@ -24,8 +24,11 @@ def home() -> tuple[Scene, GridMap]:
 
 
 def _episodes() -> list[Episode]:
-    return [demo_episode(True, 7), demo_episode(False, 8), replace(demo_episode(True, 9),
-            id="fall-b", start=(11.0, 7.5, math.pi))]
+    return [
+        demo_episode(True, 7),
+        demo_episode(False, 8),
+        replace(demo_episode(True, 9), id="fall-b", start=(11.0, 7.5, math.pi)),
+    ]
 
 
 @pytest.mark.parametrize("index", [0, 1, 2])

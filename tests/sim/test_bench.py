@@ -30,12 +30,27 @@ def _stable(rs: list[EpisodeResult]) -> list[EpisodeResult]:
 def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None:
     cfg = load_config(None)
     out = tmp_path / "run"
-    rc = bench.main(_args(out, generate=4, agents="df,oracle,random", workers=2,
-                          trajectory="home_000-falls-pos-0000"), cfg)
+    rc = bench.main(
+        _args(
+            out,
+            generate=4,
+            agents="df,oracle,random",
+            workers=2,
+            trajectory="home_000-falls-pos-0000",
+        ),
+        cfg,
+    )
     assert rc == 0
-    for name in ("episodes.jsonl", "results.json", "results.csv", "results.md", "metrics.png",
-                 "outcomes.png", "benchmark_episodes.jsonl",
-                 "trajectory_home_000-falls-pos-0000_df.png"):
+    for name in (
+        "episodes.jsonl",
+        "results.json",
+        "results.csv",
+        "results.md",
+        "metrics.png",
+        "outcomes.png",
+        "benchmark_episodes.jsonl",
+        "trajectory_home_000-falls-pos-0000_df.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "results.json").read_text())
     for agent in ("df", "oracle", "random"):
@@ -51,15 +66,32 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
     assert len(first) == 12
 
     # A rerun skips every pair already done.
-    assert bench.main(_args(out, episodes=out / "benchmark_episodes.jsonl",
-                            agents="df,oracle,random", workers=1), cfg) == 0
+    assert (
+        bench.main(
+            _args(
+                out, episodes=out / "benchmark_episodes.jsonl", agents="df,oracle,random", workers=1
+            ),
+            cfg,
+        )
+        == 0
+    )
     assert json.loads((out / "results.json").read_text())["_run"]["pairs_run"] == 0
     assert len(bench.read_results(out / "episodes.jsonl")) == 12
 
     # The same episodes in a fresh directory give the same results.
     again = tmp_path / "again"
-    assert bench.main(_args(again, episodes=out / "benchmark_episodes.jsonl",
-                            agents="df,oracle,random", workers=1), cfg) == 0
+    assert (
+        bench.main(
+            _args(
+                again,
+                episodes=out / "benchmark_episodes.jsonl",
+                agents="df,oracle,random",
+                workers=1,
+            ),
+            cfg,
+        )
+        == 0
+    )
     assert _stable(bench.read_results(again / "episodes.jsonl")) == _stable(first)
 
 
@@ -72,8 +104,9 @@ def test_bad_episode_file_names_the_line_and_field(
     assert rc == 2
     err = capsys.readouterr().err
     assert "bad.jsonl:1" in err and "scene" in err
-    rc = bench.main(_args(tmp_path / "o", episodes=tmp_path / "missing.jsonl", agents="df"),
-                    load_config(None))
+    rc = bench.main(
+        _args(tmp_path / "o", episodes=tmp_path / "missing.jsonl", agents="df"), load_config(None)
+    )
     assert rc == 2 and "cannot read" in capsys.readouterr().err
 
 
@@ -90,6 +123,7 @@ def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
     summary = json.loads((out / "results.json").read_text())
     assert summary["ours"]["all"]["n"] == 2
     rs = [r for r in bench.read_results(out / "episodes.jsonl") if r.agent == "ours"]
-    assert len(rs) == 2 and all(r.outcome in ("alert", "all_clear", "budget_exhausted", "failed")
-                                for r in rs)
+    assert len(rs) == 2 and all(
+        r.outcome in ("alert", "all_clear", "budget_exhausted", "failed") for r in rs
+    )
     assert all(r.steps > 0 for r in rs)

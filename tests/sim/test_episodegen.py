@@ -99,7 +99,8 @@ def test_negatives_and_fire_audio(episodes: list[Episode]) -> None:
     for e in episodes:
         if e.emergency_class == "falls" and not e.positive:
             assert (e.source.kind, e.audio.sound) in (
-                ("box", "box_fall"), ("suitcase", "suitcase_fall")
+                ("box", "box_fall"),
+                ("suitcase", "suitcase_fall"),
             )
         if e.emergency_class == "fires":
             assert e.source.kind == ("fire" if e.positive else "alarm")
@@ -144,8 +145,9 @@ def test_cli_writes_identical_files_and_rejects_bad_input(
 ) -> None:
     scenes_dir = tmp_path / "scenes"
     t0 = time.perf_counter()
-    assert main(["generate", "scenes", "--count", "3", "--seed", "4",
-                 "--out", str(scenes_dir)]) == 0
+    assert (
+        main(["generate", "scenes", "--count", "3", "--seed", "4", "--out", str(scenes_dir)]) == 0
+    )
     for name in ("a.jsonl", "b.jsonl"):
         out = tmp_path / name
         args = ["generate", "episodes", "--scenes", str(scenes_dir), "--count", "24", "--seed", "9"]

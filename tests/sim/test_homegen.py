@@ -118,8 +118,10 @@ def _overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
 def _contains(outer: tuple[float, ...], inner: tuple[float, ...]) -> bool:
     eps = 1e-6
     return (
-        outer[0] - eps <= inner[0] and outer[1] - eps <= inner[1]
-        and inner[2] <= outer[2] + eps and inner[3] <= outer[3] + eps
+        outer[0] - eps <= inner[0]
+        and outer[1] - eps <= inner[1]
+        and inner[2] <= outer[2] + eps
+        and inner[3] <= outer[3] + eps
     )
 
 
@@ -134,8 +136,15 @@ def test_draw_home_with_posterior_path_and_markers(tmp_path: Path, homes: list[S
     posterior = {rid: i / len(home.rooms) for i, rid in enumerate(home.room_ids)}
     path = [home.room(rid).centroid() for rid in home.room_ids[:3]]
     out = draw_home(
-        home, tmp_path / "p.png", grid=rasterize(home, 0.1), ax=ax, room_colors=posterior,
-        trajectory=path, source=path[-1], start=(*path[0], 0.5), title="posterior",
+        home,
+        tmp_path / "p.png",
+        grid=rasterize(home, 0.1),
+        ax=ax,
+        room_colors=posterior,
+        trajectory=path,
+        source=path[-1],
+        start=(*path[0], 0.5),
+        title="posterior",
     )
     assert out is fig
     assert len(fig.axes) == 2  # the plan and its colour bar

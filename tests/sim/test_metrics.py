@@ -21,14 +21,33 @@ from sim_backend.scene import load_scene
 from sim_backend.world import SimWorld
 
 
-def _result(cls: str, positive: bool, success: bool, reported: bool, s: float = 0.0,
-            steps: int = 100, collisions: int = 0) -> EpisodeResult:
+def _result(
+    cls: str,
+    positive: bool,
+    success: bool,
+    reported: bool,
+    s: float = 0.0,
+    steps: int = 100,
+    collisions: int = 0,
+) -> EpisodeResult:
     return EpisodeResult(
-        episode_id=f"e{id(object())}", scene="s.json", emergency_class=cls, positive=positive,
-        agent="a", success=success, spl=s, reported=reported,
-        reported_correct_room=reported and positive, steps=steps, collisions=collisions,
-        path_length=1.0, shortest_path=1.0, seen_step=1 if success else None,
-        outcome="alert" if reported else "all_clear", verify_calls=3, wall_s=0.1,
+        episode_id=f"e{id(object())}",
+        scene="s.json",
+        emergency_class=cls,
+        positive=positive,
+        agent="a",
+        success=success,
+        spl=s,
+        reported=reported,
+        reported_correct_room=reported and positive,
+        steps=steps,
+        collisions=collisions,
+        path_length=1.0,
+        shortest_path=1.0,
+        seen_step=1 if success else None,
+        outcome="alert" if reported else "all_clear",
+        verify_calls=3,
+        wall_s=0.1,
     )
 
 

@@ -43,9 +43,30 @@ else:
 
 
 HOME_CATEGORIES = (
-    "stove", "oven", "toaster", "skillet", "microwave", "kettle", "coffee_maker", "candle",
-    "fireplace", "space_heater", "lamp", "tv", "computer", "hair_dryer", "dryer", "bed",
-    "sofa", "chairs", "tables", "shelves", "box", "suitcase", "rug", "clothes_pile",
+    "stove",
+    "oven",
+    "toaster",
+    "skillet",
+    "microwave",
+    "kettle",
+    "coffee_maker",
+    "candle",
+    "fireplace",
+    "space_heater",
+    "lamp",
+    "tv",
+    "computer",
+    "hair_dryer",
+    "dryer",
+    "bed",
+    "sofa",
+    "chairs",
+    "tables",
+    "shelves",
+    "box",
+    "suitcase",
+    "rug",
+    "clothes_pile",
 )
 
 
