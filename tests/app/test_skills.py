@@ -189,3 +189,32 @@ def test_alerts_wait_in_the_outbox_until_acknowledged(
     skill.close()
     outbox.close()
     sub.undeclare()
+
+
+def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -> None:
+    from robot_app.monitor import Monitor
+
+    keys = Keys()
+    outbox = Outbox(":memory:")
+    skill = AlertSkill(session, keys, outbox, resend_s=0.1)
+    server = ActionServer(session, keys, "alert", skill.execute)
+    monitor = Monitor(session, keys, ack=True, as_json=False, name="test-monitor")
+    client = ActionClient(session, keys, "alert")
+    assert client.wait_for_server(2.0)
+    goal = {
+        "emergency_class": "fall",
+        "room": "office",
+        "position": [7.4, 2.6],
+        "reasoning": "Yes. A person is on the floor.",
+    }
+    client.wait(client.send(goal, 5.0))
+    end = time.monotonic() + 5
+    while outbox.pending() and time.monotonic() < end:
+        time.sleep(0.02)
+    assert outbox.pending() == [] and outbox.all()[0]["acked_by"] == "test-monitor"
+    assert len(monitor.alerts) == 1  # resent copies are not shown twice
+    assert "[ALERT] fall in the office at (7.4, 2.6)" in capsys.readouterr().out
+    monitor.close()
+    server.close()
+    skill.close()
+    outbox.close()
