@@ -4,7 +4,7 @@ Zenoh's own defaults listen on every interface and scout by multicast. Here a
 session is a peer with multicast and gossip scouting off and only the
 endpoints a config names (none at all for the embedded, in-process default).
 Deployments that want scouting, routers or TLS say so in a JSON5 file
-(examples in ``config/zenoh/deploy-*.json5``).
+(examples in ``config/deploy/zenoh-*.json5``).
 """
 
 from __future__ import annotations
