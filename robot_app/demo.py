@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from robot_app.config import AppConfig, config_dir
+from robot_app.config import AppConfig
 from robot_app.launch import EpisodeRun, run_episode
 from sim_backend.episode import AudioSpec, Episode, Source
 from sim_backend.scene import Scene, load_scene
@@ -197,4 +197,4 @@ def main(
     return 0 if ok else 1
 
 
-__all__ = ["main", "demo_episode", "config_dir"]
+__all__ = ["main", "demo_episode"]

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim_backend.scene import OUTSIDE, Scene
+from sim_backend.scene import FIRE_SOURCES, OUTSIDE, Scene
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -24,32 +24,16 @@ if TYPE_CHECKING:
     from world_model.maps import GridMap
 
 # Categories worth a label: possible fire sources and the verifier's decoys.
-NOTABLE_CATEGORIES = frozenset(
-    {
-        "stove",
-        "oven",
-        "toaster",
-        "skillet",
-        "microwave",
-        "kettle",
-        "coffee_maker",
-        "candle",
-        "fireplace",
-        "space_heater",
-        "hair_dryer",
-        "lamp",
-        "computer",
-        "tv",
-        "clothes_pile",
-        "box",
-        "suitcase",
-        "fridge",
-        "bed",
-        "sofa",
-        "bathtub",
-        "toilet",
-    }
-)
+NOTABLE_CATEGORIES = frozenset(FIRE_SOURCES) | {
+    "clothes_pile",
+    "box",
+    "suitcase",
+    "fridge",
+    "bed",
+    "sofa",
+    "bathtub",
+    "toilet",
+}
 _ROOM_FILL = {
     "kitchen": "#f6e7c1",
     "living_room": "#d9ead3",

@@ -38,25 +38,9 @@ from sim_backend.episode import AudioSpec, Episode, Source, save_episodes
 from sim_backend.homegen import derive_seed, generate_homes
 from sim_backend.raster import rasterize
 from sim_backend.routine import PROFILES, Household, noisy_heatmap, room_distribution
-from sim_backend.scene import Scene, SceneError, load_scene
+from sim_backend.scene import FIRE_SOURCES, Scene, SceneError, load_scene
 from world_model.maps import GridMap
 
-FIRE_SOURCES = (
-    "stove",
-    "oven",
-    "toaster",
-    "skillet",
-    "microwave",
-    "kettle",
-    "coffee_maker",
-    "candle",
-    "fireplace",
-    "space_heater",
-    "hair_dryer",
-    "lamp",
-    "computer",
-    "tv",
-)
 DISTRACTOR_SOUNDS = ("door_slam", "dishes", "tv", "speech")
 CELLS = (("falls", True), ("falls", False), ("fires", True), ("fires", False))
 

@@ -39,6 +39,25 @@ ROOM_TYPES = (
     "other",
 )
 
+# Object categories a fire can plausibly start at (the episode generator's fire
+# sources; also what pictures label).
+FIRE_SOURCES: tuple[str, ...] = (
+    "stove",
+    "oven",
+    "toaster",
+    "skillet",
+    "microwave",
+    "kettle",
+    "coffee_maker",
+    "candle",
+    "fireplace",
+    "space_heater",
+    "hair_dryer",
+    "lamp",
+    "computer",
+    "tv",
+)
+
 Point = tuple[float, float]
 
 
