@@ -35,7 +35,7 @@ from robot_app.schemas import (
     WorldRequest,
     decode,
 )
-from robot_app.zenoh_session import JSON, payload_bytes
+from robot_app.zenoh_session import JSON, on_zenoh_thread, payload_bytes
 
 
 class Listen(SkillAction):
@@ -300,7 +300,7 @@ class WorldQuery(IncidentBehaviour):
 
         self.session.get(
             self.keys.world_query,
-            on_reply,
+            on_zenoh_thread(on_reply),
             payload=self.request().encode(),
             encoding=JSON,
             timeout=self.timeout_s,

@@ -26,12 +26,22 @@ M = TypeVar("M", bound=Message)
 
 
 class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
-    """Copies the newest message on a key to a blackboard variable."""
+    """Copies the newest message on a key to a blackboard variable.
+
+    ``wakes``: whether a message should tick the tree at once. Poses arrive with
+    every step and only matter at the next decision, so they do not.
+    """
 
     def __init__(
-        self, name: str, key_of: Callable[[Keys], str], schema: type[M], bb_key: str
+        self,
+        name: str,
+        key_of: Callable[[Keys], str],
+        schema: type[M],
+        bb_key: str,
+        wakes: bool = True,
     ) -> None:
         super().__init__(name)
+        self.wakes = wakes
         self.key_of = key_of
         self.schema = schema
         self.bb_key = bb_key
@@ -59,7 +69,7 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
     def _on_message(self, msg: M) -> None:
         with self._lock:
             self._latest = msg
-        if self._wake is not None:
+        if self.wakes and self._wake is not None:
             self._wake.set()
 
     def update(self) -> Status:
@@ -123,7 +133,7 @@ def create_gather() -> py_trees.behaviour.Behaviour:
     gather = py_trees.composites.Sequence("Gather", memory=False)
     gather.add_children(
         [
-            ToBlackboard("Pose2BB", lambda k: k.pose, Pose, SENSORS_POSE),
+            ToBlackboard("Pose2BB", lambda k: k.pose, Pose, SENSORS_POSE, wakes=False),
             ToBlackboard("AudioEvent2BB", lambda k: k.audio_event, AudioEvent, SENSORS_AUDIO_EVENT),
             ToBlackboard("Posterior2BB", lambda k: k.world_posterior, Posterior, WORLD_POSTERIOR),
             HealthToBlackboard(),

@@ -164,6 +164,15 @@ def declare_queryable(
     return session.declare_queryable(key, callback)
 
 
+def on_zenoh_thread(fn: Callable[[zenoh.Reply], None]) -> zenoh.handlers.Callback[zenoh.Reply]:
+    """A reply handler that runs on Zenoh's own thread; ``fn`` must be quick and never block.
+
+    zenoh-python's default (indirect) callback starts a Python thread per query,
+    which costs more than a whole goal round trip in one process.
+    """
+    return zenoh.handlers.Callback(fn, indirect=False)
+
+
 def undeclare(*entities: Any) -> None:
     """Undeclare Zenoh entities, ignoring those whose session is already closed."""
     for entity in entities:

@@ -148,6 +148,7 @@ class SimWorld:
             if o.category in DECOYS
         ]
         self._audio_events = self._schedule_audio()
+        self._emergency_end: float | None = None
         self._signals: dict[tuple[str, int], NDArray[np.float32]] = {}
         self._check_seen()
 
@@ -237,13 +238,16 @@ class SimWorld:
 
     def nothing_more_to_hear(self) -> bool:
         """Whether every emergency-class sound of the episode has ended (distractors aside)."""
-        rate = self.settings.audio_rate
-        ends = [
-            t0 + len(self._signal(sound, variant)) / rate
-            for sound, _, t0, variant in self._audio_events
-            if variant < 2000
-        ]
-        return not ends or self.t > max(ends) + self.settings.listen_window_s
+        if self._emergency_end is None:
+            # Lengths are known without rendering (a scheduled alarm repeats many times).
+            rate = self.settings.audio_rate
+            ends = [
+                t0 + self._length(sound) / rate
+                for sound, _, t0, variant in self._audio_events
+                if variant < 2000
+            ]
+            self._emergency_end = max(ends) if ends else -math.inf
+        return self.t > self._emergency_end + self.settings.listen_window_s
 
     def _random_free_point(self, key: object) -> tuple[float, float]:
         rows, cols = np.nonzero(self._free)

@@ -40,6 +40,7 @@ from robot_app.zenoh_session import (
     JSON,
     DropCounter,
     declare_queryable,
+    on_zenoh_thread,
     payload_bytes,
     safe_handler,
     undeclare,
@@ -238,7 +239,7 @@ class ActionClient:
         self._handles: dict[str, GoalHandle] = {}
         self._alive = threading.Event()
         self._changed = threading.Event()
-        # Set on every ack, result or liveliness change so a tick loop can wake at once.
+        # Set on a result, a refusal or a liveliness change so a tick loop can wake at once.
         self._wake = wake
         self._result_sub = session.declare_subscriber(
             keys.skill_result(name),
@@ -321,11 +322,15 @@ class ActionClient:
                 handle.ack = ack
                 if not ack.accepted:
                     handle._finish("failed", ack.code or ErrorCode.REJECTED, ack.message)
-            self._notify()
+            # An accepted goal changes nothing the tree acts on: wake only waiters on the ack.
+            if ack.accepted:
+                self._changed.set()
+            else:
+                self._notify()
 
         self.session.get(
             self.keys.skill_goal(self.name),
-            on_reply,
+            on_zenoh_thread(on_reply),
             payload=goal.encode(),
             encoding=JSON,
             timeout=self.ack_timeout_s,
