@@ -61,7 +61,11 @@ class TreeRunner:
 
     def tick(self) -> None:
         self.context.wake.clear()
-        self.tree.tick()
+        # The root's own tick: BehaviourTree.tick also walks the whole tree for
+        # visitors after every tick, and this runner declares none.
+        for _ in self.root.tick():
+            pass
+        self.tree.count += 1
         self.ticks += 1
         every = self.context.settings.snapshot_every_ticks
         if every > 0 and self.ticks % every == 0:

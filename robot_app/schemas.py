@@ -38,8 +38,8 @@ class Message:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict; nested messages keep their own ``schema`` field."""
         out: dict[str, Any] = {"schema": self.SCHEMA}
-        for f in dataclasses.fields(self):
-            out[f.name] = _jsonable(getattr(self, f.name))
+        for name, _, _ in _fields(type(self)):
+            out[name] = _jsonable(getattr(self, name))
         return out
 
     def encode(self) -> bytes:
@@ -83,14 +83,22 @@ def decode(cls: type[T], payload: bytes | str | dict[str, Any]) -> T:
     return _build(cls, doc, cls.SCHEMA)
 
 
-_HINTS: dict[type[Message], dict[str, Any]] = {}
+_FIELDS: dict[type[Message], list[tuple[str, Any, bool]]] = {}
 
 
-def _hints(cls: type[Message]) -> dict[str, Any]:
-    # Resolving annotations is the costly part of decoding: do it once per class.
-    if cls not in _HINTS:
-        _HINTS[cls] = typing.get_type_hints(cls)
-    return _HINTS[cls]
+def _fields(cls: type[Message]) -> list[tuple[str, Any, bool]]:
+    """(name, resolved type, required) per field, resolved once per class (the costly part)."""
+    if cls not in _FIELDS:
+        hints = typing.get_type_hints(cls)
+        _FIELDS[cls] = [
+            (
+                f.name,
+                hints[f.name],
+                f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING,
+            )
+            for f in dataclasses.fields(cls)
+        ]
+    return _FIELDS[cls]
 
 
 def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
@@ -102,33 +110,17 @@ def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
                 f"{where}: schema version {schema!r} is not supported (expected {version})"
             )
         raise SchemaError(f"{where}: expected schema {cls.SCHEMA!r}, got {schema!r}")
-    hints = _hints(cls)
     kwargs: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        if f.name in doc:
-            kwargs[f.name] = _check(hints[f.name], doc[f.name], f"{where}.{f.name}")
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise SchemaError(f"{where}.{f.name}: missing")
+    for name, tp, required in _fields(cls):
+        if name in doc:
+            kwargs[name] = _check(tp, doc[name], f"{where}.{name}")
+        elif required:
+            raise SchemaError(f"{where}.{name}: missing")
     return cls(**kwargs)
 
 
 def _check(tp: Any, value: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (Union, types.UnionType):
-        errors = []
-        for a in args:
-            try:
-                return _check(a, value, where)
-            except SchemaError as exc:
-                errors.append(str(exc))
-        raise SchemaError(f"{where}: {value!r} matches none of {tp}")
-    if tp is type(None):
-        if value is not None:
-            raise SchemaError(f"{where}: expected null")
-        return None
-    if tp is Any:
-        return value
+    # Scalars first: they are most fields, and need no typing introspection.
     if tp is bool:
         if not isinstance(value, bool):
             raise SchemaError(f"{where}: expected true/false, got {value!r}")
@@ -149,6 +141,21 @@ def _check(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, str):
             raise SchemaError(f"{where}: expected a string, got {value!r}")
         return value
+    if tp is type(None):
+        if value is not None:
+            raise SchemaError(f"{where}: expected null")
+        return None
+    if tp is Any:
+        return value
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        for a in args:
+            try:
+                return _check(a, value, where)
+            except SchemaError:
+                pass
+        raise SchemaError(f"{where}: {value!r} matches none of {tp}")
     if origin is typing.Literal:
         if value not in args:
             raise SchemaError(f"{where}: expected one of {list(args)}, got {value!r}")

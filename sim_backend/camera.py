@@ -26,11 +26,11 @@ import math
 import weakref
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from robot_app.schemas import ImageHeader, Pose
 from sim_backend.episode import Source
@@ -446,19 +446,32 @@ def cast_walls(
     return best, np.where(np.isfinite(best), idx, -1)
 
 
-def count_wall_crossings(walls: FloatArray, a: tuple[float, float], b: tuple[float, float]) -> int:
-    """How many wall segments the straight segment a→b crosses (door openings are gaps)."""
+def wall_crossings(walls: FloatArray, a: ArrayLike, b: ArrayLike) -> NDArray[np.int64]:
+    """Wall segments crossed by each straight segment a→b (door openings are gaps).
+
+    ``a`` and ``b`` are points (..., 2) that broadcast against each other; the
+    result has their broadcast shape without the last axis.
+    """
+    pa, pb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    shape = np.broadcast_shapes(pa.shape, pb.shape)[:-1]
     if walls.shape[0] == 0:
-        return 0
-    px, py = walls[:, 0] - a[0], walls[:, 1] - a[1]
+        return np.zeros(shape, dtype=np.int64)
+    ax, ay = pa[..., 0, None], pa[..., 1, None]
+    px, py = walls[:, 0] - ax, walls[:, 1] - ay
     ex, ey = walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]
-    dx, dy = b[0] - a[0], b[1] - a[1]
+    dx, dy = pb[..., 0, None] - ax, pb[..., 1, None] - ay
     denom = dx * ey - dy * ex
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (px * ey - py * ex) / denom
         u = (px * dy - py * dx) / denom
     ok = (np.abs(denom) > 1e-12) & (t > 1e-9) & (t < 1.0 - 1e-9) & (u >= 0.0) & (u <= 1.0)
-    return int(np.count_nonzero(ok))
+    out: NDArray[np.int64] = np.count_nonzero(ok, axis=-1)
+    return out
+
+
+def count_wall_crossings(walls: FloatArray, a: tuple[float, float], b: tuple[float, float]) -> int:
+    """How many wall segments the straight segment a→b crosses (door openings are gaps)."""
+    return int(wall_crossings(walls, a, b))
 
 
 def _cast_boxes(
@@ -481,27 +494,28 @@ def _cast_boxes(
     return np.where(hit, near, np.inf), np.where(hit, tmax, np.inf)
 
 
-def render(
+@dataclass
+class _Trace:
+    """What the rays hit: semantic ids and distances per pixel, before shading."""
+
+    sem: NDArray[np.int32]
+    t: FloatArray
+    top_face: NDArray[np.bool_]
+    wall_idx: NDArray[np.intp]
+    walls: FloatArray
+    boxes: _Boxes
+    replaced: NDArray[np.bool_]
+    dx: FloatArray
+    dy: FloatArray
+
+
+def _trace(
     scene: Scene,
-    grid: GridMap | None,
     pose: PoseLike | Pose,
-    extra_items: Sequence[Item] = (),
-    camera: CameraModel | None = None,
-    *,
-    scene_geometry: bool = True,
-) -> Frame:
-    """Render the egocentric frame seen from ``pose`` (x, y, yaw) with ``extra_items`` added.
-
-    Semantic ids: 0 floor, 1 wall, 2 ceiling or nothing, then one per scene
-    object (scene order) and one per extra item. An extra item whose id is a
-    scene object's replaces that object.
-
-    ``grid`` (optional) marks where the home ends: floor or ceiling seen outside
-    every room (through an open front door) reads as "none". With
-    ``scene_geometry=False`` only ``extra_items`` are drawn, in empty space,
-    with ids from ``FIRST_ITEM_ID`` (used to measure how much of an item is hidden).
-    """
-    cam = camera or CameraModel()
+    extra_items: Sequence[Item],
+    cam: CameraModel,
+    scene_geometry: bool,
+) -> _Trace:
     if isinstance(pose, Pose):
         ox, oy, yaw = pose.x, pose.y, pose.yaw
     else:
@@ -567,21 +581,79 @@ def render(
             t_best = np.where(win, tb_best, t_best)
             sem = np.where(win, FIRST_ITEM_ID + seen[j], sem).astype(np.int32)
             top_face = win & (lo[np.arange(lo.shape[0]), j] >= tn[np.arange(tn.shape[0]), j])
+    return _Trace(
+        sem,
+        t_best,
+        top_face,
+        wall_idx[rays.bin_of_pixel],
+        walls,
+        boxes,
+        replaced,
+        bdx[rays.bin_of_pixel],
+        bdy[rays.bin_of_pixel],
+    )
 
-    pdx, pdy = bdx[rays.bin_of_pixel], bdy[rays.bin_of_pixel]
+
+def item_pixels(
+    scene: Scene,
+    pose: PoseLike | Pose,
+    extra_items: Sequence[Item],
+    camera: CameraModel | None = None,
+    *,
+    scene_geometry: bool = True,
+) -> int:
+    """Pixels showing the last of ``extra_items`` in :func:`render`'s frame, without shading it.
+
+    The visibility tests need only this count; items are never "outside the home",
+    so the frame's outside mask, depth and colours would not change it.
+    """
+    cam = camera or CameraModel()
+    trace = _trace(scene, pose, extra_items, cam, scene_geometry)
+    sid = FIRST_ITEM_ID + len(trace.boxes) - 1
+    return int(np.count_nonzero(trace.sem == sid))
+
+
+def render(
+    scene: Scene,
+    grid: GridMap | None,
+    pose: PoseLike | Pose,
+    extra_items: Sequence[Item] = (),
+    camera: CameraModel | None = None,
+    *,
+    scene_geometry: bool = True,
+) -> Frame:
+    """Render the egocentric frame seen from ``pose`` (x, y, yaw) with ``extra_items`` added.
+
+    Semantic ids: 0 floor, 1 wall, 2 ceiling or nothing, then one per scene
+    object (scene order) and one per extra item. An extra item whose id is a
+    scene object's replaces that object.
+
+    ``grid`` (optional) marks where the home ends: floor or ceiling seen outside
+    every room (through an open front door) reads as "none". With
+    ``scene_geometry=False`` only ``extra_items`` are drawn, in empty space,
+    with ids from ``FIRST_ITEM_ID`` (used to measure how much of an item is hidden).
+    """
+    cam = camera or CameraModel()
+    if isinstance(pose, Pose):
+        ox, oy = pose.x, pose.y
+    else:
+        ox, oy = float(pose[0]), float(pose[1])
+    tr = _trace(scene, pose, extra_items, cam, scene_geometry)
+    sem, t_best = tr.sem, tr.t
     if grid is not None and scene_geometry:
-        outside = _outside(grid, sem, ox + pdx * t_best, oy + pdy * t_best)
+        outside = _outside(grid, sem, ox + tr.dx * t_best, oy + tr.dy * t_best)
         sem[outside] = NONE_ID
         t_best[outside] = np.inf
 
+    rays = _pixel_rays(cam)
     depth = (t_best / rays.horiz_norm).astype(np.float32)
     depth[~np.isfinite(depth) | (depth > cam.max_range)] = 0.0
 
     labels: dict[int, str] = {FLOOR_ID: "floor", WALL_ID: "wall", NONE_ID: "none"}
     categories: dict[int, str] = {FLOOR_ID: "floor", WALL_ID: "wall", NONE_ID: "none"}
     # Ids follow the scene's object order, then the extras, so they are stable per scene.
-    for k, (bid, cat) in enumerate(zip(boxes.ids, boxes.categories, strict=True)):
-        if not replaced[k]:
+    for k, (bid, cat) in enumerate(zip(tr.boxes.ids, tr.boxes.categories, strict=True)):
+        if not tr.replaced[k]:
             labels[FIRST_ITEM_ID + k] = bid
             categories[FIRST_ITEM_ID + k] = cat
 
@@ -589,14 +661,14 @@ def render(
         cam,
         sem,
         t_best,
-        top_face,
-        wall_idx[rays.bin_of_pixel],
-        walls,
-        pdx,
-        pdy,
+        tr.top_face,
+        tr.wall_idx,
+        tr.walls,
+        tr.dx,
+        tr.dy,
         ox,
         oy,
-        slope,
+        rays.slope,
         categories,
     )
     shape = (cam.height, cam.width)
@@ -705,6 +777,37 @@ def footprint_distance(item: Item, x: float, y: float) -> float:
     return math.hypot(qx, qy)
 
 
+def coarse_model(cam: CameraModel) -> CameraModel:
+    """The same camera at 6x fewer pixels, for quick rejections."""
+    return replace(cam, width=64, height=48)
+
+
+def item_visible(
+    scene: Scene,
+    pose: PoseLike | Pose,
+    item: Item,
+    camera: CameraModel,
+    min_fraction: float = 0.01,
+    max_distance: float = 5.0,
+    others: Sequence[Item] = (),
+    coarse: CameraModel | None = None,
+) -> bool:
+    """``item_in_view(...).visible`` at a fraction of the cost (no hidden fraction).
+
+    With ``coarse``, a coarse frame decides first where it can: an item that fills
+    the threshold at full size cannot fall below a quarter of it there.
+    """
+    x, y = (pose.x, pose.y) if isinstance(pose, Pose) else (float(pose[0]), float(pose[1]))
+    if footprint_distance(item, x, y) > max_distance:
+        return False
+    items = [*others, item]
+    if coarse is not None:
+        n = item_pixels(scene, pose, items, coarse)
+        if n < 0.25 * min_fraction * coarse.width * coarse.height:
+            return False
+    return item_pixels(scene, pose, items, camera) >= min_fraction * camera.width * camera.height
+
+
 def item_in_view(
     scene: Scene,
     grid: GridMap | None,
@@ -723,13 +826,10 @@ def item_in_view(
         x, y = pose.x, pose.y
     else:
         x, y = float(pose[0]), float(pose[1])
-    frame = render(scene, grid, pose, [*others, item], camera)
-    fraction = visible_fraction(
-        frame, FIRST_ITEM_ID + len(CameraScene.prepare(scene).objects) + len(others)
-    )
-    alone = render(scene, None, pose, [item], camera, scene_geometry=False)
-    n_alone = int(np.count_nonzero(alone.semantic >= FIRST_ITEM_ID))
-    n_seen = fraction * frame.semantic.size
+    cam = camera or CameraModel()
+    n_seen = item_pixels(scene, pose, [*others, item], cam)
+    fraction = n_seen / float(cam.width * cam.height)
+    n_alone = item_pixels(scene, pose, [item], cam, scene_geometry=False)
     occluded = 1.0 - min(1.0, n_seen / n_alone) if n_alone else 1.0
     distance = footprint_distance(item, x, y)
     visible = fraction >= min_fraction and distance <= max_distance

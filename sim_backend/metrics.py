@@ -126,6 +126,9 @@ def nearest_view(
     cand_x, cand_y = xs[near][order], ys[near][order]
     cand_d = dist[rows[near], cols[near]][order]
     walls = camera.CameraScene.prepare(scene).walls
+    clear = camera.wall_crossings(walls, np.stack([cand_x, cand_y], axis=-1), (sx, sy)) == 0
+    cand_x, cand_y, cand_d = cand_x[clear], cand_y[clear], cand_d[clear]
+    coarse = camera.coarse_model(cam)
     turn = math.radians(turn_deg)
     tested: list[tuple[float, float]] = []
     found: ViewGoal | None = None
@@ -136,12 +139,10 @@ def nearest_view(
             continue
         if camera.footprint_distance(item, x, y) > max_distance:
             continue
-        if camera.count_wall_crossings(walls, (x, y), (sx, sy)) != 0:
-            continue
         tested.append((x, y))
         yaw = _quantised_yaw(episode.start[2], math.atan2(sy - y, sx - x), turn)
-        view = camera.item_in_view(scene, grid, (x, y, yaw), item, cam, min_fraction, max_distance)
-        if view.visible:
+        pose = (x, y, yaw)
+        if camera.item_visible(scene, pose, item, cam, min_fraction, max_distance, coarse=coarse):
             found = ViewGoal(x, y, yaw, float(d))
             break
     _VIEW_CACHE[key] = found

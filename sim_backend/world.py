@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -125,7 +125,7 @@ class SimWorld:
             height=self.settings.image_height,
             hfov_deg=self.settings.hfov_deg,
         )
-        self._coarse_camera = replace(self.camera, width=64, height=48)
+        self._coarse_camera = camera.coarse_model(self.camera)
         x, y, yaw = episode.start
         if not self.grid.is_free(x, y, self.settings.robot_radius):
             raise ValueError(
@@ -351,7 +351,9 @@ class SimWorld:
         ):
             return False
         walls = camera.CameraScene.prepare(self.scene).walls
-        return _any_clear_line(walls, (self.x, self.y), [item.position, *_corners(item)])
+        # Seen if a line to its centre or to a corner crosses no wall.
+        points = [item.position, *_corners(item)]
+        return bool(np.any(camera.wall_crossings(walls, (self.x, self.y), points) == 0))
 
     def view_of(self, item: camera.Item) -> camera.ViewInfo | None:
         if not self._maybe_visible(item):
@@ -368,31 +370,38 @@ class SimWorld:
             others=others,
         )
 
-    def _frame_fraction(self, item: camera.Item, cam: camera.CameraModel) -> float:
-        others = [] if item is self.source_item else [self.source_item]
-        n_objects = len(camera.CameraScene.prepare(self.scene).objects)
-        pose = (self.x, self.y, self.yaw)
-        frame = camera.render(self.scene, self.grid, pose, [*others, item], cam)
-        return camera.visible_fraction(frame, camera.FIRST_ITEM_ID + n_objects + len(others))
-
     def _surely_hidden(self, item: camera.Item) -> bool:
-        """Cheap checks that prove ``view_of(item).visible`` is False.
+        """Cheap checks that prove ``view_of(item).visible`` is False (geometry, coarse frame)."""
+        return not self._maybe_visible(item) or not self._visible(item, coarse_only=True)
 
-        Geometry first, then a coarse frame (6x fewer pixels): an item filling the
-        threshold at full size cannot shrink below a quarter of it there.
-        """
-        if not self._maybe_visible(item):
-            return True
-        if camera.footprint_distance(item, self.x, self.y) > self.settings.view_max_distance:
-            return True
-        coarse = self._frame_fraction(item, self._coarse_camera)
-        return coarse < 0.25 * self.settings.view_min_fraction
+    def _visible(self, item: camera.Item, coarse_only: bool = False) -> bool:
+        s = self.settings
+        others = [] if item is self.source_item else [self.source_item]
+        pose = (self.x, self.y, self.yaw)
+        if coarse_only:
+            return camera.item_visible(
+                self.scene,
+                pose,
+                item,
+                self._coarse_camera,
+                0.25 * s.view_min_fraction,
+                s.view_max_distance,
+                others,
+            )
+        return camera.item_visible(
+            self.scene,
+            pose,
+            item,
+            self.camera,
+            s.view_min_fraction,
+            s.view_max_distance,
+            others,
+            coarse=self._coarse_camera,
+        )
 
     def is_visible(self, item: camera.Item) -> bool:
-        """``view_of(item).visible`` with one full render: the hidden fraction is not needed."""
-        if self._surely_hidden(item):
-            return False
-        return self._frame_fraction(item, self.camera) >= self.settings.view_min_fraction
+        """``view_of(item).visible`` without measuring the hidden fraction."""
+        return self._maybe_visible(item) and self._visible(item)
 
     def source_visible(self) -> bool:
         return self.is_visible(self.source_item)
@@ -492,24 +501,6 @@ def _merge_same_place(
             merged[round(o) : round(o) + sig.size] += sig
         out.append((merged, pos, t_first))
     return out
-
-
-def _any_clear_line(
-    walls: NDArray[np.float64], a: tuple[float, float], points: list[tuple[float, float]]
-) -> bool:
-    """Whether some segment a→p crosses no wall (``count_wall_crossings``, all points at once)."""
-    if walls.shape[0] == 0:
-        return True
-    b = np.asarray(points, dtype=float)[:, None, :]  # (P, 1, 2)
-    px, py = walls[:, 0] - a[0], walls[:, 1] - a[1]
-    ex, ey = walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1]
-    dx, dy = b[..., 0] - a[0], b[..., 1] - a[1]
-    denom = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (px * ey - py * ex) / denom
-        u = (px * dy - py * dx) / denom
-    hits = (np.abs(denom) > 1e-12) & (t > 1e-9) & (t < 1.0 - 1e-9) & (u >= 0.0) & (u <= 1.0)
-    return bool(np.any(~np.any(hits, axis=1)))
 
 
 def _corners(item: camera.Item) -> list[tuple[float, float]]:

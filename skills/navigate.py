@@ -22,10 +22,20 @@ def wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    n = ax * ax + ay * ay
+    u = 0.0 if n == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / n))
+    return math.dist(p, (a[0] + u * ax, a[1] + u * ay))
+
+
 @dataclass
 class _Cache:
     planner: OmplPlanner
     episode: str
+    # The last path followed: the next leg towards the same target picks it up.
+    target: tuple[float, float] | None = None
+    waypoints: list[tuple[float, float]] | None = None
 
 
 def validate_navigate(goal: SkillGoal) -> str | None:
@@ -72,6 +82,15 @@ class NavigateSkill:
         return self._cache.planner
 
     def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+        try:
+            return self._drive(goal, ctx)
+        except Exception:
+            # A failed drive's path is not picked up again: the recovery plans afresh.
+            if self._cache is not None:
+                self._cache.waypoints = None
+            raise
+
+    def _drive(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
         info = self.backend.info()
         planner = self._planner()
         target = (float(goal.params["target"][0]), float(goal.params["target"][1]))
@@ -80,7 +99,9 @@ class NavigateSkill:
         turn = math.radians(info.turn_deg)
         steps = 0
         replans = 0
-        waypoints = self._plan(planner, pose, target, goal, replans)
+        waypoints = self._resume(planner, pose, target) or self._plan(
+            planner, pose, target, goal, replans
+        )
         k = 1
         while True:
             ctx.check()
@@ -140,6 +161,28 @@ class NavigateSkill:
             if steps % 4 == 0:
                 ctx.feedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw)
 
+    def _resume(
+        self, planner: OmplPlanner, pose: Pose, target: tuple[float, float]
+    ) -> list[tuple[float, float]] | None:
+        """The rest of the last path when this goal continues it (legs of one drive).
+
+        Between legs the robot only turns in place, so the path from its nearest
+        waypoint on is still valid; a new target or a robot off the path plans afresh.
+        """
+        cache = self._cache
+        if cache is None or cache.target != target or not cache.waypoints:
+            return None
+        here = (pose.x, pose.y)
+        path = cache.waypoints
+        if len(path) < 2:
+            return None
+        # The segment the robot is on (nearest to it); it drives on to that segment's end.
+        i = min(range(len(path) - 1), key=lambda j: _to_segment(here, path[j], path[j + 1]))
+        nxt = path[i + 1]
+        if not planner.grid.segment_clear(here, nxt, planner.radius):
+            return None
+        return [here, *path[i + 1 :]]
+
     def _plan(
         self,
         planner: OmplPlanner,
@@ -158,4 +201,7 @@ class NavigateSkill:
             plan = planner.plan((pose.x, pose.y), target, seed=seed)
         except PlanningError as exc:
             raise SkillFailure(ErrorCode.PLAN_FAILED, str(exc), {"pose": pose.to_dict()}) from exc
-        return list(plan.waypoints)
+        waypoints = list(plan.waypoints)
+        if self._cache is not None:
+            self._cache.target, self._cache.waypoints = target, waypoints
+        return waypoints

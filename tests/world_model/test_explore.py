@@ -22,7 +22,8 @@ from robot_app.explore import (
 )
 from robot_app.launch import Stack, new_stack, start_backend
 from robot_app.schemas import ErrorCode
-from sim_backend.scene import Scene, load_scene, parse_scene
+from sim_backend.camera import Item, footprint_distance
+from sim_backend.scene import Scene, SceneObject, load_scene, parse_scene
 from skills.action import ActionClient, ActionServer
 from skills.backend import ZenohBackend
 from skills.explore import (
@@ -76,6 +77,10 @@ def explored(tmp_path_factory: pytest.TempPathFactory) -> tuple[Scene, Explorati
     return scene, run_exploration(scene, AppConfig(), out), out
 
 
+def _item(o: SceneObject) -> Item:
+    return Item(o.id, o.category, o.position, o.size, o.height, o.yaw)
+
+
 def test_exploration_finds_most_visible_objects_where_they_are(
     explored: tuple[Scene, Exploration, Path],
 ) -> None:
@@ -83,10 +88,12 @@ def test_exploration_finds_most_visible_objects_where_they_are(
     truth = {o.id: o for o in scene.objects if o.id not in {h["id"] for h in HIDDEN}}
     found = {o.id: o for o in run.graph.objects if o.id in truth}
     assert len(found) >= 0.9 * len(truth), sorted(set(truth) - set(found))
+    # Near the true centre, or on the object itself when only an end of it was in view.
     far = {
         i: round(math.dist(o.position, truth[i].position), 2)
         for i, o in found.items()
         if math.dist(o.position, truth[i].position) > 0.5
+        and footprint_distance(_item(truth[i]), *o.position) > 0.15
     }
     assert not far, far
     for i, o in found.items():
