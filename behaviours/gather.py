@@ -20,7 +20,13 @@ from behaviours.context import TreeContext
 from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_HEALTH, SENSORS_POSE, WORLD_POSTERIOR
 from robot_app.keys import Keys
 from robot_app.schemas import AudioEvent, Health, Message, Pose, Posterior, decode
-from robot_app.zenoh_session import DropCounter, payload_bytes, safe_handler, undeclare
+from robot_app.zenoh_session import (
+    DropCounter,
+    on_zenoh_thread,
+    payload_bytes,
+    safe_handler,
+    undeclare,
+)
 
 M = TypeVar("M", bound=Message)
 
@@ -58,11 +64,13 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
         self._wake = context.wake
         self._sub = context.session.declare_subscriber(
             self.key_of(context.keys),
-            safe_handler(
-                lambda s: decode(self.schema, payload_bytes(s)),
-                self._on_message,
-                self.name,
-                self.dropped,
+            on_zenoh_thread(
+                safe_handler(
+                    lambda s: decode(self.schema, payload_bytes(s)),
+                    self._on_message,
+                    self.name,
+                    self.dropped,
+                )
             ),
         )
 
@@ -103,11 +111,13 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
         self._wake = context.wake
         self._sub = context.session.declare_subscriber(
             context.keys.health_all,
-            safe_handler(
-                lambda s: decode(Health, payload_bytes(s)),
-                self._on_message,
-                self.name,
-                self.dropped,
+            on_zenoh_thread(
+                safe_handler(
+                    lambda s: decode(Health, payload_bytes(s)),
+                    self._on_message,
+                    self.name,
+                    self.dropped,
+                )
             ),
         )
 

@@ -25,6 +25,7 @@ from robot_app.schemas import SchemaError
 log = logging.getLogger(__name__)
 
 M = TypeVar("M")
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -146,13 +147,20 @@ def safe_handler(
 
 
 def declare_queryable(
-    session: zenoh.Session, key: str, handler: Callable[[zenoh.Query], None]
+    session: zenoh.Session,
+    key: str,
+    handler: Callable[[zenoh.Query], None],
+    direct: bool = False,
 ) -> zenoh.Queryable[None]:
     """A queryable whose queries always end as soon as the handler returns.
 
     Zenoh finalises a query when the Python object is released; a traceback or
     a log record that keeps it alive (pytest's log capture does) would leave
     the querier waiting for its full timeout. Dropping it explicitly avoids that.
+
+    ``direct``: run the handler on Zenoh's thread (in one process, on the querier's)
+    instead of handing each query to a Python thread. Only for handlers that
+    compute and answer without waiting on anything but their own short locks.
     """
 
     def callback(query: zenoh.Query) -> None:
@@ -161,14 +169,17 @@ def declare_queryable(
         finally:
             query.drop()  # type: ignore[no-untyped-call]
 
+    if direct:
+        return session.declare_queryable(key, on_zenoh_thread(callback))
     return session.declare_queryable(key, callback)
 
 
-def on_zenoh_thread(fn: Callable[[zenoh.Reply], None]) -> zenoh.handlers.Callback[zenoh.Reply]:
-    """A reply handler that runs on Zenoh's own thread; ``fn`` must be quick and never block.
+def on_zenoh_thread(fn: Callable[[_T], Any]) -> zenoh.handlers.Callback[_T]:
+    """A handler that runs on Zenoh's own thread; ``fn`` must be quick and never block.
 
-    zenoh-python's default (indirect) callback starts a Python thread per query,
-    which costs more than a whole goal round trip in one process.
+    zenoh-python's default (indirect) callback hands every sample, reply or query
+    to a Python thread (a new one per ``get``), which in one process costs more
+    than the work itself. Used for handlers that only decode and store.
     """
     return zenoh.handlers.Callback(fn, indirect=False)
 

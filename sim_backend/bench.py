@@ -132,6 +132,8 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         result, _ = run_pair(agent, _scene(scene_path), episode, _CFG)
+        # The pair's whole cost, metrics included, is what throughput should count.
+        result = replace(result, wall_s=round(time.perf_counter() - t0, 4))
     except Exception as exc:  # one broken episode must not stop the benchmark
         return {
             "error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",

@@ -45,11 +45,11 @@ class SimBackendServer:
         self._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
         self._audio_pub = session.declare_publisher(keys.audio)
         self._entities = [
-            declare_queryable(session, keys.backend_info, self._on_info),
-            declare_queryable(session, keys.backend_step, self._on_step),
-            declare_queryable(session, keys.backend_pose, self._on_pose),
+            declare_queryable(session, keys.backend_info, self._on_info, direct=True),
+            declare_queryable(session, keys.backend_step, self._on_step, direct=True),
+            declare_queryable(session, keys.backend_pose, self._on_pose, direct=True),
             declare_queryable(session, keys.backend_capture, self._on_capture),
-            declare_queryable(session, keys.sim_verify, self._on_verify),
+            declare_queryable(session, keys.sim_verify, self._on_verify, direct=True),
             declare_queryable(session, keys.sim_semantic, self._on_semantic),
             session.liveliness().declare_token(keys.alive("backend")),
             self._pose_pub,

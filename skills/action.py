@@ -116,7 +116,10 @@ class ActionServer:
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._worker = threading.Thread(target=self._run, name=f"skill-{name}", daemon=True)
         self._worker.start()
-        self._queryable = declare_queryable(session, keys.skill_goal(name), self._on_goal)
+        # Accepting a goal only validates and queues it: done on Zenoh's thread.
+        self._queryable = declare_queryable(
+            session, keys.skill_goal(name), self._on_goal, direct=True
+        )
         self._cancel_sub = session.declare_subscriber(
             keys.skill_cancel(name),
             safe_handler(
@@ -243,20 +246,24 @@ class ActionClient:
         self._wake = wake
         self._result_sub = session.declare_subscriber(
             keys.skill_result(name),
-            safe_handler(
-                lambda s: decode(SkillResult, payload_bytes(s)),
-                self._on_result,
-                f"client {name}",
-                self.dropped,
+            on_zenoh_thread(
+                safe_handler(
+                    lambda s: decode(SkillResult, payload_bytes(s)),
+                    self._on_result,
+                    f"client {name}",
+                    self.dropped,
+                )
             ),
         )
         self._feedback_sub = session.declare_subscriber(
             keys.skill_feedback(name),
-            safe_handler(
-                lambda s: decode(SkillFeedback, payload_bytes(s)),
-                self._on_feedback,
-                f"client {name}",
-                self.dropped,
+            on_zenoh_thread(
+                safe_handler(
+                    lambda s: decode(SkillFeedback, payload_bytes(s)),
+                    self._on_feedback,
+                    f"client {name}",
+                    self.dropped,
+                )
             ),
         )
         self._live_sub = session.liveliness().declare_subscriber(
