@@ -2,6 +2,7 @@
 
     home-emergency bench --generate 64 --agents ours,df,oracle,random --workers 2 --out DIR
     home-emergency bench --episodes FILE --agents df --out DIR [--limit N] [--trajectory ID]
+    home-emergency bench --compare DIR [DIR ...]     # earlier runs side by side
 
 Every (agent, episode) pair runs in a process pool ('spawn' context: Zenoh
 sessions must not be forked; each ``ours`` episode opens its own embedded
@@ -44,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--episodes", type=Path, help="episodes file (JSON Lines)")
     src.add_argument(
+        "--compare",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="print one table of earlier runs' results (e.g. one per --inference) and exit",
+    )
+    src.add_argument(
         "--generate",
         type=int,
         metavar="N",
@@ -56,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
     )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--out", type=Path, help="output directory (required to run)")
     parser.add_argument(
         "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
     )
@@ -190,13 +198,49 @@ def read_results(path: Path) -> list[EpisodeResult]:
     return out
 
 
+def compare_table(dirs: Sequence[Path], agent: str = "ours") -> str:
+    """One row per run directory: its inference preset (or name), the metrics, steps to alert."""
+    head = (
+        "| inference | n | Falls AG SR | Falls AG SPL | Falls EDFNR | Falls EDFPR "
+        "| Fires AG SR | Fires AG SPL | Fires EDFNR | Fires EDFPR | steps to alert | ep/min |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for d in dirs:
+        path = d / "results.json"
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            s = doc[agent]
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read results ({exc})") from exc
+        except KeyError:
+            raise ValueError(f"{path}: no results for agent {agent!r}") from None
+        name = doc.get("_run", {}).get("inference") or d.name
+        cells = [str(name), str(s["all"]["n"])]
+        for c in ("falls", "fires"):
+            cells += [_f(s[c]["sr"]), _f(s[c]["spl"]), _f(s[c]["edfnr"]), _f(s[c]["edfpr"])]
+        steps = s["all"].get("mean_steps_to_alert")
+        cells.append("–" if steps is None or steps != steps else f"{steps:.0f}")
+        cells.append(f"{s.get('episodes_per_minute', 0.0):.0f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(args: argparse.Namespace, cfg: Any) -> int:
+    if args.compare:
+        try:
+            print(compare_table(args.compare))
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     try:
         agents = _parse_agents(args.agents)
         if args.workers < 1:
             raise ValueError(f"--workers: expected at least 1, got {args.workers}")
         if args.limit is not None and args.limit < 1:
             raise ValueError(f"--limit: expected at least 1, got {args.limit}")
+        if args.out is None:
+            raise ValueError("--out: required (the directory for the results)")
         out: Path = args.out
         out.mkdir(parents=True, exist_ok=True)
         generated = args.generate is not None

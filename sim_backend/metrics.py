@@ -196,6 +196,7 @@ def aggregate_one(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     pos = [r for r in results if r.positive]
     neg = [r for r in results if not r.positive]
     fn = sum(not r.reported for r in pos)
+    alerted = [r.steps for r in pos if r.reported]
     fp = sum(r.reported for r in neg)
     return {
         "n": n,
@@ -212,6 +213,8 @@ def aggregate_one(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         "correct_room_rate": _rate(sum(r.reported_correct_room for r in pos), len(pos)),
         "collisions": sum(r.collisions for r in results),
         "mean_steps": float(np.mean([r.steps for r in results])) if n else math.nan,
+        # An episode ends at its alert: steps of the reported positives.
+        "mean_steps_to_alert": float(np.mean(alerted)) if alerted else math.nan,
     }
 
 

@@ -19,11 +19,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from world_model import search_order
+from world_model.coverage import seen_cells, view_blockers
 from world_model.inference_options import (
     DirectionObservation,
     InferenceOptions,
     normalise,
     object_label_likelihood,
+    paper_lower_checked,
 )
 from world_model.pdsg import SceneGraph
 from world_model.places import PlacesGraph, RoomPath
@@ -57,6 +59,12 @@ class SourceInference:
     grounding: str = field(init=False, default="")
     observations: list[AudioObservation] = field(init=False, default_factory=list)
     directions: list[DirectionObservation] = field(init=False, default_factory=list)
+    _blockers: NDArray[np.bool_] | None = field(init=False, default=None, repr=False)
+    # Coverage option: floor seen per room, scans per room, and where to look next.
+    _seen: dict[str, NDArray[np.bool_]] = field(init=False, default_factory=dict, repr=False)
+    _views: dict[str, int] = field(init=False, default_factory=dict, repr=False)
+    _coverage: dict[str, float] = field(init=False, default_factory=dict, repr=False)
+    _next_view: dict[str, tuple[float, float]] = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         self.room_ids = self.graph.room_ids
@@ -71,6 +79,7 @@ class SourceInference:
         self.observations = []
         self.directions = []
         self.grounding = ""
+        self._seen, self._views, self._coverage, self._next_view = {}, {}, {}, {}
 
     # --- likelihoods ------------------------------------------------------------
 
@@ -132,11 +141,89 @@ class SourceInference:
         self.likelihood = lik_l * lik_d
         return self.posterior()
 
-    def room_checked(self, room: str, coverage: float = 1.0) -> NDArray[np.float64]:
+    def room_checked(
+        self, room: str, coverage: float = 1.0, seen_from: tuple[float, float] | None = None
+    ) -> NDArray[np.float64]:
+        """A room searched without finding the source.
+
+        ``coverage``: the share of the full turn the scan completed. With the
+        ``coverage`` option and ``seen_from`` (where the scan was made), the room
+        is lowered by what the scans so far really saw of its floor, and stays open
+        for a look from another spot until they saw enough (see :meth:`_cover`).
+        """
         i = self.room_ids.index(room)
+        if self.options.negative == "coverage" and seen_from is not None:
+            return self._cover(i, coverage, seen_from)
         self.prior = self.options.room_checked(self.prior, i, coverage, self.checked)
         self.checked[i] = True
         return self.posterior()
+
+    def _cover(self, i: int, sweep: float, xy: tuple[float, float]) -> NDArray[np.float64]:
+        """Negative evidence from one more scan of room ``i``, and where to look next.
+
+        P(missed | source in room) = 1 − p_detect · c, with ``c`` the share of the
+        room's floor seen by all its scans: each scan scales the room by the ratio
+        of that miss probability after and before it. The room closes once ``c``
+        reaches ``close_coverage``, after ``max_views`` scans, or when no spot in
+        it would show enough more; otherwise the next view is the spot that shows
+        the most floor not yet seen.
+        """
+        o = self.options
+        room = self.room_ids[i]
+        grid = self.places.grid
+        if self._blockers is None:
+            self._blockers = view_blockers(grid, self.graph.objects)
+        floor = grid.room_mask(room) & ~grid.occupied
+        n_floor = max(1, int(np.count_nonzero(floor)))
+        before = self._seen.get(room, np.zeros(grid.shape, dtype=np.bool_))
+        seen = before | (seen_cells(grid, xy, o.view_range_m, blockers=self._blockers) & floor)
+        self._seen[room] = seen
+        self._views[room] = self._views.get(room, 0) + 1
+        c_old = self._coverage.get(room, 0.0)
+        c_new = max(c_old, min(1.0, sweep * np.count_nonzero(seen) / n_floor))
+        self._coverage[room] = c_new
+        factor = (1.0 - o.p_detect * c_new) / (1.0 - o.p_detect * c_old)
+        self.prior = paper_lower_checked(self.prior, i, min(1.0, factor), None)
+        self._next_view.pop(room, None)
+        if c_new < o.close_coverage and self._views[room] < o.max_views:
+            spot = self._best_view(room, xy, floor & ~seen, n_floor)
+            if spot is not None:
+                self._next_view[room] = spot
+                return self.posterior()
+        self.checked[i] = True
+        return self.posterior()
+
+    def _best_view(
+        self,
+        room: str,
+        xy: tuple[float, float],
+        unseen: NDArray[np.bool_],
+        n_floor: int,
+        candidates: int = 16,
+    ) -> tuple[float, float] | None:
+        """The reachable place in ``room`` that shows the most unseen floor (None: too little)."""
+        dist = self.places.distances_from(*xy)
+        spots = [p for p in self.places.places if p.room == room and math.isfinite(dist[p.index])]
+        if not spots:
+            return None
+        stride = max(1, len(spots) // candidates)
+        best, gain = None, 0
+        for p in spots[::stride]:
+            g = int(
+                np.count_nonzero(
+                    seen_cells(
+                        self.places.grid,
+                        (p.x, p.y),
+                        self.options.view_range_m,
+                        blockers=self._blockers,
+                    )
+                    & unseen
+                )
+            )
+            if g > gain:
+                best, gain = (p.x, p.y), g
+        # Another drive is worth it only for a real share of the room.
+        return best if gain >= 0.1 * n_floor else None
 
     def room_unreachable(self, room: str) -> NDArray[np.float64]:
         self.unreachable[self.room_ids.index(room)] = True
@@ -171,5 +258,7 @@ class SourceInference:
         return self.room_ids[int(idx[best])]
 
     def target_of(self, room: str, robot_xy: tuple[float, float]) -> tuple[float, float] | None:
+        if room in self._next_view:
+            return self._next_view[room]
         path = self.places.paths_to_rooms(*robot_xy).get(room)
         return path.waypoints[-1] if path is not None else None

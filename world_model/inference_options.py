@@ -248,6 +248,11 @@ class InferenceOptions:
     von_mises_floor: float = 0.01
     lower_factor: float = 0.1
     p_detect: float = 0.9
+    # Coverage option: how far a scan sees the floor, when a room counts as searched,
+    # and how many scans from different spots one room gets at most.
+    view_range_m: float = 5.0
+    close_coverage: float = 0.85
+    max_views: int = 2
 
     def __post_init__(self) -> None:
         choices = {
@@ -263,7 +268,14 @@ class InferenceOptions:
                 )
         if not 0.0 < self.step_threshold_deg <= 180.0:
             raise ValueError(f"step_threshold_deg: expected 0–180, got {self.step_threshold_deg}")
-        for name in ("step_hit", "step_miss", "von_mises_floor", "lower_factor", "p_detect"):
+        for name in (
+            "step_hit",
+            "step_miss",
+            "von_mises_floor",
+            "lower_factor",
+            "p_detect",
+            "close_coverage",
+        ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: expected 0–1, got {getattr(self, name)}")
         if self.step_miss > self.step_hit:
@@ -272,6 +284,10 @@ class InferenceOptions:
             )
         if not 0.0 < self.von_mises_sigma_deg <= 180.0:
             raise ValueError(f"von_mises_sigma_deg: expected 0–180, got {self.von_mises_sigma_deg}")
+        if not self.view_range_m > 0.0:
+            raise ValueError(f"view_range_m: expected > 0, got {self.view_range_m}")
+        if self.max_views < 1:
+            raise ValueError(f"max_views: expected at least 1, got {self.max_views}")
 
     def direction_likelihood(
         self, bearings: Array, observed: float, sigma: float | None = None

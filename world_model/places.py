@@ -252,6 +252,11 @@ class PlacesGraph:
             [dist[self.viewpoints[r]] if r in self.viewpoints else np.inf for r in room_ids]
         )
 
+    def distances_from(self, x: float, y: float) -> NDArray[np.float64]:
+        """Path length (m) from (x, y) to every place (``inf`` where unreachable)."""
+        dist, _ = self._from_point(x, y)
+        return dist[: len(self.places)]
+
     # --- internals ----------------------------------------------------------------
 
     def _from_point(self, x: float, y: float) -> tuple[NDArray[np.float64], NDArray[np.int32]]:

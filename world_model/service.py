@@ -139,7 +139,7 @@ class WorldModelService:
         if obs.room not in self.inference.room_ids:
             raise SchemaError(f"world_observation/1.room: unknown room {obs.room!r}")
         if obs.kind == "room_checked":
-            self.inference.room_checked(obs.room, obs.coverage)
+            self.inference.room_checked(obs.room, obs.coverage, self._robot)
         elif obs.kind == "room_unreachable":
             self.inference.room_unreachable(obs.room)
 

@@ -127,3 +127,23 @@ def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
         r.outcome in ("alert", "all_clear", "budget_exhausted", "failed") for r in rs
     )
     assert all(r.steps > 0 for r in rs)
+    # The same episodes with another inference preset, and the two runs side by side.
+    cov = tmp_path / "coverage"
+    args = _args(cov, episodes=out / "benchmark_episodes.jsonl", agents="ours", workers=1)
+    args.inference = "coverage"
+    assert bench.main(args, cfg) == 0
+    table = bench.compare_table([out, cov])
+    rows = table.splitlines()
+    assert rows[0].startswith("| inference | n |") and "steps to alert" in rows[0]
+    assert rows[2].startswith("| paper | 2 |") and rows[3].startswith("| coverage | 2 |")
+
+
+def test_compare_names_a_directory_without_results(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    args = p.parse_args(["--out", str(tmp_path), "--compare", str(tmp_path / "nothing")])
+    assert bench.main(args, load_config(None)) == 2
+    err = capsys.readouterr().err
+    assert "nothing/results.json" in err and "cannot read" in err
