@@ -136,10 +136,9 @@ class Turn(SkillAction):
     def goal(self) -> dict[str, Any]:
         return {"degrees": self._deg, "direction": self.direction}
 
-    def on_success(self, data: dict[str, Any]) -> Status:
-        if self.counts_for_scan:
-            self.incident.scan_done_deg += self._deg
-        return Status.SUCCESS
+    @property
+    def turn_deg(self) -> float:
+        return self._deg
 
 
 class VerifyView(SkillAction):

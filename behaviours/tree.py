@@ -87,7 +87,7 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         "Listen if due",
         memory=True,
         children=[
-            Condition("Due?", lambda i: i.legs % settings.listen_every_legs == 0),
+            Condition("Due?", lambda i: not i.arrived and i.legs % settings.listen_every_legs == 0),
             Listen("Listen while searching"),
             QueueNewAudio(),
             InferRoom("Re-infer room"),
@@ -98,7 +98,19 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             drive,
-            FailureIsSuccess("Look (optional)", VerifyView("Look while driving", "navigate")),
+            # Not on arrival: the scan looks next, and a look started here would be
+            # cut short by "Arrived?" at the next tick, at a moment set by thread timing.
+            FailureIsSuccess(
+                "Look (optional)",
+                Sequence(
+                    "Look unless arrived",
+                    memory=True,
+                    children=[
+                        Condition("Still driving?", lambda i: not i.arrived),
+                        VerifyView("Look while driving", "navigate"),
+                    ],
+                ),
+            ),
             FailureIsSuccess("Listen (optional)", listen_due),
         ],
     )
@@ -113,12 +125,20 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
 
 
 def _scan_room() -> py_trees.behaviour.Behaviour:
+    turn = Turn("Turn slice")
+
+    def count_slice(i: Incident) -> None:
+        i.scan_done_deg += turn.turn_deg
+
+    # The slice counts once its look is done: counted at the turn, "Scanned 360°?"
+    # would cut the last look short at a moment set by thread timing.
     slice_ = Sequence(
         "Scan slice",
         memory=True,
         children=[
-            Turn("Turn slice"),
+            turn,
             FailureIsSuccess("Look (optional)", VerifyView("Look around", "scan")),
+            IncidentStep("Slice done", count_slice),
         ],
     )
     return Selector(

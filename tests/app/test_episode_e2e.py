@@ -51,3 +51,13 @@ def test_same_seed_gives_the_same_trajectory(example_scene) -> None:
     b = run_episode(example_scene, demo_episode(positive=True), cfg)
     assert a.world.actions == b.world.actions
     assert a.world.trajectory == b.world.trajectory
+
+
+def test_clearing_a_house_is_the_same_every_time(example_scene) -> None:
+    # Many arrivals and scans: a look started and then cut short at a moment set by
+    # thread timing would change the step count or the verifier's draws between runs.
+    cfg = load_config()
+    episode = dataclasses.replace(demo_episode(positive=False), step_budget=2500)
+    runs = [run_episode(example_scene, episode, cfg) for _ in range(3)]
+    assert len({tuple(r.world.actions) for r in runs}) == 1
+    assert len({r.world.verify_calls for r in runs}) == 1
