@@ -175,7 +175,14 @@ class VerifyView(SkillAction):
             pose=data.get("pose"),
         )
         if positive:
-            if inc.candidate is None:
+            same = inc.candidate is not None and data.get("emergency_class") == inc.candidate.get(
+                "emergency_class"
+            )
+            if not same:
+                # A first sighting, or one that disagrees with the candidate (flames where
+                # a fallen person was seen): only agreeing views confirm each other.
+                if inc.candidate is not None:
+                    inc.log("candidate_replaced", reasoning=inc.candidate.get("reasoning", ""))
                 inc.candidate = data
                 inc.confirmations = 1
             else:

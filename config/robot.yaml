@@ -15,7 +15,7 @@ tree:
   leg_steps: 12           # steps driven between looks (verification while moving)
   scan_leg_deg: 45.0      # a 360° scan looks every this many degrees
   listen_every_legs: 3    # listen again while searching (alarms, calls for help)
-  confirm_views: 3        # positive views, from different viewpoints, before alerting
+  confirm_views: 4        # agreeing positive views, from different viewpoints, before alerting
   confirm_turn_deg: 15.0
   navigate_retries: 2     # back off and replan this often before skipping a room
   skill_retries: 1

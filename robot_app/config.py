@@ -164,7 +164,7 @@ class TreeSettings:
     # Listen again every this many legs while searching (periodic alarms, calls for help).
     listen_every_legs: int = 3
     # A candidate emergency is raised only after this many positive views from different viewpoints.
-    confirm_views: int = 3
+    confirm_views: int = 4
     confirm_turn_deg: float = 15.0
     navigate_retries: int = 2
     skill_retries: int = 1

@@ -39,7 +39,7 @@ AGENTS = ("df", "oracle", "random")
 class BaselineSettings:
     verify_every: int = 12  # steps between verifications while moving
     listen_every: int = 20  # steps between listens (df)
-    confirm_views: int = 3  # positives from different viewpoints before reporting (as the tree)
+    confirm_views: int = 4  # positives from different viewpoints before reporting (as the tree)
     scan_turns: int = 24  # a 360° scan in 15° turns ...
     scan_verify_every: int = 3  # ... verifying every 45°
     lookahead_steps: int = 3  # df: a heading is open if this many steps ahead are clear
@@ -132,7 +132,9 @@ class _Body:
         for _ in range(self.s.confirm_views - 1):
             self.act("turn_left")
             self.since_verify = 0
-            if not self.w.verify().emergency:
+            again = self.w.verify()
+            # As the tree: only views that agree on what they saw confirm each other.
+            if not again.emergency or again.emergency_class != v.emergency_class:
                 return False
         self.confirmed = True
         self.confirmed_room = self.w.episode.source.room if v.source_visible else self.room()

@@ -198,7 +198,9 @@ class NavigateSkill:
             seed = (
                 self.seed + attempt * 7919 + int(abs(pose.x) * 1000) * 31 + int(abs(pose.y) * 1000)
             )
-            plan = planner.plan((pose.x, pose.y), target, seed=seed)
+            # A new drive picks the shortest of a few routes; it is then followed leg
+            # after leg (see _resume), so its quality matters more than one plan's cost.
+            plan = planner.plan((pose.x, pose.y), target, seed=seed, tries=3 if attempt == 0 else 1)
         except PlanningError as exc:
             raise SkillFailure(ErrorCode.PLAN_FAILED, str(exc), {"pose": pose.to_dict()}) from exc
         waypoints = list(plan.waypoints)

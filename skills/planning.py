@@ -87,7 +87,14 @@ class OmplPlanner:
         cell = self.grid.nearest_free(x, y, self.radius)
         return None if cell is None else self.grid.to_world(cell)
 
-    def plan(self, start: tuple[float, float], goal: tuple[float, float], seed: int = 1) -> Plan:
+    def plan(
+        self, start: tuple[float, float], goal: tuple[float, float], seed: int = 1, tries: int = 1
+    ) -> Plan:
+        """A collision-free path; with ``tries`` > 1 the shortest of that many seeded runs.
+
+        RRTConnect returns whichever route it finds first, and simplification
+        cannot move a path to another doorway: a few runs pick the short route.
+        """
         if not self.valid(*start):
             snapped = self.snap(*start)
             if snapped is None or math.dist(snapped, start) > 0.5:
@@ -103,9 +110,15 @@ class OmplPlanner:
             return Plan((start,), 0.0, 0.0, 0.0)
         if self.grid.segment_clear(start, goal, self.radius):
             return Plan((start, goal), math.dist(start, goal), 0.0, 0.0)
-        with _OMPL_LOCK:
-            ou.RNG.setSeed(max(1, int(seed)))
-            return self._plan_locked(start, goal)
+        best: Plan | None = None
+        for k in range(max(1, tries)):
+            with _OMPL_LOCK:
+                ou.RNG.setSeed(max(1, int(seed) + k))
+                plan = self._plan_locked(start, goal)
+            if best is None or plan.length < best.length:
+                best = plan
+        assert best is not None
+        return best
 
     def _plan_locked(self, start: tuple[float, float], goal: tuple[float, float]) -> Plan:
         import time
