@@ -175,25 +175,23 @@ class VerifyView(SkillAction):
             pose=data.get("pose"),
         )
         if positive:
-            same = inc.candidate is not None and data.get("emergency_class") == inc.candidate.get(
-                "emergency_class"
-            )
-            if not same:
+            cand = inc.candidate
+            if cand is None or data.get("emergency_class") != cand.get("emergency_class"):
                 # A first sighting, or one that disagrees with the candidate (flames where
                 # a fallen person was seen): only agreeing views confirm each other.
-                if inc.candidate is not None:
-                    inc.log("candidate_replaced", reasoning=inc.candidate.get("reasoning", ""))
+                if cand is not None:
+                    inc.log("candidate_replaced", reasoning=cand.get("reasoning", ""))
                 inc.candidate = data
                 inc.confirmations = 1
             else:
                 inc.confirmations += 1
-                inc.candidate["last_pose"] = data.get("pose")
+                cand["last_pose"] = data.get("pose")
                 # Keep the clearest view for the alert.
-                if float(data.get("confidence", 0)) >= float(inc.candidate.get("confidence", 0)):
+                if float(data.get("confidence", 0)) >= float(cand.get("confidence", 0)):
                     inc.candidate = {
                         **data,
                         "image_jpeg_b64": data.get("image_jpeg_b64")
-                        or inc.candidate.get("image_jpeg_b64", ""),
+                        or cand.get("image_jpeg_b64", ""),
                     }
             if inc.confirmations >= self.confirm_views:
                 inc.found = inc.candidate
