@@ -19,6 +19,7 @@ import numpy as np
 
 from sim_backend.raster import rasterize
 from sim_backend.scene import Door, Room, Scene
+from world_model.coverage import room_coverage, view_blockers
 from world_model.inference_options import preset
 from world_model.places import PlacesGraph
 from world_model.search_order import expected_time, expected_time_order, greedy_order
@@ -105,6 +106,11 @@ def main(repeats: int = 200, seed: int = 0) -> None:
         order, probs, c0, cb, 6.0
     )
 
+    blockers = view_blockers(grid)
+    cover_ms = median_ms(
+        lambda: room_coverage(grid, room_ids[0], robot, 5.0, blockers=blockers), repeats
+    )
+
     print(
         f"home: {n} rooms, {grid.shape[1]}×{grid.shape[0]} cells at {grid.resolution} m; "
         f"{len(places.places)} places, {len(places.edges)} edges (build {build_ms:.0f} ms, once)"
@@ -114,6 +120,7 @@ def main(repeats: int = 200, seed: int = 0) -> None:
     print(f"  … plus room-to-room travel cost matrix:      {both_ms:8.3f} ms  (target < 5)")
     print(f"expected-time search order, exact DP, {n} rooms: {dp_ms:8.3f} ms  (target < 50)")
     print(f"  greedy / optimal expected time on this draw: {gain:8.2f}×")
+    print(f"coverage of one scan (720 rays, 5 m):          {cover_ms:8.3f} ms")
 
 
 if __name__ == "__main__":
