@@ -166,8 +166,9 @@ class NavigateSkill:
     ) -> list[tuple[float, float]] | None:
         """The rest of the last path when this goal continues it (legs of one drive).
 
-        Between legs the robot only turns in place, so the path from its nearest
-        waypoint on is still valid; a new target or a robot off the path plans afresh.
+        Between legs the robot only turns in place, so the path from the end of
+        the segment it is on is still valid; a new target, or a robot that cannot
+        see that point, plans afresh.
         """
         cache = self._cache
         if cache is None or cache.target != target or not cache.waypoints:

@@ -218,3 +218,33 @@ def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -
     server.close()
     skill.close()
     outbox.close()
+
+
+def test_navigate_legs_follow_one_plan_to_the_target(example_scene) -> None:
+    from robot_app.config import load_config
+    from robot_app.launch import start_skills
+
+    stack = new_stack()
+    try:
+        world = start_backend(stack, example_scene, demo_episode())
+        start_skills(stack, load_config())
+        assert stack.navigate is not None
+        c = ActionClient(stack.session, stack.keys, "navigate")
+        assert c.wait_for_server(2.0)
+        office = (7.4, 3.4)  # from the living room, through the hallway
+        legs = []
+        for _ in range(20):
+            r = c.wait(c.send({"target": list(office), "max_steps": 6}, 20.0))
+            assert r.status == "succeeded", r
+            legs.append(r.data["steps"])
+            if r.data["arrived"]:
+                break
+        assert r.data["arrived"] and len(legs) > 3
+        # One route for the whole drive: later legs continue it instead of replanning.
+        assert stack.navigate.plans == 1
+        assert world.collisions == 0 and world.grid.room_at(world.x, world.y) == "office"
+        # A new target is a new drive, planned afresh.
+        r = c.wait(c.send({"target": [1.5, 1.5], "max_steps": 6}, 20.0))
+        assert r.status == "succeeded" and stack.navigate.plans == 2
+    finally:
+        stack.close()
