@@ -22,7 +22,7 @@ tree:
   snapshot_every_ticks: 10
 
 inference:
-  preset: paper           # paper | no-direction | no-label | soft-direction | coverage | expected-time | all | default
+  preset: default         # default (= all, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all
   options: {}             # override any field of the preset, e.g. {step_threshold_deg: 30}
 
 navigation:

@@ -189,7 +189,7 @@ class InferenceSettings:
     is the research's settings.
     """
 
-    preset: str = "paper"
+    preset: str = "default"
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

@@ -373,9 +373,11 @@ PRESETS: dict[str, InferenceOptions] = {
         order="expected_time",
         fuse_directions=True,
     ),
-    # Whichever measures best on the benchmark; the paper until measured otherwise.
-    "default": _PAPER,
 }
+# What ships: whichever measures best on the benchmark. On the 1152 episodes
+# "all" misses the fewest emergencies (EDFNR 0.24 / 0.41 against the paper's
+# 0.28 / 0.48) at equal AG SR (docs/world_model.md).
+PRESETS["default"] = PRESETS["all"]
 
 
 def preset(name: str) -> InferenceOptions:

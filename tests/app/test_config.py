@@ -20,7 +20,7 @@ def _write(tmp_path: Path, text: str) -> Path:
 def test_shipped_config_loads() -> None:
     cfg = load_config()
     assert cfg.tree.leg_steps == 12
-    assert cfg.inference.preset == "paper"
+    assert cfg.inference.preset == "default"
     assert cfg.verify.backend == "sim"
 
 

@@ -135,7 +135,7 @@ def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
     table = bench.compare_table([out, cov])
     rows = table.splitlines()
     assert rows[0].startswith("| inference | n |") and "steps to alert" in rows[0]
-    assert rows[2].startswith("| paper | 2 |") and rows[3].startswith("| coverage | 2 |")
+    assert rows[2].startswith("| default | 2 |") and rows[3].startswith("| coverage | 2 |")
 
 
 def test_compare_names_a_directory_without_results(

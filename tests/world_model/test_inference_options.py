@@ -150,6 +150,8 @@ def test_presets_and_option_update() -> None:
         "all",
         "default",
     }
+    # What ships is the set that measured best on the benchmark (docs/world_model.md).
+    assert preset("default") == everything
     with pytest.raises(ValueError, match="expected one of .*paper"):
         preset("magic")
 
