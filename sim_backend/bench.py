@@ -215,9 +215,7 @@ def compare_table(dirs: Sequence[Path], agent: str = "ours") -> str:
         except KeyError:
             raise ValueError(f"{path}: no results for agent {agent!r}") from None
         name = doc.get("_run", {}).get("inference") or d.name
-        cells = [str(name), str(s["all"]["n"])]
-        for c in ("falls", "fires"):
-            cells += [_f(s[c]["sr"]), _f(s[c]["spl"]), _f(s[c]["edfnr"]), _f(s[c]["edfpr"])]
+        cells = [str(name), str(s["all"]["n"]), *_metric_cells(s)]
         steps = s["all"].get("mean_steps_to_alert")
         cells.append("–" if steps is None or steps != steps else f"{steps:.0f}")
         cells.append(f"{s.get('episodes_per_minute', 0.0):.0f}")
@@ -350,6 +348,11 @@ def _f(v: Any) -> str:
     return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
 
 
+def _metric_cells(summary: dict[str, Any]) -> list[str]:
+    """AG SR, AG SPL, EDFNR, EDFPR for falls then fires: the research tables' columns."""
+    return [_f(summary[c][k]) for c in ("falls", "fires") for k in ("sr", "spl", "edfnr", "edfpr")]
+
+
 def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     head = (
         "| Agent | Falls AG SR | Falls AG SPL | Falls EDFNR | Falls EDFPR "
@@ -358,9 +361,7 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     lines = [head, "|" + "---|" * 10]
     for a in agents:
         s = summary[a]
-        cells = [a]
-        for c in ("falls", "fires"):
-            cells += [_f(s[c]["sr"]), _f(s[c]["spl"]), _f(s[c]["edfnr"]), _f(s[c]["edfpr"])]
+        cells = [a, *_metric_cells(s)]
         cells.append(str(s["all"]["n"]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

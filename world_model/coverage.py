@@ -80,6 +80,14 @@ def seen_cells(
     return seen
 
 
+def room_floor(grid: GridMap, room: str) -> NDArray[np.bool_]:
+    """The room's free cells: the floor a scan can see."""
+    if room not in grid.room_ids:
+        raise ValueError(f"room: unknown room {room!r}")
+    floor: NDArray[np.bool_] = grid.room_mask(room) & ~grid.occupied
+    return floor
+
+
 def room_coverage(
     grid: GridMap,
     room: str,
@@ -89,9 +97,7 @@ def room_coverage(
     blockers: NDArray[np.bool_] | None = None,
 ) -> float:
     """Fraction (0–1) of ``room``'s free floor a full turn at ``xy`` has in view."""
-    if room not in grid.room_ids:
-        raise ValueError(f"room: unknown room {room!r}")
-    floor = grid.room_mask(room) & ~grid.occupied
+    floor = room_floor(grid, room)
     total = int(np.count_nonzero(floor))
     if total == 0:
         return 0.0

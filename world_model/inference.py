@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from world_model import search_order
-from world_model.coverage import seen_cells, view_blockers
+from world_model.coverage import room_floor, seen_cells, view_blockers
 from world_model.inference_options import (
     DirectionObservation,
     InferenceOptions,
@@ -173,7 +173,7 @@ class SourceInference:
         grid = self.places.grid
         if self._blockers is None:
             self._blockers = view_blockers(grid, self.graph.objects)
-        floor = grid.room_mask(room) & ~grid.occupied
+        floor = room_floor(grid, room)
         n_floor = max(1, int(np.count_nonzero(floor)))
         before = self._seen.get(room, np.zeros(grid.shape, dtype=np.bool_))
         seen = before | (seen_cells(grid, xy, o.view_range_m, blockers=self._blockers) & floor)
