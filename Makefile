@@ -35,6 +35,7 @@ demo: $(VENV)/.core
 	$(BIN)/home-emergency demo
 
 test: $(VENV)/.dev system-deps
+	$(BIN)/lint-imports
 	$(BIN)/pytest -q
 
 test-fast: $(VENV)/.dev
@@ -45,9 +46,10 @@ bench: $(VENV)/.core
 
 lint: $(VENV)/.dev
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
 typecheck: $(VENV)/.dev
-	$(BIN)/mypy robot_app behaviours skills perception world_model sim_backend
+	$(BIN)/mypy interfaces robot_app behaviours skills perception world_model sim_backend tests
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -22,8 +22,8 @@ from behaviours.state import (
     WORLD_POSTERIOR,
     Incident,
 )
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     AudioEvent,
     Health,
     Observation,
@@ -35,7 +35,7 @@ from robot_app.schemas import (
     WorldRequest,
     decode,
 )
-from robot_app.zenoh_session import JSON, on_zenoh_thread, payload_bytes
+from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 
 
 class Listen(SkillAction):

@@ -11,8 +11,8 @@ from py_trees.common import Access, Status
 
 from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, Incident
-from robot_app.schemas import ErrorCode, SkillResult
-from skills.action import ActionClient, GoalHandle
+from interfaces.action import ActionClient, GoalHandle
+from interfaces.messages import ErrorCode, SkillResult
 
 log = logging.getLogger(__name__)
 

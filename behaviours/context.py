@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from robot_app.config import TreeSettings
-from robot_app.keys import Keys
-from skills.action import ActionClient
+from behaviours.settings import TreeSettings
+from interfaces.action import ActionClient
+from interfaces.keys import Keys
 
 
 @dataclass

@@ -18,9 +18,9 @@ from py_trees.common import Access, Status
 
 from behaviours.context import TreeContext
 from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_HEALTH, SENSORS_POSE, WORLD_POSTERIOR
-from robot_app.keys import Keys
-from robot_app.schemas import AudioEvent, Health, Message, Pose, Posterior, decode
-from robot_app.zenoh_session import (
+from interfaces.keys import Keys
+from interfaces.messages import AudioEvent, Health, Message, Pose, Posterior, decode
+from interfaces.session import (
     DropCounter,
     on_zenoh_thread,
     payload_bytes,

@@ -47,9 +47,9 @@ from behaviours.actions import (
 )
 from behaviours.base import Condition, IncidentStep
 from behaviours.gather import create_gather
+from behaviours.settings import TreeSettings
 from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_HEALTH, Incident
-from robot_app.config import TreeSettings
-from robot_app.schemas import AudioEvent, ErrorCode
+from interfaces.messages import AudioEvent, ErrorCode
 
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
 

@@ -21,8 +21,8 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
-from robot_app.keys import Keys
-from robot_app.schemas import Health, ImageHeader, Pose
+from interfaces.keys import Keys
+from interfaces.messages import Health, ImageHeader, Pose
 
 log = logging.getLogger(__name__)
 

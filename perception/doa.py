@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from interfaces.angles import wrap
+
 
 @dataclass(frozen=True)
 class DoaEstimate:
@@ -80,12 +82,6 @@ class MicArrayGeometry:
         return np.asarray(np.arctan2(centred[:, 1], centred[:, 0]), dtype=np.float64)
 
 
-def wrap(angle: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if a == -math.pi else a
-
-
 def angular_error(a: float, b: float) -> float:
     return abs(wrap(a - b))
 
@@ -132,7 +128,7 @@ class SrpSettings:
     # sigma is divided by prominence ** exponent, where prominence = (peak - median)
     # / (peak + |median|) is near 1 for one clean plane wave and falls in reverberant
     # or diffuse sound (0.5 made 2 sigma cover 98 % of errors in a reverberant room
-    # and 84 % through a doorway in perception.eval_doa's scenes; 0 disables it).
+    # and 84 % through a doorway in sim_backend.bench.eval_doa's scenes; 0 disables it).
     prominence_exponent: float = 0.5
     min_sigma_deg: float = 2.0
 

@@ -25,11 +25,11 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
-from perception.audio_in import Windower, WindowSettings
-from perception.classifier import SoundClassifier
-from perception.triggers import TriggerRules
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.angles import wrap
+from interfaces.backend import Backend
+from interfaces.keys import Keys
+from interfaces.messages import (
     AudioEvent,
     AudioFrameHeader,
     ErrorCode,
@@ -38,7 +38,7 @@ from robot_app.schemas import (
     decode,
     decode_audio,
 )
-from robot_app.zenoh_session import (
+from interfaces.session import (
     JSON,
     DropCounter,
     attachment_bytes,
@@ -46,14 +46,11 @@ from robot_app.zenoh_session import (
     safe_handler,
     undeclare,
 )
-from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend
+from perception.audio_in import Windower, WindowSettings
+from perception.classifier import SoundClassifier
+from perception.triggers import TriggerRules
 
 log = logging.getLogger(__name__)
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

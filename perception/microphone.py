@@ -25,9 +25,9 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
+from interfaces.keys import Keys
+from interfaces.messages import AudioFrameHeader, Health, encode_audio
 from perception.audio_in import AudioCounters, StreamResampler, sanitize
-from robot_app.keys import Keys
-from robot_app.schemas import AudioFrameHeader, Health, encode_audio
 
 log = logging.getLogger(__name__)
 

@@ -73,9 +73,10 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sim_backend import bench
+    from robot_app.launch import run_episode
+    from sim_backend.bench import runner as bench
 
-    return bench.main(args, _config(args))
+    return bench.main(args, _config(args), ours=run_episode)
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
@@ -91,7 +92,7 @@ def cmd_routine(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from perception import eval_audio
+    from sim_backend.bench import eval_audio
 
     return eval_audio.main(args.rest)
 
@@ -153,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_generate_parser(sub)
 
     b = sub.add_parser("bench", parents=[common], help="run the HomeEmergency benchmark")
-    from sim_backend import bench as bench_mod
+    from sim_backend.bench import runner as bench_mod
 
     bench_mod.add_arguments(b)
     b.set_defaults(func=cmd_bench)

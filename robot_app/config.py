@@ -20,6 +20,10 @@ from typing import Any, TypeVar, Union
 
 import yaml
 
+from behaviours.settings import TreeSettings
+from skills.settings import AlertSettings, NavigationSettings, VerifySettings
+from world_model.settings import InferenceSettings
+
 T = TypeVar("T")
 
 
@@ -152,55 +156,6 @@ def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
 
 
 @dataclass(frozen=True)
-class TreeSettings:
-    """Knobs of the behaviour tree (DESIGN §5)."""
-
-    tick_hz: float = 20.0
-    skill_timeout_s: float = 30.0
-    setup_timeout_s: float = 5.0
-    # A navigate goal drives at most this many steps, then the tree looks (verify) and goes on.
-    leg_steps: int = 12
-    scan_leg_deg: float = 45.0
-    # Listen again every this many legs while searching (periodic alarms, calls for help).
-    listen_every_legs: int = 3
-    # A candidate emergency is raised only after this many positive views from different viewpoints.
-    confirm_views: int = 4
-    confirm_turn_deg: float = 15.0
-    navigate_retries: int = 2
-    skill_retries: int = 1
-    snapshot_every_ticks: int = 10
-
-    def __post_init__(self) -> None:
-        if self.tick_hz <= 0:
-            raise ValueError(f"tick_hz: expected > 0, got {self.tick_hz}")
-        if self.leg_steps < 1:
-            raise ValueError(f"leg_steps: expected >= 1, got {self.leg_steps}")
-        if self.confirm_views < 1:
-            raise ValueError(f"confirm_views: expected >= 1, got {self.confirm_views}")
-        if not 15.0 <= self.scan_leg_deg <= 360.0:
-            raise ValueError(f"scan_leg_deg: expected 15-360, got {self.scan_leg_deg}")
-
-
-@dataclass(frozen=True)
-class InferenceSettings:
-    """The source-room inference (DESIGN §6): a named preset plus field overrides.
-
-    Presets and fields are those of ``world_model.inference_options``; ``paper``
-    is the research's settings.
-    """
-
-    preset: str = "default"
-    options: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        from world_model.inference_options import preset
-
-        base = preset(self.preset)
-        if self.options:
-            dataclasses.replace(base, **self.options)
-
-
-@dataclass(frozen=True)
 class RobotSettings:
     robot_id: str = "robot"
     radius: float = 0.25
@@ -210,37 +165,6 @@ class RobotSettings:
     def __post_init__(self) -> None:
         if not 0.05 <= self.radius <= 1.0:
             raise ValueError(f"radius: expected 0.05–1.0 m, got {self.radius}")
-
-
-PlannerName = typing.Literal["RRTConnect", "RRTstar", "PRM", "KPIECE1"]
-
-
-@dataclass(frozen=True)
-class NavigationSettings:
-    planner: PlannerName = "RRTConnect"
-    plan_time_s: float = 0.5
-    # Plan on the map inflated by the robot radius plus this margin.
-    clearance_margin: float = 0.05
-    simplify: bool = True
-    # Followed within this many metres of a waypoint before turning to the next.
-    waypoint_tolerance: float = 0.12
-    seed: int = 1
-
-    def __post_init__(self) -> None:
-        if self.plan_time_s <= 0:
-            raise ValueError(f"plan_time_s: expected > 0, got {self.plan_time_s}")
-
-
-@dataclass(frozen=True)
-class VerifySettings:
-    backend: typing.Literal["sim", "vlm"] = "sim"
-    timeout_s: float = 20.0
-
-
-@dataclass(frozen=True)
-class AlertSettings:
-    resend_s: float = 5.0
-    include_image: bool = True
 
 
 @dataclass(frozen=True)

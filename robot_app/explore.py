@@ -27,15 +27,15 @@ from typing import Any
 
 import numpy as np
 
+from interfaces.action import ActionClient, GoalHandle
+from interfaces.files import atomic_write_bytes
+from interfaces.messages import SkillResult
 from robot_app.config import AppConfig, ConfigError, build
 from robot_app.launch import new_stack, start_backend, start_skills
-from robot_app.schemas import SkillResult
-from robot_app.state import atomic_write_bytes
 from sim_backend.episode import AudioSpec, Episode, Source
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene, load_scene
 from sim_backend.world import SimSettings
-from skills.action import ActionClient, GoalHandle
 from skills.explore import ExploreSettings
 from world_model.pdsg import GraphFileError, SceneGraph
 from world_model.traits import TraitProvider

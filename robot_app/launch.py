@@ -18,27 +18,27 @@ from typing import Any
 import zenoh
 
 from behaviours.context import TreeContext
+from interfaces.action import ActionServer
+from interfaces.backend import ZenohBackend
+from interfaces.keys import Keys
+from interfaces.messages import Outcome
+from interfaces.session import ZenohSettings, open_session
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
 from robot_app.config import AppConfig, ConfigError, build, config_dir, read_yaml
-from robot_app.keys import Keys
 from robot_app.runner import TreeRunner
-from robot_app.schemas import Outcome
-from robot_app.zenoh_session import ZenohSettings, open_session
 from sim_backend.episode import Episode
 from sim_backend.scene import Scene
 from sim_backend.server import SimBackendServer
 from sim_backend.world import SimSettings, SimWorld
-from skills.action import ActionServer
 from skills.alert import AlertSkill, Outbox, validate_alert
-from skills.backend import ZenohBackend, grid_from_info
 from skills.navigate import NavigateSkill, validate_navigate
 from skills.scan import ScanSkill, validate_scan
 from skills.verify import SimVerifier, VerifySkill, VlmVerifier
 from world_model.inference import SourceInference
 from world_model.inference_options import InferenceOptions, preset
-from world_model.maps import GridMap
+from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.service import WorldModelService

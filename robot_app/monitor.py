@@ -18,9 +18,9 @@ from typing import Any
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import Alert, AlertAck, Health, Outcome, Posterior, SchemaError, decode
-from robot_app.zenoh_session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
+from interfaces.keys import Keys
+from interfaces.messages import Alert, AlertAck, Health, Outcome, Posterior, SchemaError, decode
+from interfaces.session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

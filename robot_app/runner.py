@@ -20,8 +20,8 @@ from behaviours.base import SkillAction
 from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, OUTCOME, Incident
 from behaviours.tree import create_root, init_blackboard
-from robot_app.schemas import Outcome, TreeSnapshot
-from robot_app.zenoh_session import JSON, undeclare
+from interfaces.messages import Outcome, TreeSnapshot
+from interfaces.session import JSON, undeclare
 
 log = logging.getLogger(__name__)
 

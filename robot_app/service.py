@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from behaviours.context import TreeContext
+from interfaces.session import ZenohSettings
 from robot_app.config import AppConfig, ConfigError
 from robot_app.launch import (
     COMPONENTS,
@@ -38,7 +39,6 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from robot_app.zenoh_session import ZenohSettings
 from sim_backend.episode import load_episodes
 from sim_backend.scene import load_scene
 
@@ -217,7 +217,7 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
 
 def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> None:
     """The world model is built from the backend's maps: wait until a backend answers."""
-    from skills.backend import BackendError, ZenohBackend
+    from interfaces.backend import BackendError, ZenohBackend
 
     backend = ZenohBackend(stack.session, stack.keys, timeout_s=1.0)
     end = time.monotonic() + timeout_s

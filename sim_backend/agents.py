@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from interfaces.angles import wrap
 from sim_backend import camera
 from sim_backend.episode import Episode
 from sim_backend.metrics import EpisodeResult, nearest_view, result_from_world
 from sim_backend.scene import Scene
-from sim_backend.world import SimSettings, SimWorld, wrap
+from sim_backend.world import SimSettings, SimWorld
 from world_model.maps import GridMap
 
 AGENTS = ("df", "oracle", "random")

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robot_app.schemas import ImageHeader, Pose
+from interfaces.messages import ImageHeader, Pose
 from sim_backend.episode import Source
 from sim_backend.scene import Scene
 from world_model.maps import GridMap

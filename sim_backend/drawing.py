@@ -235,7 +235,7 @@ def draw_home(
     if path is not None:
         import io
 
-        from robot_app.state import atomic_write_bytes
+        from interfaces.files import atomic_write_bytes
 
         buf = io.BytesIO()
         # No timestamp or version in the metadata: the same scene gives the same bytes.

@@ -215,7 +215,7 @@ def iter_episodes(path: str | Path) -> Iterator[Episode]:
 
 
 def save_episodes(episodes: Iterable[Episode], path: str | Path) -> None:
-    from robot_app.state import atomic_write_text
+    from interfaces.files import atomic_write_text
 
     text = "".join(json.dumps(e.to_json(), separators=(",", ":")) + "\n" for e in episodes)
     atomic_write_text(Path(path), text)

@@ -224,7 +224,7 @@ def load_scene(path: str | Path) -> Scene:
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
-    from robot_app.state import atomic_write_text
+    from interfaces.files import atomic_write_text
 
     atomic_write_text(Path(path), json.dumps(scene.to_json(), indent=1))
 

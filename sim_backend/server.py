@@ -15,8 +15,8 @@ import threading
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     BackendInfo,
     SchemaError,
     SemanticFrame,
@@ -26,10 +26,10 @@ from robot_app.schemas import (
     decode,
     encode_audio,
 )
-from robot_app.zenoh_session import JSON, DropCounter, declare_queryable, payload_bytes, undeclare
+from interfaces.session import JSON, DropCounter, declare_queryable, payload_bytes, undeclare
 from sim_backend import camera
 from sim_backend.world import SimWorld
-from skills.backend import encode_grid
+from world_model.maps import encode_grid
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_app.schemas import AudioFrameHeader, ImageHeader, Pose, StepReply
+from interfaces.angles import wrap
+from interfaces.messages import AudioFrameHeader, ImageHeader, Pose, StepReply
 from sim_backend import acoustics, camera
 from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
@@ -99,10 +100,6 @@ def _unit(*parts: object) -> float:
     """A deterministic uniform draw in [0, 1) from the given parts."""
     h = hashlib.blake2b(repr(parts).encode(), digest_size=8).digest()
     return int.from_bytes(h, "little") / 2.0**64
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class SimWorld:
@@ -333,7 +330,7 @@ class SimWorld:
             self.scene, self.grid, (self.x, self.y, self.yaw), self._items(), self.camera
         )
         jpeg, att = frame.to_image_message(self.t, self.steps, self.pose())
-        from robot_app.schemas import decode
+        from interfaces.messages import decode
 
         return jpeg, decode(ImageHeader, att)
 

@@ -19,10 +19,10 @@ from typing import Any
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import Alert, AlertAck, ErrorCode, SkillGoal, decode
-from robot_app.zenoh_session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
-from skills.action import GoalContext, SkillFailure
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.keys import Keys
+from interfaces.messages import Alert, AlertAck, ErrorCode, SkillGoal, decode
+from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 
 log = logging.getLogger(__name__)
 

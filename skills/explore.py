@@ -29,11 +29,11 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_app.schemas import ErrorCode, Pose, SemanticFrame, SkillGoal, decode
-from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend, grid_from_info
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.backend import Backend
+from interfaces.messages import ErrorCode, Pose, SemanticFrame, SkillGoal, decode
 from skills.navigate import NavigateSkill
-from world_model.maps import GridMap
+from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.traits import (

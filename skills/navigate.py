@@ -12,14 +12,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from robot_app.schemas import ErrorCode, Pose, SkillGoal
-from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend, grid_from_info
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.angles import wrap
+from interfaces.backend import Backend
+from interfaces.messages import ErrorCode, Pose, SkillGoal
 from skills.planning import OmplPlanner, PlanningError
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+from world_model.maps import grid_from_info
 
 
 def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:

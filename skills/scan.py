@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from robot_app.schemas import ErrorCode, SkillGoal
-from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.backend import Backend
+from interfaces.messages import ErrorCode, SkillGoal
 
 
 def validate_scan(goal: SkillGoal) -> str | None:

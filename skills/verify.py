@@ -17,12 +17,12 @@ from typing import Any, Protocol
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import ErrorCode, SimVerdict, SkillGoal, decode
-from robot_app.zenoh_session import payload_bytes
-from skills.action import GoalContext, SkillFailure
-from skills.backend import Backend, grid_from_info
-from world_model.maps import GridMap
+from interfaces.action import GoalContext, SkillFailure
+from interfaces.backend import Backend
+from interfaces.keys import Keys
+from interfaces.messages import ErrorCode, SimVerdict, SkillGoal, decode
+from interfaces.session import payload_bytes
+from world_model.maps import GridMap, grid_from_info
 
 log = logging.getLogger(__name__)
 

@@ -10,7 +10,7 @@ import py_trees
 import pytest
 import zenoh
 
-from robot_app.zenoh_session import ZenohSettings, open_session
+from interfaces.session import ZenohSettings, open_session
 from sim_backend.scene import Scene, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent

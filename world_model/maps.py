@@ -15,6 +15,9 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from interfaces import grid as wire
+from interfaces.messages import BackendInfo, SchemaError
+
 Cell = tuple[int, int]
 
 _NEIGHBOURS = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2.0)), (1, -1, math.sqrt(2.0)))
@@ -180,20 +183,25 @@ class GridMap:
         mask: NDArray[np.bool_] = self.room_index == self.room_ids.index(room_id)
         return mask
 
-    def downsample(self, factor: int) -> GridMap:
-        """A coarser copy (a cell is blocked if any fine cell is; room by majority)."""
-        if factor <= 1:
-            return self
-        r, c = self.shape
-        r2, c2 = r // factor, c // factor
-        occ: NDArray[np.bool_] = np.asarray(
-            self.occupied[: r2 * factor, : c2 * factor]
-            .reshape(r2, factor, c2, factor)
-            .any(axis=(1, 3)),
-            dtype=np.bool_,
+
+def grid_from_info(info: BackendInfo) -> GridMap:
+    """The occupancy and room maps a backend hands the robot."""
+    try:
+        a = wire.decode_grid(
+            info.map_origin,
+            info.map_resolution,
+            info.map_shape,
+            info.occupancy_b64,
+            info.room_index_b64,
+            info.room_ids,
         )
-        rooms = self.room_index[: r2 * factor, : c2 * factor].reshape(r2, factor, c2, factor)
-        centre = rooms[:, factor // 2, :, factor // 2]
-        return GridMap(
-            self.origin, self.resolution * factor, occ, centre.astype(np.int16), self.room_ids
-        )
+    except wire.GridEncodingError as exc:
+        raise SchemaError(f"backend_info/1: {exc}") from exc
+    return GridMap(a.origin, a.resolution, a.occupied, a.room_index, a.room_ids)
+
+
+def encode_grid(grid: GridMap) -> dict[str, object]:
+    """The ``map_*`` fields of a backend's info message for ``grid``."""
+    return wire.encode_grid(
+        grid.origin, grid.resolution, grid.occupied, grid.room_index, grid.room_ids
+    )

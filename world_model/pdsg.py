@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robot_app.state import atomic_write_text
+from interfaces.files import atomic_write_text
 from world_model.maps import GridMap
 from world_model.places import PlacesGraph
 

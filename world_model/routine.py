@@ -26,7 +26,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_app.state import atomic_write_bytes
+from interfaces.files import atomic_write_bytes
 
 DB_VERSION = 1
 HOURS = 24

@@ -16,15 +16,15 @@ from collections.abc import Callable
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     Observation,
     Posterior,
     SchemaError,
     WorldRequest,
     decode,
 )
-from robot_app.zenoh_session import (
+from interfaces.session import (
     JSON,
     DropCounter,
     declare_queryable,

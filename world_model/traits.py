@@ -25,7 +25,7 @@ from typing import Any, Protocol
 
 import yaml
 
-from robot_app.state import atomic_write_text
+from interfaces.files import atomic_write_text
 
 log = logging.getLogger(__name__)
 

@@ -7,12 +7,12 @@ import threading
 
 import zenoh
 
+from interfaces.keys import Keys
+from interfaces.messages import Alert, decode
+from interfaces.session import payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
-from robot_app.keys import Keys
 from robot_app.launch import run_episode
-from robot_app.schemas import Alert, decode
-from robot_app.zenoh_session import payload_bytes
 
 
 def test_fallen_person_raises_an_alert_in_the_right_room(
@@ -27,6 +27,8 @@ def test_fallen_person_raises_an_alert_in_the_right_room(
 
     sub = session.declare_subscriber(Keys().alert, on_alert)
     run = run_episode(example_scene, demo_episode(positive=True), load_config(), session=session)
+    # The subscriber's callback runs on a Zenoh thread: wait for it before undeclaring.
+    got.wait(5.0)
     sub.undeclare()
     assert run.outcome is not None and run.outcome.outcome == "alert"
     assert run.outcome.alert_room == "office" == run.world.episode.source.room

@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 
 from behaviours.context import TreeContext
+from interfaces.session import ZenohSettings
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
 from robot_app.launch import new_stack, start_backend, start_perception, start_world_model
 from robot_app.runner import TreeRunner
-from robot_app.zenoh_session import ZenohSettings
 from sim_backend.episode import save_episodes
 from tests.conftest import EXAMPLE_HOME, free_port
 

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     AudioEvent,
     AudioFrameHeader,
     Pose,

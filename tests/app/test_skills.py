@@ -10,14 +10,14 @@ from pathlib import Path
 
 import zenoh
 
+from interfaces.action import ActionClient, ActionServer, GoalContext, SkillFailure
+from interfaces.backend import ZenohBackend
+from interfaces.keys import Keys
+from interfaces.messages import Alert, AlertAck, ErrorCode, decode
+from interfaces.session import JSON, payload_bytes
 from robot_app.demo import demo_episode
-from robot_app.keys import Keys
 from robot_app.launch import new_stack, start_backend
-from robot_app.schemas import Alert, AlertAck, ErrorCode, decode
-from robot_app.zenoh_session import JSON, payload_bytes
-from skills.action import ActionClient, ActionServer, GoalContext, SkillFailure
 from skills.alert import AlertSkill, Outbox
-from skills.backend import ZenohBackend
 from skills.verify import VerifySkill, VlmVerifier
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,8 +12,11 @@ import py_trees
 import zenoh
 
 from behaviours.context import TreeContext
+from behaviours.settings import TreeSettings
 from behaviours.tree import create_root
-from robot_app.config import TreeSettings, load_config
+from interfaces.messages import Health, decode
+from interfaces.session import JSON, payload_bytes
+from robot_app.config import load_config
 from robot_app.demo import demo_episode
 from robot_app.launch import (
     new_stack,
@@ -23,8 +26,6 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from robot_app.schemas import Health, decode
-from robot_app.zenoh_session import JSON, payload_bytes
 from sim_backend.episode import AudioSpec
 
 

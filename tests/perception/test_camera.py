@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import zenoh
 
+from interfaces.keys import Keys
+from interfaces.messages import ImageHeader, decode
+from interfaces.session import attachment_bytes, open_session, payload_bytes
 from perception.camera import CameraBackend, CameraSettings, CameraUnavailable
-from robot_app.keys import Keys
-from robot_app.schemas import ImageHeader, decode
-from robot_app.zenoh_session import attachment_bytes, open_session, payload_bytes
 
 W, H = 160, 120
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from perception import eval_audio
+from sim_backend.bench import eval_audio
 
 
 def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -15,10 +15,10 @@ import pytest
 import zenoh
 from numpy.typing import NDArray
 
+from interfaces.keys import Keys
+from interfaces.messages import AudioFrameHeader, Health, decode, decode_audio
+from interfaces.session import attachment_bytes, open_session, payload_bytes
 from perception.microphone import MicrophoneBackend, MicrophoneSettings
-from robot_app.keys import Keys
-from robot_app.schemas import AudioFrameHeader, Health, decode, decode_audio
-from robot_app.zenoh_session import attachment_bytes, open_session, payload_bytes
 
 RATE = 16000
 CH = 4

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from perception.bench_latency import LivePath, PacedArrayDevice, Placed, render_timeline, wait_for
+from interfaces.keys import Keys
+from interfaces.messages import AudioEvent, Health, decode
+from interfaces.session import open_session, payload_bytes
 from perception.microphone import MicrophoneSettings
-from robot_app.keys import Keys
-from robot_app.schemas import AudioEvent, Health, decode
-from robot_app.zenoh_session import open_session, payload_bytes
+from sim_backend.bench.latency import LivePath, PacedArrayDevice, Placed, render_timeline, wait_for
 from sim_backend.scene import Scene
 from sim_backend.sound_sources import noise_floor
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from robot_app.config import load_config
-from sim_backend import bench
+from robot_app.launch import run_episode
+from sim_backend.bench import runner as bench
 from sim_backend.metrics import EpisodeResult
 
 
@@ -119,7 +120,10 @@ def test_unknown_agent_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFix
 def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
     cfg = load_config(None)
     out = tmp_path / "ours"
-    assert bench.main(_args(out, generate=2, agents="ours,oracle", workers=2), cfg) == 0
+    assert (
+        bench.main(_args(out, generate=2, agents="ours,oracle", workers=2), cfg, ours=run_episode)
+        == 0
+    )
     summary = json.loads((out / "results.json").read_text())
     assert summary["ours"]["all"]["n"] == 2
     rs = [r for r in bench.read_results(out / "episodes.jsonl") if r.agent == "ours"]
@@ -131,7 +135,7 @@ def test_ours_runs_in_the_bench(tmp_path: Path) -> None:
     cov = tmp_path / "coverage"
     args = _args(cov, episodes=out / "benchmark_episodes.jsonl", agents="ours", workers=1)
     args.inference = "coverage"
-    assert bench.main(args, cfg) == 0
+    assert bench.main(args, cfg, ours=run_episode) == 0
     table = bench.compare_table([out, cov])
     rows = table.splitlines()
     assert rows[0].startswith("| inference | n |") and "steps to alert" in rows[0]

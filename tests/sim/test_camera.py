@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from robot_app.schemas import ImageHeader, decode
+from interfaces.messages import ImageHeader, decode
 from sim_backend.camera import (
     FIRST_ITEM_ID,
     FLOOR_ID,

@@ -11,6 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from interfaces.action import ActionClient, ActionServer
+from interfaces.backend import ZenohBackend
+from interfaces.messages import ErrorCode
 from robot_app.config import AppConfig, ConfigError
 from robot_app.explore import (
     Exploration,
@@ -21,11 +24,8 @@ from robot_app.explore import (
     run_exploration,
 )
 from robot_app.launch import Stack, new_stack, start_backend
-from robot_app.schemas import ErrorCode
 from sim_backend.camera import Item, footprint_distance
 from sim_backend.scene import Scene, SceneObject, load_scene, parse_scene
-from skills.action import ActionClient, ActionServer
-from skills.backend import ZenohBackend
 from skills.explore import (
     ExploreSettings,
     ExploreSkill,
@@ -174,7 +174,7 @@ def rig(example_scene: Scene) -> Iterator[SkillRig]:
     client = ActionClient(stack.session, stack.keys, "explore")
     stack.parts.append(client)
     assert client.wait_for_server(5.0)
-    from skills.backend import grid_from_info
+    from world_model.maps import grid_from_info
 
     yield SkillRig(stack, client, backend, grid_from_info(backend.info()))
     stack.close()

@@ -115,7 +115,7 @@ def test_an_interrupted_save_leaves_the_old_file_and_no_partial_one(
             raise OSError("disk gone")
         real_replace(src, dst)
 
-    monkeypatch.setattr(os, "replace", power_cut)  # robot_app.state renames through os
+    monkeypatch.setattr(os, "replace", power_cut)  # interfaces.files renames through os
     with pytest.raises(OSError, match="disk gone"):
         graph.save(path)
     monkeypatch.undo()

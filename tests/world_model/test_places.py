@@ -138,7 +138,7 @@ def test_settings_validate() -> None:
 
 
 def test_twelve_room_home_bearings_point_at_own_room_doors() -> None:
-    from world_model.bench_world import grid_home
+    from sim_backend.bench.world_timing import grid_home
 
     home = grid_home()
     grid = rasterize(home, 0.05)

@@ -1,6 +1,6 @@
 """Classifier cost: ms per 4 s window and % of one core at a 1 s hop.
 
-    python -m perception.bench_audio [--repeats 50] [--skip-cnn]
+    python -m sim_backend.bench.audio_cost [--repeats 50] [--skip-cnn]
 
 The CNN runs with random weights (its labels mean nothing; its cost is what counts)
 and one torch thread, so the figure is for one core.

@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from robot_app.schemas import SchemaError
+from interfaces.messages import SchemaError
 
 log = logging.getLogger(__name__)
 

@@ -8,27 +8,23 @@ the same skill code drives either.
 
 from __future__ import annotations
 
-import base64
 import threading
 from dataclasses import dataclass
 from typing import Protocol
 
-import numpy as np
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     BackendInfo,
     ImageHeader,
     Pose,
-    SchemaError,
     SemanticFrame,
     StepReply,
     StepRequest,
     decode,
 )
-from robot_app.zenoh_session import JSON, attachment_bytes, payload_bytes
-from world_model.maps import GridMap
+from interfaces.session import JSON, attachment_bytes, payload_bytes
 
 ACTIONS = ("turn_left", "turn_right", "forward", "listen")
 
@@ -45,33 +41,6 @@ class Backend(Protocol):
     def pose(self) -> Pose: ...
 
     def capture(self) -> tuple[bytes, ImageHeader]: ...
-
-
-def grid_from_info(info: BackendInfo) -> GridMap:
-    """The occupancy and room maps a backend hands the robot."""
-    rows, cols = info.map_shape
-    occ = np.frombuffer(base64.b64decode(info.occupancy_b64), dtype=np.uint8)
-    rooms = np.frombuffer(base64.b64decode(info.room_index_b64), dtype="<i2")
-    if occ.size != rows * cols or rooms.size != rows * cols:
-        raise SchemaError(f"backend_info/1: maps are not {rows}×{cols}")
-    return GridMap(
-        (info.map_origin[0], info.map_origin[1]),
-        info.map_resolution,
-        occ.reshape(rows, cols).astype(bool),
-        rooms.reshape(rows, cols).astype(np.int16),
-        tuple(info.room_ids),
-    )
-
-
-def encode_grid(grid: GridMap) -> dict[str, object]:
-    return {
-        "map_origin": (float(grid.origin[0]), float(grid.origin[1])),
-        "map_resolution": float(grid.resolution),
-        "map_shape": grid.shape,
-        "occupancy_b64": base64.b64encode(grid.occupied.astype(np.uint8).tobytes()).decode(),
-        "room_index_b64": base64.b64encode(grid.room_index.astype("<i2").tobytes()).decode(),
-        "room_ids": list(grid.room_ids),
-    }
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Timings of the world model's hot paths: ``python -m world_model.bench_world``.
+"""Timings of the world model's hot paths: ``python -m sim_backend.bench.world_timing``.
 
 Prints medians over repeats (never asserted in tests):
 - the paper's step-likelihood posterior update for 12 rooms (target < 1 ms);

@@ -1,6 +1,6 @@
 """Latency and CPU cost of the live audio path: microphone → windows → classifier → event.
 
-``python -m perception.bench_latency`` plays a 4-mic recording rendered by the
+``python -m sim_backend.bench.latency`` plays a 4-mic recording rendered by the
 simulator's acoustics (:func:`sim_backend.acoustics.render_at_robot`, the example
 home) through a stand-in for ``sounddevice.InputStream`` paced in real time, into
 the real :class:`~perception.microphone.MicrophoneBackend` and the
@@ -36,13 +36,13 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
+from interfaces.keys import Keys
+from interfaces.messages import AudioEvent, Pose, decode
+from interfaces.session import JSON, open_session, payload_bytes, safe_handler
 from perception.classifier import ClassifierSettings, LabelScores, SoundClassifier, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.microphone import MicrophoneBackend, MicrophoneSettings
 from perception.triggers import TriggerRules, TriggerSettings
-from robot_app.keys import Keys
-from robot_app.schemas import AudioEvent, Pose, decode
-from robot_app.zenoh_session import JSON, open_session, payload_bytes, safe_handler
 
 RATE = 16000
 # Audible end of a sound: its last sample within this many dB of the peak.
@@ -612,7 +612,7 @@ def trial_lines(results: list[TrialResult]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m perception.bench_latency",
+        prog="python -m sim_backend.bench.latency",
         description="Latency (sound end → AudioEvent) and CPU cost of the live audio path.",
     )
     ap.add_argument("--trials", type=int, default=BenchSettings.trials, help="trials per kind")

@@ -21,7 +21,7 @@ import math
 import multiprocessing as mp
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -79,13 +79,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 # --- running one pair (in a worker) ---------------------------------------------------
 
+# How ``ours`` runs: the full composition (tree, skills, world model) is built by the
+# application on top of this package, which hands in its episode runner; the benchmark
+# never imports the application.
+OursRunner = Callable[[Scene, Episode, Any], Any]
+
 _CFG: Any = None
+_OURS: OursRunner | None = None
 _SCENES: dict[str, Scene] = {}
 
 
-def _init_worker(cfg: Any) -> None:
-    global _CFG
+def _init_worker(cfg: Any, ours: OursRunner | None) -> None:
+    global _CFG, _OURS
     _CFG = cfg
+    _OURS = ours
     import logging
 
     logging.getLogger().setLevel(logging.ERROR)
@@ -97,15 +104,21 @@ def _scene(path: str) -> Scene:
     return _SCENES[path]
 
 
-def run_pair(agent: str, scene: Scene, episode: Episode, cfg: Any) -> tuple[EpisodeResult, Any]:
-    """Run one agent on one episode; returns the result and the finished SimWorld."""
+def run_pair(
+    agent: str, scene: Scene, episode: Episode, cfg: Any, ours: OursRunner | None = None
+) -> tuple[EpisodeResult, Any]:
+    """Run one agent on one episode; returns the result and the finished SimWorld.
+
+    ``ours`` runs an episode with the full composition; it is required for the
+    ``ours`` agent (``home-emergency bench`` passes it).
+    """
     if agent != "ours":
         from sim_backend.agents import run_baseline
 
         return run_baseline(agent, scene, episode)
-    from robot_app.launch import run_episode
-
-    run = run_episode(scene, episode, cfg)
+    if ours is None:
+        raise ValueError("the 'ours' agent needs the application's episode runner")
+    run = ours(scene, episode, cfg)
     w = run.world
     out = run.outcome
     goal = nearest_view(
@@ -139,7 +152,7 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
     episode = parse_episode(doc)
     t0 = time.perf_counter()
     try:
-        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG)
+        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS)
         # The pair's whole cost, metrics included, is what throughput should count.
         result = replace(result, wall_s=round(time.perf_counter() - t0, 4))
     except Exception as exc:  # one broken episode must not stop the benchmark
@@ -223,7 +236,7 @@ def compare_table(dirs: Sequence[Path], agent: str = "ours") -> str:
     return "\n".join(lines)
 
 
-def main(args: argparse.Namespace, cfg: Any) -> int:
+def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> int:
     if args.compare:
         try:
             print(compare_table(args.compare))
@@ -266,7 +279,7 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
         if (a, e.id) not in done
     ]
     t0 = time.perf_counter()
-    errors = _run_jobs(jobs, cfg, args.workers, results_path)
+    errors = _run_jobs(jobs, cfg, ours, args.workers, results_path)
     run_s = time.perf_counter() - t0
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
@@ -287,7 +300,7 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
             print(f"error: --trajectory: no episode {args.trajectory!r}", file=sys.stderr)
             return 2
         for a in agents:
-            draw_trajectory(a, match[0], _scene(scene_paths[match[0].id]), cfg, out)
+            draw_trajectory(a, match[0], _scene(scene_paths[match[0].id]), cfg, out, ours)
     print(markdown_table(summary, agents))
     for e in errors[:10]:
         print(f"error: {e}", file=sys.stderr)
@@ -295,7 +308,11 @@ def main(args: argparse.Namespace, cfg: Any) -> int:
 
 
 def _run_jobs(
-    jobs: list[tuple[str, dict[str, Any], str]], cfg: Any, workers: int, results_path: Path
+    jobs: list[tuple[str, dict[str, Any], str]],
+    cfg: Any,
+    ours: OursRunner | None,
+    workers: int,
+    results_path: Path,
 ) -> list[str]:
     from tqdm import tqdm
 
@@ -313,12 +330,12 @@ def _run_jobs(
             bar.update(1)
 
         if workers == 1 or len(jobs) <= 1:
-            _init_worker(cfg)
+            _init_worker(cfg, ours)
             for job in jobs:
                 record(_task(job))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, ours)) as pool:
                 for doc in pool.imap_unordered(_task, jobs, chunksize=1):
                     record(doc)
     return errors
@@ -370,7 +387,7 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
 def write_outputs(
     out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult], agents: Sequence[str]
 ) -> None:
-    from robot_app.state import atomic_write_text
+    from interfaces.files import atomic_write_text
 
     atomic_write_text(out / "results.json", json.dumps(summary, indent=2, allow_nan=True) + "\n")
     buf = io.StringIO()
@@ -479,10 +496,12 @@ def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path:
     fig.savefig(path, dpi=110)
 
 
-def draw_trajectory(agent: str, episode: Episode, scene: Scene, cfg: Any, out: Path) -> Path:
+def draw_trajectory(
+    agent: str, episode: Episode, scene: Scene, cfg: Any, out: Path, ours: OursRunner | None = None
+) -> Path:
     from sim_backend.drawing import draw_home
 
-    result, world = run_pair(agent, scene, episode, cfg)
+    result, world = run_pair(agent, scene, episode, cfg, ours)
     path = out / f"trajectory_{episode.id}_{agent}.png"
     draw_home(
         scene,

@@ -1,6 +1,6 @@
 """How long the simulator takes to render what the robot senses.
 
-    python -m sim_backend.bench_render [--frames 200] [--windows 30] [--scene PATH]
+    python -m sim_backend.bench.render [--frames 200] [--windows 30] [--scene PATH]
 
 Prints medians (and 90th percentiles) over random free poses in the example
 home: one 160x120 RGB-D frame with a fallen person and a fire added, the

@@ -8,7 +8,7 @@ attachment.
 
 :func:`decode` checks every field's type against the dataclass annotations and
 raises :class:`SchemaError` naming the field; receivers log and drop such
-messages (see :func:`robot_app.zenoh_session.safe_handler`).
+messages (see :func:`interfaces.session.safe_handler`).
 """
 
 from __future__ import annotations

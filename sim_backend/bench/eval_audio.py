@@ -36,10 +36,10 @@ from numpy.typing import NDArray
 from scipy import signal
 from scipy.io import wavfile
 
-from perception.bench_audio import measure
 from perception.classifier import SoundClassifier
 from perception.detectors import DetectorBank
 from perception.triggers import CLASS_NAMES, TriggerRules
+from sim_backend.bench.audio_cost import measure
 from sim_backend.sound_sources import mix_at, noise_floor, render_source
 
 RATE = 16000
@@ -301,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(table)
     if args.out is not None:
-        from robot_app.state import atomic_write_text
+        from interfaces.files import atomic_write_text
 
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "audio_eval.json", json.dumps(report, indent=2) + "\n")

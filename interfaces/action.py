@@ -25,8 +25,8 @@ from typing import Any, Literal
 
 import zenoh
 
-from robot_app.keys import Keys
-from robot_app.schemas import (
+from interfaces.keys import Keys
+from interfaces.messages import (
     ErrorCode,
     SchemaError,
     SkillAck,
@@ -36,7 +36,7 @@ from robot_app.schemas import (
     SkillResult,
     decode,
 )
-from robot_app.zenoh_session import (
+from interfaces.session import (
     JSON,
     DropCounter,
     declare_queryable,

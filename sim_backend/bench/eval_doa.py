@@ -1,6 +1,6 @@
 """Measure the direction estimators on multichannel recordings simulated with pyroomacoustics.
 
-    python -m perception.eval_doa [--trials 20] [--seed 0] [--radius 0.045]
+    python -m sim_backend.bench.eval_doa [--trials 20] [--seed 0] [--radius 0.045]
 
 Three scenes: free field (anechoic), one reverberant room (RT60 about 0.5 s), and a
 source in the next room heard through a doorway (two rooms joined by a 0.9 m

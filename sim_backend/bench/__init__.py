@@ -1,0 +1,1 @@
+"""Benchmark and evaluation harnesses: the episode runner, audio and direction evals, timings."""
