@@ -48,6 +48,7 @@ LABELS: tuple[str, ...] = (
     "Smoke detector, smoke alarm",
     "Fire alarm",
     "Alarm",
+    "Carbon monoxide detector",
     "Thump, thud",
     "Thunk",
     "Slam",
@@ -118,6 +119,10 @@ def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
 # room's response has a notch at the tone's pitch.
 _REVERB_TRIM_DB = 10.0
 _REVERB_LOOKBACK = 19
+# A room's notches chop a steady beep into pieces 0.1-0.2 s long with gaps of a few
+# frames (RT60 0.5 s and up): gaps of at most this many frames (64 ms) inside a tone
+# are bridged before the timing is checked. T4's 0.1 s gaps (6 frames) stay open.
+_BRIDGE_FRAMES = 4
 
 
 def _trim_reverb(
@@ -133,6 +138,16 @@ def _trim_reverb(
     # Every masked frame's own window holds at least that frame, so no all-NaN rows.
     ref[mask] = np.nanmedian(recent[mask], axis=1)
     out: NDArray[np.bool_] = mask & (level >= ref * 10.0 ** (-drop_db / 10.0))
+    return out
+
+
+def _bridge(mask: NDArray[np.bool_], max_gap: int) -> NDArray[np.bool_]:
+    """``mask`` with off-runs of at most ``max_gap`` frames between two on-runs filled."""
+    out = mask.copy()
+    off = _runs(~mask)
+    for s, n in zip(off.starts, off.lengths, strict=True):
+        if n <= max_gap and s > 0 and s + n < mask.size:
+            out[s : s + n] = True
     return out
 
 
@@ -235,6 +250,13 @@ class DetectorBank:
                     out[label] *= 1.0 - out["Silence"]
         return out
 
+    def alarm_scores(self, mono: NDArray[np.float64]) -> dict[str, float]:
+        """The alarm-pattern labels alone (T3/T4 timing) for 16 kHz mono samples."""
+        out = dict.fromkeys(LABELS, 0.0)
+        self._alarms(spectrum(mono), out)
+        return {k: out[k] for k in (
+            "Smoke detector, smoke alarm", "Fire alarm", "Alarm", "Carbon monoxide detector")}
+
     def _alarms(self, spec: Spectrum, out: dict[str, float]) -> float:
         """Score T3/T4 patterns; return the strongest alarm score (to damp other labels)."""
         total = spec.power.sum(axis=1) + _EPS
@@ -247,6 +269,7 @@ class DetectorBank:
             )
             on = _trim_reverb(on, energy, _REVERB_TRIM_DB)
             peak = np.argmax(band_power, axis=1)
+            lit = on
             if not high:
                 # The 520 Hz sounder is a square wave: odd harmonics only. A musical note
                 # or a voice near 520 Hz has a strong second harmonic.
@@ -267,11 +290,14 @@ class DetectorBank:
                     axis=0,
                 )
                 on &= second < third
-            t3, t4 = _pattern_scores(_runs(on), peak, energy)
+                lit = on
+            on = _bridge(on, _BRIDGE_FRAMES)
+            t3, t4 = _pattern_scores(_runs(on), peak, energy, lit)
             if high:
                 out["Smoke detector, smoke alarm"] = max(out["Smoke detector, smoke alarm"], t3)
                 out["Fire alarm"] = max(out["Fire alarm"], 0.8 * t3, 0.3 * t4)
                 out["Alarm"] = max(out["Alarm"], 0.7 * t3, t4)
+                out["Carbon monoxide detector"] = max(out["Carbon monoxide detector"], t4)
                 out["Smoke detector, smoke alarm"] = max(
                     out["Smoke detector, smoke alarm"], 0.4 * t4
                 )
@@ -281,6 +307,7 @@ class DetectorBank:
                     out["Smoke detector, smoke alarm"], 0.8 * t3
                 )
                 out["Alarm"] = max(out["Alarm"], 0.7 * t3, 0.8 * t4)
+                out["Carbon monoxide detector"] = max(out["Carbon monoxide detector"], 0.8 * t4)
             best = max(best, t3, t4)
         return best
 
@@ -476,9 +503,14 @@ class DetectorBank:
         out["Music"] = 0.7 * tv
 
 
-def _steady(peak: NDArray[np.int64], level: NDArray[np.float64], s: int, n: int) -> bool:
-    """A sounder's pulse keeps its pitch and its level; a ringing glass decays."""
-    if np.ptp(peak[s : s + n]) > 2:
+def _steady(
+    peak: NDArray[np.int64], level: NDArray[np.float64], s: int, n: int, lit: NDArray[np.bool_]
+) -> bool:
+    """A sounder's pulse keeps its pitch and its level; a ringing glass decays.
+
+    Only the frames that were lit count for the pitch (bridged gaps have none)."""
+    seg = peak[s : s + n][lit[s : s + n]]
+    if seg.size == 0 or np.ptp(seg) > 2:
         return False
     third = max(1, n // 3)
     head = float(np.median(level[s : s + third]))
@@ -487,14 +519,19 @@ def _steady(peak: NDArray[np.int64], level: NDArray[np.float64], s: int, n: int)
 
 
 def _pattern_scores(
-    runs: Runs, peak: NDArray[np.int64], level: NDArray[np.float64]
+    runs: Runs,
+    peak: NDArray[np.int64],
+    level: NDArray[np.float64],
+    lit: NDArray[np.bool_] | None = None,
 ) -> tuple[float, float]:
     """Temporal-three and temporal-four scores from on-runs of a tonal band."""
     if runs.starts.size == 0:
         return 0.0, 0.0
     dur = runs.lengths * FRAME_S
+    if lit is None:
+        lit = np.ones(peak.shape, dtype=bool)
     steady = np.array(
-        [_steady(peak, level, s, n) for s, n in zip(runs.starts, runs.lengths, strict=True)]
+        [_steady(peak, level, s, n, lit) for s, n in zip(runs.starts, runs.lengths, strict=True)]
     )
     gaps = (runs.starts[1:] - (runs.starts[:-1] + runs.lengths[:-1])) * FRAME_S
 

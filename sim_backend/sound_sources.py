@@ -33,7 +33,7 @@ SOURCE_LABELS: dict[str, str] = {
     "box_fall": "Thunk",
     "suitcase_fall": "Thunk",
     "smoke_alarm_t3": "Smoke detector, smoke alarm",
-    "co_alarm_t4": "Alarm",
+    "co_alarm_t4": "Carbon monoxide detector",
     "low_freq_alarm_520": "Fire alarm",
     "help_call": "Shout",
     "scream": "Screaming",
