@@ -49,6 +49,6 @@ alert:
 
 perception:
   classifier:
-    backend: detectors    # detectors (no weights) | cnn | whisper_at
+    backend: learned      # learned (shipped model, needs torch) | detectors (no weights) | cnn | whisper_at
   direction:
     method: privileged    # privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none

@@ -1,8 +1,11 @@
 """The sound-event classifier interface and the factory that picks a backend.
 
 A classifier turns one audio window (frames x channels, float32 in [-1, 1]) into
-AudioSet display names with scores in [0, 1], best first. Three backends:
+AudioSet display names with scores in [0, 1], best first. Four backends:
 
+- ``learned`` (the default): the project's own sound-event model, trained by
+  ``home-emergency train audio`` on real recordings; its weights ship in
+  ``perception/models/`` (needs torch);
 - ``detectors``: signal-processing detectors that need no weights (always there);
 - ``cnn``: a small log-mel CNN in torch loading a checkpoint from a configured path;
 - ``whisper_at``: Whisper-AT (the research's classifier), used only when the
@@ -19,7 +22,7 @@ from numpy.typing import NDArray
 
 LabelScores = list[tuple[str, float]]
 
-BACKENDS: tuple[str, ...] = ("detectors", "cnn", "whisper_at")
+BACKENDS: tuple[str, ...] = ("learned", "detectors", "cnn", "whisper_at")
 
 
 @runtime_checkable
@@ -38,22 +41,31 @@ class ClassifierSettings:
     """Which backend to load and where its files are.
 
     ``checkpoint`` and ``labels`` are used by the ``cnn`` backend (a torch state
-    dict and a text file with one AudioSet display name per line);
+    dict and a text file with one AudioSet display name per line); for ``learned``
+    an empty ``checkpoint`` means the shipped model, else a ``sed.pt`` written by
+    ``train audio --out`` with its ``sed.json`` beside it;
     ``whisper_model`` names the Whisper-AT model size for ``whisper_at``.
     """
 
-    backend: str = "detectors"
+    backend: str = "learned"
     checkpoint: str = ""
     labels: str = ""
     device: str = "cpu"
     whisper_model: str = "tiny"
     top_k: int = 10
+    # Spoken calls for help (pocketsphinx) on windows labelled speech; [] turns it off.
+    keywords: tuple[str, ...] = (
+        "help", "help me", "somebody help", "call an ambulance", "i've fallen", "i have fallen",
+    )
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"classifier.backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.top_k < 1:
             raise ValueError(f"classifier.top_k must be >= 1, got {self.top_k}")
+        if isinstance(self.keywords, str) or not all(isinstance(k, str) for k in self.keywords):
+            raise ValueError(f"classifier.keywords must be a list of phrases, got {self.keywords!r}")
+        object.__setattr__(self, "keywords", tuple(self.keywords))
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"classifier.device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
 
@@ -86,7 +98,30 @@ def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:
 
 
 def load_classifier(settings: ClassifierSettings) -> SoundClassifier:
-    """Build the configured backend; missing files or packages raise a clear error."""
+    """Build the configured backend; missing files or packages raise a clear error.
+
+    With ``keywords`` set (the default) the backend is wrapped by the keyword
+    spotter for spoken calls for help, where pocketsphinx is installed."""
+    clf = _backend(settings)
+    if settings.keywords:
+        from perception.keywords import KeywordClassifier, spotter_or_none
+
+        spotter = spotter_or_none(settings.keywords)
+        if spotter is not None:
+            return KeywordClassifier(clf, spotter)
+    return clf
+
+
+def _backend(settings: ClassifierSettings) -> SoundClassifier:
+    if settings.backend == "learned":
+        from pathlib import Path
+
+        from perception import sed
+
+        if settings.checkpoint:
+            weights = Path(settings.checkpoint)
+            return sed.LearnedClassifier(weights, weights.with_suffix(".json"), top_k=settings.top_k)
+        return sed.LearnedClassifier(top_k=settings.top_k)
     if settings.backend == "detectors":
         from perception.detectors import DetectorBank
 

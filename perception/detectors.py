@@ -296,7 +296,7 @@ class DetectorBank:
             if high:
                 out["Smoke detector, smoke alarm"] = max(out["Smoke detector, smoke alarm"], t3)
                 out["Fire alarm"] = max(out["Fire alarm"], 0.8 * t3, 0.3 * t4)
-                out["Alarm"] = max(out["Alarm"], 0.7 * t3, t4)
+                out["Alarm"] = max(out["Alarm"], 0.7 * t3, 0.9 * t4)
                 out["Carbon monoxide detector"] = max(out["Carbon monoxide detector"], t4)
                 out["Smoke detector, smoke alarm"] = max(
                     out["Smoke detector, smoke alarm"], 0.4 * t4
@@ -306,7 +306,7 @@ class DetectorBank:
                 out["Smoke detector, smoke alarm"] = max(
                     out["Smoke detector, smoke alarm"], 0.8 * t3
                 )
-                out["Alarm"] = max(out["Alarm"], 0.7 * t3, 0.8 * t4)
+                out["Alarm"] = max(out["Alarm"], 0.7 * t3, 0.7 * t4)
                 out["Carbon monoxide detector"] = max(out["Carbon monoxide detector"], 0.8 * t4)
             best = max(best, t3, t4)
         return best

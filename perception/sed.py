@@ -1,10 +1,11 @@
 """The learned sound-event model: a small log-mel CNN trained by this project.
 
 ``home-emergency train audio`` builds a corpus from real recordings in Debian
-packages plus synthetic alarms, impacts and voices, trains this model and writes
-``perception/models/sed.pt`` (weights) and ``sed.json`` (classes, per-class
+packages plus synthetic alarms, impacts and voices, trains this model in torch and
+writes ``perception/models/sed.npz`` (weights) and ``sed.json`` (classes, per-class
 thresholds chosen on a validation split, training facts). Both ship with the
-project, so the ``learned`` backend works out of the box.
+project. Listening needs no torch: the forward pass runs in numpy (BatchNorm folded
+into the convolutions, each convolution one matrix product).
 
 Front end: the fixed log-mel of :mod:`perception.cnn` (16 kHz, 4 s, 64 bands,
 10 ms hop) averaged to 20 ms frames, as two level-free channels: each band minus
@@ -36,7 +37,7 @@ from perception.classifier import LabelScores, check_window
 from perception.cnn import RATE, log_mel
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
-WEIGHTS = MODEL_DIR / "sed.pt"
+WEIGHTS = MODEL_DIR / "sed.npz"
 METADATA = MODEL_DIR / "sed.json"
 
 # Class -> the AudioSet display name it reports (trigger lists use these).
@@ -80,13 +81,14 @@ def _torch() -> Any:
 
 
 def build_model(n_classes: int = len(CLASSES)) -> Any:
-    """The CNN (~99k parameters): 4 conv blocks, pooled over frequency, then mean+max in time."""
+    """The CNN (~99k parameters): a strided conv block and 3 more, pooled over frequency,
+    then mean+max over time (a short thud counts as much as a long tone)."""
     torch = _torch()
     nn = torch.nn
 
-    def block(cin: int, cout: int, pool: bool) -> Any:
+    def block(cin: int, cout: int, pool: bool, stride: int = 1) -> Any:
         layers: list[Any] = [
-            nn.Conv2d(cin, cout, 3, padding=1, bias=False),
+            nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False),
             nn.BatchNorm2d(cout),
             nn.ReLU(inplace=True),
         ]
@@ -100,8 +102,9 @@ def build_model(n_classes: int = len(CLASSES)) -> Any:
             c = CHANNELS
             self.norm = nn.BatchNorm2d(2)
             self.features = nn.Sequential(
-                block(2, c[0], True), block(c[0], c[1], True), block(c[1], c[2], True),
-                block(c[2], c[3], False),
+                # A strided first layer: the full-resolution maps were most of the cost.
+                block(2, c[0], False, stride=2), block(c[0], c[1], True),
+                block(c[1], c[2], True), block(c[2], c[3], False),
             )
             self.dropout = nn.Dropout(0.2)
             self.head = nn.Linear(c[3], n_classes)
@@ -148,8 +151,80 @@ def _logit(p: float) -> float:
     return math.log(p / (1 - p))
 
 
+def _fold(state: dict[str, NDArray[np.float32]], conv: str, bn: str
+          ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """A conv (no bias) followed by an eval-mode BatchNorm as one conv with a bias."""
+    w = state[conv + ".weight"].astype(np.float64)
+    scale = state[bn + ".weight"] / np.sqrt(state[bn + ".running_var"] + 1e-5)
+    bias = state[bn + ".bias"] - state[bn + ".running_mean"] * scale
+    return (w * scale[:, None, None, None]).astype(np.float32), bias.astype(np.float32)
+
+
+def _conv3(x: NDArray[np.float32], w: NDArray[np.float32], b: NDArray[np.float32]
+           ) -> NDArray[np.float32]:
+    """3x3 'same' convolution of (cin, h, w) as one matrix product (im2col)."""
+    cin, h, wd = x.shape
+    xp = np.pad(x, ((0, 0), (1, 1), (1, 1)))
+    cols = np.lib.stride_tricks.sliding_window_view(xp, (3, 3), axis=(1, 2))  # cin,h,w,3,3
+    cols = cols.transpose(0, 3, 4, 1, 2).reshape(cin * 9, h * wd)
+    out: NDArray[np.float32] = (w.reshape(w.shape[0], -1) @ cols + b[:, None]).reshape(
+        w.shape[0], h, wd)
+    return out
+
+
+def _pool2(x: NDArray[np.float32]) -> NDArray[np.float32]:
+    c, h, w = x.shape
+    out: NDArray[np.float32] = x[:, : h // 2 * 2, : w // 2 * 2].reshape(
+        c, h // 2, 2, w // 2, 2).max(axis=(2, 4))
+    return out
+
+
+class NumpySed:
+    """The trained network's forward pass in numpy (no torch needed to listen).
+
+    BatchNorms are folded into the convolutions; the output equals the torch
+    model's in eval mode to float32 rounding (checked by the tests)."""
+
+    def __init__(self, state: dict[str, NDArray[np.float32]]) -> None:
+        nm = state["norm.running_mean"]
+        self.in_scale = (state["norm.weight"] / np.sqrt(state["norm.running_var"] + 1e-5)
+                         ).astype(np.float32)
+        self.in_bias = (state["norm.bias"] - nm * self.in_scale).astype(np.float32)
+        self.layers = [_fold(state, f"features.{i}.0", f"features.{i}.1") for i in range(4)]
+        self.head_w = state["head.weight"].astype(np.float32)
+        self.head_b = state["head.bias"].astype(np.float32)
+
+    def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """(2, mels, frames) features -> (classes,) logits."""
+        h = x * self.in_scale[:, None, None] + self.in_bias[:, None, None]
+        for i, (w, b) in enumerate(self.layers):
+            if i == 0:
+                # Stride 2: the 'same' convolution at even rows and columns.
+                h = np.maximum(_conv3(h.astype(np.float32), w, b)[:, ::2, ::2], 0.0)
+                continue
+            h = np.maximum(_conv3(np.ascontiguousarray(h, dtype=np.float32), w, b), 0.0)
+            if i < 3:
+                h = _pool2(h)
+        t = h.mean(axis=1)  # over mel bands: (channels, frames)
+        pooled = t.mean(axis=1) + t.max(axis=1)
+        out: NDArray[np.float32] = self.head_w @ pooled + self.head_b
+        return out
+
+
+def save_weights(state: dict[str, Any], path: Path) -> None:
+    """A torch state dict as a plain ``.npz`` (what :class:`LearnedClassifier` reads)."""
+    arrays = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in state.items()
+              if v.dtype.is_floating_point}
+    np.savez(path, **arrays)
+
+
+def load_weights(path: Path) -> dict[str, NDArray[np.float32]]:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
 class LearnedClassifier:
-    """SoundClassifier backed by the shipped (or a given) trained model."""
+    """SoundClassifier backed by the shipped (or a given) trained model; numpy only."""
 
     name = "learned"
 
@@ -160,8 +235,6 @@ class LearnedClassifier:
         top_k: int = 10,
         alarm_pattern: bool = True,
     ) -> None:
-        torch = _torch()
-        self._torch = torch
         self.meta = SedMetadata.read(Path(metadata))
         weights = Path(weights)
         if not weights.is_file():
@@ -169,15 +242,15 @@ class LearnedClassifier:
                 f"learned model weights {weights} not found: run `home-emergency train audio`"
             )
         try:
-            state = torch.load(weights, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises many types for a corrupt file
-            raise ValueError(f"{weights} is not a torch state dict: {exc}") from exc
-        model = build_model(len(self.meta.classes))
-        try:
-            model.load_state_dict(state)
-        except RuntimeError as exc:
-            raise ValueError(f"{weights} does not fit the model: {exc}") from exc
-        self.model = model.eval()
+            state = load_weights(weights)
+            self.net = NumpySed(state)
+        except (OSError, ValueError, KeyError) as exc:
+            raise ValueError(f"{weights} is not a model written by `train audio`: {exc}") from exc
+        if self.head_outputs != len(self.meta.classes):
+            raise ValueError(
+                f"{weights} has {self.head_outputs} outputs but {metadata} names "
+                f"{len(self.meta.classes)} classes"
+            )
         # Calibration: logit shift that puts each class's chosen threshold at 0.5.
         self._shift = np.array(
             [_logit(self.meta.thresholds.get(c, 0.5)) for c in self.meta.classes]
@@ -190,19 +263,19 @@ class LearnedClassifier:
 
             self._pattern = DetectorBank()
 
+    @property
+    def head_outputs(self) -> int:
+        return int(self.net.head_w.shape[0])
+
     def probabilities(self, mono: NDArray[np.float64]) -> NDArray[np.float64]:
         """Raw per-class sigmoid outputs (uncalibrated) for 16 kHz mono samples."""
-        x = self._torch.from_numpy(features(mono)).unsqueeze(0)
-        with self._torch.inference_mode():
-            logits = self.model(x)[0].numpy().astype(np.float64)
+        logits = self.net.logits(features(mono)).astype(np.float64)
         out: NDArray[np.float64] = 1.0 / (1.0 + np.exp(-logits))
         return out
 
     def scores(self, mono: NDArray[np.float64]) -> dict[str, float]:
         """Calibrated score (0.5 = the class's threshold) of every reported label."""
-        x = self._torch.from_numpy(features(mono)).unsqueeze(0)
-        with self._torch.inference_mode():
-            logits = self.model(x)[0].numpy().astype(np.float64)
+        logits = self.net.logits(features(mono)).astype(np.float64)
         cal = 1.0 / (1.0 + np.exp(-(logits - self._shift)))
         out = {label: float(s) for label, s in zip(self.labels, cal, strict=True)}
         if self._pattern is not None:

@@ -8,7 +8,8 @@
     home-emergency monitor                           watch a robot; acknowledge its alerts
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
-    home-emergency eval audio                        sound-event detection figures
+    home-emergency eval audio                        the listening path on held-out recordings
+    home-emergency train audio                       rebuild the audio corpus and the learned model
 
 User errors (a bad config, scene or episode file) print one line naming the
 file and field and exit with status 2, without a traceback.
@@ -97,6 +98,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from sim_backend.bench import train_audio
+
+    return train_audio.main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="home-emergency",
@@ -181,6 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("what", choices=["audio"])
     ev.add_argument("rest", nargs=argparse.REMAINDER)
     ev.set_defaults(func=cmd_eval)
+
+    tr = sub.add_parser("train", help="`train audio`: rebuild the sound corpus and model")
+    tr.add_argument("what", choices=["audio"])
+    tr.add_argument("rest", nargs=argparse.REMAINDER)
+    tr.set_defaults(func=cmd_train)
     return p
 
 

@@ -1,7 +1,11 @@
-"""Audio trigger evaluation: precision/recall per emergency class and false alarms per hour.
+"""Audio trigger evaluation on rendered sounds (``eval audio --synthetic``).
 
-    home-emergency eval audio [--out DIR] [--seconds-of-background N] [--seeds K]
-                              [--no-cnn] [--rendered-only]
+    home-emergency eval audio --synthetic [--out DIR] [--seconds-of-background N]
+                              [--seeds K] [--no-cnn] [--rendered-only]
+
+``eval audio`` without ``--synthetic`` is the held-out evaluation on real
+recordings (:mod:`sim_backend.bench.eval_heldout`). This one is the quick check of
+the weight-free detector bank on the simulator's own renderings:
 
 Each sample is one 4 s window at 16 kHz: a source at 0, 10, 20 or 30 dB of
 attenuation (as if heard from another room) in white or pink noise at -50 dBFS,
@@ -16,7 +20,6 @@ classified by the detector bank and matched against the default trigger lists.
 - false alarms per hour: a stream of negatives (N seconds, with gaps) slid through
   at a 1 s hop with the trigger debounce, as the robot would listen.
 
-The CO alarm (temporal-four, "Alarm") is none of the three classes and is left out.
 ``ms_per_window`` times each backend (the CNN with random weights: cost only).
 """
 
@@ -276,8 +279,16 @@ def evaluate(
 
 
 def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--synthetic" not in argv:
+        from sim_backend.bench import eval_heldout
+
+        return eval_heldout.main(argv)
+    argv.remove("--synthetic")
     parser = argparse.ArgumentParser(
-        prog="home-emergency eval audio", description=__doc__.split("\n")[0]
+        prog="home-emergency eval audio --synthetic", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--out", type=Path, help="write DIR/audio_eval.json")
     parser.add_argument(

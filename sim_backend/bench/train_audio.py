@@ -13,7 +13,7 @@
 4. choose each class's threshold on the validation packages: the lowest that gives
    at most ``--val-fph`` false triggers an hour (two consecutive windows, as the
    trigger rules ask) on a stream of their everyday sounds; none for the alarms;
-5. write ``sed.pt`` and ``sed.json`` (classes, thresholds, what was trained on).
+5. write ``sed.npz`` and ``sed.json`` (classes, thresholds, what was trained on).
 
 Deterministic: one seed drives every draw; torch runs its deterministic kernels.
 """
@@ -206,23 +206,56 @@ def mix_window(
     return win, labels
 
 
-def make_set(
-    n: int, pools: Pools, rirs: list[F32], rng: np.random.Generator, desc: str
-) -> tuple[NDArray[np.float16], NDArray[np.float32]]:
-    classes = [c for c in sed.CLASSES if c in CLASS_WEIGHTS and (
-        pools.count(c) or c in ("smoke_alarm", "co_alarm", "impact", "glass"))]
-    w = np.array([CLASS_WEIGHTS[c] for c in classes])
-    w /= w.sum()
+_CHUNK = 250
+_SHARED: dict[str, object] = {}
+
+
+def _mix_chunk(job: tuple[int, int, int]) -> tuple[NDArray[np.float16], NDArray[np.float32]]:
+    """Windows ``[lo, hi)`` of a set, drawn from a generator seeded by (seed, chunk):
+    the same set whatever the number of workers."""
+    seed, chunk, n = job
+    pools: Pools = _SHARED["pools"]  # type: ignore[assignment]
+    rirs: list[F32] = _SHARED["rirs"]  # type: ignore[assignment]
+    classes: list[str] = _SHARED["classes"]  # type: ignore[assignment]
+    w: NDArray[np.float64] = _SHARED["weights"]  # type: ignore[assignment]
+    rng = np.random.default_rng([seed, chunk])
     X = np.zeros((n, 2, 64, sed.FRAMES), np.float16)
     Y = np.zeros((n, len(sed.CLASSES)), np.float32)
     idx = {c: i for i, c in enumerate(sed.CLASSES)}
-    for i in tqdm(range(n), desc=desc, unit="win", mininterval=1.0):
+    for i in range(n):
         cls = str(rng.choice(classes, p=w))
         win, labels = mix_window(cls, pools, rirs, rng)
         X[i] = sed.features(win.astype(np.float64))
         for c, v in labels.items():
             Y[i, idx[c]] = v
     return X, Y
+
+
+def make_set(
+    n: int, pools: Pools, rirs: list[F32], seed: int, desc: str, workers: int = 2
+) -> tuple[NDArray[np.float16], NDArray[np.float32]]:
+    """``n`` augmented windows (features and labels), mixed by ``workers`` processes."""
+    import multiprocessing as mp
+
+    classes = [c for c in sed.CLASSES if c in CLASS_WEIGHTS and (
+        pools.count(c) or c in ("smoke_alarm", "co_alarm", "impact", "glass"))]
+    w = np.array([CLASS_WEIGHTS[c] for c in classes])
+    _SHARED.update(pools=pools, rirs=rirs, classes=classes, weights=w / w.sum())
+    jobs = [(seed, k, min(_CHUNK, n - lo)) for k, lo in enumerate(range(0, n, _CHUNK))]
+    parts: list[tuple[NDArray[np.float16], NDArray[np.float32]]] = []
+    bar = tqdm(total=n, desc=desc, unit="win", mininterval=1.0)
+    if workers > 1:
+        # fork: the workers share the decoded corpus instead of pickling it.
+        with mp.get_context("fork").Pool(workers) as pool:
+            for part in pool.imap(_mix_chunk, jobs):
+                parts.append(part)
+                bar.update(len(part[0]))
+    else:
+        for job in jobs:
+            parts.append(_mix_chunk(job))
+            bar.update(job[2])
+    bar.close()
+    return np.concatenate([x for x, _ in parts]), np.concatenate([y for _, y in parts])
 
 
 def room_bank(n: int, rng: np.random.Generator, lo: float = 0.1, hi: float = 1.2) -> list[F32]:
@@ -368,15 +401,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA,
                     help="where packages are downloaded, unpacked and decoded")
     ap.add_argument("--out", type=Path, default=sed.MODEL_DIR,
-                    help="where sed.pt and sed.json are written (default: the shipped model)")
-    ap.add_argument("--examples", type=int, default=9000, help="training windows")
-    ap.add_argument("--epochs", type=int, default=6)
+                    help="where sed.npz and sed.json are written (default: the shipped model)")
+    ap.add_argument("--examples", type=int, default=6000, help="training windows")
+    ap.add_argument("--epochs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--val-seconds", type=float, default=3600.0,
                     help="seconds of everyday validation audio for the thresholds")
     ap.add_argument("--val-fph", type=float, default=0.5,
                     help="false triggers an hour allowed on validation, per class")
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--workers", type=int, default=2, help="processes mixing the windows")
     args = ap.parse_args(argv)
 
     import torch
@@ -393,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     add_voices(val, np.random.default_rng(args.seed + 100), 20)
     rirs_train = room_bank(160, rng)
     rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
-    X, Y = make_set(args.examples, train, rirs_train, rng, "mix train")
+    X, Y = make_set(args.examples, train, rirs_train, args.seed, "mix train", args.workers)
     model = fit(X, Y, args.epochs, args.seed)
     del X, Y
     log("thresholds on the validation packages:")
@@ -401,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
         model, val, rirs_val, np.random.default_rng(args.seed + 300), args.val_seconds,
         args.val_fph, log)
     args.out.mkdir(parents=True, exist_ok=True)
-    torch.save(model.state_dict(), args.out / "sed.pt")  # type: ignore[attr-defined]
+    sed.save_weights(model.state_dict(), args.out / "sed.npz")  # type: ignore[attr-defined]
     info = {
         "seed": args.seed, "examples": args.examples, "epochs": args.epochs,
         "train_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "train"),
@@ -410,8 +444,8 @@ def main(argv: list[str] | None = None) -> int:
         "validation": report, "train_seconds": round(time.monotonic() - t0, 1),
     }
     sed.SedMetadata(sed.CLASSES, thresholds, info).write(args.out / "sed.json")
-    size = (args.out / "sed.pt").stat().st_size
-    log(f"wrote {args.out / 'sed.pt'} ({size / 1e6:.2f} MB) and sed.json in "
+    size = (args.out / "sed.npz").stat().st_size
+    log(f"wrote {args.out / 'sed.npz'} ({size / 1e6:.2f} MB) and sed.json in "
         f"{time.monotonic() - t0:.0f} s")
     return 0
 

@@ -13,6 +13,7 @@ from sim_backend.bench import eval_audio
 def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = eval_audio.main(
         [
+            "--synthetic",
             "--out",
             str(tmp_path),
             "--seconds-of-background",
@@ -50,5 +51,5 @@ def test_missing_tools_are_noted_not_fatal(monkeypatch: pytest.MonkeyPatch) -> N
 
 def test_bad_arguments_exit_with_a_message(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
-        eval_audio.main(["--seconds-of-background", "1"])
+        eval_audio.main(["--synthetic", "--seconds-of-background", "1"])
     assert "seconds-of-background" in capsys.readouterr().err

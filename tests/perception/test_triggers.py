@@ -15,18 +15,48 @@ from sim_backend.sound_sources import mix_at, noise_floor, render_source
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "triggers.yaml"
 
 
-def test_defaults_match_the_paper_lists() -> None:
+def test_defaults_are_the_paper_lists_plus_co_and_calls_for_help() -> None:
     rules = TriggerRules()
     assert rules.labels_for("falls") == ("Thump, thud", "Thunk")
-    assert rules.labels_for("fires") == ("Smoke detector, smoke alarm", "Fire alarm")
-    assert rules.labels_for("distress") == ("Screaming", "Shout", "Yell")
+    assert rules.labels_for("fires") == (
+        "Smoke detector, smoke alarm",
+        "Fire alarm",
+        "Carbon monoxide detector",
+    )
+    assert rules.labels_for("distress") == ("Screaming", "Shout", "Yell", "Call for help")
     with pytest.raises(ValueError, match="unknown emergency class 'flood'"):
         rules.labels_for("flood")
 
 
-def test_config_file_holds_the_defaults() -> None:
+def test_config_file_holds_the_default_lists_and_asks_for_two_windows() -> None:
     doc = yaml.safe_load(CONFIG.read_text())
-    assert TriggerSettings.from_mapping(doc["triggers"]) == TriggerSettings()
+    shipped = TriggerSettings.from_mapping(doc["triggers"])
+    for (name, tc), (_, default) in zip(
+        shipped.classes.items(), TriggerSettings().classes.items(), strict=True
+    ):
+        assert tc.labels == default.labels, name
+        assert tc.threshold == 0.5
+        assert tc.min_windows == 2
+    assert shipped.debounce_s == TriggerSettings().debounce_s
+
+
+def test_consecutive_windows_rule() -> None:
+    two = TriggerClass(("Thump, thud",), 0.5, min_windows=2)
+    rules = TriggerRules(TriggerSettings(TriggerClasses(falls=two)))
+    quiet = [("Speech", 0.9)]
+    thud = [("Thump, thud", 0.8)]
+    # A stream at a 1 s hop: one stray window over threshold is not enough.
+    assert rules.match(quiet, 4.0) is None
+    assert rules.match(thud, 5.0) is None
+    assert rules.match(quiet, 6.0) is None
+    assert rules.match(thud, 7.0) is None
+    assert rules.match(thud, 8.0) == ("falls", "Thump, thud", 0.8)
+    # An isolated window (no window in the last max_hop_s) is judged on its own.
+    assert rules.match(thud, 20.0) == ("falls", "Thump, thud", 0.8)
+    with pytest.raises(ValueError, match="min_windows"):
+        TriggerClass(("Thunk",), 0.5, min_windows=0)
+    with pytest.raises(ValueError, match="max_hop_s"):
+        TriggerSettings(max_hop_s=0.0)
 
 
 def test_best_label_over_threshold_wins() -> None:
@@ -78,6 +108,8 @@ def test_custom_classes_and_thresholds() -> None:
         ({"debounce_s": -1}, "debounce_s"),
         ({"debounce_s": "soon"}, "debounce_s"),
         ({"debounse_s": 3}, "unknown keys"),
+        ({"classes": {"falls": {"min_windows": 9}}}, "min_windows"),
+        ({"classes": {"falls": {"min_window": 2}}}, "unknown keys"),
     ],
 )
 def test_bad_config_names_the_field(doc: dict[str, object], message: str) -> None:
