@@ -226,7 +226,9 @@ def test_cnn_checkpoint_loads_and_classifies(tmp_path: Path) -> None:
     ckpt, labels = tmp_path / "cnn.pt", tmp_path / "labels.txt"
     save_checkpoint(ckpt, labels, CNN_LABELS, seed=1)
     clf = load_classifier(
-        ClassifierSettings(backend="cnn", checkpoint=str(ckpt), labels=str(labels), top_k=3)
+        ClassifierSettings(
+            backend="cnn", checkpoint=str(ckpt), labels=str(labels), top_k=3, keywords=()
+        )
     )
     assert isinstance(clf, TorchCnnClassifier) and clf.name == "cnn"
     out = clf.classify(window("scream", 0), RATE)
