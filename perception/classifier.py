@@ -55,7 +55,12 @@ class ClassifierSettings:
     top_k: int = 10
     # Spoken calls for help (pocketsphinx) on windows labelled speech; [] turns it off.
     keywords: tuple[str, ...] = (
-        "help", "help me", "somebody help", "call an ambulance", "i've fallen", "i have fallen",
+        "help",
+        "help me",
+        "somebody help",
+        "call an ambulance",
+        "i've fallen",
+        "i have fallen",
     )
 
     def __post_init__(self) -> None:
@@ -64,7 +69,9 @@ class ClassifierSettings:
         if self.top_k < 1:
             raise ValueError(f"classifier.top_k must be >= 1, got {self.top_k}")
         if isinstance(self.keywords, str) or not all(isinstance(k, str) for k in self.keywords):
-            raise ValueError(f"classifier.keywords must be a list of phrases, got {self.keywords!r}")
+            raise ValueError(
+                f"classifier.keywords must be a list of phrases, got {self.keywords!r}"
+            )
         object.__setattr__(self, "keywords", tuple(self.keywords))
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"classifier.device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
@@ -120,7 +127,9 @@ def _backend(settings: ClassifierSettings) -> SoundClassifier:
 
         if settings.checkpoint:
             weights = Path(settings.checkpoint)
-            return sed.LearnedClassifier(weights, weights.with_suffix(".json"), top_k=settings.top_k)
+            return sed.LearnedClassifier(
+                weights, weights.with_suffix(".json"), top_k=settings.top_k
+            )
         return sed.LearnedClassifier(top_k=settings.top_k)
     if settings.backend == "detectors":
         from perception.detectors import DetectorBank

@@ -254,8 +254,15 @@ class DetectorBank:
         """The alarm-pattern labels alone (T3/T4 timing) for 16 kHz mono samples."""
         out = dict.fromkeys(LABELS, 0.0)
         self._alarms(spectrum(mono), out)
-        return {k: out[k] for k in (
-            "Smoke detector, smoke alarm", "Fire alarm", "Alarm", "Carbon monoxide detector")}
+        return {
+            k: out[k]
+            for k in (
+                "Smoke detector, smoke alarm",
+                "Fire alarm",
+                "Alarm",
+                "Carbon monoxide detector",
+            )
+        }
 
     def _alarms(self, spec: Spectrum, out: dict[str, float]) -> float:
         """Score T3/T4 patterns; return the strongest alarm score (to damp other labels)."""

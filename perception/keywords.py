@@ -40,11 +40,11 @@ DEFAULT_PHRASES: tuple[str, ...] = (
 )
 # Keyphrase detection thresholds (pocketsphinx's scale: smaller finds more). Short
 # phrases need a stricter one, or every "hello" or "health" is a call for help.
-_THRESHOLD_BY_WORDS = {1: 1e-30, 2: 1e-25, 3: 1e-20}
+_THRESHOLD_BY_WORDS = {1: 1e-20, 2: 1e-30, 3: 1e-40}
 
 
 def _threshold(phrase: str) -> float:
-    return _THRESHOLD_BY_WORDS.get(len(phrase.split()), 1e-20)
+    return _THRESHOLD_BY_WORDS.get(len(phrase.split()), 1e-40)
 
 
 class KeywordSpotter:
@@ -114,7 +114,7 @@ class KeywordClassifier:
         spotter: KeywordSpotter,
         gate_labels: Sequence[str] = ("Speech", "Shout", "Yell"),
         gate: float = 0.3,
-        tail_s: float = 2.0,
+        tail_s: float = 1.5,
     ) -> None:
         self.inner = inner
         self.name = f"{inner.name}+keywords"
@@ -141,7 +141,7 @@ class KeywordClassifier:
         if phrase is None:
             return labels
         self.spotted += 1
-        return sorted([*labels, (CALL_FOR_HELP, 0.9)], key=lambda kv: -kv[1])
+        return sorted([*labels, (CALL_FOR_HELP, 0.95)], key=lambda kv: -kv[1])
 
 
 def spotter_or_none(phrases: Sequence[str]) -> KeywordSpotter | None:

@@ -103,8 +103,10 @@ def build_model(n_classes: int = len(CLASSES)) -> Any:
             self.norm = nn.BatchNorm2d(2)
             self.features = nn.Sequential(
                 # A strided first layer: the full-resolution maps were most of the cost.
-                block(2, c[0], False, stride=2), block(c[0], c[1], True),
-                block(c[1], c[2], True), block(c[2], c[3], False),
+                block(2, c[0], False, stride=2),
+                block(c[0], c[1], True),
+                block(c[1], c[2], True),
+                block(c[2], c[3], False),
             )
             self.dropout = nn.Dropout(0.2)
             self.head = nn.Linear(c[3], n_classes)
@@ -151,8 +153,9 @@ def _logit(p: float) -> float:
     return math.log(p / (1 - p))
 
 
-def _fold(state: dict[str, NDArray[np.float32]], conv: str, bn: str
-          ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+def _fold(
+    state: dict[str, NDArray[np.float32]], conv: str, bn: str
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """A conv (no bias) followed by an eval-mode BatchNorm as one conv with a bias."""
     w = state[conv + ".weight"].astype(np.float64)
     scale = state[bn + ".weight"] / np.sqrt(state[bn + ".running_var"] + 1e-5)
@@ -160,22 +163,25 @@ def _fold(state: dict[str, NDArray[np.float32]], conv: str, bn: str
     return (w * scale[:, None, None, None]).astype(np.float32), bias.astype(np.float32)
 
 
-def _conv3(x: NDArray[np.float32], w: NDArray[np.float32], b: NDArray[np.float32]
-           ) -> NDArray[np.float32]:
+def _conv3(
+    x: NDArray[np.float32], w: NDArray[np.float32], b: NDArray[np.float32]
+) -> NDArray[np.float32]:
     """3x3 'same' convolution of (cin, h, w) as one matrix product (im2col)."""
     cin, h, wd = x.shape
     xp = np.pad(x, ((0, 0), (1, 1), (1, 1)))
     cols = np.lib.stride_tricks.sliding_window_view(xp, (3, 3), axis=(1, 2))  # cin,h,w,3,3
     cols = cols.transpose(0, 3, 4, 1, 2).reshape(cin * 9, h * wd)
     out: NDArray[np.float32] = (w.reshape(w.shape[0], -1) @ cols + b[:, None]).reshape(
-        w.shape[0], h, wd)
+        w.shape[0], h, wd
+    )
     return out
 
 
 def _pool2(x: NDArray[np.float32]) -> NDArray[np.float32]:
     c, h, w = x.shape
-    out: NDArray[np.float32] = x[:, : h // 2 * 2, : w // 2 * 2].reshape(
-        c, h // 2, 2, w // 2, 2).max(axis=(2, 4))
+    out: NDArray[np.float32] = (
+        x[:, : h // 2 * 2, : w // 2 * 2].reshape(c, h // 2, 2, w // 2, 2).max(axis=(2, 4))
+    )
     return out
 
 
@@ -187,8 +193,9 @@ class NumpySed:
 
     def __init__(self, state: dict[str, NDArray[np.float32]]) -> None:
         nm = state["norm.running_mean"]
-        self.in_scale = (state["norm.weight"] / np.sqrt(state["norm.running_var"] + 1e-5)
-                         ).astype(np.float32)
+        self.in_scale = (state["norm.weight"] / np.sqrt(state["norm.running_var"] + 1e-5)).astype(
+            np.float32
+        )
         self.in_bias = (state["norm.bias"] - nm * self.in_scale).astype(np.float32)
         self.layers = [_fold(state, f"features.{i}.0", f"features.{i}.1") for i in range(4)]
         self.head_w = state["head.weight"].astype(np.float32)
@@ -213,8 +220,11 @@ class NumpySed:
 
 def save_weights(state: dict[str, Any], path: Path) -> None:
     """A torch state dict as a plain ``.npz`` (what :class:`LearnedClassifier` reads)."""
-    arrays = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in state.items()
-              if v.dtype.is_floating_point}
+    arrays = {
+        k: v.detach().cpu().numpy().astype(np.float32)
+        for k, v in state.items()
+        if v.dtype.is_floating_point
+    }
     np.savez(path, **arrays)
 
 

@@ -35,8 +35,10 @@ class TriggerClass:
     min_windows: int = 1
 
     def __post_init__(self) -> None:
-        if isinstance(self.min_windows, bool) or not isinstance(self.min_windows, int) or not (
-            1 <= self.min_windows <= 4
+        if (
+            isinstance(self.min_windows, bool)
+            or not isinstance(self.min_windows, int)
+            or not (1 <= self.min_windows <= 4)
         ):
             raise ValueError(f"min_windows must be an integer in 1..4, got {self.min_windows!r}")
         if isinstance(self.labels, str) or not all(isinstance(x, str) for x in self.labels):

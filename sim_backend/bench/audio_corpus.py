@@ -157,8 +157,12 @@ _RULES: tuple[tuple[str, str, str | None], ...] = (
     ("freedroidrpg", r"(voice_samples|tux_ingame_comments)", "speech"),
     ("freedroidrpg", r"bot_sounds", None),
     ("flare", r"npcs/", "speech"),
-    ("warzone2100", r"/(tutorial|memressp|vtoltalk|proxmessages|countdown|coltive|nexus|"
-     r"trnsppil|multi)/|sequenceaudio/", "speech"),
+    (
+        "warzone2100",
+        r"/(tutorial|memressp|vtoltalk|proxmessages|countdown|coltive|nexus|"
+        r"trnsppil|multi)/|sequenceaudio/",
+        "speech",
+    ),
     ("supertux", r"/speech/", "speech"),
     # music
     ("", r"(/music/|/tunes/|/titles/|soundtrack|/songs/|/music)", "music"),
@@ -205,8 +209,7 @@ def fetch(data_dir: Path, packages: Iterable[str], log: Callable[[str], None] = 
             if shutil.which("apt-get") is None:
                 raise RuntimeError(f"apt-get is needed to fetch {pkg}")
             log(f"apt-get download {pkg}")
-            subprocess.run(["apt-get", "download", pkg], cwd=debs, check=True,
-                           capture_output=True)
+            subprocess.run(["apt-get", "download", pkg], cwd=debs, check=True, capture_output=True)
         deb = sorted(debs.glob(f"{pkg}_*.deb"))[-1]
         root.mkdir(parents=True, exist_ok=True)
         subprocess.run(["dpkg-deb", "-x", str(deb), str(root)], check=True)
@@ -245,8 +248,9 @@ def decode(path: Path, max_s: float, start_frac: float = 0.1) -> NDArray[np.floa
         rate = int(info.samplerate)
         keep = int(max_s * rate)
         start = int(start_frac * n_in) if n_in > keep else 0
-        x, rate = sf.read(str(path), start=start, frames=min(keep, n_in - start),
-                          dtype="float64", always_2d=True)
+        x, rate = sf.read(
+            str(path), start=start, frames=min(keep, n_in - start), dtype="float64", always_2d=True
+        )
     except Exception:  # libsndfile raises RuntimeError/LibsndfileError/ValueError
         return None
     if x.size == 0:
@@ -275,8 +279,9 @@ class PackageAudio:
         return float(sum(c.size for c in self.clips)) / RATE
 
 
-def load_package(data_dir: Path, package: str, recordings: list[Recording],
-                 max_s: float) -> PackageAudio:
+def load_package(
+    data_dir: Path, package: str, recordings: list[Recording], max_s: float
+) -> PackageAudio:
     """Decode (or read from the cache) one package's labelled clips."""
     cache = data_dir / "cache" / f"{package}-{int(max_s)}s.npz"
     recs = [r for r in recordings if r.package == package]
@@ -284,10 +289,12 @@ def load_package(data_dir: Path, package: str, recordings: list[Recording],
     if cache.is_file():
         z = np.load(cache, allow_pickle=False)
         flat, offs = z["audio"], z["offsets"]
-        clips = [(flat[offs[i]:offs[i + 1]].astype(np.float32) / 32767.0)
-                 for i in range(len(offs) - 1)]
-        return PackageAudio(package, split, clips, [str(x) for x in z["labels"]],
-                            [str(x) for x in z["paths"]])
+        clips = [
+            (flat[offs[i] : offs[i + 1]].astype(np.float32) / 32767.0) for i in range(len(offs) - 1)
+        ]
+        return PackageAudio(
+            package, split, clips, [str(x) for x in z["labels"]], [str(x) for x in z["paths"]]
+        )
     clips, labels, paths = [], [], []
     root = data_dir / "x" / package
     for r in recs:
@@ -299,9 +306,14 @@ def load_package(data_dir: Path, package: str, recordings: list[Recording],
         paths.append(r.path)
     cache.parent.mkdir(parents=True, exist_ok=True)
     offs = np.cumsum([0] + [c.size for c in clips]).astype(np.int64)
-    flat = (np.concatenate(clips) if clips else np.zeros(0, np.float32))
-    np.savez(cache, audio=np.clip(flat * 32767.0, -32767, 32767).astype(np.int16),
-             offsets=offs, labels=np.array(labels, dtype=str), paths=np.array(paths, dtype=str))
+    flat = np.concatenate(clips) if clips else np.zeros(0, np.float32)
+    np.savez(
+        cache,
+        audio=np.clip(flat * 32767.0, -32767, 32767).astype(np.int16),
+        offsets=offs,
+        labels=np.array(labels, dtype=str),
+        paths=np.array(paths, dtype=str),
+    )
     return PackageAudio(package, split, clips, labels, paths)
 
 

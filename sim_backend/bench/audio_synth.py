@@ -75,7 +75,9 @@ def alarm(kind: str, rng: np.random.Generator, seconds: float = 4.0) -> tuple[F3
     return _norm(tone * gate), bool(gate.max() > 0.5)
 
 
-def _modes(freqs: list[float], decays: list[float], amps: list[float], n: int) -> NDArray[np.float64]:
+def _modes(
+    freqs: list[float], decays: list[float], amps: list[float], n: int
+) -> NDArray[np.float64]:
     t = np.arange(n) / RATE
     out = np.zeros(n)
     for f, d, a in zip(freqs, decays, amps, strict=True):
@@ -83,10 +85,13 @@ def _modes(freqs: list[float], decays: list[float], amps: list[float], n: int) -
     return out
 
 
-def _noise_burst(rng: np.random.Generator, n: int, lo: float, hi: float, decay: float) -> NDArray[np.float64]:
+def _noise_burst(
+    rng: np.random.Generator, n: int, lo: float, hi: float, decay: float
+) -> NDArray[np.float64]:
     x = rng.standard_normal(n)
-    sos = signal.butter(2, [max(lo, 20.0), min(hi, RATE / 2 - 100)], "bandpass", fs=RATE,
-                        output="sos")
+    sos = signal.butter(
+        2, [max(lo, 20.0), min(hi, RATE / 2 - 100)], "bandpass", fs=RATE, output="sos"
+    )
     t = np.arange(n) / RATE
     out: NDArray[np.float64] = signal.sosfilt(sos, x) * np.exp(-t / decay)
     return out
@@ -107,7 +112,8 @@ def impact(rng: np.random.Generator) -> F32:
     amps = list(rng.uniform(0.3, 1.0, k))
     body = _modes(freqs, decays, amps, n)
     body += rng.uniform(0.2, 1.0) * _noise_burst(
-        rng, n, rng.uniform(30, 100), rng.uniform(400, 4000), rng.uniform(0.01, 0.06))
+        rng, n, rng.uniform(30, 100), rng.uniform(400, 4000), rng.uniform(0.01, 0.06)
+    )
     out += body
     # Bounces and limbs: smaller copies a little later.
     for _ in range(int(rng.integers(0, 3))):
@@ -129,8 +135,12 @@ def glass(rng: np.random.Generator) -> F32:
         s = int(min(rng.exponential(0.15), 0.8) * n)
         m = n - s
         k = int(rng.integers(1, 4))
-        shard = _modes(list(rng.uniform(2000, 7800, k)), list(rng.uniform(0.01, 0.12, k)),
-                       list(rng.uniform(0.05, 0.4, k)), m)
+        shard = _modes(
+            list(rng.uniform(2000, 7800, k)),
+            list(rng.uniform(0.01, 0.12, k)),
+            list(rng.uniform(0.05, 0.4, k)),
+            m,
+        )
         shard += 0.2 * _noise_burst(rng, m, 2000, 7800, 0.005)
         out[s:] += shard
     return _norm(out, rng.uniform(0.5, 0.9))
@@ -147,8 +157,24 @@ def espeak(text: str, voice: str, pitch: int, speed: int, amplitude: int = 100) 
         return None
     with tempfile.TemporaryDirectory() as d:
         wav = Path(d) / "s.wav"
-        subprocess.run([exe, "-v", voice, "-p", str(pitch), "-s", str(speed), "-a",
-                        str(amplitude), "-w", str(wav), text], check=True, capture_output=True)
+        subprocess.run(
+            [
+                exe,
+                "-v",
+                voice,
+                "-p",
+                str(pitch),
+                "-s",
+                str(speed),
+                "-a",
+                str(amplitude),
+                "-w",
+                str(wav),
+                text,
+            ],
+            check=True,
+            capture_output=True,
+        )
         import soundfile as sf
 
         x, rate = sf.read(str(wav), dtype="float64", always_2d=True)

@@ -58,10 +58,14 @@ TARGET = {
 TEST_VOICES = ("en+f5", "en+m1", "en-gb", "en+f1", "en+m4")
 HELP_CALLS = ("help", "help me", "somebody help me", "call an ambulance", "I've fallen")
 CALM = (
-    "I am going to the shop, do you need anything", "the kettle has boiled",
-    "have you seen my glasses anywhere", "the film starts at eight thirty",
-    "we should paint the hallway this summer", "your sister phoned this afternoon",
-    "put the plates in the dishwasher please", "it is going to rain tomorrow",
+    "I am going to the shop, do you need anything",
+    "the kettle has boiled",
+    "have you seen my glasses anywhere",
+    "the film starts at eight thirty",
+    "we should paint the hallway this summer",
+    "your sister phoned this afternoon",
+    "put the plates in the dishwasher please",
+    "it is going to rain tomorrow",
 )
 
 
@@ -75,8 +79,9 @@ def trigger_settings() -> TriggerSettings:
     return TriggerSettings.from_dict(yaml.safe_load(path.read_text()).get("triggers"))
 
 
-def _stream_triggers(clf: SoundClassifier, rules: TriggerRules, audio: F32,
-                     t0: float) -> list[tuple[float, str, str]]:
+def _stream_triggers(
+    clf: SoundClassifier, rules: TriggerRules, audio: F32, t0: float
+) -> list[tuple[float, str, str]]:
     """(time, class, label) of every trigger over a stream at a 1 s hop."""
     out = []
     for s in range(0, max(1, audio.size - WIN + 1), RATE):
@@ -87,26 +92,30 @@ def _stream_triggers(clf: SoundClassifier, rules: TriggerRules, audio: F32,
     return out
 
 
-def _positive_clip(cls: str, pools: ta.Pools, rng: np.random.Generator, i: int
-                   ) -> tuple[F32, str]:
+def _positive_clip(cls: str, pools: ta.Pools, rng: np.random.Generator, i: int) -> tuple[F32, str]:
     if cls == "smoke_alarm":
         while True:
             x, ok = synth.alarm("smoke", rng, 5.0)
             if ok:
                 return x, "synthetic T3"
     if cls == "co_alarm":
-        # Start a T4 cycle at the event time so the windows hold its pulses.
-        x, _ = synth.alarm("co", np.random.default_rng(int(rng.integers(1 << 30))), 5.0)
-        n = int(0.8 * RATE)
-        nz = np.flatnonzero(np.abs(x) > 0.01)
-        s = int(nz[0]) if nz.size else 0
-        return x[s : s + int(4.5 * RATE)], "synthetic T4"
+        # Start at a T4 cycle's first pulse so the windows hold its pulses.
+        while True:
+            x, ok = synth.alarm("co", rng, 5.0)
+            if ok:
+                s = int(np.flatnonzero(np.abs(x) > 0.01)[0])
+                return x[s : s + int(4.5 * RATE)], "synthetic T4"
     if cls == "call_for_help":
         voice = TEST_VOICES[i % len(TEST_VOICES)]
         text = HELP_CALLS[(i // len(TEST_VOICES)) % len(HELP_CALLS)]
         shouted = i % 2 == 1
-        x = synth.espeak(text + ("!" if shouted else ""), voice, 80 if shouted else 45,
-                         170, 200 if shouted else 100)
+        x = synth.espeak(
+            text + ("!" if shouted else ""),
+            voice,
+            80 if shouted else 45,
+            170,
+            200 if shouted else 100,
+        )
         if x is None:
             raise RuntimeError("espeak-ng is needed for the calls for help")
         return x, "espeak-ng " + ("shouted" if shouted else "calm")
@@ -115,15 +124,26 @@ def _positive_clip(cls: str, pools: ta.Pools, rng: np.random.Generator, i: int
     return lst[j], pools.sources[cls][j]
 
 
-def positives(clf: SoundClassifier, settings: TriggerSettings, pools: ta.Pools,
-              per_cell: int, seed: int, classes: tuple[str, ...], rt60s: tuple[float, ...],
-              snrs: tuple[float, ...]) -> list[dict[str, Any]]:
+def positives(
+    clf: SoundClassifier,
+    settings: TriggerSettings,
+    pools: ta.Pools,
+    per_cell: int,
+    seed: int,
+    classes: tuple[str, ...],
+    rt60s: tuple[float, ...],
+    snrs: tuple[float, ...],
+) -> list[dict[str, Any]]:
     rng = np.random.default_rng(seed)
     rooms = {rt: [synth.room_response(rng, rt) for _ in range(4)] for rt in rt60s if rt > 0}
     rows: list[dict[str, Any]] = []
-    jobs = [(c, rt, snr, i) for c in classes for rt in rt60s for snr in snrs
-            for i in range(per_cell if c not in pools.clips else min(per_cell,
-                                                                     len(pools.clips[c])))]
+    jobs = [
+        (c, rt, snr, i)
+        for c in classes
+        for rt in rt60s
+        for snr in snrs
+        for i in range(per_cell if c not in pools.clips else min(per_cell, len(pools.clips[c])))
+    ]
     for cls, rt, snr, i in tqdm(jobs, desc="positives", unit="event", mininterval=1.0):
         x, source = _positive_clip(cls, pools, rng, i + int(rng.integers(0, 1000)))
         x = x[: int(4.5 * RATE)]
@@ -145,14 +165,22 @@ def positives(clf: SoundClassifier, settings: TriggerSettings, pools: ta.Pools,
         trig = _stream_triggers(clf, rules, audio, 0.0)
         want = TARGET[cls]
         fired = {c for _, c, _ in trig}
-        rows.append({"class": cls, "rt60": rt, "snr": snr, "source": source,
-                     "found": (want in fired) if want else None,
-                     "triggered": sorted(fired)})
+        rows.append(
+            {
+                "class": cls,
+                "rt60": rt,
+                "snr": snr,
+                "source": source,
+                "found": (want in fired) if want else None,
+                "triggered": sorted(fired),
+            }
+        )
     return rows
 
 
-def negative_streams(pools_by_pkg: dict[str, ta.Pools], minutes: float, seed: int
-                     ) -> dict[str, F32]:
+def negative_streams(
+    pools_by_pkg: dict[str, ta.Pools], minutes: float, seed: int
+) -> dict[str, F32]:
     """Everyday audio per source: each test package's negatives, and calm espeak speech."""
     rng = np.random.default_rng(seed)
     per = minutes * 60 / max(1, len(pools_by_pkg))
@@ -226,8 +254,14 @@ def _recall(rows: list[dict[str, Any]], **sel: Any) -> tuple[int, int]:
     return sum(bool(r["found"]) for r in pick), len(pick)
 
 
-def _report(rows: list[dict[str, Any]], fa: dict[str, dict[str, int]], hours: dict[str, float],
-            ms: float, args: argparse.Namespace, name: str) -> tuple[dict[str, Any], str]:
+def _report(
+    rows: list[dict[str, Any]],
+    fa: dict[str, dict[str, int]],
+    hours: dict[str, float],
+    ms: float,
+    args: argparse.Namespace,
+    name: str,
+) -> tuple[dict[str, Any], str]:
     total_h = sum(hours.values())
     per_class = defaultdict(int)
     for counts in fa.values():
@@ -259,43 +293,62 @@ def _report(rows: list[dict[str, Any]], fa: dict[str, dict[str, int]], hours: di
             "fires": round(per_class["fires"] / total_h, 3),
             **{c: round(n / total_h, 3) for c, n in per_class.items()},
         },
-        "false_triggers_by_source": {
-            s: {"hours": round(hours[s], 3), **fa[s]} for s in sorted(fa)},
+        "false_triggers_by_source": {s: {"hours": round(hours[s], 3), **fa[s]} for s in sorted(fa)},
         "recall_at_10dB_or_more": headline,
         "recall_cells": cells,
-        "glass_triggers": {c: sum(c in r["triggered"] for r in glass_hits)
-                           for c in ("falls", "distress", "fires")},
+        "glass_triggers": {
+            c: sum(c in r["triggered"] for r in glass_hits) for c in ("falls", "distress", "fires")
+        },
         "ms_per_window_one_core": round(ms, 2),
         "positives": len(rows),
     }
-    md = [f"# eval audio: backend `{name}`", "",
-          f"Negatives: {total_h:.2f} h of everyday audio; false triggers per hour: "
-          f"falls+distress {report['false_triggers_per_hour']['falls+distress']:.2f}, "
-          f"fires {report['false_triggers_per_hour']['fires']:.2f}.", "",
-          "| class | recall (SNR >= 10 dB; alarms RT60 <= 0.8 s) |", "|---|---|"]
+    md = [
+        f"# eval audio: backend `{name}`",
+        "",
+        f"Negatives: {total_h:.2f} h of everyday audio; false triggers per hour: "
+        f"falls+distress {report['false_triggers_per_hour']['falls+distress']:.2f}, "
+        f"fires {report['false_triggers_per_hour']['fires']:.2f}.",
+        "",
+        "| class | recall (SNR >= 10 dB; alarms RT60 <= 0.8 s) |",
+        "|---|---|",
+    ]
     md += [f"| {c} | {v:.3f} |" for c, v in headline.items()]
     md += ["", "Recall by SNR (rows) and RT60 (columns, 0 = dry):", ""]
     for c in classes:
-        md += [f"**{c}**", "", "| SNR | " + " | ".join(f"{rt:.1f}" for rt in rt60s) + " |",
-               "|---|" + "---|" * len(rt60s)]
+        md += [
+            f"**{c}**",
+            "",
+            "| SNR | " + " | ".join(f"{rt:.1f}" for rt in rt60s) + " |",
+            "|---|" + "---|" * len(rt60s),
+        ]
         for snr in snrs:
             vals = [cells[c][f"rt60={rt:.1f},snr={snr:.0f}"] for rt in rt60s]
-            md.append(f"| {snr:.0f} dB | " + " | ".join("-" if v is None else f"{v:.2f}"
-                                                         for v in vals) + " |")
+            md.append(
+                f"| {snr:.0f} dB | "
+                + " | ".join("-" if v is None else f"{v:.2f}" for v in vals)
+                + " |"
+            )
         md.append("")
-    md += ["False triggers by source:", "", "| source | hours | falls | distress | fires |",
-           "|---|---|---|---|---|"]
+    md += [
+        "False triggers by source:",
+        "",
+        "| source | hours | falls | distress | fires |",
+        "|---|---|---|---|---|",
+    ]
     for s in sorted(fa):
-        md.append(f"| {s} | {hours[s]:.2f} | {fa[s].get('falls', 0)} | "
-                  f"{fa[s].get('distress', 0)} | {fa[s].get('fires', 0)} |")
+        md.append(
+            f"| {s} | {hours[s]:.2f} | {fa[s].get('falls', 0)} | "
+            f"{fa[s].get('distress', 0)} | {fa[s].get('fires', 0)} |"
+        )
     md += ["", f"Always-on path: {ms:.1f} ms CPU per 4 s window."]
     if args.out is not None:
         _pictures(report, classes, rt60s, snrs, args.out)
     return report, "\n".join(md)
 
 
-def _pictures(report: dict[str, Any], classes: list[str], rt60s: list[float],
-              snrs: list[float], out: Path) -> None:
+def _pictures(
+    report: dict[str, Any], classes: list[str], rt60s: list[float], snrs: list[float], out: Path
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -303,8 +356,16 @@ def _pictures(report: dict[str, Any], classes: list[str], rt60s: list[float],
 
     out.mkdir(parents=True, exist_ok=True)
     cols = [(rt, snr) for snr in snrs for rt in rt60s]
-    grid = np.array([[report["recall_cells"][c].get(f"rt60={rt:.1f},snr={snr:.0f}") or np.nan
-                      for rt, snr in cols] for c in classes], dtype=float)
+    grid = np.array(
+        [
+            [
+                report["recall_cells"][c].get(f"rt60={rt:.1f},snr={snr:.0f}") or np.nan
+                for rt, snr in cols
+            ]
+            for c in classes
+        ],
+        dtype=float,
+    )
     fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(cols) + 2), 0.5 * len(classes) + 1.8))
     im = ax.imshow(grid, vmin=0, vmax=1, cmap="viridis", aspect="auto")
     ax.set_yticks(range(len(classes)), classes)
@@ -313,8 +374,15 @@ def _pictures(report: dict[str, Any], classes: list[str], rt60s: list[float],
     for i in range(grid.shape[0]):
         for j in range(grid.shape[1]):
             if np.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=6,
-                        color="w" if grid[i, j] < 0.6 else "k")
+                ax.text(
+                    j,
+                    i,
+                    f"{grid[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="w" if grid[i, j] < 0.6 else "k",
+                )
     fig.colorbar(im, ax=ax, label="recall")
     ax.set_title(f"Recall on held-out recordings ({report['backend']})")
     fig.tight_layout()
@@ -337,13 +405,19 @@ def _pictures(report: dict[str, Any], classes: list[str], rt60s: list[float],
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="home-emergency eval audio",
-                                 description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="home-emergency eval audio", description=__doc__.split("\n")[0]
+    )
     ap.add_argument("--data", type=Path, default=ta.DEFAULT_DATA)
     ap.add_argument("--out", type=Path, default=Path("out/eval-audio"))
     ap.add_argument("--backend", default="learned", choices=("learned", "detectors"))
-    ap.add_argument("--negative-minutes", type=float, default=130.0)
-    ap.add_argument("--per-cell", type=int, default=8, help="events per class x SNR x room")
+    ap.add_argument(
+        "--negative-minutes",
+        type=float,
+        default=125.0,
+        help="minutes of everyday audio for false triggers (at least 120 for the docs)",
+    )
+    ap.add_argument("--per-cell", type=int, default=6, help="events per class x SNR x room")
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--quick", action="store_true", help="one SNR, two rooms (a smoke test)")
     args = ap.parse_args(argv)

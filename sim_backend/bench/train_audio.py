@@ -42,18 +42,43 @@ EVENT_CLASSES = ("impact", "glass", "smoke_alarm", "co_alarm", "scream", "shout"
 BACKGROUND_CLASSES = ("speech", "music", "other")
 # How often each class is the foreground of a training window.
 CLASS_WEIGHTS = {
-    "impact": 1.6, "glass": 0.8, "smoke_alarm": 0.8, "co_alarm": 0.8, "scream": 1.4,
-    "shout": 0.8, "speech": 1.6, "music": 1.0, "other": 2.0,
+    "impact": 1.6,
+    "glass": 0.8,
+    "smoke_alarm": 0.8,
+    "co_alarm": 0.8,
+    "scream": 1.4,
+    "shout": 0.8,
+    "speech": 1.6,
+    "music": 1.0,
+    "other": 2.0,
 }
-HELP = ("help", "help me", "help, somebody help me", "call an ambulance", "I've fallen",
-        "somebody help", "get help", "hey", "stop it", "watch out", "come here now", "no no no")
+HELP = (
+    "help",
+    "help me",
+    "help, somebody help me",
+    "call an ambulance",
+    "I've fallen",
+    "somebody help",
+    "get help",
+    "hey",
+    "stop it",
+    "watch out",
+    "come here now",
+    "no no no",
+)
 SENTENCES = (
-    "the weather is nice today", "dinner will be ready in ten minutes",
-    "I will call you back later", "where did you put the car keys",
-    "let us watch a movie tonight", "the package arrived this morning",
-    "could you pass me the salt please", "I think the train leaves at nine",
-    "she said the meeting was moved to tuesday", "we need milk eggs and bread",
-    "the children are playing in the garden", "turn the radio down a little",
+    "the weather is nice today",
+    "dinner will be ready in ten minutes",
+    "I will call you back later",
+    "where did you put the car keys",
+    "let us watch a movie tonight",
+    "the package arrived this morning",
+    "could you pass me the salt please",
+    "I think the train leaves at nine",
+    "she said the meeting was moved to tuesday",
+    "we need milk eggs and bread",
+    "the children are playing in the garden",
+    "turn the radio down a little",
 )
 
 
@@ -90,12 +115,21 @@ def add_voices(pools: Pools, rng: np.random.Generator, n_each: int) -> None:
     """espeak-ng speech (calm) and shouted phrases, plus the simulator's voices."""
     for i in range(n_each):
         voice = synth.VOICES[int(rng.integers(len(synth.VOICES)))]
-        calm = synth.espeak(SENTENCES[int(rng.integers(len(SENTENCES)))], voice,
-                            int(rng.integers(20, 70)), int(rng.integers(130, 190)))
+        calm = synth.espeak(
+            SENTENCES[int(rng.integers(len(SENTENCES)))],
+            voice,
+            int(rng.integers(20, 70)),
+            int(rng.integers(130, 190)),
+        )
         if calm is not None:
             pools.add("speech", calm, "espeak-ng")
-        shout = synth.espeak(HELP[int(rng.integers(len(HELP)))] + "!", voice,
-                             int(rng.integers(75, 99)), int(rng.integers(150, 220)), 200)
+        shout = synth.espeak(
+            HELP[int(rng.integers(len(HELP)))] + "!",
+            voice,
+            int(rng.integers(75, 99)),
+            int(rng.integers(150, 220)),
+            200,
+        )
         if shout is not None:
             # A shout is loud and strained: clip it a little.
             pools.add("shout", np.clip(shout * 1.8, -0.7, 0.7).astype(np.float32), "espeak-ng")
@@ -141,8 +175,9 @@ def _active_rms(x: F32) -> float:
     return float(np.sqrt(np.mean(e[keep])) + 1e-9)
 
 
-def foreground(cls: str, pools: Pools, rng: np.random.Generator, synthetic_share: float
-               ) -> tuple[F32, str]:
+def foreground(
+    cls: str, pools: Pools, rng: np.random.Generator, synthetic_share: float
+) -> tuple[F32, str]:
     """One foreground clip of ``cls`` and the class it really is (an alarm window may
     hold no pulse: then it is "other")."""
     if cls == "smoke_alarm":
@@ -163,8 +198,13 @@ def foreground(cls: str, pools: Pools, rng: np.random.Generator, synthetic_share
 
 
 def mix_window(
-    cls: str, pools: Pools, rirs: list[F32], rng: np.random.Generator,
-    snr_db: float | None = None, rir: F32 | None = None, synthetic_share: float = 0.5,
+    cls: str,
+    pools: Pools,
+    rirs: list[F32],
+    rng: np.random.Generator,
+    snr_db: float | None = None,
+    rir: F32 | None = None,
+    synthetic_share: float = 0.5,
 ) -> tuple[F32, dict[str, float]]:
     """One augmented 4 s training window of ``cls`` and its (soft) labels."""
     fg, truth = foreground(cls, pools, rng, synthetic_share)
@@ -197,7 +237,8 @@ def mix_window(
     # A noise floor 30-70 dB under the window.
     peak = float(np.max(np.abs(win))) + 1e-9
     win = win + (rng.standard_normal(WIN) * peak * 10 ** (-rng.uniform(30, 70) / 20)).astype(
-        np.float32)
+        np.float32
+    )
     if rng.random() < 0.5:
         win = synth.band_limit(win, rng)
     win *= np.float32(10 ** (rng.uniform(-40, -1) / 20) / (float(np.max(np.abs(win))) + 1e-9))
@@ -237,8 +278,12 @@ def make_set(
     """``n`` augmented windows (features and labels), mixed by ``workers`` processes."""
     import multiprocessing as mp
 
-    classes = [c for c in sed.CLASSES if c in CLASS_WEIGHTS and (
-        pools.count(c) or c in ("smoke_alarm", "co_alarm", "impact", "glass"))]
+    classes = [
+        c
+        for c in sed.CLASSES
+        if c in CLASS_WEIGHTS
+        and (pools.count(c) or c in ("smoke_alarm", "co_alarm", "impact", "glass"))
+    ]
     w = np.array([CLASS_WEIGHTS[c] for c in classes])
     _SHARED.update(pools=pools, rirs=rirs, classes=classes, weights=w / w.sum())
     jobs = [(seed, k, min(_CHUNK, n - lo)) for k, lo in enumerate(range(0, n, _CHUNK))]
@@ -262,8 +307,9 @@ def room_bank(n: int, rng: np.random.Generator, lo: float = 0.1, hi: float = 1.2
     return [synth.room_response(rng, float(rng.uniform(lo, hi))) for _ in range(n)]
 
 
-def fit(X: NDArray[np.float16], Y: NDArray[np.float32], epochs: int, seed: int,
-        batch: int = 64) -> object:
+def fit(
+    X: NDArray[np.float16], Y: NDArray[np.float32], epochs: int, seed: int, batch: int = 64
+) -> object:
     import torch
 
     torch.manual_seed(seed)
@@ -312,8 +358,9 @@ def predict(model: object, X: NDArray[np.float16], batch: int = 128) -> NDArray[
 
 def stream_windows(audio: F32, hop: int = RATE) -> NDArray[np.float16]:
     starts = range(0, max(1, audio.size - WIN + 1), hop)
-    return np.stack([sed.features(audio[s : s + WIN].astype(np.float64)) for s in starts]
-                    ).astype(np.float16)
+    return np.stack([sed.features(audio[s : s + WIN].astype(np.float64)) for s in starts]).astype(
+        np.float16
+    )
 
 
 def everyday_stream(pools: Pools, seconds: float, rng: np.random.Generator) -> F32:
@@ -336,11 +383,12 @@ def everyday_stream(pools: Pools, seconds: float, rng: np.random.Generator) -> F
     return (s + rng.standard_normal(s.size).astype(np.float32) * 1e-4).astype(np.float32)
 
 
-def triggers_per_hour(p: NDArray[np.float64], thr: float, min_windows: int = 2,
-                      debounce: int = 5) -> float:
+def triggers_per_hour(
+    p: NDArray[np.float64], thr: float, min_windows: int = 2, debounce: int = 5
+) -> float:
     """Triggers an hour of a 1 s-hop score track under the consecutive-window rule."""
     run = 0
-    last = -10**9
+    last = -(10**9)
     n = 0
     for i, v in enumerate(p):
         run = run + 1 if v >= thr else 0
@@ -350,9 +398,15 @@ def triggers_per_hour(p: NDArray[np.float64], thr: float, min_windows: int = 2,
     return n / (len(p) / 3600.0)
 
 
-def choose_thresholds(model: object, pools: Pools, rirs: list[F32], rng: np.random.Generator,
-                      seconds: float, fph: float, log: Callable[[str], None]
-                      ) -> tuple[dict[str, float], dict[str, object]]:
+def choose_thresholds(
+    model: object,
+    pools: Pools,
+    rirs: list[F32],
+    rng: np.random.Generator,
+    seconds: float,
+    fph: float,
+    log: Callable[[str], None],
+) -> tuple[dict[str, float], dict[str, object]]:
     """Per-class thresholds on the validation split (see the module docstring)."""
     neg = everyday_stream(pools, seconds, rng)
     pn = predict(model, stream_windows(neg))
@@ -367,8 +421,13 @@ def choose_thresholds(model: object, pools: Pools, rirs: list[F32], rng: np.rand
             win, labels = mix_window(cls, pools, rirs, rng, synthetic_share=0.3)
             if cls not in labels:
                 continue
-            best.append(float(predict(model, sed.features(win.astype(np.float64))[None]
-                                      .astype(np.float16))[0, idx[cls]]))
+            best.append(
+                float(
+                    predict(model, sed.features(win.astype(np.float64))[None].astype(np.float16))[
+                        0, idx[cls]
+                    ]
+                )
+            )
         pos[cls] = np.array(best)
     thresholds: dict[str, float] = {}
     report: dict[str, object] = {"val_negative_hours": round(len(pn) / 3600.0, 2)}
@@ -377,8 +436,11 @@ def choose_thresholds(model: object, pools: Pools, rirs: list[F32], rng: np.rand
         if cls in BACKGROUND_CLASSES:
             thresholds[cls] = 0.5
             continue
-        cands = np.unique(np.concatenate([[0.5], np.quantile(pn[:, c], [0.99, 0.999, 1.0]),
-                                          np.linspace(0.5, 0.995, 100)]))
+        cands = np.unique(
+            np.concatenate(
+                [[0.5], np.quantile(pn[:, c], [0.99, 0.999, 1.0]), np.linspace(0.5, 0.995, 100)]
+            )
+        )
         # Alarms: none at all on everyday sound.
         target = 0.0 if cls in ("smoke_alarm", "co_alarm") else fph
         chosen = 0.995
@@ -388,27 +450,50 @@ def choose_thresholds(model: object, pools: Pools, rirs: list[F32], rng: np.rand
                 break
         thresholds[cls] = round(chosen, 4)
         rec = float(np.mean(pos[cls] >= chosen)) if cls in pos and pos[cls].size else None
-        report[cls] = {"threshold": thresholds[cls], "val_window_recall": rec,
-                       "val_fph": round(triggers_per_hour(pn[:, c], chosen), 2)}
-        log(f"  {cls:12s} threshold {chosen:.3f}  val recall (one window) "
-            f"{'-' if rec is None else f'{rec:.2f}'}")
+        report[cls] = {
+            "threshold": thresholds[cls],
+            "val_window_recall": rec,
+            "val_fph": round(triggers_per_hour(pn[:, c], chosen), 2),
+        }
+        log(
+            f"  {cls:12s} threshold {chosen:.3f}  val recall (one window) "
+            f"{'-' if rec is None else f'{rec:.2f}'}"
+        )
     return thresholds, report
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="home-emergency train audio",
-                                 description="rebuild the audio corpus and the learned model")
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA,
-                    help="where packages are downloaded, unpacked and decoded")
-    ap.add_argument("--out", type=Path, default=sed.MODEL_DIR,
-                    help="where sed.npz and sed.json are written (default: the shipped model)")
+    ap = argparse.ArgumentParser(
+        prog="home-emergency train audio",
+        description="rebuild the audio corpus and the learned model",
+    )
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=DEFAULT_DATA,
+        help="where packages are downloaded, unpacked and decoded",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=sed.MODEL_DIR,
+        help="where sed.npz and sed.json are written (default: the shipped model)",
+    )
     ap.add_argument("--examples", type=int, default=6000, help="training windows")
     ap.add_argument("--epochs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--val-seconds", type=float, default=3600.0,
-                    help="seconds of everyday validation audio for the thresholds")
-    ap.add_argument("--val-fph", type=float, default=0.5,
-                    help="false triggers an hour allowed on validation, per class")
+    ap.add_argument(
+        "--val-seconds",
+        type=float,
+        default=3600.0,
+        help="seconds of everyday validation audio for the thresholds",
+    )
+    ap.add_argument(
+        "--val-fph",
+        type=float,
+        default=0.5,
+        help="false triggers an hour allowed on validation, per class",
+    )
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--workers", type=int, default=2, help="processes mixing the windows")
     args = ap.parse_args(argv)
@@ -432,21 +517,32 @@ def main(argv: list[str] | None = None) -> int:
     del X, Y
     log("thresholds on the validation packages:")
     thresholds, report = choose_thresholds(
-        model, val, rirs_val, np.random.default_rng(args.seed + 300), args.val_seconds,
-        args.val_fph, log)
+        model,
+        val,
+        rirs_val,
+        np.random.default_rng(args.seed + 300),
+        args.val_seconds,
+        args.val_fph,
+        log,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     sed.save_weights(model.state_dict(), args.out / "sed.npz")  # type: ignore[attr-defined]
     info = {
-        "seed": args.seed, "examples": args.examples, "epochs": args.epochs,
+        "seed": args.seed,
+        "examples": args.examples,
+        "epochs": args.epochs,
         "train_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "train"),
         "val_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "val"),
         "test_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "test"),
-        "validation": report, "train_seconds": round(time.monotonic() - t0, 1),
+        "validation": report,
+        "train_seconds": round(time.monotonic() - t0, 1),
     }
     sed.SedMetadata(sed.CLASSES, thresholds, info).write(args.out / "sed.json")
     size = (args.out / "sed.npz").stat().st_size
-    log(f"wrote {args.out / 'sed.npz'} ({size / 1e6:.2f} MB) and sed.json in "
-        f"{time.monotonic() - t0:.0f} s")
+    log(
+        f"wrote {args.out / 'sed.npz'} ({size / 1e6:.2f} MB) and sed.json in "
+        f"{time.monotonic() - t0:.0f} s"
+    )
     return 0
 
 
