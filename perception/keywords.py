@@ -17,6 +17,7 @@ import logging
 import re
 import tempfile
 from collections.abc import Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +53,7 @@ class KeywordSpotter:
 
     def __init__(self, phrases: Sequence[str] = DEFAULT_PHRASES) -> None:
         try:
-            from pocketsphinx import Decoder, get_model_path
+            from pocketsphinx import get_model_path
         except ImportError as exc:
             raise ModuleNotFoundError(
                 "keyword spotting needs pocketsphinx: pip install 'home-emergency[audio]'"
@@ -69,12 +70,18 @@ class KeywordSpotter:
                 )
             clean.append(" ".join(q))
         self.phrases = tuple(clean)
+        self._model = model
+        self._decoder: Any = None  # built on first use: it takes ~2 s to load
+
+    def _load(self) -> Any:
+        from pocketsphinx import Decoder
+
         self._dir = tempfile.TemporaryDirectory(prefix="kws-")
         kws = Path(self._dir.name) / "phrases.kws"
         kws.write_text("".join(f"{p} /{_threshold(p):.0e}/\n" for p in self.phrases))
-        self._decoder: Any = Decoder(
-            hmm=str(model / "en-us" / "en-us"),
-            dict=str(model / "en-us" / "cmudict-en-us.dict"),
+        return Decoder(
+            hmm=str(self._model / "en-us" / "en-us"),
+            dict=str(self._model / "en-us" / "cmudict-en-us.dict"),
             kws=str(kws),
             loglevel="FATAL",
             samprate=RATE,
@@ -83,6 +90,8 @@ class KeywordSpotter:
     def spot(self, mono: NDArray[np.float64]) -> str | None:
         """The first phrase heard in 16 kHz mono samples, or None."""
         pcm = (np.clip(mono, -1.0, 1.0) * 32767).astype("<i2").tobytes()
+        if self._decoder is None:
+            self._decoder = self._load()
         d = self._decoder
         d.start_utt()
         d.process_raw(pcm, full_utt=False)
@@ -96,6 +105,7 @@ class KeywordSpotter:
         return None
 
 
+@lru_cache(maxsize=2)
 def _dictionary_words(path: Path) -> frozenset[str]:
     out = set()
     with open(path, encoding="utf-8", errors="replace") as f:
