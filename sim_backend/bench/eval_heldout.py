@@ -109,16 +109,16 @@ def _positive_clip(cls: str, pools: ta.Pools, rng: np.random.Generator, i: int) 
         voice = TEST_VOICES[i % len(TEST_VOICES)]
         text = HELP_CALLS[(i // len(TEST_VOICES)) % len(HELP_CALLS)]
         shouted = i % 2 == 1
-        x = synth.espeak(
+        said = synth.espeak(
             text + ("!" if shouted else ""),
             voice,
             80 if shouted else 45,
             170,
             200 if shouted else 100,
         )
-        if x is None:
+        if said is None:
             raise RuntimeError("espeak-ng is needed for the calls for help")
-        return x, "espeak-ng " + ("shouted" if shouted else "calm")
+        return said, "espeak-ng " + ("shouted" if shouted else "calm")
     lst = pools.clips[cls]
     j = i % len(lst)
     return lst[j], pools.sources[cls][j]
@@ -263,7 +263,7 @@ def _report(
     name: str,
 ) -> tuple[dict[str, Any], str]:
     total_h = sum(hours.values())
-    per_class = defaultdict(int)
+    per_class: dict[str, int] = defaultdict(int)
     for counts in fa.values():
         for c, n in counts.items():
             per_class[c] += n

@@ -42,13 +42,13 @@ EVENT_CLASSES = ("impact", "glass", "smoke_alarm", "co_alarm", "scream", "shout"
 BACKGROUND_CLASSES = ("speech", "music", "other")
 # How often each class is the foreground of a training window.
 CLASS_WEIGHTS = {
-    "impact": 1.6,
+    "impact": 2.5,
     "glass": 0.8,
     "smoke_alarm": 0.8,
     "co_alarm": 0.8,
     "scream": 1.4,
     "shout": 0.8,
-    "speech": 1.6,
+    "speech": 2.0,
     "music": 1.0,
     "other": 2.0,
 }
@@ -480,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
         help="where sed.npz and sed.json are written (default: the shipped model)",
     )
     ap.add_argument("--examples", type=int, default=6000, help="training windows")
-    ap.add_argument("--epochs", type=int, default=5)
+    ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--val-seconds",
@@ -502,7 +502,10 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     t0 = time.monotonic()
-    log = lambda s: tqdm.write(s)  # noqa: E731
+
+    def log(line: str) -> None:
+        tqdm.write(line)
+
     log(f"corpus in {args.data}: fetching {len(corpus.PACKAGES)} Debian packages")
     corpus.fetch(args.data, corpus.PACKAGES, log)
     rng = np.random.default_rng(args.seed)
