@@ -49,6 +49,7 @@ alert:
 
 perception:
   classifier:
-    backend: learned      # learned (shipped model, needs torch) | detectors (no weights) | cnn | whisper_at
+    backend: detectors    # detectors (no weights) | learned (shipped model, numpy) | cnn | whisper_at
+    # keywords: ["help", "help me", "somebody help", "call an ambulance", "i've fallen"]  # pocketsphinx
   direction:
     method: privileged    # privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none

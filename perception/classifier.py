@@ -3,10 +3,11 @@
 A classifier turns one audio window (frames x channels, float32 in [-1, 1]) into
 AudioSet display names with scores in [0, 1], best first. Four backends:
 
-- ``learned`` (the default): the project's own sound-event model, trained by
+- ``learned``: the project's own sound-event model, trained by
   ``home-emergency train audio`` on real recordings; its weights ship in
   ``perception/models/`` (needs torch);
-- ``detectors``: signal-processing detectors that need no weights (always there);
+- ``detectors`` (the default until the learned model hears the simulator's falls:
+  see docs/audio.md): signal-processing detectors that need no weights;
 - ``cnn``: a small log-mel CNN in torch loading a checkpoint from a configured path;
 - ``whisper_at``: Whisper-AT (the research's classifier), used only when the
   ``whisper_at`` package and its weights are installed.
@@ -47,21 +48,14 @@ class ClassifierSettings:
     ``whisper_model`` names the Whisper-AT model size for ``whisper_at``.
     """
 
-    backend: str = "learned"
+    backend: str = "detectors"
     checkpoint: str = ""
     labels: str = ""
     device: str = "cpu"
     whisper_model: str = "tiny"
     top_k: int = 10
-    # Spoken calls for help (pocketsphinx) on windows labelled speech; [] turns it off.
-    keywords: tuple[str, ...] = (
-        "help",
-        "help me",
-        "somebody help",
-        "call an ambulance",
-        "i've fallen",
-        "i have fallen",
-    )
+    # Spoken calls for help (pocketsphinx) on windows labelled speech; () is off.
+    keywords: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

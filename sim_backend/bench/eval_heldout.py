@@ -195,7 +195,10 @@ def negative_streams(
 
 def evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     settings = trigger_settings()
-    clf = load_classifier(ClassifierSettings(backend=args.backend))
+    from perception.keywords import DEFAULT_PHRASES
+
+    phrases = () if args.no_keywords else DEFAULT_PHRASES
+    clf = load_classifier(ClassifierSettings(backend=args.backend, keywords=phrases))
     corpus.fetch(args.data, [p for p, s in corpus.PACKAGES.items() if s == "test"], tqdm.write)
     recs = corpus.scan(args.data)
     test = ta.Pools()
@@ -420,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--per-cell", type=int, default=6, help="events per class x SNR x room")
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--quick", action="store_true", help="one SNR, two rooms (a smoke test)")
+    ap.add_argument("--no-keywords", action="store_true", help="leave the keyword spotter out")
     args = ap.parse_args(argv)
     report, md = evaluate(args)
     print(md)

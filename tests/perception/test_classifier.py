@@ -205,7 +205,7 @@ def test_load_classifier_detectors_and_settings_validation() -> None:
     clf = load_classifier(ClassifierSettings(backend="detectors", keywords=()))
     assert isinstance(clf, SoundClassifier)
     assert clf.name == "detectors"
-    assert ClassifierSettings().backend == "learned"
+    assert ClassifierSettings().backend == "detectors"
     with pytest.raises(ValueError, match=r"classifier\.backend"):
         ClassifierSettings(backend="yamnet")
     with pytest.raises(ValueError, match=r"classifier\.top_k"):
