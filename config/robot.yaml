@@ -6,7 +6,8 @@ robot:
   robot_id: robot
   radius: 0.25            # m, the disc the planner keeps clear
   map_resolution: 0.05    # m per cell of the occupancy and room maps
-  state_dir: ~/.local/state/home-emergency   # P-DSG, routine history, alert outbox
+  state_dir: ~/.local/state/home-emergency   # map, P-DSG, routine history, alert outbox ($STATE_DIRECTORY wins)
+  backend: robot          # `run`: robot (base driver + live sensors, no simulator) | sim
 
 tree:
   tick_hz: 20.0
@@ -52,3 +53,23 @@ perception:
     backend: detectors    # detectors (no weights) | cnn | whisper_at
   direction:
     method: privileged    # privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none
+
+# The robot composition (robot.backend: robot). docs/robot-driver.md has the details.
+microphone:
+  device: null            # PortAudio name/index; null = the default input; "wav:FILE" plays a file
+  rate: 16000
+  channels: 4
+
+camera:
+  device: 0               # V4L2 index, device path, stream URL or video file
+  fps: 5.0
+  hfov_deg: 69.0
+
+follower:                 # pure pursuit along the planned path (continuous base)
+  lookahead_m: 0.45
+  max_linear: 0.4         # m/s (the base's own limit also applies)
+  max_angular: 1.5        # rad/s
+
+routine:                  # what the robot learns of the person's whereabouts
+  min_sightings: 20       # the learned heatmap replaces the given one from this many sightings
+  retention_days: 90      # older observations are deleted (0 = keep); `home-emergency forget` deletes now

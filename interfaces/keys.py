@@ -66,6 +66,23 @@ class Keys:
     def backend_capture(self) -> str:
         return f"{self.root}/backend/capture"
 
+    # the base driver contract: continuous commands in, odometry and safety out
+    @property
+    def base_cmd_vel(self) -> str:
+        return f"{self.root}/base/cmd_vel"
+
+    @property
+    def base_odom(self) -> str:
+        return f"{self.root}/base/odom"
+
+    @property
+    def base_safety(self) -> str:
+        return f"{self.root}/base/safety"
+
+    @property
+    def base_info(self) -> str:
+        return f"{self.root}/base/info"
+
     # privileged data only a simulator can give (marked as such in the key)
     @property
     def sim_verify(self) -> str:

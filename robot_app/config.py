@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import types
 import typing
@@ -161,10 +162,15 @@ class RobotSettings:
     radius: float = 0.25
     map_resolution: float = 0.05
     state_dir: str = "~/.local/state/home-emergency"
+    # Which composition ``home-emergency run`` starts: "robot" (a real base and sensors,
+    # no simulator; what the systemd unit runs) or "sim" (the simulator as the backend).
+    backend: str = "robot"
 
     def __post_init__(self) -> None:
         if not 0.05 <= self.radius <= 1.0:
             raise ValueError(f"radius: expected 0.05–1.0 m, got {self.radius}")
+        if self.backend not in ("sim", "robot"):
+            raise ValueError(f"backend: expected sim or robot, got {self.backend!r}")
 
 
 @dataclass(frozen=True)
@@ -176,6 +182,15 @@ class AppConfig:
     verify: VerifySettings = field(default_factory=VerifySettings)
     alert: AlertSettings = field(default_factory=AlertSettings)
     sections: dict[str, Any] = field(default_factory=dict)
+
+
+def state_dir(cfg: AppConfig, override: str | Path | None = None) -> Path:
+    """Where the robot keeps what it learns: ``override``, else systemd's
+    ``$STATE_DIRECTORY`` (the unit's ``StateDirectory=``), else ``robot.state_dir``."""
+    if override is not None:
+        return Path(override).expanduser()
+    env = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+    return Path(env or cfg.robot.state_dir).expanduser()
 
 
 _SECTIONS: dict[str, type[Any]] = {

@@ -1,5 +1,9 @@
 """``home-emergency explore``: build the P-DSG by driving the simulated robot through a home.
 
+On a robot this is how the home becomes known: describe it as a scene file (rooms,
+doors, furniture) and explore it here; the P-DSG and the map (``map.json``) land
+in the state directory, where the robot composition starts from them.
+
 The simulator runs the scene with no emergency (a silent episode whose source is
 far outside the home), the skills and the ``explore`` skill start on one
 embedded Zenoh session, and the explore goal is sent over Zenoh like any other
@@ -28,15 +32,17 @@ from typing import Any
 import numpy as np
 
 from interfaces.action import ActionClient, GoalHandle
+from interfaces.backend import ZenohBackend
 from interfaces.files import atomic_write_bytes
-from interfaces.messages import SkillResult
-from robot_app.config import AppConfig, ConfigError, build
+from interfaces.messages import BackendInfo, SkillResult
+from robot_app.config import AppConfig, ConfigError, build, state_dir
 from robot_app.launch import new_stack, start_backend, start_skills
 from sim_backend.episode import AudioSpec, Episode, Source
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene, load_scene
 from sim_backend.world import SimSettings
 from skills.explore import ExploreSettings
+from world_model.home_map import save_home_map
 from world_model.pdsg import GraphFileError, SceneGraph
 from world_model.traits import TraitProvider
 
@@ -56,10 +62,6 @@ def explore_settings(cfg: AppConfig) -> ExploreSettings:
 
 def sim_settings(cfg: AppConfig) -> SimSettings:
     return SimSettings(robot_radius=cfg.robot.radius, map_resolution=cfg.robot.map_resolution)
-
-
-def state_dir(cfg: AppConfig, override: str | Path | None = None) -> Path:
-    return Path(override if override is not None else cfg.robot.state_dir).expanduser()
 
 
 def exploration_episode(scene: Scene, sim: SimSettings | None = None) -> Episode:
@@ -97,6 +99,8 @@ class Exploration:
     graph: SceneGraph
     result: dict[str, Any]
     wall_s: float
+    # The maps and heatmap the robot was given (kept as ``map.json`` next to the P-DSG).
+    info: BackendInfo | None = None
 
 
 def run_exploration(
@@ -114,6 +118,7 @@ def run_exploration(
     stack = new_stack()
     try:
         start_backend(stack, scene, exploration_episode(scene, sim), sim)
+        info = ZenohBackend(stack.session, stack.keys).info()
         # start_skills serves "explore" with the shared planner and follower.
         start_skills(
             stack, cfg, explore_graph_path=graph_path, explore_settings=settings, traits=traits
@@ -130,7 +135,7 @@ def run_exploration(
     if result.status != "succeeded":
         raise ExploreError(f"exploration {result.status}: {result.code} {result.message}".strip())
     graph = SceneGraph.from_json(result.data["graph"], "explore result")
-    return Exploration(graph, result.data, time.perf_counter() - t0)
+    return Exploration(graph, result.data, time.perf_counter() - t0, info)
 
 
 def _wait(
@@ -258,6 +263,9 @@ def main(args: argparse.Namespace, cfg: AppConfig) -> int:
         return 1
     print(summary(scene, run))
     print(f"P-DSG written to {out}")
+    if run.info is not None:
+        save_home_map(out.parent / "map.json", run.info)
+        print(f"map written to {out.parent / 'map.json'}")
     if not args.no_picture:
         picture = args.picture if args.picture is not None else out.with_suffix(".png")
         draw_exploration(scene, run, picture)

@@ -11,6 +11,8 @@ import functools
 import hashlib
 import logging
 import tempfile
+import threading
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -19,9 +21,9 @@ import zenoh
 
 from behaviours.context import TreeContext
 from interfaces.action import ActionServer
-from interfaces.backend import ZenohBackend
+from interfaces.backend import Backend, ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import Outcome
+from interfaces.messages import BackendInfo, Health, Outcome
 from interfaces.session import ZenohSettings, open_session
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
@@ -34,12 +36,14 @@ from sim_backend.server import SimBackendServer
 from sim_backend.world import SimSettings, SimWorld
 from skills.alert import AlertSkill, Outbox, validate_alert
 from skills.navigate import NavigateSkill, validate_navigate
+from skills.robot_backend import RobotBackend
 from skills.scan import ScanSkill, validate_scan
 from skills.verify import SimVerifier, VerifySkill, VlmVerifier
+from world_model.home_map import load_home_map_or_backup
 from world_model.inference import SourceInference
 from world_model.inference_options import InferenceOptions, preset
 from world_model.maps import GridMap, grid_from_info
-from world_model.pdsg import ObjectNode, SceneGraph
+from world_model.pdsg import GraphFileError, ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.service import WorldModelService
 from world_model.traits import TableTraitProvider, TraitProvider, object_traits
@@ -140,18 +144,33 @@ def start_skills(
     explore_graph_path: Path | str | None = None,
     explore_settings: Any = None,
     traits: TraitProvider | None = None,
+    backend: Backend | None = None,
 ) -> None:
-    """navigate, scan, verify, alert and explore, acting through the backend on the network."""
+    """navigate, scan, verify, alert and explore, acting through ``backend``.
+
+    Default: the backend on the network (the simulator). The robot composition
+    passes a :class:`~skills.robot_backend.RobotBackend`: the skills then drive
+    the continuous base and verify with the VLM.
+    """
     s, k = stack.session, stack.keys
-    backend = ZenohBackend(s, k)
+    if backend is None:
+        backend = ZenohBackend(s, k)
+    follower = backend.follower if isinstance(backend, RobotBackend) else None
     nav_cfg = cfg.navigation
     navigate = NavigateSkill(
-        backend, nav_cfg.planner, nav_cfg.plan_time_s, nav_cfg.clearance_margin, seed=nav_cfg.seed
+        backend,
+        nav_cfg.planner,
+        nav_cfg.plan_time_s,
+        nav_cfg.clearance_margin,
+        seed=nav_cfg.seed,
+        follower=follower,
     )
     stack.navigate = navigate
     stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
-    stack.parts.append(ActionServer(s, k, "scan", ScanSkill(backend).execute, validate_scan))
-    if cfg.verify.backend == "vlm":
+    stack.parts.append(
+        ActionServer(s, k, "scan", ScanSkill(backend, follower).execute, validate_scan)
+    )
+    if cfg.verify.backend == "vlm" or follower is not None:
         from perception.vlm import VlmClient, VlmSettings
 
         vlm_settings = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
@@ -179,8 +198,9 @@ def start_skills(
     if graph_path is None and state_dir is not None:
         graph_path = Path(state_dir).expanduser() / "pdsg.json"
     settings = explore_settings or explore_cmd.explore_settings(cfg)
-    explore = ExploreSkill(backend, navigate, settings, traits, graph_path)
-    stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
+    if isinstance(backend, ZenohBackend):  # exploring needs the sim's semantic view
+        explore = ExploreSkill(backend, navigate, settings, traits, graph_path)
+        stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
 
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
@@ -197,6 +217,8 @@ def trigger_settings(cfg: AppConfig) -> TriggerSettings:
 
 
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
+    """The listen skill: ``step`` asks the backend for each window (the simulator),
+    ``stream`` classifies the microphone's continuous stream (the robot)."""
     s, k = stack.session, stack.keys
     section = cfg.sections.get("perception", {}) or {}
     classifier = load_classifier(
@@ -206,6 +228,10 @@ def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> Listen
     direction = build(
         DirectionSettings, section.get("direction", {}), "config", "perception.direction."
     )
+    if mode == "stream" and direction.method == "privileged":
+        # Only the simulator knows the pseudo-truth; a robot uses its microphone array.
+        log.info("direction: no pseudo-truth on a robot; using the loudest microphone")
+        direction = replace(direction, method="loudest_mic")
     pipeline = AudioPipeline(classifier, TriggerRules(triggers), direction)
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
@@ -325,3 +351,191 @@ def run_episode(
 
 def temp_state_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="home-emergency-"))
+
+
+# --- the robot composition: a real base and real sensors, no simulator ----------------
+
+
+@dataclass
+class Problem:
+    """A missing piece: one line for the log and a health state for the network."""
+
+    component: str
+    state: str  # "degraded" or "dead" (a microphone: "deaf")
+    message: str
+
+
+def publish_problems(stack: Stack, problems: list[Problem]) -> None:
+    """Say each problem on ``health/<component>`` (repeated: late subscribers hear it too)."""
+    for p in problems:
+        health = Health(p.component, p.state, time.time(), p.message)  # type: ignore[arg-type]
+        stack.session.put(stack.keys.health(p.component), health.encode())
+
+
+def start_microphone(stack: Stack, cfg: AppConfig) -> Problem | None:
+    from perception.microphone import (
+        MicrophoneBackend,
+        MicrophoneSettings,
+        MicrophoneUnavailable,
+        sounddevice_factory,
+    )
+    from perception.wav_source import PREFIX, WavInputStream
+
+    settings = build(MicrophoneSettings, cfg.sections.get("microphone"), "config", "microphone.")
+    try:
+        if isinstance(settings.device, str) and settings.device.startswith(PREFIX):
+            factory: Any = WavInputStream
+        else:
+            factory = sounddevice_factory()
+    except MicrophoneUnavailable as exc:
+        return Problem(settings.component, "deaf", f"no microphone: {exc}")
+    mic = MicrophoneBackend(settings, stack.session, stack.keys, factory)
+    mic.start()
+    stack.parts.append(mic)
+    return None
+
+
+class CameraStarter:
+    """Opens the camera, and keeps trying every few seconds while it cannot."""
+
+    def __init__(self, stack: Stack, cfg: AppConfig, pose: Any) -> None:
+        from perception.camera import CameraSettings
+
+        self.stack = stack
+        self.settings = build(CameraSettings, cfg.sections.get("camera"), "config", "camera.")
+        self.pose = pose
+        self.camera: Any = None
+        self.problem: Problem | None = None
+        self._stop = threading.Event()
+        if not self._try():
+            self._thread = threading.Thread(target=self._retry, name="camera-open", daemon=True)
+            self._thread.start()
+
+    def _try(self) -> bool:
+        from perception.camera import CameraBackend, CameraUnavailable
+
+        try:
+            cam = CameraBackend(self.settings, self.stack.session, self.stack.keys, self.pose)
+        except CameraUnavailable as exc:
+            self.problem = Problem(self.settings.component, "dead", f"no camera: {exc}")
+            return False
+        cam.start()
+        self.camera, self.problem = cam, None
+        return True
+
+    def _retry(self) -> None:
+        while not self._stop.wait(5.0):
+            if self._try():
+                log.info("camera: opened %r", self.settings.device)
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        if self.camera is not None:
+            self.camera.close()
+
+
+def vlm_problem(cfg: AppConfig) -> Problem | None:
+    """A quick look at the VLM endpoint (``GET /v1/models``): down is a problem, not a stop."""
+    import urllib.error
+    import urllib.request
+
+    from perception.vlm import VlmSettings
+
+    vlm = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
+    url = vlm.base_url.rstrip("/").removesuffix("/v1") + "/v1/models"
+    try:
+        with urllib.request.urlopen(url, timeout=min(3.0, vlm.timeout_s)):
+            return None
+    except urllib.error.HTTPError:
+        return None  # it answers (some servers have no /models): good enough
+    except (urllib.error.URLError, OSError, ValueError) as exc:
+        reason = getattr(exc, "reason", exc)
+        return Problem(
+            "vlm",
+            "degraded",
+            f"VLM endpoint {vlm.base_url} not answering ({reason}); "
+            "what the robot sees will be reported as unverified",
+        )
+
+
+def load_home(state: Path) -> tuple[BackendInfo, SceneGraph | None]:
+    """The stored map (required) and P-DSG (optional) of the home; HomeMapError if no map."""
+    home = load_home_map_or_backup(state / "map.json")
+    try:
+        graph: SceneGraph | None = SceneGraph.load_or_backup(state / "pdsg.json")
+    except GraphFileError as exc:
+        log.warning("no usable P-DSG (%s): the world model starts from the map alone", exc)
+        graph = None
+    return home, graph
+
+
+def start_robot_backend(stack: Stack, cfg: AppConfig, home: BackendInfo) -> RobotBackend:
+    from interfaces.base_driver import BaseDriverClient
+    from skills.path_follower import FollowerSettings
+
+    base = BaseDriverClient(stack.session, stack.keys)
+    stack.parts.append(base)
+    follower = build(FollowerSettings, cfg.sections.get("follower"), "config", "follower.")
+    robot = RobotBackend(stack.session, stack.keys, home, base, follower)
+    stack.parts.append(robot)
+    return robot
+
+
+def start_robot_world_model(
+    stack: Stack,
+    cfg: AppConfig,
+    home: BackendInfo,
+    graph: SceneGraph | None,
+    state: Path,
+    backend: RobotBackend,
+) -> WorldModelService:
+    """The world model from the stored map and P-DSG, learning the routine as it runs."""
+    from world_model.routine import RoutineModel, RoutineSettings
+    from world_model.routine_recorder import RecorderSettings, RoutineRecorder
+
+    grid = grid_from_info(home)
+    places = places_for(grid, home.robot_radius)
+    room_types = dict(zip(home.room_ids, home.room_types, strict=False))
+    if graph is None or set(graph.room_ids) != set(grid.room_ids):
+        if graph is not None:
+            log.warning("the P-DSG's rooms do not match the map's: rebuilt from the map")
+        graph = SceneGraph.build(grid, places, room_types, [], home.heatmap)
+    section = dict(cfg.sections.get("routine") or {})
+    recorder_keys = {"min_sightings", "retention_days"}
+    rec_settings = build(
+        RecorderSettings,
+        {k: v for k, v in section.items() if k in recorder_keys},
+        "config",
+        "routine.",
+    )
+    routine = RoutineModel(
+        state / "routine.sqlite",
+        graph.room_ids,
+        prior_heatmap=dict(graph.person().room_probs),
+        settings=build(
+            RoutineSettings,
+            {k: v for k, v in section.items() if k not in recorder_keys},
+            "config",
+            "routine.",
+        ),
+    )
+    recorder = RoutineRecorder(stack.session, stack.keys, routine, rec_settings)
+    stack.parts.append(recorder)
+
+    def robot_position() -> tuple[float, float]:
+        pose = backend.pose()
+        return (pose.x, pose.y)
+
+    service = WorldModelService(
+        stack.session,
+        stack.keys,
+        SourceInference(graph, places, inference_options(cfg)),
+        mode=cfg.inference.preset,
+        robot_position=robot_position,
+        person_prior=recorder.prior,
+        on_observation=recorder.on_observation,
+    )
+    stack.parts.append(service)
+    stack.world_model = service
+    return service

@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from robot_app.config import AppConfig, ConfigError, build
+from robot_app.config import AppConfig, ConfigError, build, state_dir
 from world_model.pdsg import GraphFileError, SceneGraph
 from world_model.routine import RoutineError, RoutineModel, RoutineSettings
 
@@ -84,7 +84,7 @@ def main(args: argparse.Namespace, cfg: AppConfig) -> int:
 
 
 def _show(args: argparse.Namespace, cfg: AppConfig) -> int:
-    state = Path(args.state_dir if args.state_dir is not None else cfg.robot.state_dir).expanduser()
+    state = state_dir(cfg, args.state_dir)
     db = Path(args.db if args.db is not None else state / "routine.sqlite").expanduser()
     if not db.is_file():
         raise _UsageError(f"{db}: no routine database here (the robot has not recorded any yet)")

@@ -58,6 +58,13 @@ class SystemdNotifier:
     def enabled(self) -> bool:
         return bool(self._addr)
 
+    def status(self, text: str) -> None:
+        """``STATUS=``: the line ``systemctl status`` shows; also logged when it changes."""
+        if text != getattr(self, "_status", None):
+            self._status = text
+            log.info("status: %s", text)
+            self.notify(f"STATUS={text}")
+
     def notify(self, state: str) -> None:
         if not self._addr:
             return
@@ -72,7 +79,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--only",
         default=",".join(COMPONENTS),
-        help=f"components to run here, comma-separated from {', '.join(COMPONENTS)}",
+        help=f"components to run here, comma-separated from {', '.join(COMPONENTS)} "
+        "(or sim_base: the simulator serving only the base driver contract) "
+        "(the simulator composition; with robot.backend: robot and no --scene, "
+        "the robot composition runs: skills, world model, perception and tree, no simulator)",
     )
     p.add_argument(
         "--scene", type=Path, help="scene file (the sim backend and the world model need it)"
@@ -118,8 +128,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
+    sim_inputs = args.scene is not None or args.episode is not None
+    if cfg.robot.backend == "robot" and not sim_inputs and "backend" not in args.only.split(","):
+        return run_robot(args, cfg)
     parts = [c.strip() for c in args.only.split(",") if c.strip()]
-    unknown = [c for c in parts if c not in COMPONENTS]
+    unknown = [c for c in parts if c not in (*COMPONENTS, "sim_base")]
     if unknown:
         raise ConfigError(
             f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
@@ -135,7 +148,7 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         robot_id=robot_id,
         config_file=str(args.zenoh) if args.zenoh else "",
     )
-    needs_scene = "backend" in parts or "world_model" in parts
+    needs_scene = "backend" in parts or "world_model" in parts or "sim_base" in parts
     if needs_scene and args.scene is None:
         raise ConfigError("--scene: the backend and the world model need the scene file")
     scene = load_scene(args.scene) if args.scene else None
@@ -166,6 +179,9 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         if "backend" in parts:
             assert scene is not None and episode is not None
             start_backend(stack, scene, episode)
+        if "sim_base" in parts:
+            assert scene is not None
+            _start_sim_base(stack, cfg, scene)
         if "skills" in parts:
             start_skills(stack, cfg, state_dir=cfg.robot.state_dir if args.service else None)
         if "perception" in parts:
@@ -215,6 +231,18 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         stack.close()
 
 
+def _start_sim_base(stack: Stack, cfg: AppConfig, scene: Any) -> None:
+    """The simulator as a base driver only: the contract a real base serves, no discrete
+    steps, no sensors (the robot composition under test brings its own)."""
+    from robot_app.explore import exploration_episode, sim_settings
+    from sim_backend.kinematic_base import KinematicBase
+    from sim_backend.world import SimWorld
+
+    sim = sim_settings(cfg)
+    world = SimWorld(scene, exploration_episode(scene, sim), sim)
+    stack.parts.append(KinematicBase(stack.session, stack.keys, world))
+
+
 def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> None:
     """The world model is built from the backend's maps: wait until a backend answers."""
     from interfaces.backend import BackendError, ZenohBackend
@@ -231,3 +259,164 @@ def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> 
                     f"no backend answered on {stack.keys.backend_info} within {timeout_s} s"
                 ) from None
             time.sleep(0.2)
+
+
+def _settings(args: argparse.Namespace, cfg: AppConfig) -> ZenohSettings:
+    mode = "client" if args.connect and not args.listen else "peer"
+    return ZenohSettings(
+        mode=mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        robot_id=args.robot_id or cfg.robot.robot_id,
+        config_file=str(args.zenoh) if args.zenoh else "",
+    )
+
+
+def _describe(runner: TreeRunner | None, waiting: str) -> str:
+    """What the robot is doing, for ``STATUS=``."""
+    if runner is None:
+        return waiting
+    inc = runner.incident
+    if inc.active:
+        heard = (inc.trigger or {}).get("label", "a sound")
+        room = inc.target_room or "?"
+        return f"responding: heard {heard}; searching {room}"
+    return "listening"
+
+
+def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
+    """The robot composition: skills, world model, perception (live microphone and
+    camera) and the tree against the base driver contract; no simulator.
+
+    A missing piece is one log line and a health state, never a stop: no microphone
+    (``health/microphone`` deaf), no camera, no VLM (``degraded``, views reported
+    unverified), no base driver (``health/base`` dead), no explored home yet (the
+    service waits for ``map.json`` in the state directory, saying so in ``STATUS=``).
+    """
+    from robot_app.config import state_dir
+    from robot_app.launch import (
+        CameraStarter,
+        Problem,
+        load_home,
+        publish_problems,
+        start_microphone,
+        start_robot_backend,
+        start_robot_world_model,
+    )
+    from world_model.home_map import HomeMapError
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        log.info("signal %d: shutting down", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    notifier = SystemdNotifier()
+    state = state_dir(cfg)
+    state.mkdir(parents=True, exist_ok=True)
+    notifier.status(f"starting: state in {state}")
+    stack: Stack = new_stack(_settings(args, cfg))
+    runner: TreeRunner | None = None
+    context: TreeContext | None = None
+    camera: CameraStarter | None = None
+    last_dog = 0.0
+    last_health = 0.0
+    ready = False
+
+    def problems() -> list[Problem]:
+        found = [p for p in (mic_problem, vlm) if p is not None]
+        if camera is not None and camera.problem is not None:
+            found.append(camera.problem)
+        if base_problem is not None:
+            found.append(base_problem)
+        return found
+
+    def keep_alive() -> None:
+        nonlocal last_dog, last_health
+        now = time.monotonic()
+        if notifier.watchdog_s and now - last_dog > notifier.watchdog_s / 2:
+            notifier.notify("WATCHDOG=1")
+            last_dog = now
+        if now - last_health > 2.0:
+            publish_problems(stack, problems())
+            last_health = now
+
+    mic_problem: Problem | None = None
+    vlm: Problem | None = None
+    base_problem: Problem | None = None
+    try:
+        mic_problem = start_microphone(stack, cfg)
+        vlm = launch_vlm_problem(cfg)
+        said: set[str] = set()
+        for p in problems():
+            log.warning("%s: %s", p.component, p.message)
+            said.add(p.message)
+        home = None
+        while home is None and not stop.is_set():
+            try:
+                home, graph = load_home(state)
+            except HomeMapError as exc:
+                msg = f"waiting for an explored home: {exc} (run `home-emergency explore`)"
+                if msg not in said:
+                    log.warning("%s", msg)
+                    said.add(msg)
+                notifier.status(msg)
+                if not ready:
+                    notifier.notify("READY=1")  # up and saying why it waits
+                    ready = True
+                publish_problems(stack, [Problem("world_model", "dead", msg)])
+                keep_alive()
+                stop.wait(2.0)
+        if home is None:
+            return 0
+        robot = start_robot_backend(stack, cfg, home)
+        camera = CameraStarter(stack, cfg, lambda: _pose_or_none(robot))
+        stack.parts.append(camera)
+        if camera.problem is not None:
+            log.warning("%s: %s", camera.problem.component, camera.problem.message)
+        try:
+            robot.info()
+        except Exception as exc:
+            base_problem = Problem("base", "dead", f"no base driver: {exc}")
+            log.warning("base: %s", base_problem.message)
+        start_skills(stack, cfg, state_dir=state, backend=robot)
+        start_perception(stack, cfg, mode="stream")
+        start_robot_world_model(stack, cfg, home, graph, state, robot)
+        context = TreeContext(stack.session, stack.keys, cfg.tree)
+        runner = TreeRunner(context)
+        runner.setup()
+        if not ready:
+            notifier.notify("READY=1")
+        notifier.status("listening")
+        log.info("running: the robot composition (skills, world model, perception, tree)")
+        while not stop.is_set():
+            runner.tick()
+            if base_problem is not None and robot.base.fresh(1.0):
+                base_problem = None
+                log.info("base: odometry arriving; driver up")
+            notifier.status(_describe(runner, ""))
+            keep_alive()
+            stop.wait(1.0 / cfg.tree.tick_hz)
+        return 0
+    finally:
+        notifier.notify("STOPPING=1")
+        if runner is not None:
+            runner.shutdown()
+        if context is not None:
+            context.close()
+        stack.close()
+
+
+def launch_vlm_problem(cfg: AppConfig) -> Any:
+    from robot_app.launch import vlm_problem
+
+    return vlm_problem(cfg)
+
+
+def _pose_or_none(robot: Any) -> Any:
+    try:
+        return robot.pose()
+    except Exception:  # no odometry yet: the frame goes out without a pose
+        return None

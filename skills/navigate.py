@@ -16,6 +16,7 @@ from interfaces.action import GoalContext, SkillFailure
 from interfaces.angles import wrap
 from interfaces.backend import Backend
 from interfaces.messages import ErrorCode, Pose, SkillGoal
+from skills.path_follower import PathFollower
 from skills.planning import OmplPlanner, PlanningError
 from world_model.maps import grid_from_info
 
@@ -59,8 +60,11 @@ class NavigateSkill:
         clearance_margin: float = 0.05,
         tolerance: float = 0.3,
         seed: int = 1,
+        follower: PathFollower | None = None,
     ) -> None:
         self.backend = backend
+        # A continuous base: follow the path with pure pursuit instead of discrete steps.
+        self.follower = follower
         self.planner_name = planner_name
         self.plan_time_s = plan_time_s
         self.margin = clearance_margin
@@ -100,6 +104,10 @@ class NavigateSkill:
         waypoints = self._resume(planner, pose, target) or self._plan(
             planner, pose, target, goal, replans
         )
+        if self.follower is not None:
+            return self._follow(
+                planner, info.forward_m, pose, target, waypoints, max_steps, goal, ctx
+            )
         k = 1
         while True:
             ctx.check()
@@ -158,6 +166,50 @@ class NavigateSkill:
                 )
             if steps % 4 == 0:
                 ctx.feedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw)
+
+    def _follow(
+        self,
+        planner: OmplPlanner,
+        forward_m: float,
+        pose: Pose,
+        target: tuple[float, float],
+        waypoints: list[tuple[float, float]],
+        max_steps: int,
+        goal: SkillGoal,
+        ctx: GoalContext,
+    ) -> dict[str, Any]:
+        """Drive the path with the continuous base; a leg is ``max_steps`` forward steps long.
+
+        Steps are reported as distance over the research's forward step, so the
+        tree's legs mean the same on either backend.
+        """
+        assert self.follower is not None
+        replans = 0
+        driven = 0.0
+        budget = max_steps * forward_m
+        while True:
+            try:
+                res = self.follower.follow(
+                    waypoints, ctx, budget - driven, planner.grid, self.backend.info().robot_radius
+                )
+            except SkillFailure as exc:
+                driven_steps = int(round(driven / forward_m))
+                if exc.code != ErrorCode.BLOCKED or replans >= 5:
+                    exc.data.setdefault("steps", driven_steps)
+                    raise
+                replans += 1
+                pose = self.backend.pose()
+                waypoints = self._plan(planner, pose, target, goal, replans)
+                continue
+            driven += res.distance
+            pose = self.backend.pose()
+            arrived = res.arrived or math.dist((pose.x, pose.y), target) <= self.tolerance
+            return {
+                "arrived": arrived,
+                "steps": max(1, int(round(driven / forward_m))),
+                "pose": pose.to_dict(),
+                "replans": replans,
+            }
 
     def _resume(
         self, planner: OmplPlanner, pose: Pose, target: tuple[float, float]

@@ -13,6 +13,7 @@ from typing import Any
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.backend import Backend
 from interfaces.messages import ErrorCode, SkillGoal
+from skills.path_follower import PathFollower
 
 
 def validate_scan(goal: SkillGoal) -> str | None:
@@ -25,14 +26,20 @@ def validate_scan(goal: SkillGoal) -> str | None:
 
 
 class ScanSkill:
-    def __init__(self, backend: Backend) -> None:
+    def __init__(self, backend: Backend, follower: PathFollower | None = None) -> None:
         self.backend = backend
+        # A continuous base turns the whole angle in one closed-loop motion.
+        self.follower = follower
 
     def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
         info = self.backend.info()
         degrees = float(goal.params.get("degrees", 360))
         action = "turn_left" if goal.params.get("direction", "left") == "left" else "turn_right"
         turns = max(1, math.ceil(degrees / info.turn_deg - 1e-9))
+        if self.follower is not None:
+            sign = 1.0 if action == "turn_left" else -1.0
+            self.follower.turn(sign * math.radians(degrees), ctx)
+            return {"turns": turns, "pose": self.backend.pose().to_dict()}
         pose = None
         for i in range(turns):
             ctx.check()

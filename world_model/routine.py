@@ -112,6 +112,21 @@ class RoutineModel:
         """``room`` was looked over at ``t`` and nobody was there."""
         self._insert(t, room, False)
 
+    def forget(self, before: float | None = None) -> int:
+        """Delete observations older than Unix time ``before`` (all when None); how many went."""
+        with self._lock, self._db:
+            if before is None:
+                n = self._db.execute("DELETE FROM observations").rowcount
+            else:
+                n = self._db.execute("DELETE FROM observations WHERE t < ?", (before,)).rowcount
+            self._counts[:] = 0.0
+            self._latest = -math.inf
+        self._load_counts()
+        if n:
+            with self._lock:
+                self._db.execute("VACUUM")  # deleted rows must not linger in the file
+        return int(n)
+
     # --- queries ----------------------------------------------------------------
 
     def hour_of(self, t: float) -> float:

@@ -45,6 +45,8 @@ class WorldModelService:
         inference: SourceInference,
         mode: str = "",
         robot_position: Callable[[], tuple[float, float]] | None = None,
+        person_prior: Callable[[], dict[str, float] | None] | None = None,
+        on_observation: Callable[[Observation], None] | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
@@ -57,6 +59,10 @@ class WorldModelService:
         # client copied earlier may be a step old, and decisions must not depend
         # on message timing (the same episode must give the same trajectory).
         self._robot_position = robot_position
+        # P(Ag | r) learned from the routine, taken afresh when an incident starts.
+        self._person_prior = person_prior
+        # Observations also go here (the routine database records checked rooms).
+        self._on_observation_hook = on_observation
         self._pub = session.declare_publisher(keys.world_posterior, encoding=JSON)
         self._entities: list[object] = [
             declare_queryable(session, keys.world_query, self._on_query),
@@ -105,6 +111,7 @@ class WorldModelService:
             elif req.robot is not None:
                 self._robot = (req.robot[0], req.robot[1])
             if req.op == "reset":
+                self._refresh_prior()
                 self.inference.reset()
             elif req.op == "observe_audio":
                 if req.event is None:
@@ -135,9 +142,27 @@ class WorldModelService:
         except zenoh.ZError:
             log.debug("world model: posterior not published (closing)")
 
+    def _refresh_prior(self) -> None:
+        if self._person_prior is None:
+            return
+        try:
+            probs = self._person_prior()
+        except Exception as exc:  # the routine is a help, never a reason to stop responding
+            log.warning("world model: learned routine unavailable: %s", exc)
+            return
+        if probs:
+            person = self.inference.graph.person()
+            person.room_probs = {r: float(probs.get(r, 0.0)) for r in person.room_probs}
+            person.normalise()
+
     def _apply(self, obs: Observation) -> None:
         if obs.room not in self.inference.room_ids:
             raise SchemaError(f"world_observation/1.room: unknown room {obs.room!r}")
+        if self._on_observation_hook is not None:
+            try:
+                self._on_observation_hook(obs)
+            except Exception as exc:  # recording must not change the response
+                log.warning("world model: observation not recorded: %s", exc)
         if obs.kind == "room_checked":
             self.inference.room_checked(obs.room, obs.coverage, self._robot)
         elif obs.kind == "room_unreachable":

@@ -21,7 +21,7 @@ from robot_app.runner import TreeRunner
 from sim_backend.episode import save_episodes
 from tests.conftest import EXAMPLE_HOME, free_port
 
-CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run"]
+CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run", "--set", "robot.backend=sim"]
 
 
 def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
