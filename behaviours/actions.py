@@ -204,8 +204,24 @@ class VerifyView(SkillAction):
     def on_failure(self, result: SkillResult) -> Status:
         if result.code == "VERIFY_UNAVAILABLE":
             # Could not verify is not "no": count it and report it in the outcome.
-            self.incident.unverified += 1
-            self.incident.log("unverified", context=self.context_label, message=result.message)
+            inc = self.incident
+            inc.unverified += 1
+            inc.log("unverified", context=self.context_label, message=result.message)
+            view = {**result.data, "reasoning": result.message}
+            best = inc.unverified_view
+            # The best view to show a person: one looking into the room being searched,
+            # with an image; the latest such one.
+            if (
+                view.get("image_jpeg_b64")
+                and (
+                    best is None
+                    or not best.get("image_jpeg_b64")
+                    or view.get("view_room") == inc.target_room
+                    or best.get("view_room") != inc.target_room
+                )
+                or best is None
+            ):
+                inc.unverified_view = view
             if self.context_label == "confirm":
                 # A candidate that cannot be confirmed is dropped, never raised.
                 self.incident.candidate = None
@@ -234,6 +250,7 @@ class RaiseAlert(SkillAction):
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
             "trigger_label": str(trigger.get("label", "")),
+            "verified": bool(found.get("verified", True)),
         }
 
     def on_success(self, data: dict[str, Any]) -> Status:
@@ -481,6 +498,11 @@ class ReportOutcome(IncidentBehaviour):
         message = ""
         if self.outcome == "failed" and inc.fatal:
             message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
+        elif inc.found is not None and inc.found.get("verified") is False:
+            message = (
+                f"{inc.found.get('reasoning', '')}: {inc.unverified} view(s) unverified "
+                f"({inc.found.get('why', '')})"
+            )
         elif inc.unverified:
             message = f"{inc.unverified} view(s) could not be verified"
         found = inc.found or {}

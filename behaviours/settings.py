@@ -20,6 +20,9 @@ class TreeSettings:
     # A candidate emergency is raised only after this many positive views from different viewpoints.
     confirm_views: int = 4
     confirm_turn_deg: float = 15.0
+    # Views that could not be verified (VLM down, timing out, talking nonsense) before the
+    # robot gives up verifying and raises a "could not verify" alert with its best image.
+    unverified_alert_views: int = 3
     navigate_retries: int = 2
     skill_retries: int = 1
     snapshot_every_ticks: int = 10
@@ -29,6 +32,10 @@ class TreeSettings:
             raise ValueError(f"tick_hz: expected > 0, got {self.tick_hz}")
         if self.leg_steps < 1:
             raise ValueError(f"leg_steps: expected >= 1, got {self.leg_steps}")
+        if self.unverified_alert_views < 1:
+            raise ValueError(
+                f"unverified_alert_views: expected >= 1, got {self.unverified_alert_views}"
+            )
         if self.confirm_views < 1:
             raise ValueError(f"confirm_views: expected >= 1, got {self.confirm_views}")
         if not 15.0 <= self.scan_leg_deg <= 360.0:

@@ -49,10 +49,37 @@ class Incident:
         None  # {skill, code, message} of an error the tree cannot recover from
     )
     unverified: int = 0
+    # The best view that could not be verified (with its image), for a "could not verify" alert.
+    unverified_view: dict[str, Any] | None = None
     verify_calls: int = 0
     alert_id: str = ""
     reported: bool = False
     timeline: list[dict[str, Any]] = field(default_factory=list)
+
+    def sound_room(self) -> str:
+        """The room the sound most likely came from: the most probable in the first
+        P(room | sound), else the room being searched."""
+        for entry in self.timeline:
+            rooms = entry.get("rooms") if entry.get("kind") == "posterior" else None
+            if rooms:
+                return str(max(rooms, key=lambda r: float(rooms[r])))
+        return self.target_room or ""
+
+    def could_not_verify(self) -> dict[str, Any]:
+        """The finding of an incident whose views could not be verified: an alert of its own."""
+        view = self.unverified_view or {}
+        label = str((self.trigger or {}).get("label", "a sound"))
+        room = self.sound_room() or str(view.get("view_room") or "")
+        return {
+            **view,
+            "outcome": "unverified",
+            "verified": False,
+            "emergency_class": self.emergency_class,
+            "view_room": room or "unknown",
+            "confidence": 0.0,
+            "reasoning": f"heard {label} from the {room or 'home'}, could not verify",
+            "why": str(view.get("reasoning") or "the verifier did not answer"),
+        }
 
     def log(self, kind: str, **data: Any) -> None:
         self.timeline.append({"kind": kind, **data})

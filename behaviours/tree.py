@@ -8,6 +8,7 @@
         ├── Respond               while an incident is open
         │   ├── Failed            a skill died or hung → report "failed"
         │   ├── Emergency found   confirmed → alert (retried) → report "alert"
+        │   ├── Could not verify  views unverifiable (VLM down) → "could not verify" alert
         │   ├── Out of steps      → report "budget_exhausted"
         │   ├── Confirm candidate turn, look again from a new viewpoint
         │   ├── All clear         every reachable room checked → report "all_clear"
@@ -160,6 +161,19 @@ def _far_from_candidate(i: Incident) -> bool:
     return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
 
 
+def _unverifiable(i: Incident, settings: TreeSettings) -> bool:
+    """Nothing found, and the views could not be verified: too many of them, or the search
+    is ending. A robot that heard trouble and cannot verify it must tell someone."""
+    if i.found is not None or i.unverified == 0:
+        return False
+    return i.unverified >= settings.unverified_alert_views or i.all_cleared or i.budget_exhausted
+
+
+def _raise_unverified(i: Incident) -> None:
+    i.found = i.could_not_verify()
+    i.log("could_not_verify", reasoning=i.found["reasoning"])
+
+
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     search = Sequence(
         "Search next room",
@@ -192,6 +206,14 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                         "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
                     ),
                     ReportOutcome("Report alert", "alert"),
+                ],
+            ),
+            Sequence(
+                "Could not verify",
+                memory=True,
+                children=[
+                    Condition("Unverifiable?", lambda i: _unverifiable(i, settings)),
+                    IncidentStep("Alert unverified", _raise_unverified),
                 ],
             ),
             Sequence(

@@ -468,6 +468,9 @@ class Alert(Message):
     t: float
     image_jpeg_b64: str = ""
     trigger_label: str = ""
+    # False: the robot heard trouble but could not verify it (VLM down, timing out,
+    # answering nonsense); the image is its best view, for a person to look at.
+    verified: bool = True
 
 
 @message

@@ -164,6 +164,7 @@ class AlertSkill:
             t=time.time(),
             image_jpeg_b64=str(p.get("image_jpeg_b64", "")),
             trigger_label=str(p.get("trigger_label", "")),
+            verified=p.get("verified", True) is not False,
         )
         try:
             self.outbox.add(alert)

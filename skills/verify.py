@@ -116,18 +116,25 @@ class VerifySkill:
         context = str(goal.params.get("context", ""))
         try:
             result = self.verifier.verify(context)
-        except (
-            Exception
-        ) as exc:  # the verifier is an outside service: any failure is "could not verify"
+        except Exception as exc:  # an outside service: any failure is "could not verify"
             log.warning("verify: verifier failed: %s", exc)
-            raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
+            result = {
+                "outcome": "unverified",
+                "emergency_class": "",
+                "confidence": 0.0,
+                "reasoning": f"could not verify: {exc}",
+            }
         pose = self.backend.pose()
         result["pose"] = pose.to_dict()
         room, point = self.looking_at(pose.x, pose.y, pose.yaw)
         result["view_room"], result["view_point"] = room, list(point)
-        if result["outcome"] == "emergency" and self.attach_image:
-            jpeg, _ = self.backend.capture()
-            result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()
+        # An unverified view keeps its image too: a "could not verify" alert shows it.
+        if result["outcome"] in ("emergency", "unverified") and self.attach_image:
+            try:
+                jpeg, _ = self.backend.capture()
+                result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()
+            except Exception as exc:  # no image is no reason to lose the verdict
+                log.warning("verify: no image for the result: %s", exc)
         if result["outcome"] == "unverified":
             raise SkillFailure(
                 ErrorCode.VERIFY_UNAVAILABLE, result.get("reasoning", "could not verify"), result
