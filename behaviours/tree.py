@@ -301,7 +301,12 @@ class Deaf(py_trees.behaviour.Behaviour):
             health = self.bb.get(SENSORS_HEALTH)
         except KeyError:
             return py_trees.common.Status.FAILURE
-        deaf = any(h.state in ("deaf", "dead") and h.component != "tree" for h in health.values())
+        # Only hearing counts: a dead camera or base is reported, but the robot still listens.
+        deaf = any(
+            h.state == "deaf" or (h.state == "dead" and h.component.startswith("microphone"))
+            for h in health.values()
+            if h.component != "tree"
+        )
         return py_trees.common.Status.SUCCESS if deaf else py_trees.common.Status.FAILURE
 
 

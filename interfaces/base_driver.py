@@ -25,6 +25,7 @@ import contextlib
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -107,6 +108,8 @@ class BaseDriverClient:
         self._safety: BaseSafety | None = None
         self._info: BaseInfo | None = None
         self._seq = 0
+        # Called with every odometry message, on Zenoh's thread: keep them quick.
+        self.listeners: list[Callable[[Odometry], None]] = []
         self._pub = session.declare_publisher(keys.base_cmd_vel, encoding=JSON)
         self._entities: list[object] = [
             self._pub,
@@ -143,6 +146,8 @@ class BaseDriverClient:
         with self._lock:
             self._odom, self._odom_at = odom, time.monotonic()
             self._lock.notify_all()
+        for listener in self.listeners:
+            listener(odom)
 
     def _on_safety(self, safety: BaseSafety) -> None:
         with self._lock:

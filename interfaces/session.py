@@ -45,8 +45,11 @@ class ZenohSettings:
     robot_id: str = "robot"
 
     def overrides(self) -> dict[str, Any]:
-        """Config paths this project always sets, whatever the base file says."""
-        return {
+        """Config paths this project always sets, whatever the base file says.
+
+        With a ``config_file``, its mode and endpoints stand unless endpoints were given here.
+        """
+        out: dict[str, Any] = {
             "mode": self.mode,
             "listen/endpoints": list(self.listen),
             "connect/endpoints": list(self.connect),
@@ -54,6 +57,10 @@ class ZenohSettings:
             "scouting/gossip/enabled": self.gossip_scouting,
             "transport/link/tx/lease": self.lease_ms,
         }
+        if self.config_file and not self.listen and not self.connect:
+            for key in ("mode", "listen/endpoints", "connect/endpoints"):
+                del out[key]
+        return out
 
 
 def build_config(settings: ZenohSettings) -> zenoh.Config:

@@ -188,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(2, args.verbose)
+    if getattr(args, "service", False) and not args.verbose:
+        level = logging.INFO  # a service says what it does, in the journal
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     from sim_backend.episode import EpisodeError
     from sim_backend.scene import SceneError

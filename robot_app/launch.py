@@ -363,11 +363,15 @@ class Problem:
     component: str
     state: str  # "degraded" or "dead" (a microphone: "deaf")
     message: str
+    # False when the component reports its own health (the microphone does, and recovers).
+    publish: bool = True
 
 
 def publish_problems(stack: Stack, problems: list[Problem]) -> None:
     """Say each problem on ``health/<component>`` (repeated: late subscribers hear it too)."""
     for p in problems:
+        if not p.publish:
+            continue
         health = Health(p.component, p.state, time.time(), p.message)  # type: ignore[arg-type]
         stack.session.put(stack.keys.health(p.component), health.encode())
 
@@ -392,6 +396,19 @@ def start_microphone(stack: Stack, cfg: AppConfig) -> Problem | None:
     mic = MicrophoneBackend(settings, stack.session, stack.keys, factory)
     mic.start()
     stack.parts.append(mic)
+    # A device that does not open reports deaf at once; say it in one line (it retries).
+    end = time.monotonic() + 1.0
+    while mic.state == "deaf" and mic.counters.extra.get("open_failures", 0) == 0:
+        if time.monotonic() > end:
+            break
+        time.sleep(0.05)
+    if mic.state == "deaf" and mic.counters.extra.get("open_failures", 0):
+        return Problem(
+            settings.component,
+            "deaf",
+            f"no microphone: {mic.health().message}; retrying, the robot cannot hear",
+            publish=False,
+        )
     return None
 
 
@@ -412,7 +429,12 @@ class CameraStarter:
             self._thread.start()
 
     def _try(self) -> bool:
+        import cv2
+
         from perception.camera import CameraBackend, CameraUnavailable
+
+        # OpenCV's own warnings for a missing device would repeat at every retry.
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
         try:
             cam = CameraBackend(self.settings, self.stack.session, self.stack.keys, self.pose)
@@ -492,7 +514,7 @@ def start_robot_world_model(
 ) -> WorldModelService:
     """The world model from the stored map and P-DSG, learning the routine as it runs."""
     from world_model.routine import RoutineModel, RoutineSettings
-    from world_model.routine_recorder import RecorderSettings, RoutineRecorder
+    from world_model.routine_recorder import RoutineRecorder
 
     grid = grid_from_info(home)
     places = places_for(grid, home.robot_radius)
@@ -501,26 +523,13 @@ def start_robot_world_model(
         if graph is not None:
             log.warning("the P-DSG's rooms do not match the map's: rebuilt from the map")
         graph = SceneGraph.build(grid, places, room_types, [], home.heatmap)
-    section = dict(cfg.sections.get("routine") or {})
-    recorder_keys = {"min_sightings", "retention_days"}
-    rec_settings = build(
-        RecorderSettings,
-        {k: v for k, v in section.items() if k in recorder_keys},
-        "config",
-        "routine.",
-    )
     routine = RoutineModel(
         state / "routine.sqlite",
         graph.room_ids,
         prior_heatmap=dict(graph.person().room_probs),
-        settings=build(
-            RoutineSettings,
-            {k: v for k, v in section.items() if k not in recorder_keys},
-            "config",
-            "routine.",
-        ),
+        settings=build(RoutineSettings, cfg.sections.get("routine"), "config", "routine."),
     )
-    recorder = RoutineRecorder(stack.session, stack.keys, routine, rec_settings)
+    recorder = RoutineRecorder(stack.session, stack.keys, routine)
     stack.parts.append(recorder)
 
     def robot_position() -> tuple[float, float]:

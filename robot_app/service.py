@@ -78,7 +78,7 @@ class SystemdNotifier:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--only",
-        default=",".join(COMPONENTS),
+        default=None,
         help=f"components to run here, comma-separated from {', '.join(COMPONENTS)} "
         "(or sim_base: the simulator serving only the base driver contract) "
         "(the simulator composition; with robot.backend: robot and no --scene, "
@@ -128,10 +128,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
-    sim_inputs = args.scene is not None or args.episode is not None
-    if cfg.robot.backend == "robot" and not sim_inputs and "backend" not in args.only.split(","):
+    sim_inputs = args.scene is not None or args.episode is not None or args.only is not None
+    if cfg.robot.backend == "robot" and not sim_inputs:
         return run_robot(args, cfg)
-    parts = [c.strip() for c in args.only.split(",") if c.strip()]
+    parts = [c.strip() for c in (args.only or ",".join(COMPONENTS)).split(",") if c.strip()]
     unknown = [c for c in parts if c not in (*COMPONENTS, "sim_base")]
     if unknown:
         raise ConfigError(
@@ -324,6 +324,7 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
     last_dog = 0.0
     last_health = 0.0
     ready = False
+    reported: list[Problem] = []
 
     def problems() -> list[Problem]:
         found = [p for p in (mic_problem, vlm) if p is not None]
@@ -340,7 +341,11 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
             notifier.notify("WATCHDOG=1")
             last_dog = now
         if now - last_health > 2.0:
-            publish_problems(stack, problems())
+            current = problems()
+            # A piece that came back says so once: health states are the last word heard.
+            gone = {p.component for p in reported} - {p.component for p in current}
+            publish_problems(stack, current + [Problem(c, "ok", "back") for c in gone])
+            reported[:] = [p for p in current if p.publish]
             last_health = now
 
     mic_problem: Problem | None = None
@@ -353,6 +358,13 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
         for p in problems():
             log.warning("%s: %s", p.component, p.message)
             said.add(p.message)
+        robot_ref: list[Any] = []
+        camera = CameraStarter(
+            stack, cfg, lambda: _pose_or_none(robot_ref[0]) if robot_ref else None
+        )
+        stack.parts.append(camera)
+        if camera.problem is not None:
+            log.warning("%s: %s", camera.problem.component, camera.problem.message)
         home = None
         while home is None and not stop.is_set():
             try:
@@ -372,10 +384,7 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
         if home is None:
             return 0
         robot = start_robot_backend(stack, cfg, home)
-        camera = CameraStarter(stack, cfg, lambda: _pose_or_none(robot))
-        stack.parts.append(camera)
-        if camera.problem is not None:
-            log.warning("%s: %s", camera.problem.component, camera.problem.message)
+        robot_ref.append(robot)
         try:
             robot.info()
         except Exception as exc:

@@ -17,6 +17,7 @@ streams).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -26,10 +27,10 @@ import zenoh
 
 from interfaces.action import SkillFailure
 from interfaces.backend import BackendError
-from interfaces.base_driver import BaseDriverClient, BaseUnavailable
+from interfaces.base_driver import BaseDriverClient, BaseUnavailable, Odometry
 from interfaces.keys import Keys
 from interfaces.messages import BackendInfo, ImageHeader, Pose, StepReply, decode
-from interfaces.session import DropCounter, attachment_bytes, payload_bytes, undeclare
+from interfaces.session import JSON, DropCounter, attachment_bytes, payload_bytes, undeclare
 from skills.path_follower import FollowerSettings, PathFollower
 
 # A robot has no step budget; the research's step counter is kept for reporting only.
@@ -67,6 +68,19 @@ class RobotBackend:
         self._sub = session.declare_subscriber(
             keys.camera, zenoh.handlers.Callback(self._on_frame, indirect=False)
         )
+        # The robot's pose for everyone on ``state/pose`` (the tree, monitors), as the
+        # simulator publishes it: the odometry, at most 10 Hz.
+        self._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
+        self._pose_at = 0.0
+        base.listeners.append(self._on_odom)
+
+    def _on_odom(self, odom: Odometry) -> None:
+        now = time.monotonic()
+        if now - self._pose_at < 0.1:
+            return
+        self._pose_at = now
+        with contextlib.suppress(zenoh.ZError):  # closing
+            self._pose_pub.put(Pose(odom.x, odom.y, odom.yaw, odom.t, self.steps).encode())
 
     def _on_frame(self, sample: zenoh.Sample) -> None:
         att = attachment_bytes(sample)
@@ -140,7 +154,9 @@ class RobotBackend:
         return StepReply(self.pose(), collided, self.steps, NO_BUDGET, error)
 
     def close(self) -> None:
-        undeclare(self._sub)
+        if self._on_odom in self.base.listeners:
+            self.base.listeners.remove(self._on_odom)
+        undeclare(self._sub, self._pose_pub)
 
 
 def _hour_now() -> float:

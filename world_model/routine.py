@@ -49,6 +49,10 @@ class RoutineSettings:
     floor: float = 1e-3  # no room ever drops to exactly zero
     timezone: str = "local"  # "local" or an IANA name ("UTC", "Europe/Berlin")
     half_life_days: float = 0.0  # > 0: a sighting counts half as much this much later; 0 = never
+    # The running robot: the learned heatmap replaces the given one from this many sightings,
+    min_sightings: int = 20
+    # and observations older than this are deleted (0: kept for ever).
+    retention_days: float = 90.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.prior_strength <= 1e6:
@@ -67,6 +71,10 @@ class RoutineSettings:
             raise ValueError(
                 f"half_life_days: expected 0–3650 (0 = no forgetting), got {self.half_life_days}"
             )
+        if not 0 <= self.min_sightings <= 1_000_000:
+            raise ValueError(f"min_sightings: expected 0–1000000, got {self.min_sightings}")
+        if not 0.0 <= self.retention_days <= 36500.0:
+            raise ValueError(f"retention_days: expected 0–36500, got {self.retention_days}")
         if self.timezone != "local":
             try:
                 ZoneInfo(self.timezone)

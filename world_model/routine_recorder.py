@@ -18,7 +18,6 @@ import logging
 import re
 import threading
 import time
-from dataclasses import dataclass
 
 import zenoh
 
@@ -30,20 +29,6 @@ from world_model.routine import RoutineModel
 log = logging.getLogger(__name__)
 
 _PERSON = re.compile(r"\b(person|people|man|woman|someone|somebody|child|human)\b", re.I)
-
-
-@dataclass(frozen=True)
-class RecorderSettings:
-    """Config section ``routine``."""
-
-    min_sightings: int = 20  # learned heatmap used from this many sightings on
-    retention_days: float = 90.0  # observations older than this are deleted (0: keep all)
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.min_sightings <= 1_000_000:
-            raise ValueError(f"min_sightings: expected 0–1000000, got {self.min_sightings}")
-        if not 0.0 <= self.retention_days <= 36500.0:
-            raise ValueError(f"retention_days: expected 0–36500, got {self.retention_days}")
 
 
 def saw_person(data: dict[str, object]) -> bool:
@@ -59,10 +44,9 @@ class RoutineRecorder:
         session: zenoh.Session,
         keys: Keys,
         routine: RoutineModel,
-        settings: RecorderSettings | None = None,
     ) -> None:
         self.routine = routine
-        self.settings = settings or RecorderSettings()
+        self.settings = routine.settings
         self.dropped = DropCounter()
         self.recorded = 0
         self._stop = threading.Event()

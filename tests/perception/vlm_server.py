@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Literal
@@ -32,7 +33,12 @@ def unused_port() -> int:
 
 
 class ScriptedVlmServer:
-    def __init__(self, *script: Behaviour) -> None:
+    def __init__(
+        self, *script: Behaviour, responder: Callable[[], Behaviour] | None = None
+    ) -> None:
+        # ``responder`` (instead of the script) decides each answer when the request comes,
+        # e.g. from where the robot is at that moment.
+        self.responder = responder
         self.script = list(script) or [Behaviour()]
         self.requests: list[dict[str, Any]] = []
         self.paths: list[str] = []
@@ -60,6 +66,8 @@ class ScriptedVlmServer:
         self._server.server_close()
 
     def _next(self) -> Behaviour:
+        if self.responder is not None:
+            return self.responder()
         with self._lock:
             return self.script.pop(0) if len(self.script) > 1 else self.script[0]
 
@@ -69,6 +77,13 @@ class ScriptedVlmServer:
         class Handler(BaseHTTPRequestHandler):
             def log_message(self, format: str, *args: Any) -> None:
                 return
+
+            def do_GET(self) -> None:
+                # What a health probe asks (``GET /v1/models``), as llama.cpp and vLLM serve it.
+                if self.path.rstrip("/") == "/v1/models":
+                    self._send(200, b'{"object": "list", "data": [{"id": "scripted"}]}')
+                else:
+                    self._send(404, b'{"error": "not found"}')
 
             def do_POST(self) -> None:
                 length = int(self.headers.get("Content-Length", "0"))
