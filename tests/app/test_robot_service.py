@@ -135,7 +135,7 @@ class NotifySocket:
 
 CAREGIVER = textwrap.dedent(
     """
-    import base64, json, sys, threading
+    import base64, json, sys, threading, time
     import zenoh
 
     endpoint, key, timeout = sys.argv[1], sys.argv[2], float(sys.argv[3])
@@ -154,7 +154,13 @@ CAREGIVER = textwrap.dedent(
         print(json.dumps(doc), flush=True)
         got.set()
 
-    with zenoh.open(conf) as session:
+    for attempt in range(150):  # the robot may still be starting: retry like any client
+        try:
+            session = zenoh.open(conf)
+            break
+        except zenoh.ZError:
+            time.sleep(0.2)
+    with session:
         sub = session.declare_subscriber(key, on_alert)
         print("ready", flush=True)
         got.wait(timeout)
