@@ -1,4 +1,4 @@
-"""The HomeEmergency episode generator (DESIGN §8, paper §III).
+"""The HomeEmergency episode generator (the research paper, §III).
 
 Episodes split evenly between falls and fires and between positives and
 negatives, and each cell evenly over the homes (1152 over 36 homes: 288 a cell,

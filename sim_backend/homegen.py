@@ -1,4 +1,4 @@
-"""Procedural single-floor homes for the HomeEmergency benchmark (DESIGN §8).
+"""Procedural single-floor homes for the HomeEmergency benchmark.
 
 A home is a hallway with a strip of rooms on each side (strips of unequal
 length give an L-shaped footprint), optionally closed at one end by a room that

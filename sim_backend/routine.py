@@ -1,4 +1,4 @@
-"""A person's daily routine: where they are, hour by hour (DESIGN §6, §8).
+"""A person's daily routine: where they are, hour by hour.
 
 The research placed the fallen person with HOMER, a generator of household
 activity schedules: pick a time, take the activity then, map it to a room. This

@@ -1,4 +1,4 @@
-"""Scene files: the home a robot lives in, as users bring it (DESIGN §9).
+"""Scene files: the home a robot lives in, as users bring it.
 
 A scene is one JSON document in metres, in a 2-D frame with x right and y up::
 

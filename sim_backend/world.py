@@ -37,7 +37,7 @@ ALARM_SOUNDS = ("smoke_alarm_t3", "co_alarm_t4", "low_freq_alarm_520")
 
 @dataclass(frozen=True)
 class VerifierModel:
-    """Error model of the simulated VLM (DESIGN §7); fixed for the benchmark."""
+    """Error model of the simulated VLM; fixed for the benchmark."""
 
     # Miss rate when the emergency is near and well in view ...
     p_miss_base: float = 0.05

@@ -1,4 +1,4 @@
-"""Pieces of the source-room inference, and named sets of them (DESIGN §6).
+"""Pieces of the source-room inference, and named sets of them.
 
 Everything is a pure function over numpy arrays with rooms in one fixed order.
 Likelihood functions return raw likelihoods (a 0.99/0.01 step stays 0.99/0.01);

@@ -1,4 +1,4 @@
-"""Learning where the person is by time of day: P(Ag | r, hour) (DESIGN §6).
+"""Learning where the person is by time of day: P(Ag | r, hour).
 
 The given activity heatmap is a Dirichlet prior with ``prior_strength`` pseudo-
 sightings per hour; the robot's own sightings are added as counts, spread over

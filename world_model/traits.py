@@ -1,5 +1,5 @@
 """Object traits: how likely an object of a category is to cause a fire, a trip, or
-harm a child (DESIGN §6, paper §IV: "from an LLM prompt, cached").
+harm a child (the research paper, §IV: "from an LLM prompt, cached").
 
 Two providers share one protocol. :class:`TableTraitProvider` reads the curated
 table in ``config/traits.yaml`` and works offline. :class:`LlmTraitProvider` asks
