@@ -36,9 +36,11 @@ from interfaces.messages import (
     SkillResult,
     decode,
 )
+from interfaces.ownership import ClientToken, ClientWatch, GoalOrigin
 from interfaces.session import (
     JSON,
     DropCounter,
+    attachment_bytes,
     declare_queryable,
     on_zenoh_thread,
     payload_bytes,
@@ -61,14 +63,24 @@ class SkillFailure(Exception):
 class GoalContext:
     """What a running goal can do: report progress, notice cancellation."""
 
-    def __init__(self, server: ActionServer, goal: SkillGoal) -> None:
+    def __init__(
+        self, server: ActionServer, goal: SkillGoal, origin: GoalOrigin | None = None
+    ) -> None:
         self._server = server
         self.goal = goal
         self.cancel_event = threading.Event()
+        self.origin = origin
+        self.accepted_at = time.monotonic()
 
     @property
     def cancelled(self) -> bool:
-        return self.cancel_event.is_set() or self._server.stopping
+        if self.cancel_event.is_set() or self._server.stopping:
+            return True
+        # Deadman: the client that sent the goal is gone.
+        if self._server.clients.gone(self.origin, self.accepted_at):
+            self.cancel_event.set()
+            return True
+        return False
 
     def feedback(self, **data: Any) -> None:
         self._server.publish(
@@ -123,12 +135,13 @@ class ActionServer:
         self._cancel_sub = session.declare_subscriber(
             keys.skill_cancel(name),
             safe_handler(
-                lambda s: decode(SkillCancel, payload_bytes(s)),
-                self._on_cancel,
+                lambda s: (decode(SkillCancel, payload_bytes(s)), attachment_bytes(s)),
+                lambda m: self._on_cancel(*m),
                 f"skill {name}",
                 self.dropped,
             ),
         )
+        self.clients = ClientWatch(session, keys, self._on_client_gone)
         self._token = session.liveliness().declare_token(keys.alive(name))
 
     def publish(self, key: str, msg: SkillFeedback | SkillResult) -> None:
@@ -158,17 +171,40 @@ class ActionServer:
                 SkillAck(goal.goal_id, False, ErrorCode.INVALID_GOAL, reason).encode(),
             )
             return
-        ctx = GoalContext(self, goal)
+        ctx = GoalContext(self, goal, GoalOrigin.decode(attachment_bytes(query)))
         with self._lock:
             if self._current is not None:
                 self._current.cancel_event.set()
         self._queue.put(ctx)
         query.reply(query.key_expr, SkillAck(goal.goal_id, True).encode())
 
-    def _on_cancel(self, msg: SkillCancel) -> None:
+    def _on_cancel(self, msg: SkillCancel, attachment: bytes | None = None) -> None:
         with self._lock:
-            if self._current is not None and self._current.goal.goal_id == msg.goal_id:
-                self._current.cancel_event.set()
+            ctx = self._current
+        if ctx is None or ctx.goal.goal_id != msg.goal_id:
+            return
+        # Only the goal's sender knows its secret; a goal sent without one can be
+        # cancelled by id (clients that predate goal ownership).
+        if ctx.origin is not None and not ctx.origin.may_cancel(attachment):
+            self.dropped.add("cancel without the goal's token")
+            log.warning(
+                "skill %s: ignored a cancel of goal %r from not its sender",
+                self.name,
+                msg.goal_id[:32],
+            )
+            return
+        ctx.cancel_event.set()
+
+    def _on_client_gone(self, client: str) -> None:
+        with self._lock:
+            ctx = self._current
+        if ctx is not None and ctx.origin is not None and ctx.origin.client == client:
+            log.warning(
+                "skill %s: the client of goal %s went away; stopping it",
+                self.name,
+                ctx.goal.goal_id,
+            )
+            ctx.cancel_event.set()
 
     def _run(self) -> None:
         while True:
@@ -202,6 +238,7 @@ class ActionServer:
         self.stopping = True
         self._queue.put(None)
         self._worker.join(timeout=5.0)
+        self.clients.close()
         undeclare(*(self._token, self._queryable, self._cancel_sub, *self._pubs.values()))
 
 
@@ -209,6 +246,7 @@ class ActionServer:
 class GoalHandle:
     goal: SkillGoal
     sent_at: float
+    origin: GoalOrigin | None = None
     ack: SkillAck | None = None
     result: SkillResult | None = None
     feedback: list[dict[str, Any]] = field(default_factory=list)
@@ -269,6 +307,8 @@ class ActionClient:
         self._live_sub = session.liveliness().declare_subscriber(
             keys.alive(name), self._on_liveliness, history=True
         )
+        # The servers' deadman watches this token; goals carry its key and a cancel secret.
+        self._client_token = ClientToken(session, keys)
 
     @property
     def server_alive(self) -> bool:
@@ -308,7 +348,7 @@ class ActionClient:
 
     def send(self, params: dict[str, Any], timeout_s: float) -> GoalHandle:
         goal = SkillGoal(uuid.uuid4().hex[:12], self.name, time.time() + timeout_s, params)
-        handle = GoalHandle(goal, time.time())
+        handle = GoalHandle(goal, time.time(), self._client_token.new_origin())
         with self._lock:
             self._handles[goal.goal_id] = handle
         if not self.server_alive:
@@ -340,6 +380,7 @@ class ActionClient:
             on_zenoh_thread(on_reply),
             payload=goal.encode(),
             encoding=JSON,
+            attachment=handle.origin.encode() if handle.origin else None,
             timeout=self.ack_timeout_s,
         )
         return handle
@@ -400,7 +441,9 @@ class ActionClient:
                 self.keys.skill_cancel(self.name),
                 SkillCancel(handle.goal.goal_id).encode(),
                 encoding=JSON,
+                attachment=handle.origin.cancel_attachment() if handle.origin else None,
             )
 
     def close(self) -> None:
         undeclare(*(self._result_sub, self._feedback_sub, self._live_sub))
+        self._client_token.close()

@@ -138,6 +138,14 @@ class Keys:
         """Liveliness token of a component (skills, world model, backend)."""
         return f"{self.root}/alive/{_check(component, 'component')}"
 
+    def client_alive(self, client_id: str) -> str:
+        """Liveliness token of an action client: its goals stop when it goes (deadman)."""
+        return f"{self.root}/alive/client/{_check(client_id, 'client_id')}"
+
+    @property
+    def client_alive_all(self) -> str:
+        return f"{self.root}/alive/client/*"
+
     @property
     def health_all(self) -> str:
         return f"{self.root}/health/*"

@@ -21,6 +21,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from interfaces.messages import SchemaError
+from interfaces.security import TlsFiles, exposed_plaintext
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +31,14 @@ _T = TypeVar("_T")
 
 @dataclass(frozen=True)
 class ZenohSettings:
-    """What a component needs to join the robot's Zenoh network."""
+    """What a component needs to join the robot's Zenoh network.
+
+    Without ``config_file`` the fields are the whole config. With one, the file
+    is honoured as given: ``listen`` and ``connect`` only add endpoints to the
+    file's, ``mode`` applies only where the file names none, and what the file
+    leaves unset gets this project's safe value (scouting off, no listening,
+    the 2 s lease) rather than Zenoh's (multicast on, listening on every interface).
+    """
 
     mode: str = "peer"
     listen: tuple[str, ...] = ()
@@ -39,33 +47,78 @@ class ZenohSettings:
     gossip_scouting: bool = False
     # Lease after which a silent (hung) peer is declared gone; Zenoh's default is 10 s.
     lease_ms: int = 2000
-    # A JSON5 file with a full Zenoh config; the fields above override it.
+    # A JSON5 file with a full Zenoh config (e.g. mutual TLS and access control).
     config_file: str = ""
     namespace: str = "homeemergency"
     robot_id: str = "robot"
 
-    def overrides(self) -> dict[str, Any]:
-        """Config paths this project always sets, whatever the base file says."""
+    def defaults(self) -> dict[str, Any]:
+        """Config paths this project sets when nothing else says otherwise."""
         return {
             "mode": self.mode,
-            "listen/endpoints": list(self.listen),
-            "connect/endpoints": list(self.connect),
+            "listen/endpoints": [],
+            "connect/endpoints": [],
             "scouting/multicast/enabled": self.multicast_scouting,
             "scouting/gossip/enabled": self.gossip_scouting,
             "transport/link/tx/lease": self.lease_ms,
         }
 
 
-def build_config(settings: ZenohSettings) -> zenoh.Config:
+def _get(conf: zenoh.Config, key: str) -> Any:
+    return json.loads(conf.get_json(key))
+
+
+def build_config(settings: ZenohSettings, quiet: bool = False) -> zenoh.Config:
     if settings.config_file:
         if not Path(settings.config_file).is_file():
             raise FileNotFoundError(f"zenoh config file {settings.config_file!r} does not exist")
         conf = zenoh.Config.from_file(settings.config_file)
     else:
         conf = zenoh.Config()
-    for key, value in settings.overrides().items():
-        conf.insert_json5(key, json.dumps(value))
+    for key, value in settings.defaults().items():
+        if _get(conf, key) is None:
+            conf.insert_json5(key, json.dumps(value))
+    added = []
+    for what, extra in (("listen", settings.listen), ("connect", settings.connect)):
+        if not extra:
+            continue
+        have = _get(conf, f"{what}/endpoints")
+        if not isinstance(have, list):
+            raise ValueError(
+                f"zenoh config {settings.config_file}: {what}/endpoints is per mode; "
+                f"give --{what} endpoints in the file instead"
+            )
+        conf.insert_json5(
+            f"{what}/endpoints", json.dumps(have + [e for e in extra if e not in have])
+        )
+        added.append(f"--{what} {' '.join(extra)}")
+    if quiet:
+        return conf
+    if settings.config_file and added:
+        log.info("zenoh: %s as given, plus %s", settings.config_file, "; ".join(added))
+    warn_exposed(conf, settings.config_file or "the command line")
     return conf
+
+
+def listen_endpoints(conf: zenoh.Config) -> list[str]:
+    eps = _get(conf, "listen/endpoints")
+    if isinstance(eps, dict):
+        mode = _get(conf, "mode") or "peer"
+        eps = eps.get(mode, [])
+    return [str(e) for e in eps or []]
+
+
+def warn_exposed(conf: zenoh.Config, source: str) -> list[str]:
+    """Warn about endpoints other machines can reach without TLS; returns them."""
+    exposed = exposed_plaintext(listen_endpoints(conf))
+    if exposed:
+        log.warning(
+            "zenoh: listening on %s without TLS (from %s): anyone who can reach it can read "
+            "the robot's sensors and command it; use `home-emergency certs` and a tls/ endpoint",
+            ", ".join(exposed),
+            source,
+        )
+    return exposed
 
 
 def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) -> zenoh.Session:
@@ -75,17 +128,20 @@ def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) ->
     one robot start in any order, so a client retries for up to ``wait_s``.
     """
     settings = settings or ZenohSettings()
+    conf = build_config(settings)
+    conf_mode = _get(conf, "mode")
     deadline = time.monotonic() + wait_s
     delay = 0.1
     while True:
         try:
-            return zenoh.open(build_config(settings))
+            return zenoh.open(conf)
         except zenoh.ZError as exc:
-            if settings.mode != "client" or time.monotonic() + delay > deadline:
+            if conf_mode != "client" or time.monotonic() + delay > deadline:
                 raise
             log.info("zenoh: %s; retrying in %.1f s", exc, delay)
             time.sleep(delay)
             delay = min(2.0, delay * 2)
+            conf = build_config(settings, quiet=True)
 
 
 def loopback_pair_settings(
@@ -205,3 +261,35 @@ def attachment_bytes(sample: zenoh.Sample | zenoh.Query) -> bytes | None:
 
 
 JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class Security:
+    """What a session's config says about authentication (for signing, audit records)."""
+
+    tls: TlsFiles | None = None  # this participant's certificate, key and the CA
+    mutual: bool = False  # mutual TLS: every peer presents a certificate of the CA
+    access_control: bool = False  # this process enforces the access-control rules
+
+    @property
+    def authenticated(self) -> bool:
+        """Peers are authenticated by certificate (and the hub enforces the role table)."""
+        return self.tls is not None and self.mutual
+
+
+def security_of(settings: ZenohSettings) -> Security:
+    conf = build_config(settings, quiet=True)
+
+    def text(key: str) -> str:
+        value = _get(conf, f"transport/link/tls/{key}")
+        return str(value) if value else ""
+
+    cert = text("connect_certificate") or text("listen_certificate")
+    key = text("connect_private_key") or text("listen_private_key")
+    ca = text("root_ca_certificate")
+    tls = TlsFiles(ca, cert, key) if ca and cert and key else None
+    return Security(
+        tls=tls,
+        mutual=bool(_get(conf, "transport/link/tls/enable_mtls")),
+        access_control=bool(_get(conf, "access_control/enabled")),
+    )

@@ -6,6 +6,7 @@
     home-emergency generate scenes|episodes ...      procedural homes, benchmark episodes
     home-emergency bench ...                         the HomeEmergency benchmark
     home-emergency monitor                           watch a robot; acknowledge its alerts
+    home-emergency certs --out DIR                   CA, per-role certificates, mTLS configs
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
@@ -70,6 +71,12 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     from robot_app import monitor
 
     return monitor.main(args)
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    from robot_app import certs
+
+    return certs.main(args)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -164,6 +171,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     monitor_mod.add_arguments(m)
     m.set_defaults(func=cmd_monitor)
+
+    c = sub.add_parser(
+        "certs", help="make a CA, per-role certificates and mutual-TLS Zenoh configs"
+    )
+    from robot_app import certs as certs_mod
+
+    certs_mod.add_arguments(c)
+    c.set_defaults(func=cmd_certs)
 
     e = sub.add_parser("explore", parents=[common], help="build the P-DSG by exploring a home")
     from robot_app import explore as explore_mod

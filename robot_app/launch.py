@@ -22,7 +22,8 @@ from interfaces.action import ActionServer
 from interfaces.backend import ZenohBackend
 from interfaces.keys import Keys
 from interfaces.messages import Outcome
-from interfaces.session import ZenohSettings, open_session
+from interfaces.security import AlertSigner
+from interfaces.session import Security, ZenohSettings, open_session, security_of
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
@@ -112,6 +113,7 @@ class Stack:
     world_model: WorldModelService | None = None
     navigate: NavigateSkill | None = None
     outbox: Outbox | None = None
+    security: Security = field(default_factory=Security)
 
     def close(self) -> None:
         for part in reversed(self.parts):
@@ -168,7 +170,17 @@ def start_skills(
     )
     outbox = Outbox(outbox_path)
     stack.outbox = outbox
-    alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
+    sec = stack.security
+    alert = AlertSkill(
+        s,
+        k,
+        outbox,
+        cfg.alert.resend_s,
+        # Alerts are signed with this process's certificate, and on an authenticated
+        # network the access control lets only the monitor role acknowledge.
+        signer=AlertSigner.from_files(sec.tls) if sec.tls is not None else None,
+        ack_role="monitor" if sec.authenticated else "",
+    )
     stack.parts.append(outbox)
     stack.parts.append(alert)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
@@ -266,7 +278,7 @@ def new_stack(
     keys = Keys(settings.robot_id, settings.namespace)
     if session is not None:
         return Stack(session, keys, owns_session=False)
-    return Stack(open_session(settings), keys, owns_session=True)
+    return Stack(open_session(settings), keys, owns_session=True, security=security_of(settings))
 
 
 @dataclass

@@ -1,9 +1,12 @@
 """``home-emergency monitor``: watch a robot over Zenoh and acknowledge its alerts.
 
 Prints alerts, outcomes, posteriors, health and liveliness as they arrive
-(one JSON object a line with ``--json``). With ``--ack`` every alert is
-acknowledged, which empties the robot's outbox; without it alerts keep coming
-back until someone does.
+(one JSON object a line with ``--json``). With ``--ack`` every alert whose
+origin is verified is acknowledged, which empties the robot's outbox; without
+it alerts keep coming back until someone does. An alert is verified when it
+carries a signature by a certificate of the robot's CA (``--ca``, or the
+``root_ca_certificate`` of the ``--zenoh`` config) whose role may raise
+alerts; anything else is shown as UNVERIFIED and never acknowledged.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import json
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +24,16 @@ import zenoh
 
 from interfaces.keys import Keys
 from interfaces.messages import Alert, AlertAck, Health, Outcome, Posterior, SchemaError, decode
-from interfaces.session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
+from interfaces.security import AlertVerifier, TlsFiles
+from interfaces.session import (
+    JSON,
+    ZenohSettings,
+    attachment_bytes,
+    open_session,
+    payload_bytes,
+    security_of,
+    undeclare,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,7 +44,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447",
     )
-    p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file")
+    p.add_argument(
+        "--zenoh",
+        type=Path,
+        help="a Zenoh JSON5 config file, honoured as given (--connect adds to it), "
+        "e.g. zenoh-monitor.json5 from `home-emergency certs`",
+    )
+    p.add_argument(
+        "--ca",
+        type=Path,
+        help="the robot's CA certificate, to verify alert signatures "
+        "(default: the --zenoh config's root_ca_certificate)",
+    )
     p.add_argument("--robot-id", default="robot")
     p.add_argument("--namespace", default="homeemergency")
     p.add_argument("--ack", action="store_true", help="acknowledge every alert received")
@@ -42,9 +66,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 class Monitor:
+    """Shows what a robot reports; acknowledges alerts when ``ack``.
+
+    ``verify``: checks an alert's origin from its payload and attachment
+    (``None`` if genuine, else why not); alerts failing it are shown as
+    UNVERIFIED and not acknowledged. ``None`` trusts every alert: only for a
+    monitor sharing the robot's own in-process session.
+    """
+
     def __init__(
-        self, session: zenoh.Session, keys: Keys, ack: bool, as_json: bool, name: str = "monitor"
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        ack: bool,
+        as_json: bool,
+        name: str = "monitor",
+        verify: Callable[[bytes, bytes | None], str | None] | None = None,
     ) -> None:
+        self.verify = verify
+        self.unverified = 0
         self.session = session
         self.keys = keys
         self.ack = ack
@@ -94,13 +134,25 @@ class Monitor:
         self._emit(kind, doc, text)
 
     def _on_alert(self, sample: zenoh.Sample) -> None:
+        payload = payload_bytes(sample)
         try:
-            alert = decode(Alert, payload_bytes(sample))
+            alert = decode(Alert, payload)
         except SchemaError as exc:
             self._emit(
                 "malformed",
                 {"key": str(sample.key_expr), "error": str(exc)},
                 f"[malformed] alert: {exc}",
+            )
+            return
+        why = self.verify(payload, attachment_bytes(sample)) if self.verify else None
+        if why is not None:
+            with self._lock:
+                self.unverified += 1
+            self._emit(
+                "unverified_alert",
+                {"alert_id": alert.alert_id[:64], "reason": why},
+                f"[UNVERIFIED ALERT, not acknowledged: {why}] {alert.emergency_class[:40]!r} "
+                f"in {alert.room[:40]!r}",
             )
             return
         with self._lock:
@@ -137,6 +189,16 @@ class Monitor:
         undeclare(*self._subs)
 
 
+def alert_verifier(
+    settings: ZenohSettings, ca: Path | None
+) -> Callable[[bytes, bytes | None], str | None]:
+    """Signature check against the robot's CA; without a CA nothing can be verified."""
+    ca_file = str(ca) if ca else (security_of(settings).tls or TlsFiles("", "", "")).ca
+    if not ca_file:
+        return lambda _payload, _att: "no CA certificate to check the robot's signature against"
+    return AlertVerifier.from_file(ca_file).check
+
+
 def main(args: argparse.Namespace) -> int:
     settings = ZenohSettings(
         mode="client" if args.connect else "peer",
@@ -149,7 +211,10 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with open_session(settings) as session:
-        mon = Monitor(session, Keys(args.robot_id, args.namespace), args.ack, args.json)
+        verify = alert_verifier(settings, args.ca)
+        mon = Monitor(
+            session, Keys(args.robot_id, args.namespace), args.ack, args.json, verify=verify
+        )
         end = time.monotonic() + args.seconds if args.seconds > 0 else None
         while not stop.is_set() and (end is None or time.monotonic() < end):
             stop.wait(0.2)

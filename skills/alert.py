@@ -22,6 +22,7 @@ import zenoh
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.keys import Keys
 from interfaces.messages import Alert, AlertAck, ErrorCode, SkillGoal, decode
+from interfaces.security import AlertSigner
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 
 log = logging.getLogger(__name__)
@@ -33,7 +34,8 @@ CREATE TABLE IF NOT EXISTS alerts (
     created REAL NOT NULL,
     attempts INTEGER NOT NULL DEFAULT 0,
     acked_at REAL,
-    acked_by TEXT
+    acked_by TEXT,
+    acked_role TEXT
 )
 """
 
@@ -54,6 +56,9 @@ class Outbox:
                 else "PRAGMA journal_mode=MEMORY"
             )
             self._db.execute(_SCHEMA)
+            cols = {r[1] for r in self._db.execute("PRAGMA table_info(alerts)")}
+            if "acked_role" not in cols:  # an outbox written before roles were recorded
+                self._db.execute("ALTER TABLE alerts ADD COLUMN acked_role TEXT")
         except sqlite3.DatabaseError as exc:
             raise RuntimeError(
                 f"alert outbox {self.path}: not a usable SQLite database ({exc})"
@@ -79,23 +84,33 @@ class Outbox:
                 "UPDATE alerts SET attempts = attempts + 1 WHERE alert_id = ?", (alert_id,)
             )
 
-    def ack(self, alert_id: str, by: str = "") -> bool:
+    def ack(self, alert_id: str, by: str = "", role: str = "") -> bool:
+        """Mark acknowledged: ``by`` is the name the monitor claims, ``role`` the
+        identity the transport authenticated (``""``: none, an open network)."""
         with self._lock:
             cur = self._db.execute(
-                "UPDATE alerts SET acked_at = ?, acked_by = ?"
+                "UPDATE alerts SET acked_at = ?, acked_by = ?, acked_role = ?"
                 " WHERE alert_id = ? AND acked_at IS NULL",
-                (time.time(), by, alert_id),
+                (time.time(), by, role or None, alert_id),
             )
             return cur.rowcount > 0
 
     def all(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute(
-                "SELECT alert_id, body, attempts, acked_at, acked_by FROM alerts ORDER BY created"
+                "SELECT alert_id, body, attempts, acked_at, acked_by, acked_role"
+                " FROM alerts ORDER BY created"
             ).fetchall()
         return [
-            {"alert_id": a, "alert": json.loads(b), "attempts": n, "acked_at": t, "acked_by": by}
-            for a, b, n, t, by in rows
+            {
+                "alert_id": a,
+                "alert": json.loads(b),
+                "attempts": n,
+                "acked_at": t,
+                "acked_by": by,
+                "acked_role": role,
+            }
+            for a, b, n, t, by, role in rows
         ]
 
     def close(self) -> None:
@@ -114,13 +129,29 @@ def validate_alert(goal: SkillGoal) -> str | None:
 
 
 class AlertSkill:
+    """Raises alerts (signed when ``signer`` is given) and takes acknowledgements.
+
+    ``ack_role``: the role the access control lets put on ``alert/ack``
+    (``"monitor"`` on a secured network), recorded with each acknowledgement
+    as the authenticated identity; ``""`` on an open network, where the name
+    a monitor gives is only a claim.
+    """
+
     def __init__(
-        self, session: zenoh.Session, keys: Keys, outbox: Outbox, resend_s: float = 5.0
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        outbox: Outbox,
+        resend_s: float = 5.0,
+        signer: AlertSigner | None = None,
+        ack_role: str = "",
     ) -> None:
         self.session = session
         self.keys = keys
         self.outbox = outbox
         self.resend_s = resend_s
+        self.signer = signer
+        self.ack_role = ack_role
         self.dropped = DropCounter()
         self._pub = session.declare_publisher(keys.alert, encoding=JSON)
         self._ack_sub = session.declare_subscriber(
@@ -134,11 +165,24 @@ class AlertSkill:
         self._thread.start()
 
     def _on_ack(self, ack: AlertAck) -> None:
-        if self.outbox.ack(ack.alert_id, ack.by):
-            log.info("alert %s acknowledged by %s", ack.alert_id, ack.by or "a monitor")
+        if self.outbox.ack(ack.alert_id, ack.by, self.ack_role):
+            # repr(): a claimed name is not trusted to be one printable line
+            log.info(
+                "alert %r acknowledged by %s (claims %r)",
+                ack.alert_id[:64],
+                self.ack_role or "an unauthenticated peer",
+                ack.by[:64],
+            )
+
+    def _put(self, alert: Alert) -> None:
+        payload = alert.encode()
+        if self.signer is None:
+            self._pub.put(payload)
+        else:
+            self._pub.put(payload, attachment=self.signer.attachment(payload))
 
     def _send(self, alert: Alert) -> None:
-        self._pub.put(alert.encode())
+        self._put(alert)
         self.outbox.mark_sent(alert.alert_id)
 
     def _resend_loop(self) -> None:
@@ -169,7 +213,7 @@ class AlertSkill:
             self.outbox.add(alert)
         except sqlite3.Error as exc:
             # Still tell whoever listens now; the failure is reported to the tree.
-            self._pub.put(alert.encode())
+            self._put(alert)
             raise SkillFailure(
                 ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}"
             ) from exc
