@@ -21,6 +21,8 @@ from behaviours.state import (
     SENSORS_POSE,
     WORLD_POSTERIOR,
     Incident,
+    is_new_event,
+    take_event,
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
@@ -428,6 +430,7 @@ class StartIncident(WorldQuery):
             trigger=event.to_dict(),
             emergency_class=event.emergency_class,
             last_event_seq=event.seq,
+            last_event_epoch=event.epoch,
         )
         inc.hear(event)
         self.bb.set(INCIDENT, inc)
@@ -451,9 +454,9 @@ class QueueNewAudio(IncidentBehaviour):
         except KeyError:
             return Status.FAILURE
         inc = self.incident
-        if event.seq <= inc.last_event_seq:
+        if not is_new_event(event, inc):
             return Status.FAILURE
-        inc.last_event_seq = event.seq
+        take_event(event, inc)
         inc.hear(event)
         return Status.SUCCESS
 

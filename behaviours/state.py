@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from interfaces.messages import AudioEvent
+
 SENSORS_POSE = "/sensors/pose"
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
@@ -30,6 +32,7 @@ class Incident:
         default_factory=list
     )  # events not yet given to the world model
     last_event_seq: int = -1
+    last_event_epoch: str = ""
     target_room: str | None = None
     target: tuple[float, float] | None = None
     arrived: bool = False
@@ -75,3 +78,18 @@ class Incident:
         self.skipped = False
         self.scan_done_deg = 0.0
         self.nav_failures = 0
+
+
+def is_new_event(event: AudioEvent, incident: Incident) -> bool:
+    """Whether ``event`` is not the one the incident last took in.
+
+    Compared by identity (epoch, seq), not by order: a restarted publisher
+    counts from 0 in a new epoch, and one forged huge seq must not make every
+    later real event look old.
+    """
+    return (event.epoch, event.seq) != (incident.last_event_epoch, incident.last_event_seq)
+
+
+def take_event(event: AudioEvent, incident: Incident) -> None:
+    incident.last_event_seq = event.seq
+    incident.last_event_epoch = event.epoch

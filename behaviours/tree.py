@@ -48,7 +48,14 @@ from behaviours.actions import (
 from behaviours.base import Condition, IncidentStep
 from behaviours.gather import create_gather
 from behaviours.settings import TreeSettings
-from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_HEALTH, Incident
+from behaviours.state import (
+    INCIDENT,
+    OUTCOME,
+    SENSORS_AUDIO_EVENT,
+    SENSORS_HEALTH,
+    Incident,
+    is_new_event,
+)
 from interfaces.messages import AudioEvent, ErrorCode
 
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
@@ -261,7 +268,7 @@ class NewTrigger(py_trees.behaviour.Behaviour):
         except KeyError:
             return py_trees.common.Status.FAILURE
         incident: Incident = self.bb.get(INCIDENT)
-        if event is None or event.seq <= incident.last_event_seq:
+        if event is None or not is_new_event(event, incident):
             return py_trees.common.Status.FAILURE
         return py_trees.common.Status.SUCCESS
 

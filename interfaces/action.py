@@ -25,6 +25,7 @@ from typing import Any, Literal
 
 import zenoh
 
+from interfaces.backend import BackendError
 from interfaces.keys import Keys
 from interfaces.messages import (
     ErrorCode,
@@ -121,6 +122,7 @@ class ActionServer:
         self._execute = execute
         self._validate = validate
         self.stopping = False
+        self._backend_down = False
         self.dropped = DropCounter()
         self._queue: queue.Queue[GoalContext | None] = queue.Queue()
         self._current: GoalContext | None = None
@@ -143,6 +145,11 @@ class ActionServer:
         )
         self.clients = ClientWatch(session, keys, self._on_client_gone)
         self._token = session.liveliness().declare_token(keys.alive(name))
+
+    @property
+    def alive(self) -> bool:
+        """Whether the worker that runs goals is still there (for a service watchdog)."""
+        return self._worker.is_alive() and not self.stopping
 
     def publish(self, key: str, msg: SkillFeedback | SkillResult) -> None:
         pub = self._pubs.get(key)
@@ -224,15 +231,26 @@ class ActionServer:
                     "cancelled" if exc.code == ErrorCode.CANCELLED else "failed"
                 )
                 result = SkillResult(goal.goal_id, status, exc.code, str(exc), exc.data)
+            except BackendError as exc:
+                result = self._backend_failed(goal, exc)
             except Exception as exc:  # a bug in a skill must end the goal, not the server
                 log.exception("skill %s: goal %s crashed", self.name, goal.goal_id)
                 result = SkillResult(
                     goal.goal_id, "failed", ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"
                 )
+            if result.code != ErrorCode.BACKEND_ERROR:
+                self._backend_down = False
             with self._lock:
                 self._current = None
             if not self.stopping:
                 self.publish(self.keys.skill_result(self.name), result)
+
+    def _backend_failed(self, goal: SkillGoal, exc: BackendError) -> SkillResult:
+        """A dead backend is an expected failure: a typed result, one warning an outage."""
+        if not self._backend_down:
+            log.warning("skill %s: backend unavailable: %s", self.name, str(exc)[:200])
+            self._backend_down = True
+        return SkillResult(goal.goal_id, "failed", ErrorCode.BACKEND_ERROR, str(exc)[:200])
 
     def close(self) -> None:
         self.stopping = True

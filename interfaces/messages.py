@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import secrets
 import types
 import typing
 from dataclasses import dataclass, field
@@ -215,6 +216,13 @@ class AudioFrameHeader(Message):
     # real microphone never sets it, and only the sim direction estimator reads it.
     privileged_direction: float | None = None
     robot_pose: Pose | None = None
+    # Random per start of the publisher: a restarted one (seq from 0 again) is noticed.
+    epoch: str = ""
+
+
+def new_epoch() -> str:
+    """A fresh epoch for a publisher's sequence numbers (random, so restarts differ)."""
+    return secrets.token_hex(4)
 
 
 def encode_audio(
@@ -402,6 +410,8 @@ class AudioEvent(Message):
     robot_pose: Pose | None = None
     labels: list[tuple[str, float]] = field(default_factory=list)
     seq: int = 0
+    # Per start of perception and of the audio source: (epoch, seq) names an event.
+    epoch: str = ""
 
 
 @message

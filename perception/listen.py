@@ -37,6 +37,7 @@ from interfaces.messages import (
     SkillGoal,
     decode,
     decode_audio,
+    new_epoch,
 )
 from interfaces.session import (
     JSON,
@@ -87,6 +88,7 @@ class AudioPipeline:
         self.direction = direction
         self.windows = 0
         self._seq = 0
+        self.epoch = new_epoch()
 
     def process(
         self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float
@@ -111,6 +113,8 @@ class AudioPipeline:
             robot_pose=header.robot_pose,
             labels=[(str(lbl), float(s)) for lbl, s in labels[:5]],
             seq=header.seq,
+            # A restart of perception or of the audio source starts a new epoch.
+            epoch=f"{self.epoch}-{header.epoch}"[:40],
         )
 
     def _direction(
@@ -196,10 +200,13 @@ class ListenSkill:
             return
         if self.mode == "step":
             with self._cond:
+                self._frames.pop(header.seq, None)
                 self._frames[header.seq] = (samples, header)
-                # Only the newest few matter; a listen waits for its own.
-                for old in [k for k in self._frames if k < header.seq - 8]:
-                    del self._frames[old]
+                # Only the newest few arrivals matter; a listen waits for its own. By
+                # arrival, not by seq: a restarted source counts from 0 again, and one
+                # frame with a huge seq must not push every later frame out.
+                while len(self._frames) > 8:
+                    del self._frames[next(iter(self._frames))]
                 self._cond.notify_all()
             return
         self._stream(samples, header)
@@ -218,6 +225,7 @@ class ListenSkill:
                 dtype="float32",
                 t_start=win.t_start,
                 seq=header.seq,
+                epoch=header.epoch,
                 source=header.source,
                 privileged_direction=header.privileged_direction,
                 robot_pose=header.robot_pose or self._pose,

@@ -26,7 +26,7 @@ import zenoh
 from numpy.typing import NDArray
 
 from interfaces.keys import Keys
-from interfaces.messages import AudioFrameHeader, Health, encode_audio
+from interfaces.messages import AudioFrameHeader, Health, encode_audio, new_epoch
 from perception.audio_in import AudioCounters, StreamResampler, sanitize
 
 log = logging.getLogger(__name__)
@@ -153,6 +153,7 @@ class MicrophoneBackend:
         self._problem = ""
         self._silent_since: float | None = None
         self._seq = 0
+        self._epoch = new_epoch()
         self._next_t: float | None = None  # timestamp of the next published frame
         self._stream: InputStreamLike | None = None
         self._stream_rate = settings.open_rate
@@ -349,6 +350,7 @@ class MicrophoneBackend:
             dtype=s.publish_dtype,
             t_start=t_start,
             seq=self._seq,
+            epoch=self._epoch,
             source="mic",
         )
         self._seq += 1

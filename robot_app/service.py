@@ -26,8 +26,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from behaviours.context import TreeContext
-from interfaces.session import ZenohSettings
+from interfaces.action import ActionServer
+from interfaces.security import ROBOT_SKILLS
+from interfaces.session import ZenohSettings, undeclare
 from robot_app.config import AppConfig, ConfigError
 from robot_app.launch import (
     COMPONENTS,
@@ -82,7 +86,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zenoh",
         type=Path,
-        help="a Zenoh JSON5 config file (scouting stays off unless it says otherwise)",
+        help="a Zenoh JSON5 config file, honoured as given: --listen/--connect add endpoints "
+        "to it; what it leaves unset stays safe (scouting off, no listening)",
     )
     p.add_argument(
         "--listen",
@@ -196,15 +201,21 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             )
             return 0 if outcome is not None else 1
         last_dog = 0.0
+        watch = AliveWatch(stack, parts) if notifier.watchdog_s else None
         while not stop.is_set():
             if runner is not None:
                 runner.tick()
                 stop.wait(1.0 / cfg.tree.tick_hz)
             else:
                 stop.wait(0.5)
-            if notifier.watchdog_s and time.monotonic() - last_dog > notifier.watchdog_s / 2:
+            # Fed only while every component here is alive: systemd restarts the
+            # service when one died or hung, even if the tick loop goes on.
+            due = time.monotonic() - last_dog > notifier.watchdog_s / 2
+            if watch is not None and due and watch.ok():
                 notifier.notify("WATCHDOG=1")
                 last_dog = time.monotonic()
+        if watch is not None:
+            watch.close()
         return 0
     finally:
         notifier.notify("STOPPING=1")
@@ -213,6 +224,62 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         if context is not None:
             context.close()
         stack.close()
+
+
+# Liveliness tokens each component declares.
+COMPONENT_TOKENS = {
+    "backend": ("backend",),
+    "skills": ROBOT_SKILLS,
+    "perception": ("listen",),
+    "world_model": ("world_model",),
+}
+
+
+class AliveWatch:
+    """Whether every component this process runs is alive: its liveliness token is
+    declared and its worker threads run."""
+
+    def __init__(self, stack: Stack, parts: list[str]) -> None:
+        self.stack = stack
+        self.expected = {t for p in parts for t in COMPONENT_TOKENS.get(p, ())}
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._reported = ""
+        self._sub = stack.session.liveliness().declare_subscriber(
+            stack.keys.alive_all, self._on_token, history=True
+        )
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+
+    def missing(self) -> list[str]:
+        with self._lock:
+            gone = sorted(self.expected - self._alive)
+        gone += [
+            f"{part.name} worker"
+            for part in self.stack.parts
+            if isinstance(part, ActionServer) and not part.alive
+        ]
+        return gone
+
+    def ok(self) -> bool:
+        missing = self.missing()
+        report = ", ".join(missing)
+        if report != self._reported:
+            if missing:
+                log.error("not feeding the systemd watchdog: %s not alive", report)
+            else:
+                log.info("every component alive again; feeding the watchdog")
+            self._reported = report
+        return not missing
+
+    def close(self) -> None:
+        undeclare(self._sub)
 
 
 def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> None:

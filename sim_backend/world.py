@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from interfaces.angles import wrap
-from interfaces.messages import AudioFrameHeader, ImageHeader, Pose, StepReply
+from interfaces.messages import AudioFrameHeader, ImageHeader, Pose, StepReply, new_epoch
 from sim_backend import acoustics, camera
 from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
@@ -130,6 +130,7 @@ class SimWorld:
             )
         self.x, self.y, self.yaw = x, y, wrap(yaw)
         self.steps = 0
+        self.epoch = new_epoch()  # audio frames' seq restarts with each world
         self.collisions = 0
         self.path_length = 0.0
         self.trajectory: list[tuple[float, float, float]] = [(x, y, self.yaw)]
@@ -314,6 +315,7 @@ class SimWorld:
             dtype="float32",
             t_start=t_start,
             seq=self.steps,
+            epoch=self.epoch,
             source="sim",
             privileged_direction=direction,
             robot_pose=self.pose(),
