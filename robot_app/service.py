@@ -72,6 +72,12 @@ class SystemdNotifier:
                 log.warning("systemd notify failed: %s", exc)
 
 
+def service_state_dir(cfg: AppConfig) -> str:
+    """``$STATE_DIRECTORY`` when systemd gives one (``StateDirectory=``), else the config's."""
+    given = os.environ.get("STATE_DIRECTORY", "")
+    return given.split(":", 1)[0] if given else cfg.robot.state_dir
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--only",
@@ -172,7 +178,7 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             assert scene is not None and episode is not None
             start_backend(stack, scene, episode)
         if "skills" in parts:
-            start_skills(stack, cfg, state_dir=cfg.robot.state_dir if args.service else None)
+            start_skills(stack, cfg, state_dir=service_state_dir(cfg) if args.service else None)
         if "perception" in parts:
             start_perception(stack, cfg)
         if "world_model" in parts:
