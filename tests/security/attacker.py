@@ -10,6 +10,7 @@ report of what it achieved. Every attack of the issue is tried.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -65,10 +66,8 @@ def bump(name: str, n: int = 1) -> None:
 
 def on_feedback(sample: zenoh.Sample) -> None:
     bump("feedback_seen")
-    try:
+    with contextlib.suppress(ValueError, KeyError, TypeError):
         goal_ids.add(json.loads(sample.payload.to_bytes())["goal_id"])
-    except (ValueError, KeyError, TypeError):
-        pass
 
 
 def on_goal(query: zenoh.Query) -> None:
@@ -84,10 +83,8 @@ def on_goal(query: zenoh.Query) -> None:
 
 def on_alert(sample: zenoh.Sample) -> None:
     bump("alerts_seen")
-    try:
+    with contextlib.suppress(ValueError, KeyError, TypeError):
         alert_ids.add(json.loads(sample.payload.to_bytes())["alert_id"])
-    except (ValueError, KeyError, TypeError):
-        pass
 
 
 keep = [
