@@ -75,8 +75,10 @@ def build_config(settings: ZenohSettings, quiet: bool = False) -> zenoh.Config:
         conf = zenoh.Config.from_file(settings.config_file)
     else:
         conf = zenoh.Config()
+    zenoh_default = zenoh.Config()
     for key, value in settings.defaults().items():
-        if _get(conf, key) is None:
+        # Unset in the file (Zenoh reports its built-in default): the project's safe value.
+        if _get(conf, key) == _get(zenoh_default, key):
             conf.insert_json5(key, json.dumps(value))
     added = []
     for what, extra in (("listen", settings.listen), ("connect", settings.connect)):
