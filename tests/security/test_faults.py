@@ -1,0 +1,162 @@
+"""Components in their own processes over mutual TLS with the generated access control,
+each with its role's certificate; and deaths (kill -9, SIGSTOP) noticed in time."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from behaviours.context import TreeContext
+from interfaces.session import ZenohSettings
+from robot_app.config import load_config
+from robot_app.demo import demo_episode
+from robot_app.launch import (
+    Stack,
+    new_stack,
+    start_backend,
+    start_perception,
+    start_skills,
+    start_world_model,
+)
+from robot_app.runner import TreeRunner
+from sim_backend.scene import Scene
+from sim_backend.world import SimWorld
+from tests.security.test_attacks import Pki, make_pki
+
+CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run"]
+LEASE_S = 2.0
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
+    return make_pki(tmp_path_factory.mktemp("pki"))
+
+
+def _spawn(pki: Pki, role: str, args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    fh = log.open("wb")
+    return subprocess.Popen(
+        CLI + ["--only", role, "--zenoh", str(pki.config(role)), *args],
+        stdout=fh,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+
+
+def _end(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGCONT)
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+
+
+def _hub(pki: Pki, scene: Scene, parts: tuple[str, ...]) -> tuple[Stack, SimWorld]:
+    """The listening process (CN robot): it enforces the access control on the others."""
+    cfg = load_config()
+    stack = new_stack(ZenohSettings(config_file=str(pki.config("robot"))))
+    world = start_backend(stack, scene, demo_episode(positive=True))
+    if "skills" in parts:
+        start_skills(stack, cfg)
+    start_perception(stack, cfg)
+    start_world_model(stack, cfg, scene)
+    return stack, world
+
+
+@pytest.mark.slow
+def test_an_episode_across_processes_with_role_certificates(
+    pki: Pki, example_scene: Scene, tmp_path: Path
+) -> None:
+    """Skills and the tree each run with their own certificate: the role table lets
+    through exactly what an episode needs."""
+    stack, _ = _hub(pki, example_scene, ())
+    skills = _spawn(pki, "skills", [], tmp_path / "skills.log")
+    try:
+        tree = subprocess.run(
+            CLI
+            + ["--only", "tree", "--zenoh", str(pki.config("tree")), "--json"]
+            + ["--max-wall-s", "90", "--set", "tree.setup_timeout_s=60"],
+            capture_output=True,
+            text=True,
+            timeout=150,
+        )
+        log = (tmp_path / "skills.log").read_text(errors="replace")[-2000:]
+        assert tree.returncode == 0, (tree.stdout, tree.stderr[-2000:], log)
+        outcome = json.loads(tree.stdout.strip().splitlines()[-1])
+        assert (outcome["outcome"], outcome["alert_room"]) == ("alert", "office")
+        assert stack.outbox is None  # the alert went through the skills process's outbox
+    finally:
+        _end(skills)
+        stack.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["kill-9", "sigstop"])
+def test_the_robot_stops_driving_when_the_tree_dies(
+    pki: Pki, example_scene: Scene, tmp_path: Path, sig: signal.Signals
+) -> None:
+    """Deadman: the skills stop a goal whose client's liveliness token went."""
+    stack, world = _hub(pki, example_scene, ("skills",))
+    tree = _spawn(
+        pki, "tree", ["--max-wall-s", "60", "--set", "tree.setup_timeout_s=60"], tmp_path / "t.log"
+    )
+    try:
+        end = time.monotonic() + 60
+        while world.path_length < 0.5 and time.monotonic() < end and tree.poll() is None:
+            time.sleep(0.01)
+        assert world.path_length >= 0.5, (tmp_path / "t.log").read_text(errors="replace")[-2000:]
+        os.killpg(tree.pid, sig)
+        t_sig = time.monotonic()
+        last_steps, last_change = world.steps, t_sig
+        while time.monotonic() - last_change < 1.5 and time.monotonic() - t_sig < 15:
+            if world.steps != last_steps:
+                last_steps, last_change = world.steps, time.monotonic()
+            time.sleep(0.005)
+        stopped_after = last_change - t_sig
+        bound = 2.0 if sig == signal.SIGKILL else LEASE_S + 1.0
+        assert stopped_after < bound, f"still driving {stopped_after:.2f} s after {sig.name}"
+    finally:
+        _end(tree)
+        stack.close()
+
+
+@pytest.mark.slow
+def test_a_stopped_skills_process_is_noticed_within_its_lease(
+    pki: Pki, example_scene: Scene, tmp_path: Path
+) -> None:
+    cfg = load_config()
+    stack, world = _hub(pki, example_scene, ())
+    skills = _spawn(pki, "skills", [], tmp_path / "skills.log")
+    try:
+        context = TreeContext(stack.session, stack.keys, cfg.tree)
+        runner = TreeRunner(context)
+        runner.setup()
+        stopped_at: list[float] = []
+
+        def stop_mid_goal() -> bool:
+            if not stopped_at and world.path_length > 0.5:
+                os.killpg(skills.pid, signal.SIGSTOP)  # hung, not dead: only the lease tells
+                stopped_at.append(time.monotonic())
+            return False
+
+        outcome = runner.run(
+            until=lambda r: r.outcome is not None, max_wall_s=60, stop=stop_mid_goal
+        )
+        noticed = time.monotonic() - stopped_at[0]
+        runner.shutdown()
+        context.close()
+        assert outcome is not None and outcome.outcome == "failed", outcome
+        # SERVER_DIED when its lease expires mid-goal; SERVER_UNAVAILABLE for a goal
+        # sent to it while hung (no ack within 2 s).
+        assert any(c in outcome.message for c in ("SERVER_DIED", "SERVER_UNAVAILABLE")), (
+            outcome.message
+        )
+        assert noticed < LEASE_S + 1.0, f"took {noticed:.2f} s to notice"
+    finally:
+        _end(skills)
+        stack.close()
