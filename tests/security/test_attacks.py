@@ -139,6 +139,11 @@ def run_attacked_episode(pki: Pki, role: str, tmp_path: Path) -> tuple[dict, obj
             "outbox": stack.outbox.all(),
             "steps": world.steps,
         }
+        print(
+            f"[measured] attacker {role}: {json.dumps(report)}; reached the robot: "
+            f"{ {k: v for k, v in robot.items() if k.startswith('forged')} }; "
+            f"outcome {getattr(outcome, 'outcome', None)} {getattr(outcome, 'alert_room', '')}"
+        )
         return report, outcome, robot
     finally:
         stop_file.touch()

@@ -118,6 +118,9 @@ def test_the_robot_stops_driving_when_the_tree_dies(
                 last_steps, last_change = world.steps, time.monotonic()
             time.sleep(0.005)
         stopped_after = last_change - t_sig
+        print(
+            f"[measured] robot stopped driving {stopped_after:.2f} s after {sig.name} of the tree"
+        )
         bound = 2.0 if sig == signal.SIGKILL else LEASE_S + 1.0
         assert stopped_after < bound, f"still driving {stopped_after:.2f} s after {sig.name}"
     finally:
@@ -156,6 +159,7 @@ def test_a_stopped_skills_process_is_noticed_within_its_lease(
         assert any(c in outcome.message for c in ("SERVER_DIED", "SERVER_UNAVAILABLE")), (
             outcome.message
         )
+        print(f"[measured] SIGSTOP of skills noticed in {noticed:.2f} s: {outcome.message}")
         assert noticed < LEASE_S + 1.0, f"took {noticed:.2f} s to notice"
     finally:
         _end(skills)
