@@ -10,7 +10,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 from behaviours.context import TreeContext
@@ -31,6 +33,7 @@ from sim_backend.world import SimWorld
 from tests.security.test_attacks import Pki, make_pki
 
 CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run"]
+GOAL_CLIENT = Path(__file__).with_name("goal_client.py")
 LEASE_S = 2.0
 
 
@@ -49,7 +52,7 @@ def _spawn(pki: Pki, role: str, args: list[str], log: Path) -> subprocess.Popen[
     )
 
 
-def _end(proc: subprocess.Popen[bytes]) -> None:
+def _end(proc: subprocess.Popen[Any]) -> None:
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGCONT)
         os.killpg(proc.pid, signal.SIGKILL)
@@ -97,20 +100,35 @@ def test_an_episode_across_processes_with_role_certificates(
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["kill-9", "sigstop"])
-def test_the_robot_stops_driving_when_the_tree_dies(
+def test_a_goal_stops_when_its_sender_dies(
     pki: Pki, example_scene: Scene, tmp_path: Path, sig: signal.Signals
 ) -> None:
-    """Deadman: the skills stop a goal whose client's liveliness token went."""
+    """Deadman: the skills stop a goal whose client's liveliness token went (a killed
+    process: at once; a hung one: when its lease expires), instead of driving on."""
     stack, world = _hub(pki, example_scene, ("skills",))
-    tree = _spawn(
-        pki, "tree", ["--max-wall-s", "60", "--set", "tree.setup_timeout_s=60"], tmp_path / "t.log"
+    assert stack.navigate is not None
+    # A real base takes time per step; pace the sim so one goal lasts seconds.
+    backend = stack.navigate.backend
+    step = backend.step
+
+    def paced(action: str) -> Any:
+        time.sleep(0.08)
+        return step(action)
+
+    backend.step = paced  # type: ignore[method-assign]
+    target = (7.4, 2.6)  # the office, ~60 steps away
+    client = subprocess.Popen(
+        [sys.executable, str(GOAL_CLIENT), str(pki.config("tree")), *map(str, target)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
     )
     try:
         end = time.monotonic() + 60
-        while world.path_length < 0.5 and time.monotonic() < end and tree.poll() is None:
+        while world.path_length < 0.3 and time.monotonic() < end and client.poll() is None:
             time.sleep(0.01)
-        assert world.path_length >= 0.5, (tmp_path / "t.log").read_text(errors="replace")[-2000:]
-        os.killpg(tree.pid, sig)
+        assert world.path_length >= 0.3, client.stdout.read() if client.stdout else ""
+        os.killpg(client.pid, sig)
         t_sig = time.monotonic()
         last_steps, last_change = world.steps, t_sig
         while time.monotonic() - last_change < 1.5 and time.monotonic() - t_sig < 15:
@@ -118,13 +136,16 @@ def test_the_robot_stops_driving_when_the_tree_dies(
                 last_steps, last_change = world.steps, time.monotonic()
             time.sleep(0.005)
         stopped_after = last_change - t_sig
+        left = float(np.hypot(world.x - target[0], world.y - target[1]))
         print(
-            f"[measured] robot stopped driving {stopped_after:.2f} s after {sig.name} of the tree"
+            f"[measured] navigate stopped {stopped_after:.2f} s after {sig.name} of its sender, "
+            f"{left:.1f} m short of the target"
         )
+        assert left > 1.0  # it did not drive on to the target
         bound = 2.0 if sig == signal.SIGKILL else LEASE_S + 1.0
         assert stopped_after < bound, f"still driving {stopped_after:.2f} s after {sig.name}"
     finally:
-        _end(tree)
+        _end(client)
         stack.close()
 
 
