@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -195,6 +196,11 @@ def alert_verifier(
     """Signature check against the robot's CA; without a CA nothing can be verified."""
     ca_file = str(ca) if ca else (security_of(settings).tls or TlsFiles("", "", "")).ca
     if not ca_file:
+        print(
+            "monitor: no CA certificate (--ca, or --zenoh with TLS): alerts cannot be "
+            "verified and none will be acknowledged",
+            file=sys.stderr,
+        )
         return lambda _payload, _att: "no CA certificate to check the robot's signature against"
     return AlertVerifier.from_file(ca_file).check
 

@@ -8,7 +8,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -199,26 +198,35 @@ def test_the_monitor_certificate_may_only_read_alerts_and_acknowledge(
     assert entry["acked_role"] == "monitor" and entry["acked_by"] == "attacker"
 
 
-@pytest.fixture
-def monitor_proc(pki: Pki) -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "robot_app.cli",
-            "monitor",
-            "--zenoh",
-            str(pki.config("monitor")),
-            "--ack",
-            "--json",
-            "--seconds",
-            "30",
-        ],
+@pytest.mark.slow
+def test_monitor_command_acknowledges_the_signed_alert_over_mtls(pki: Pki) -> None:
+    from interfaces.action import ActionClient
+
+    cfg = load_config(overrides={"alert.resend_s": 0.5})
+    stack = new_stack(ZenohSettings(config_file=str(pki.config("robot"))))
+    start_skills(stack, cfg)
+    monitor = subprocess.Popen(
+        [sys.executable, "-m", "robot_app.cli", "monitor", "--zenoh", str(pki.config("monitor"))]
+        + ["--ack", "--json", "--seconds", "60"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    yield proc
-    if proc.poll() is None:
-        proc.kill()
-    proc.communicate(timeout=10)
+    client = ActionClient(stack.session, stack.keys, "alert")
+    try:
+        assert client.wait_for_server(5.0)
+        goal = {"emergency_class": "fall", "room": "office", "position": [7.4, 2.6]}
+        assert client.wait(client.send(goal, 5.0)).status == "succeeded"
+        assert stack.outbox is not None
+        end = time.monotonic() + 30
+        while stack.outbox.pending() and time.monotonic() < end:
+            time.sleep(0.05)
+        (entry,) = stack.outbox.all()
+        assert entry["acked_role"] == "monitor" and entry["acked_by"] == "monitor"
+    finally:
+        monitor.terminate()
+        out, err = monitor.communicate(timeout=15)
+        client.close()
+        stack.close()
+    alerts = [json.loads(line) for line in out.splitlines() if '"kind": "alert"' in line]
+    assert alerts and alerts[0]["room"] == "office", (out, err[-2000:])

@@ -285,3 +285,22 @@ def test_a_restarted_or_forged_sequence_does_not_hide_later_sounds() -> None:
     # One forged event with seq 2**62 is taken once; the next real one is still new.
     take_event(_event(2**62, "a"), inc)
     assert is_new_event(_event(42, "a"), inc)
+
+
+def test_the_watchdog_is_fed_only_while_every_component_is_alive() -> None:
+    from robot_app.config import load_config
+    from robot_app.launch import new_stack, start_skills
+    from robot_app.service import AliveWatch
+
+    stack = new_stack()
+    try:
+        start_skills(stack, load_config())
+        watch = AliveWatch(stack, ["skills"])
+        assert _wait(watch.ok)
+        scan = next(p for p in stack.parts if isinstance(p, ActionServer) and p.name == "scan")
+        scan.close()  # the scan skill dies: its token and its worker go
+        assert _wait(lambda: not watch.ok())
+        assert _wait(lambda: watch.missing() == ["scan", "scan worker"])
+        watch.close()
+    finally:
+        stack.close()
