@@ -86,6 +86,7 @@ class Monitor:
     ) -> None:
         self.verify = verify
         self.unverified = 0
+        self._unverified_ids: set[str] = set()
         self.session = session
         self.keys = keys
         self.ack = ack
@@ -149,12 +150,20 @@ class Monitor:
         if why is not None:
             with self._lock:
                 self.unverified += 1
-            self._emit(
-                "unverified_alert",
-                {"alert_id": alert.alert_id[:64], "reason": why},
-                f"[UNVERIFIED ALERT, not acknowledged: {why}] {alert.emergency_class[:40]!r} "
-                f"in {alert.room[:40]!r}",
-            )
+                first = (
+                    alert.alert_id not in self._unverified_ids and len(self._unverified_ids) < 1000
+                )
+                self._unverified_ids.add(alert.alert_id)
+            if first:
+                # Shown (it may be real, from a robot without a certificate), never acknowledged.
+                doc = {**alert.to_dict(), "image_jpeg_b64": "", "reason": why}
+                self._emit(
+                    "unverified_alert",
+                    doc,
+                    f"[UNVERIFIED ALERT, not acknowledged: {why}] {alert.emergency_class!r} "
+                    f"in the {alert.room!r} at ({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
+                    f"confidence {alert.confidence:.2f}: {alert.reasoning[:200]!r}",
+                )
             return
         with self._lock:
             new = alert.alert_id not in self._acked
