@@ -24,7 +24,8 @@ from interfaces.action import ActionServer
 from interfaces.backend import Backend, ZenohBackend
 from interfaces.keys import Keys
 from interfaces.messages import BackendInfo, Health, Outcome
-from interfaces.session import ZenohSettings, open_session
+from interfaces.security import AlertSigner
+from interfaces.session import Security, ZenohSettings, open_session, security_of
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
@@ -116,6 +117,7 @@ class Stack:
     world_model: WorldModelService | None = None
     navigate: NavigateSkill | None = None
     outbox: Outbox | None = None
+    security: Security = field(default_factory=Security)
 
     def close(self) -> None:
         for part in reversed(self.parts):
@@ -187,7 +189,17 @@ def start_skills(
     )
     outbox = Outbox(outbox_path)
     stack.outbox = outbox
-    alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
+    sec = stack.security
+    alert = AlertSkill(
+        s,
+        k,
+        outbox,
+        cfg.alert.resend_s,
+        # Alerts are signed with this process's certificate, and on an authenticated
+        # network the access control lets only the monitor role acknowledge.
+        signer=AlertSigner.from_files(sec.tls) if sec.tls is not None else None,
+        ack_role="monitor" if sec.authenticated else "",
+    )
     stack.parts.append(outbox)
     stack.parts.append(alert)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
@@ -198,9 +210,9 @@ def start_skills(
     if graph_path is None and state_dir is not None:
         graph_path = Path(state_dir).expanduser() / "pdsg.json"
     settings = explore_settings or explore_cmd.explore_settings(cfg)
-    if isinstance(backend, ZenohBackend):  # exploring needs the sim's semantic view
-        explore = ExploreSkill(backend, navigate, settings, traits, graph_path)
-        stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
+    # Exploring needs a semantic view: the simulator's; on a robot the goal fails saying so.
+    explore = ExploreSkill(backend, navigate, settings, traits, graph_path)  # type: ignore[arg-type]
+    stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
 
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
@@ -292,7 +304,7 @@ def new_stack(
     keys = Keys(settings.robot_id, settings.namespace)
     if session is not None:
         return Stack(session, keys, owns_session=False)
-    return Stack(open_session(settings), keys, owns_session=True)
+    return Stack(open_session(settings), keys, owns_session=True, security=security_of(settings))
 
 
 @dataclass

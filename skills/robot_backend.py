@@ -29,7 +29,7 @@ from interfaces.action import SkillFailure
 from interfaces.backend import BackendError
 from interfaces.base_driver import BaseDriverClient, BaseUnavailable, Odometry
 from interfaces.keys import Keys
-from interfaces.messages import BackendInfo, ImageHeader, Pose, StepReply, decode
+from interfaces.messages import BackendInfo, ImageHeader, Pose, SemanticFrame, StepReply, decode
 from interfaces.session import JSON, DropCounter, attachment_bytes, payload_bytes, undeclare
 from skills.path_follower import FollowerSettings, PathFollower
 
@@ -125,6 +125,13 @@ class RobotBackend:
         if age > self.frame_max_age_s:
             raise BackendError(f"the newest camera frame is {age:.1f} s old: camera stalled?")
         return frame[0], frame[1]
+
+    def semantic_frame(self) -> SemanticFrame:
+        """No object detector ships for a real camera: the explore skill says so and fails."""
+        raise BackendError(
+            "this robot has no object detector for exploring: describe the home as a scene "
+            "file and run `home-emergency explore --scene FILE` (docs/robot-driver.md)"
+        )
 
     def step(self, action: str) -> StepReply:
         info = self.info()
