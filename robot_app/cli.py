@@ -9,6 +9,7 @@
     home-emergency certs --out DIR                   CA, per-role certificates, mTLS configs
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
+    home-emergency forget [--older-than-days N]      delete the routine and acknowledged alerts
     home-emergency eval audio                        sound-event detection figures
 
 User errors (a bad config, scene or episode file) print one line naming the
@@ -96,6 +97,12 @@ def cmd_routine(args: argparse.Namespace) -> int:
     from robot_app import routine_cli
 
     return routine_cli.main(args, _config(args))
+
+
+def cmd_forget(args: argparse.Namespace) -> int:
+    from robot_app import forget_cli
+
+    return forget_cli.main(args, _config(args))
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -191,6 +198,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     routine_cli.add_arguments(ro)
     ro.set_defaults(func=cmd_routine)
+
+    fo = sub.add_parser(
+        "forget",
+        parents=[common],
+        help="delete the learned routine and acknowledged alerts (with images)",
+    )
+    from robot_app import forget_cli
+
+    forget_cli.add_arguments(fo)
+    fo.set_defaults(func=cmd_forget)
 
     ev = sub.add_parser("eval", help="evaluations: `eval audio` (see --help of each)")
     ev.add_argument("what", choices=["audio"])

@@ -62,11 +62,11 @@ class SystemdNotifier:
     def enabled(self) -> bool:
         return bool(self._addr)
 
-    def status(self, text: str) -> None:
+    def status(self, text: str, level: int = logging.INFO) -> None:
         """``STATUS=``: the line ``systemctl status`` shows; also logged when it changes."""
         if text != getattr(self, "_status", None):
             self._status = text
-            log.info("status: %s", text)
+            log.log(level, "status: %s", text)
             self.notify(f"STATUS={text}")
 
     def notify(self, state: str) -> None:
@@ -388,6 +388,7 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
     state = state_dir(cfg)
     state.mkdir(parents=True, exist_ok=True)
     notifier.status(f"starting: state in {state}")
+    _apply_retention(state, cfg)
     stack: Stack = new_stack(_settings(args, cfg))
     runner: TreeRunner | None = None
     context: TreeContext | None = None
@@ -445,10 +446,7 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
                 home, graph = load_home(state)
             except HomeMapError as exc:
                 msg = f"waiting for an explored home: {exc} (run `home-emergency explore`)"
-                if msg not in said:
-                    log.warning("%s", msg)
-                    said.add(msg)
-                notifier.status(msg)
+                notifier.status(msg, logging.WARNING)
                 if not ready:
                     notifier.notify("READY=1")  # up and saying why it waits
                     ready = True
@@ -494,6 +492,25 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
         if context is not None:
             context.close()
         stack.close()
+
+
+def _apply_retention(state: Path, cfg: AppConfig) -> None:
+    """Forget what is older than ``routine.retention_days`` (the routine keeps doing so hourly)."""
+    from robot_app.config import build
+    from robot_app.forget_cli import forget
+    from world_model.routine import RoutineSettings
+
+    days = build(RoutineSettings, cfg.sections.get("routine"), "config", "routine.").retention_days
+    if days > 0:
+        observations, alerts = forget(state, time.time() - days * 86400.0)
+        if observations or alerts:
+            log.info(
+                "retention: forgot %d routine observations and %d acknowledged alerts "
+                "older than %g days",
+                observations,
+                alerts,
+                days,
+            )
 
 
 def launch_vlm_problem(cfg: AppConfig) -> Any:
