@@ -252,7 +252,7 @@ class RaiseAlert(SkillAction):
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
             "trigger_label": str(trigger.get("label", "")),
-            "verified": bool(found.get("verified", True)),
+            "kind": str(found.get("kind", "emergency")),
         }
 
     def on_success(self, data: dict[str, Any]) -> Status:
@@ -501,7 +501,7 @@ class ReportOutcome(IncidentBehaviour):
         message = ""
         if self.outcome == "failed" and inc.fatal:
             message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
-        elif inc.found is not None and inc.found.get("verified") is False:
+        elif inc.found is not None and inc.found.get("kind") == "could_not_verify":
             message = (
                 f"{inc.found.get('reasoning', '')}: {inc.unverified} view(s) unverified "
                 f"({inc.found.get('why', '')})"

@@ -76,7 +76,7 @@ class Incident:
         return {
             **view,
             "outcome": "unverified",
-            "verified": False,
+            "kind": "could_not_verify",
             "emergency_class": self.emergency_class,
             "view_room": room or "unknown",
             "confidence": 0.0,

@@ -478,9 +478,9 @@ class Alert(Message):
     t: float
     image_jpeg_b64: str = ""
     trigger_label: str = ""
-    # False: the robot heard trouble but could not verify it (VLM down, timing out,
-    # answering nonsense); the image is its best view, for a person to look at.
-    verified: bool = True
+    # "could_not_verify": the robot heard trouble but could not verify it (VLM down,
+    # timing out, answering nonsense); the image is its best view, for a person to look at.
+    kind: typing.Literal["emergency", "could_not_verify"] = "emergency"
 
 
 @message

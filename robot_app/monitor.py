@@ -180,8 +180,8 @@ class Monitor:
                 f"[ALERT] {alert.emergency_class} in the {alert.room} at "
                 f"({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
                 f"confidence {alert.confidence:.2f}: {alert.reasoning}"
-                if alert.verified
-                else f"[ALERT, NOT VERIFIED] {alert.reasoning}; look at the image "
+                if alert.kind == "emergency"
+                else f"[ALERT, COULD NOT VERIFY] {alert.reasoning}; look at the image "
                 f"({'attached' if alert.image_jpeg_b64 else 'none'})",
             )
         if self.ack:

@@ -208,7 +208,7 @@ class AlertSkill:
             t=time.time(),
             image_jpeg_b64=str(p.get("image_jpeg_b64", "")),
             trigger_label=str(p.get("trigger_label", "")),
-            verified=p.get("verified", True) is not False,
+            kind="could_not_verify" if p.get("kind") == "could_not_verify" else "emergency",
         )
         try:
             self.outbox.add(alert)

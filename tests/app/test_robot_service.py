@@ -430,7 +430,7 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         line = caregiver.stdout.readline()
         assert line, f"no alert reached the caregiver\n{robot.text()[-3000:]}"
         alert = json.loads(line)
-        assert alert["schema"] == "alert/1" and alert["verified"] is True
+        assert alert["schema"] == "alert/1" and alert["kind"] == "emergency"
         assert alert["room"] == FALL_ROOM
         assert alert["image_jpeg_b64"] > 1000 and alert["image_magic"] == "ffd8ff"  # a JPEG
         assert watch.rooms[0] != FALL_ROOM and FALL_ROOM in watch.rooms, "the robot drove there"
@@ -475,9 +475,10 @@ def test_vlm_down_on_the_robot_raises_could_not_verify_within_60_s(
     thud = _play_fall(robot, example_scene, home)
     line = caregiver.stdout.readline()
     after = time.monotonic() - thud
+    print(f"could-not-verify alert {after:.1f} s after the thud")  # the figure the docs quote
     assert line, f"no alert\n{robot.text()[-3000:]}"
     alert = json.loads(line)
-    assert alert["verified"] is False
+    assert alert["kind"] == "could_not_verify"
     assert alert["reasoning"] == f"heard Thump, thud from the {FALL_ROOM}, could not verify"
     assert alert["image_magic"] == "ffd8ff", "the best view goes with it"
     assert after < 60.0

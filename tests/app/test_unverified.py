@@ -50,7 +50,7 @@ def test_vlm_down_ends_with_a_could_not_verify_alert_within_60_s(
     assert "could not verify" in run.outcome.message  # type: ignore[attr-defined]
     assert alerts, "no alert at all"
     alert = alerts[0]
-    assert not alert.verified
+    assert alert.kind == "could_not_verify"
     assert alert.reasoning == "heard Thump, thud from the office, could not verify"
     assert alert.image_jpeg_b64, "the best view goes with it, so a person can look"
     assert after_s < 60.0
@@ -67,4 +67,4 @@ def test_a_vlm_talking_nonsense_or_failing_is_never_a_no(
     with ScriptedVlmServer(behaviour) as server:
         alerts, _, run = _run_with_vlm(example_scene, session, server.base_url)
     assert run.outcome.outcome == "alert"  # type: ignore[attr-defined]
-    assert alerts and not alerts[0].verified
+    assert alerts and alerts[0].kind == "could_not_verify"
