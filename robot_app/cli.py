@@ -189,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(2, args.verbose)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from robot_app.errors import UserError
     from sim_backend.episode import EpisodeError
     from sim_backend.scene import SceneError
 
@@ -198,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, SceneError, EpisodeError, FileNotFoundError) as exc:
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
+    except UserError as exc:
+        print(f"home-emergency: error: {exc}", file=sys.stderr)
+        return exc.code
     except KeyboardInterrupt:
         return 130
 

@@ -1,157 +1,328 @@
-"""``home-emergency monitor``: watch a robot over Zenoh and acknowledge its alerts.
+"""``home-emergency monitor``: watch a robot over Zenoh, acknowledge its alerts.
 
-Prints alerts, outcomes, posteriors, health and liveliness as they arrive
-(one JSON object a line with ``--json``). With ``--ack`` every alert is
-acknowledged, which empties the robot's outbox; without it alerts keep coming
-back until someone does.
+Everything a robot publishes (tree snapshot, incident timeline, posterior by
+room, pose, health and liveliness of every component, alerts with their
+state, outcomes) goes into one :class:`~robot_app.monitor_state.MonitorState`,
+shown three ways:
+
+* a full-screen terminal view (when stdout is a terminal; ``--plain`` for lines),
+* one timestamped line per timeline entry (``--plain``, or ``--json`` for objects),
+* a live web page with the floor plan (``--web [HOST:]PORT``, loopback by default).
+
+Alerts are republished by the robot until acknowledged; each is shown once.
+``--ack`` acknowledges every alert, ``--save-images DIR`` writes each alert's
+camera image as a JPEG.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import re
 import signal
+import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO, TypeVar
 
 import zenoh
 
+from interfaces.files import atomic_write_bytes
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AlertAck, Health, Outcome, Posterior, SchemaError, decode
+from interfaces.messages import (
+    Alert,
+    AlertAck,
+    AudioEvent,
+    BackendInfo,
+    Health,
+    Observation,
+    Outcome,
+    Posterior,
+    Pose,
+    SchemaError,
+    TreeSnapshot,
+    decode,
+)
 from interfaces.session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
+from robot_app.errors import UserError
+from robot_app.monitor_state import AlertView, Entry, MonitorState
+
+log = logging.getLogger(__name__)
+
+M = TypeVar("M")
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_connection_arguments(p: argparse.ArgumentParser) -> None:
+    """How a watching tool (monitor, record) finds the robot."""
     p.add_argument(
         "--connect",
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447",
+        help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (what `run --listen` opened)",
     )
-    p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file")
-    p.add_argument("--robot-id", default="robot")
+    p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file (instead of --connect)")
+    p.add_argument("--robot-id", default="robot", help="the robot's id in the keys")
     p.add_argument("--namespace", default="homeemergency")
+    p.add_argument(
+        "--wait-s",
+        type=float,
+        default=5.0,
+        help="how long to keep trying to reach the endpoint before giving up (default 5)",
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_connection_arguments(p)
     p.add_argument("--ack", action="store_true", help="acknowledge every alert received")
+    p.add_argument("--plain", action="store_true", help="timestamped lines, not the full screen")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument(
+        "--web",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="[HOST:]PORT",
+        help="also serve a live page (default 127.0.0.1:8765; loopback unless HOST says otherwise)",
+    )
+    p.add_argument(
+        "--save-images", type=Path, metavar="DIR", help="write each alert's camera image here"
+    )
     p.add_argument(
         "--seconds", type=float, default=0.0, help="stop after this long (default: until Ctrl-C)"
     )
+    p.add_argument(
+        "--until-outcome", action="store_true", help="stop after the first outcome (scripts, tests)"
+    )
+
+
+def _safe_name(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)[:60] or "x"
 
 
 class Monitor:
+    """Zenoh subscribers that fill a :class:`MonitorState` (and optionally acknowledge)."""
+
     def __init__(
-        self, session: zenoh.Session, keys: Keys, ack: bool, as_json: bool, name: str = "monitor"
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        ack: bool = False,
+        state: MonitorState | None = None,
+        name: str = "monitor",
+        save_images: Path | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
         self.ack = ack
-        self.as_json = as_json
         self.name = name
-        self.alerts: list[Alert] = []
-        self.lines: list[str] = []
-        self._acked: set[str] = set()
-        self._lock = threading.Lock()
-        self._subs = [
-            session.declare_subscriber(keys.alert, self._on_alert),
-            session.declare_subscriber(keys.outcome, lambda s: self._show("outcome", s, Outcome)),
+        self.save_images = save_images
+        self.state = state or MonitorState(robot_id=keys.robot_id)
+        self._stop = threading.Event()
+        self._subs: list[Any] = [
+            session.declare_subscriber(keys.alert, self._guard(Alert, self._on_alert)),
+            session.declare_subscriber(keys.alert_ack, self._guard(AlertAck, self.state.add_ack)),
+            session.declare_subscriber(keys.outcome, self._guard(Outcome, self.state.add_outcome)),
             session.declare_subscriber(
-                keys.world_posterior, lambda s: self._show("posterior", s, Posterior)
+                keys.world_posterior, self._guard(Posterior, self.state.add_posterior)
             ),
-            session.declare_subscriber(keys.health_all, lambda s: self._show("health", s, Health)),
+            session.declare_subscriber(keys.health_all, self._guard(Health, self.state.add_health)),
+            session.declare_subscriber(
+                keys.tree_snapshot, self._guard(TreeSnapshot, self.state.add_tree)
+            ),
+            session.declare_subscriber(keys.pose, self._guard(Pose, self.state.add_pose)),
+            session.declare_subscriber(
+                keys.audio_event, self._guard(AudioEvent, self.state.add_event)
+            ),
+            session.declare_subscriber(
+                keys.world_observation, self._guard(Observation, self.state.add_observation)
+            ),
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
         ]
+        # The floor plan comes from the backend's info (a query): ask until it answers.
+        self._info_thread = threading.Thread(target=self._fetch_info, name="monitor-info")
+        self._info_thread.daemon = True
+        self._info_thread.start()
 
-    def _emit(self, kind: str, doc: dict[str, Any], text: str) -> None:
-        line = json.dumps({"kind": kind, **doc}) if self.as_json else text
-        with self._lock:
-            self.lines.append(line)
-        print(line, flush=True)
+    @property
+    def alerts(self) -> list[Alert]:
+        return [v.alert for v in self.state.alerts.values()]
 
-    def _show(self, kind: str, sample: zenoh.Sample, schema: type[Any]) -> None:
-        try:
-            msg = decode(schema, payload_bytes(sample))
-        except SchemaError as exc:
-            self._emit(
-                "malformed",
-                {"key": str(sample.key_expr), "error": str(exc)},
-                f"[malformed] {sample.key_expr}: {exc}",
-            )
-            return
-        doc = msg.to_dict()
-        if kind == "posterior":
-            best = msg.best or "-"
-            text = f"[posterior] best {best}: " + ", ".join(
-                f"{r} {p:.2f}" for r, p in sorted(msg.rooms.items(), key=lambda kv: -kv[1])[:4]
-            )
-        elif kind == "outcome":
-            checked = ",".join(msg.rooms_checked)
-            text = f"[outcome] {msg.outcome} {msg.alert_room or ''} checked={checked} {msg.message}"
-        else:
-            text = f"[health] {msg.component}: {msg.state} {msg.message}"
-        self._emit(kind, doc, text)
+    def _guard(self, cls: type[M], handler: Callable[[M], Any]) -> Callable[[zenoh.Sample], None]:
+        def callback(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(cls, payload_bytes(sample))  # type: ignore[type-var]
+            except (SchemaError, ValueError) as exc:
+                self.state.add_malformed(str(sample.key_expr), str(exc))
+                return
+            try:
+                handler(msg)
+            except Exception:  # a view bug must not kill Zenoh's thread silently
+                log.exception("monitor: handling %s failed", sample.key_expr)
 
-    def _on_alert(self, sample: zenoh.Sample) -> None:
-        try:
-            alert = decode(Alert, payload_bytes(sample))
-        except SchemaError as exc:
-            self._emit(
-                "malformed",
-                {"key": str(sample.key_expr), "error": str(exc)},
-                f"[malformed] alert: {exc}",
-            )
-            return
-        with self._lock:
-            new = alert.alert_id not in self._acked
-            if new:
-                self.alerts.append(alert)
-        if new:
-            doc = alert.to_dict()
-            doc["image_jpeg_b64"] = (
-                f"<{len(alert.image_jpeg_b64)} chars>" if alert.image_jpeg_b64 else ""
-            )
-            self._emit(
-                "alert",
-                doc,
-                f"[ALERT] {alert.emergency_class} in the {alert.room} at "
-                f"({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
-                f"confidence {alert.confidence:.2f}: {alert.reasoning}",
-            )
-        if self.ack:
+        return callback
+
+    def _fetch_info(self) -> None:
+        tries = 0
+        while not self._stop.is_set() and self.state.info is None:
+            tries += 1
+            try:
+                for reply in self.session.get(self.keys.backend_info, timeout=2.0):
+                    if reply.ok is not None:
+                        info = decode(BackendInfo, payload_bytes(reply.ok))
+                        self.state.add_info(info)
+                        return
+            except (zenoh.ZError, SchemaError, ValueError) as exc:
+                log.debug("backend info not available: %s", exc)
+            # Often at first (the robot may be starting too), then every second.
+            self._stop.wait(0.1 if tries < 50 else 1.0)
+
+    def _on_alert(self, alert: Alert) -> None:
+        first = alert.alert_id not in self.state.alerts
+        view = self.state.add_alert(alert)
+        if first and self.save_images is not None:
+            self._save_image(view)
+        if self.ack and view.acked_at is None:
             self.session.put(
-                self.keys.alert_ack, AlertAck(alert.alert_id, self.name).encode(), encoding=JSON
+                self.keys.alert_ack,
+                AlertAck(alert_id=alert.alert_id, by=self.name).encode(),
+                encoding=JSON,
             )
-            with self._lock:
-                self._acked.add(alert.alert_id)
+
+    def _save_image(self, view: AlertView) -> None:
+        jpeg = view.image_jpeg()
+        if not jpeg or self.save_images is None:
+            return
+        a = view.alert
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(a.t))
+        name = f"{stamp}-{_safe_name(a.emergency_class)}-{_safe_name(a.room)}-"
+        path = self.save_images / f"{name}{_safe_name(a.alert_id)}.jpg"
+        try:
+            atomic_write_bytes(path, jpeg)
+        except OSError as exc:
+            log.error("monitor: cannot save the alert image to %s: %s", path, exc)
+            return
+        self.state.set_image_path(a.alert_id, str(path))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        state = "up" if sample.kind == zenoh.SampleKind.PUT else "DOWN"
         component = str(sample.key_expr).rsplit("/", 1)[-1]
-        self._emit(
-            "alive", {"component": component, "state": state}, f"[alive] {component} {state}"
-        )
+        self.state.add_alive(component, sample.kind == zenoh.SampleKind.PUT)
 
     def close(self) -> None:
+        self._stop.set()
         undeclare(*self._subs)
+        self._info_thread.join(timeout=3.0)
 
 
-def main(args: argparse.Namespace) -> int:
-    settings = ZenohSettings(
+class LinePrinter:
+    """Prints each timeline entry as one timestamped line (or one JSON object)."""
+
+    def __init__(self, state: MonitorState, as_json: bool, out: TextIO = sys.stdout) -> None:
+        self.state = state
+        self.as_json = as_json
+        self.out = out
+        self._lock = threading.Lock()
+
+    def __call__(self, e: Entry) -> None:
+        if self.as_json:
+            line = json.dumps({"t": e.t, "kind": e.kind, "text": e.text})
+        else:
+            line = e.line()
+            if e.kind == "ALERT":
+                alert_id = e.text.rsplit("[id ", 1)[-1].rstrip("]")
+                view = self.state.alerts.get(alert_id)
+                if view is not None and view.image_path:
+                    line += f"\n{' ' * 22}image saved to {view.image_path}"
+        with self._lock:
+            print(line, file=self.out, flush=True)
+
+
+def session_settings(args: argparse.Namespace, what: str) -> ZenohSettings:
+    if not args.connect and args.zenoh is None:
+        raise UserError(
+            f"{what}: no robot to watch: give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447, "
+            "where `home-emergency run --listen` listens) or --zenoh FILE",
+            code=2,
+        )
+    return ZenohSettings(
         mode="client" if args.connect else "peer",
         connect=tuple(args.connect),
         robot_id=args.robot_id,
         namespace=args.namespace,
         config_file=str(args.zenoh) if args.zenoh else "",
     )
+
+
+def connect(settings: ZenohSettings, wait_s: float, what: str) -> zenoh.Session:
+    """Open the session, or fail with one line saying which endpoint did not answer."""
+    try:
+        return open_session(settings, wait_s=wait_s)
+    except zenoh.ZError as exc:
+        where = ", ".join(settings.connect) or settings.config_file
+        reason = str(exc).split(" at ", 1)[0].strip()
+        raise UserError(
+            f"{what}: cannot reach {where} after {wait_s:g} s ({reason}); "
+            "is the robot running with `home-emergency run --listen` there?",
+            code=1,
+        ) from None
+
+
+def _parse_web(spec: str) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise UserError(f"--web {spec!r}: expected [HOST:]PORT, e.g. 127.0.0.1:8765") from None
+    return (host.strip("[]") or "127.0.0.1", number)
+
+
+def main(args: argparse.Namespace) -> int:
+    settings = session_settings(args, "monitor")
+    full_screen = not (args.plain or args.json) and sys.stdout.isatty()
+    keys = Keys(args.robot_id, args.namespace)
+    state = MonitorState(robot_id=args.robot_id, endpoint=", ".join(args.connect) or str(args.zenoh))
+    if not full_screen:
+        state.on_entry = LinePrinter(state, args.json)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    with open_session(settings) as session:
-        mon = Monitor(session, Keys(args.robot_id, args.namespace), args.ack, args.json)
+    web = None
+    if args.web:
+        from robot_app.webview import WebServer
+
+        host, port = _parse_web(args.web)
+        try:
+            web = WebServer(state, host, port)
+        except OSError as exc:
+            raise UserError(f"--web {args.web}: cannot listen there ({exc.strerror})") from None
+    session = connect(settings, args.wait_s, "monitor")
+    with session:
+        mon = Monitor(session, keys, args.ack, state, save_images=args.save_images)
+        where = state.endpoint
+        ready = f"monitor: watching robot {args.robot_id!r} on {where}"
+        if web is not None:
+            ready += f"; web view at {web.start()}"
+        if not full_screen:
+            print(ready, file=sys.stderr, flush=True)
         end = time.monotonic() + args.seconds if args.seconds > 0 else None
-        while not stop.is_set() and (end is None or time.monotonic() < end):
-            stop.wait(0.2)
-        mon.close()
+
+        def done() -> bool:
+            if stop.is_set() or (end is not None and time.monotonic() >= end):
+                return True
+            return bool(args.until_outcome and state.outcomes)
+
+        try:
+            if full_screen:
+                from robot_app.monitor_screen import run_screen
+
+                run_screen(state, done, ready)
+            else:
+                while not done():
+                    stop.wait(0.1)
+        finally:
+            if web is not None:
+                web.close()
+            mon.close()
     return 0

@@ -1,0 +1,352 @@
+"""Recording a robot's Zenoh traffic to MCAP, and playing it back onto Zenoh.
+
+MCAP (the ``mcap`` library, the format Foxglove opens) keeps each message with
+its receive time on a channel named by its key below ``<namespace>/<robot_id>/``
+(``alert``, ``state/pose`` …) and a JSON Schema for its type, so a recording
+opens in Foxglove with typed fields and plays back here exactly as it came:
+
+* published messages on the chosen keys (default: everything a monitor shows;
+  ``sensor/audio`` only when asked, as it is most of the bytes),
+* the components' liveliness (channel ``alive/<component>``, up or down),
+* the backend's info (channel ``backend/info``: the maps for the floor plan),
+  asked for once at the start since it is a query, not a publication.
+
+:class:`Replayer` puts the messages back on the same keys (of the same or
+another robot id) at their recorded pace, or faster, declares and drops the
+liveliness tokens as recorded, and answers ``backend/info`` queries, so a
+monitor or the web view watching the replay shows what it would have shown live.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import zenoh
+
+from interfaces.keys import Keys
+from interfaces.messages import (
+    Alert,
+    AlertAck,
+    AudioEvent,
+    BackendInfo,
+    Health,
+    Observation,
+    Outcome,
+    Posterior,
+    Pose,
+    TreeSnapshot,
+)
+from interfaces.session import JSON, attachment_bytes, payload_bytes, undeclare
+from robot_app.errors import UserError
+
+log = logging.getLogger(__name__)
+
+# Keys (below the robot's root) recorded by default: what the monitor shows.
+DEFAULT_KEYS = (
+    "alert",
+    "alert/ack",
+    "tree/snapshot",
+    "tree/outcome",
+    "world/posterior",
+    "world/observation",
+    "event/audio",
+    "health/*",
+    "state/pose",
+)
+AUDIO_KEY = "sensor/audio"
+ALIVE = "alive"
+INFO = "backend/info"
+
+# Message types by payload schema name, for the channels' JSON Schemas.
+_TYPES: dict[str, type[Any]] = {
+    c.SCHEMA: c
+    for c in (
+        Alert,
+        AlertAck,
+        AudioEvent,
+        BackendInfo,
+        Health,
+        Observation,
+        Outcome,
+        Posterior,
+        Pose,
+        TreeSnapshot,
+    )
+}
+_LIVELINESS_SCHEMA = {
+    "title": "liveliness",
+    "description": "A component's Zenoh liveliness token appeared (alive) or went away.",
+    "type": "object",
+    "properties": {"component": {"type": "string"}, "alive": {"type": "boolean"}},
+    "required": ["component", "alive"],
+}
+_AUDIO_SCHEMA = {
+    "title": "audio_frame",
+    "description": "An audio frame: the attachment header and the little-endian PCM (base64).",
+    "type": "object",
+    "properties": {"header": {"type": "object"}, "pcm_b64": {"type": "string"}},
+    "required": ["header", "pcm_b64"],
+}
+
+
+def json_schema(schema_name: str) -> dict[str, Any]:
+    """The JSON Schema of a payload type (pydantic derives it from the message class)."""
+    cls = _TYPES.get(schema_name)
+    if cls is not None:
+        try:
+            import pydantic
+
+            doc: dict[str, Any] = pydantic.TypeAdapter(cls).json_schema()
+            doc.setdefault("title", schema_name)
+            return doc
+        except Exception as exc:  # a type pydantic cannot describe: keep it loose
+            log.debug("no JSON Schema for %s: %s", schema_name, exc)
+    return {"title": schema_name, "type": "object"}
+
+
+class Recorder:
+    """Writes what arrives on ``keys`` (below the robot's root) to an MCAP file."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot: Keys,
+        out: Path,
+        keys: Iterable[str] = DEFAULT_KEYS,
+        audio: bool = False,
+        liveliness: bool = True,
+        info: bool = True,
+    ) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.session = session
+        self.robot = robot
+        self.out = Path(out)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        # Written next to the target and renamed when finished: a crash leaves no
+        # half-written file under the final name. open() honours the umask.
+        self._part = self.out.with_name(f".{self.out.name}.part")
+        self._file: IO[bytes] = open(self._part, "wb")  # noqa: SIM115 (closed in close())
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="home-emergency")
+        self._writer.add_metadata(
+            "home-emergency", {"namespace": robot.namespace, "robot_id": robot.robot_id}
+        )
+        self._lock = threading.Lock()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq = 0
+        self.counts: dict[str, int] = {}
+        self._closed = False
+        prefix = robot.root + "/"
+        self._prefix = prefix
+        chosen = list(keys) + ([AUDIO_KEY] if audio and AUDIO_KEY not in keys else [])
+        self._subs: list[Any] = [
+            session.declare_subscriber(prefix + k, self._on_sample) for k in chosen
+        ]
+        if liveliness:
+            self._subs.append(
+                session.liveliness().declare_subscriber(
+                    robot.alive_all, self._on_alive, history=True
+                )
+            )
+        self._info_thread: threading.Thread | None = None
+        if info:
+            self._info_thread = threading.Thread(target=self._fetch_info, daemon=True)
+            self._info_thread.start()
+
+    # --- writing -----------------------------------------------------------------
+
+    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
+        if schema_name not in self._schemas:
+            self._schemas[schema_name] = self._writer.register_schema(
+                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+        key = f"{topic}\0{schema_name}"
+        if key not in self._channels:
+            self._channels[key] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=self._schemas[schema_name]
+            )
+        return self._channels[key]
+
+    def write(self, topic: str, data: bytes, schema_name: str, schema: dict[str, Any]) -> None:
+        now = time.time_ns()
+        with self._lock:
+            if self._closed:
+                return
+            channel = self._channel(topic, schema_name, schema)
+            self._seq += 1
+            self._writer.add_message(channel, now, data, now, self._seq)
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        topic = key[len(self._prefix) :] if key.startswith(self._prefix) else key
+        data = payload_bytes(sample)
+        if topic == AUDIO_KEY:
+            header = attachment_bytes(sample) or b"{}"
+            doc = {"header": json.loads(header), "pcm_b64": base64.b64encode(data).decode()}
+            self.write(topic, json.dumps(doc).encode(), "audio_frame", _AUDIO_SCHEMA)
+            return
+        try:
+            name = json.loads(data).get("schema", "unknown")
+        except (ValueError, AttributeError):
+            log.debug("record: %s is not a JSON object; not recorded", key)
+            return
+        self.write(topic, data, str(name), json_schema(str(name)))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        component = str(sample.key_expr).rsplit("/", 1)[-1]
+        doc = {"component": component, "alive": sample.kind == zenoh.SampleKind.PUT}
+        self.write(f"{ALIVE}/{component}", json.dumps(doc).encode(), "liveliness", _LIVELINESS_SCHEMA)
+
+    def _fetch_info(self) -> None:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not self._closed:
+            try:
+                for reply in self.session.get(self.robot.backend_info, timeout=2.0):
+                    if reply.ok is not None:
+                        self.write(
+                            INFO,
+                            payload_bytes(reply.ok),
+                            BackendInfo.SCHEMA,
+                            json_schema(BackendInfo.SCHEMA),
+                        )
+                        return
+            except zenoh.ZError as exc:
+                log.debug("record: backend info: %s", exc)
+            time.sleep(0.1)
+
+    def close(self) -> Path:
+        """Finish the file (its index and summary) and move it to its name."""
+        undeclare(*self._subs)
+        with self._lock:
+            if self._closed:
+                return self.out
+            self._closed = True
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+        os.replace(self._part, self.out)
+        return self.out
+
+
+@dataclass(frozen=True)
+class Recorded:
+    topic: str
+    log_time_ns: int
+    data: bytes
+
+
+def read_recording(path: Path) -> tuple[dict[str, str], list[Recorded]]:
+    """The recording's metadata and its messages in time order."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            meta: dict[str, str] = {}
+            for m in reader.iter_metadata():
+                if m.name == "home-emergency":
+                    meta = dict(m.metadata)
+            messages = [
+                Recorded(channel.topic, message.log_time, message.data)
+                for _, channel, message in reader.iter_messages(log_time_order=True)
+            ]
+    except (McapError, ValueError, EOFError) as exc:
+        raise UserError(f"{path}: not a readable MCAP recording ({exc})") from None
+    return meta, messages
+
+
+class Replayer:
+    """Puts a recording back on Zenoh for ``robot`` at ``speed`` times the recorded pace."""
+
+    def __init__(self, session: zenoh.Session, robot: Keys, path: Path) -> None:
+        self.session = session
+        self.robot = robot
+        self.meta, self.messages = read_recording(path)
+        self._tokens: dict[str, Any] = {}
+        self._info: bytes | None = next((m.data for m in self.messages if m.topic == INFO), None)
+        self._queryable: Any = None
+        if self._info is not None:
+            self._queryable = session.declare_queryable(robot.backend_info, self._answer_info)
+        self.sent = 0
+
+    def _answer_info(self, query: zenoh.Query) -> None:
+        try:
+            if self._info is not None:
+                query.reply(self.robot.backend_info, self._info, encoding=JSON)
+        finally:
+            query.drop()  # type: ignore[no-untyped-call]
+
+    def timeline(self) -> Iterator[Recorded]:
+        return iter(m for m in self.messages if m.topic != INFO)
+
+    def play(self, speed: float = 1.0, stop: Callable[[], bool] | None = None) -> int:
+        """Send every message; ``speed`` 0 sends them as fast as possible. Returns the count."""
+        messages = list(self.timeline())
+        if not messages:
+            return 0
+        t0 = messages[0].log_time_ns
+        start = time.monotonic()
+        for m in messages:
+            if stop is not None and stop():
+                break
+            if speed > 0:
+                due = start + (m.log_time_ns - t0) / 1e9 / speed
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)  # pacing the replay itself, not synchronisation
+            self._send(m)
+            self.sent += 1
+        return self.sent
+
+    def _send(self, m: Recorded) -> None:
+        root = self.robot.root
+        if m.topic.startswith(ALIVE + "/"):
+            doc = json.loads(m.data)
+            component = str(doc["component"])
+            if doc.get("alive") and component not in self._tokens:
+                self._tokens[component] = self.session.liveliness().declare_token(
+                    self.robot.alive(component)
+                )
+            elif not doc.get("alive") and component in self._tokens:
+                undeclare(self._tokens.pop(component))
+        elif m.topic == AUDIO_KEY:
+            doc = json.loads(m.data)
+            self.session.put(
+                f"{root}/{m.topic}",
+                base64.b64decode(doc["pcm_b64"]),
+                attachment=json.dumps(doc["header"]).encode(),
+            )
+        else:
+            self.session.put(f"{root}/{m.topic}", m.data, encoding=JSON)
+
+    def close(self) -> None:
+        undeclare(*self._tokens.values())
+        self._tokens.clear()
+        if self._queryable is not None:
+            undeclare(self._queryable)
+
+
+def summary(path: Path) -> str:
+    meta, messages = read_recording(path)
+    counts: dict[str, int] = {}
+    for m in messages:
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    span = (messages[-1].log_time_ns - messages[0].log_time_ns) / 1e9 if messages else 0.0
+    topics = ", ".join(f"{t} {n}" for t, n in sorted(counts.items()))
+    robot = meta.get("robot_id", "?")
+    return f"{path}: robot {robot!r}, {len(messages)} messages over {span:.1f} s ({topics})"
+
