@@ -1,17 +1,20 @@
 """``home-emergency``: the command line.
 
     home-emergency demo [--json] [--negative]        a simulated fall, end to end
-    home-emergency tree [--dot FILE]                 render the tree (no Zenoh)
+    home-emergency tree [--dot FILE] [--render F]    print or draw the tree (no Zenoh)
     home-emergency run  --scene S --episode E        the tree on the sim, in one or many processes
     home-emergency generate scenes|episodes ...      procedural homes, benchmark episodes
     home-emergency bench ...                         the HomeEmergency benchmark
-    home-emergency monitor                           watch a robot; acknowledge its alerts
+    home-emergency monitor --connect EP [--web]      watch a robot; acknowledge its alerts
+    home-emergency record --connect EP --out F.mcap  record a robot's Zenoh traffic
+    home-emergency replay F.mcap --listen EP         play a recording back onto Zenoh
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
 
-User errors (a bad config, scene or episode file) print one line naming the
-file and field and exit with status 2, without a traceback.
+User errors (a bad config, scene or episode file, an endpoint that does not
+answer) print one line, ``home-emergency: error: …``, naming the file and
+field or the endpoint, and exit non-zero (2 for usage), without a traceback.
 """
 
 from __future__ import annotations
@@ -40,13 +43,21 @@ def _config(args: argparse.Namespace) -> Any:
 def cmd_demo(args: argparse.Namespace) -> int:
     from robot_app import demo
 
-    return demo.main(_config(args), as_json=args.json, out_dir=args.out, negative=args.negative)
+    return demo.main(
+        _config(args),
+        as_json=args.json,
+        out_dir=args.out,
+        negative=args.negative,
+        record=args.record,
+    )
 
 
 def cmd_tree(args: argparse.Namespace) -> int:
     import py_trees
 
     from behaviours.tree import create_root
+    from interfaces.files import atomic_write_bytes
+    from robot_app.errors import UserError
 
     cfg = _config(args)
     root = create_root(cfg.tree)
@@ -55,8 +66,22 @@ def cmd_tree(args: argparse.Namespace) -> int:
     )
     if args.dot:
         graph = py_trees.display.dot_tree(root)
-        Path(args.dot).write_text(graph.to_string(), encoding="utf-8")
+        atomic_write_bytes(Path(args.dot), graph.to_string().encode())
         print(f"dot graph written to {args.dot}", file=sys.stderr)
+    if args.render:
+        fmt = Path(args.render).suffix.lower().lstrip(".")
+        if fmt not in ("svg", "png"):
+            raise UserError(f"--render {args.render}: expected a .svg or .png file name")
+        graph = py_trees.display.dot_tree(root)
+        try:
+            data = graph.create(format=fmt)
+        except FileNotFoundError:
+            raise UserError(
+                "--render: Graphviz's `dot` program is not installed (apt-get install graphviz)",
+                code=1,
+            ) from None
+        atomic_write_bytes(Path(args.render), data)
+        print(f"tree drawn to {args.render}", file=sys.stderr)
     return 0
 
 
@@ -69,14 +94,40 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_monitor(args: argparse.Namespace) -> int:
     from robot_app import monitor
 
+    _robot_id_from_config(args)
     return monitor.main(args)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from robot_app import recording
+
+    _robot_id_from_config(args)
+    return recording.record_main(args)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from robot_app import recording
+
+    _robot_id_from_config(args)
+    return recording.replay_main(args)
+
+
+def _robot_id_from_config(args: argparse.Namespace) -> None:
+    """Watching tools take the robot id from the config unless --robot-id names one."""
+    if getattr(args, "robot_id", None) is None:
+        args.robot_id = _config(args).robot.robot_id
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from robot_app.launch import run_episode
     from sim_backend.bench import runner as bench
 
-    return bench.main(args, _config(args), ours=run_episode)
+    ours: Any = run_episode
+    if args.record is not None:
+        from robot_app.recording import RecordingRunner
+
+        ours = RecordingRunner(args.record, args.record_episodes)
+    return bench.main(args, _config(args), ours=ours)
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
@@ -97,7 +148,145 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
-def build_parser() -> argparse.ArgumentParser:
+# name: (one-line help, takes --config/--set). Only the command being run has its
+# arguments added (and its module imported): `home-emergency --help` imports nothing heavy.
+COMMANDS: dict[str, tuple[str, bool]] = {
+    "demo": ("run one simulated emergency end to end over Zenoh", True),
+    "tree": ("print or render the behaviour tree (no Zenoh needed)", True),
+    "run": ("run the tree and its components (sim backend, or as a service)", True),
+    "generate": ("generate procedural homes or benchmark episodes", False),
+    "bench": ("run the HomeEmergency benchmark", True),
+    "monitor": ("watch a robot live: terminal or web view; acknowledge alerts", True),
+    "record": ("record a robot's Zenoh traffic to an MCAP file", True),
+    "replay": ("play an MCAP recording back onto Zenoh", True),
+    "explore": ("build the P-DSG by exploring a home", True),
+    "routine": ("the person's learned routine", True),
+    "eval": ("evaluations: `eval audio` (see --help of each)", False),
+}
+
+
+def _add_demo(d: argparse.ArgumentParser) -> None:
+    d.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the timeline"
+    )
+    d.add_argument(
+        "--out", type=Path, default=Path("out"), help="where the picture goes (default out/)"
+    )
+    d.add_argument(
+        "--negative", action="store_true", help="a box falls instead of a person: expect all clear"
+    )
+    d.add_argument(
+        "--record", type=Path, metavar="FILE.mcap", help="also record the episode's Zenoh traffic"
+    )
+    d.set_defaults(func=cmd_demo)
+
+
+def _add_tree(t: argparse.ArgumentParser) -> None:
+    t.add_argument("--dot", type=Path, help="also write a Graphviz dot file")
+    t.add_argument(
+        "--render",
+        type=Path,
+        metavar="FILE.svg|FILE.png",
+        help="draw the tree to an SVG or PNG (needs Graphviz's dot)",
+    )
+    t.add_argument("--ascii", action="store_true", help="plain ASCII instead of Unicode")
+    t.set_defaults(func=cmd_tree)
+
+
+def _add_run(r: argparse.ArgumentParser) -> None:
+    from robot_app import service
+
+    service.add_arguments(r)
+    r.set_defaults(func=cmd_run)
+
+
+def _add_bench(b: argparse.ArgumentParser) -> None:
+    from sim_backend.bench import runner as bench_mod
+
+    bench_mod.add_arguments(b)
+    b.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="write one MCAP recording per chosen episode of 'ours' here (see --record-episodes)",
+    )
+    b.add_argument(
+        "--record-episodes",
+        default="",
+        metavar="ID,ID",
+        help="episode ids to record with --record (default: every episode)",
+    )
+    b.set_defaults(func=cmd_bench)
+
+
+def _add_monitor(m: argparse.ArgumentParser) -> None:
+    from robot_app import monitor as monitor_mod
+
+    monitor_mod.add_arguments(m)
+    m.set_defaults(func=cmd_monitor)
+
+
+def _add_record(r: argparse.ArgumentParser) -> None:
+    from robot_app import recording
+
+    recording.add_record_arguments(r)
+    r.set_defaults(func=cmd_record)
+
+
+def _add_replay(r: argparse.ArgumentParser) -> None:
+    from robot_app import recording
+
+    recording.add_replay_arguments(r)
+    r.set_defaults(func=cmd_replay)
+
+
+def _add_explore(e: argparse.ArgumentParser) -> None:
+    from robot_app import explore as explore_mod
+
+    explore_mod.add_arguments(e)
+    e.set_defaults(func=cmd_explore)
+
+
+def _add_routine(ro: argparse.ArgumentParser) -> None:
+    from robot_app import routine_cli
+
+    routine_cli.add_arguments(ro)
+    ro.set_defaults(func=cmd_routine)
+
+
+def _add_eval(ev: argparse.ArgumentParser) -> None:
+    ev.add_argument("what", choices=["audio"])
+    ev.add_argument("rest", nargs=argparse.REMAINDER)
+    ev.set_defaults(func=cmd_eval)
+
+
+_BUILDERS = {
+    "demo": _add_demo,
+    "tree": _add_tree,
+    "run": _add_run,
+    "bench": _add_bench,
+    "monitor": _add_monitor,
+    "record": _add_record,
+    "replay": _add_replay,
+    "explore": _add_explore,
+    "routine": _add_routine,
+    "eval": _add_eval,
+}
+
+
+def _chosen(argv: list[str]) -> str | None:
+    """The subcommand named on the command line (the first word that is not an option)."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv``, only the command it names gets its arguments.
+
+    Without ``argv`` every command is complete (documentation, tests).
+    """
     p = argparse.ArgumentParser(
         prog="home-emergency",
         description="A home robot that finds and reports emergencies by sound.",
@@ -119,73 +308,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a config value, e.g. --set tree.leg_steps=8",
     )
     sub = p.add_subparsers(dest="command", required=True)
+    chosen = _chosen(argv) if argv is not None else None
+    for name, (help_text, takes_config) in COMMANDS.items():
+        full = argv is None or name == chosen
+        if name == "generate" and full:
+            from sim_backend.episodegen import add_generate_parser
 
-    d = sub.add_parser(
-        "demo", parents=[common], help="run one simulated emergency end to end over Zenoh"
-    )
-    d.add_argument(
-        "--json", action="store_true", help="print one JSON object instead of the timeline"
-    )
-    d.add_argument(
-        "--out", type=Path, default=Path("out"), help="where the picture goes (default out/)"
-    )
-    d.add_argument(
-        "--negative", action="store_true", help="a box falls instead of a person: expect all clear"
-    )
-    d.set_defaults(func=cmd_demo)
-
-    t = sub.add_parser("tree", parents=[common], help="render the behaviour tree (no Zenoh needed)")
-    t.add_argument("--dot", type=Path, help="also write a Graphviz dot file")
-    t.add_argument("--ascii", action="store_true", help="plain ASCII instead of Unicode")
-    t.set_defaults(func=cmd_tree)
-
-    r = sub.add_parser(
-        "run",
-        parents=[common],
-        help="run the tree and its components (sim backend, or as a service)",
-    )
-    from robot_app import service
-
-    service.add_arguments(r)
-    r.set_defaults(func=cmd_run)
-
-    from sim_backend.episodegen import add_generate_parser
-
-    add_generate_parser(sub)
-
-    b = sub.add_parser("bench", parents=[common], help="run the HomeEmergency benchmark")
-    from sim_backend.bench import runner as bench_mod
-
-    bench_mod.add_arguments(b)
-    b.set_defaults(func=cmd_bench)
-
-    m = sub.add_parser("monitor", help="watch a robot over Zenoh; acknowledge its alerts")
-    from robot_app import monitor as monitor_mod
-
-    monitor_mod.add_arguments(m)
-    m.set_defaults(func=cmd_monitor)
-
-    e = sub.add_parser("explore", parents=[common], help="build the P-DSG by exploring a home")
-    from robot_app import explore as explore_mod
-
-    explore_mod.add_arguments(e)
-    e.set_defaults(func=cmd_explore)
-
-    ro = sub.add_parser("routine", parents=[common], help="the person's learned routine")
-    from robot_app import routine_cli
-
-    routine_cli.add_arguments(ro)
-    ro.set_defaults(func=cmd_routine)
-
-    ev = sub.add_parser("eval", help="evaluations: `eval audio` (see --help of each)")
-    ev.add_argument("what", choices=["audio"])
-    ev.add_argument("rest", nargs=argparse.REMAINDER)
-    ev.set_defaults(func=cmd_eval)
+            add_generate_parser(sub)
+            continue
+        parents = [common] if takes_config else []
+        cmd = sub.add_parser(name, parents=parents, help=help_text, description=help_text)
+        if full:
+            _BUILDERS[name](cmd)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(2, args.verbose)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

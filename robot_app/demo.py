@@ -177,11 +177,17 @@ def main(
     out_dir: Path = Path("out"),
     negative: bool = False,
     scene: Scene | None = None,
+    record: Path | None = None,
 ) -> int:
     scene = scene or load_scene(example_scene_path())
     episode = demo_episode(positive=not negative)
     t0 = time.perf_counter()
-    run = run_episode(scene, episode, cfg)
+    if record is not None:
+        from robot_app.recording import record_episode
+
+        run = record_episode(scene, episode, cfg, record)
+    else:
+        run = run_episode(scene, episode, cfg)
     summary = summarise(run)
     picture = out_dir / f"{episode.id}.png"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -193,6 +199,8 @@ def main(
     else:
         print_timeline(run)
         print(f"Picture: {picture}")
+        if record is not None:
+            print(f"Recording: {record} (replay it with `home-emergency replay {record}`)")
     ok = summary["outcome"] == ("all_clear" if negative else "alert")
     return 0 if ok else 1
 

@@ -40,8 +40,8 @@ from interfaces.messages import (
     Health,
     Observation,
     Outcome,
-    Posterior,
     Pose,
+    Posterior,
     SchemaError,
     TreeSnapshot,
     decode,
@@ -65,7 +65,9 @@ def add_connection_arguments(p: argparse.ArgumentParser) -> None:
         help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (what `run --listen` opened)",
     )
     p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file (instead of --connect)")
-    p.add_argument("--robot-id", default="robot", help="the robot's id in the keys")
+    p.add_argument(
+        "--robot-id", default=None, help="the robot's id in the keys (default: the config's)"
+    )
     p.add_argument("--namespace", default="homeemergency")
     p.add_argument(
         "--wait-s",
@@ -282,7 +284,9 @@ def main(args: argparse.Namespace) -> int:
     settings = session_settings(args, "monitor")
     full_screen = not (args.plain or args.json) and sys.stdout.isatty()
     keys = Keys(args.robot_id, args.namespace)
-    state = MonitorState(robot_id=args.robot_id, endpoint=", ".join(args.connect) or str(args.zenoh))
+    state = MonitorState(
+        robot_id=args.robot_id, endpoint=", ".join(args.connect) or str(args.zenoh)
+    )
     if not full_screen:
         state.on_entry = LinePrinter(state, args.json)
     stop = threading.Event()

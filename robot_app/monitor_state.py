@@ -29,8 +29,8 @@ from interfaces.messages import (
     Health,
     Observation,
     Outcome,
-    Posterior,
     Pose,
+    Posterior,
     TreeSnapshot,
 )
 

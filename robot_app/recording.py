@@ -41,8 +41,8 @@ from interfaces.messages import (
     Health,
     Observation,
     Outcome,
-    Posterior,
     Pose,
+    Posterior,
     TreeSnapshot,
 )
 from interfaces.session import JSON, attachment_bytes, payload_bytes, undeclare
@@ -207,7 +207,9 @@ class Recorder:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         component = str(sample.key_expr).rsplit("/", 1)[-1]
         doc = {"component": component, "alive": sample.kind == zenoh.SampleKind.PUT}
-        self.write(f"{ALIVE}/{component}", json.dumps(doc).encode(), "liveliness", _LIVELINESS_SCHEMA)
+        self.write(
+            f"{ALIVE}/{component}", json.dumps(doc).encode(), "liveliness", _LIVELINESS_SCHEMA
+        )
 
     def _fetch_info(self) -> None:
         deadline = time.monotonic() + 30.0
@@ -350,3 +352,160 @@ def summary(path: Path) -> str:
     robot = meta.get("robot_id", "?")
     return f"{path}: robot {robot!r}, {len(messages)} messages over {span:.1f} s ({topics})"
 
+
+# --- the application's uses: a recorded episode, the benchmark, the commands ---------
+
+
+def record_episode(scene: Any, episode: Any, cfg: Any, out: Path, audio: bool = False) -> Any:
+    """Run one simulated episode in this process and record it (``demo --record``)."""
+    from interfaces.session import ZenohSettings, open_session
+    from robot_app.launch import run_episode
+
+    keys = Keys()
+    with open_session(ZenohSettings()) as session:
+        recorder = Recorder(session, keys, out, audio=audio)
+        try:
+            # The backend answers the recorder's info query as soon as it is up.
+            run = run_episode(scene, episode, cfg, session=session)
+        finally:
+            recorder.close()
+    return run
+
+
+class RecordingRunner:
+    """``bench --record DIR``: the ``ours`` episode runner, recording the chosen episodes.
+
+    A plain object (not a closure) so the benchmark can hand it to worker processes.
+    """
+
+    def __init__(self, out_dir: Path, episode_ids: str = "") -> None:
+        self.out_dir = Path(out_dir)
+        self.ids = frozenset(i.strip() for i in episode_ids.split(",") if i.strip())
+
+    def __call__(self, scene: Any, episode: Any, cfg: Any) -> Any:
+        from robot_app.launch import run_episode
+
+        if self.ids and episode.id not in self.ids:
+            return run_episode(scene, episode, cfg)
+        name = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(episode.id))
+        return record_episode(scene, episode, cfg, self.out_dir / f"{name}.mcap")
+
+
+def add_record_arguments(p: Any) -> None:
+    from robot_app.monitor import add_connection_arguments
+
+    add_connection_arguments(p)
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    p.add_argument(
+        "--keys",
+        default=",".join(DEFAULT_KEYS),
+        help="keys below the robot's root to record, comma-separated, wildcards allowed "
+        f"(default: {','.join(DEFAULT_KEYS)})",
+    )
+    p.add_argument("--audio", action="store_true", help=f"also record {AUDIO_KEY} (large)")
+    p.add_argument("--seconds", type=float, default=0.0, help="stop after this long")
+    p.add_argument("--until-outcome", action="store_true", help="stop after the first outcome")
+
+
+def add_replay_arguments(p: Any) -> None:
+    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="listen here for monitors, e.g. tcp/127.0.0.1:7447 (default: that one)",
+    )
+    p.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="or connect here"
+    )
+    p.add_argument(
+        "--robot-id", default=None, help="replay as this robot (default: the recorded one)"
+    )
+    p.add_argument("--namespace", default=None)
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="times the recorded pace; 0 = at once (default 1)"
+    )
+    p.add_argument(
+        "--wait-for-monitor",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber to the robot's alerts before playing "
+        "(default 10; 0 to start at once)",
+    )
+
+
+def record_main(args: Any) -> int:
+    import signal
+
+    from robot_app.monitor import connect, session_settings
+
+    settings = session_settings(args, "record")
+    keys = Keys(args.robot_id, args.namespace)
+    chosen = [k.strip() for k in args.keys.split(",") if k.strip()]
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    outcome = threading.Event()
+    with connect(settings, args.wait_s, "record") as session:
+        recorder = Recorder(session, keys, args.out, chosen, audio=args.audio)
+        watch = session.declare_subscriber(keys.outcome, lambda _s: outcome.set())
+        print(f"record: recording robot {args.robot_id!r} to {args.out}", flush=True)
+        end = time.monotonic() + args.seconds if args.seconds > 0 else None
+        while not stop.is_set():
+            if end is not None and time.monotonic() >= end:
+                break
+            if args.until_outcome and outcome.is_set():
+                break
+            stop.wait(0.1)
+        undeclare(watch)
+        recorder.close()
+    print(summary(args.out), flush=True)
+    return 0
+
+
+def replay_main(args: Any) -> int:
+    import signal
+
+    from interfaces.session import ZenohSettings, open_session
+
+    if not args.file.is_file():
+        raise UserError(f"{args.file}: no such recording")
+    meta, _ = read_recording(args.file)
+    robot_id = args.robot_id or meta.get("robot_id", "robot")
+    keys = Keys(robot_id, args.namespace or meta.get("namespace", "homeemergency"))
+    listen = tuple(args.listen) or (() if args.connect else ("tcp/127.0.0.1:7447",))
+    settings = ZenohSettings(
+        mode="client" if args.connect and not listen else "peer",
+        listen=listen,
+        connect=tuple(args.connect),
+        robot_id=robot_id,
+    )
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        session = open_session(settings, wait_s=5.0)
+    except zenoh.ZError as exc:
+        where = ", ".join(listen + tuple(args.connect))
+        reason = str(exc).split(" at ", 1)[0]
+        raise UserError(f"replay: cannot open {where} ({reason})", code=1) from None
+    with session:
+        player = Replayer(session, keys, args.file)
+        probe = session.declare_publisher(keys.alert)
+        where = ", ".join(listen + tuple(args.connect))
+        print(f"replay: {summary(args.file)}; serving robot {robot_id!r} on {where}", flush=True)
+        deadline = time.monotonic() + args.wait_for_monitor
+        while (
+            args.wait_for_monitor > 0
+            and not probe.matching_status.matching  # type: ignore[attr-defined]
+            and time.monotonic() < deadline
+            and not stop.is_set()
+        ):
+            stop.wait(0.05)
+        undeclare(probe)
+        n = player.play(args.speed, stop=stop.is_set)
+        print(f"replay: sent {n} messages", flush=True)
+        player.close()
+    return 0
