@@ -21,8 +21,8 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.backend import ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import Outcome
-from interfaces.session import ZenohSettings, open_session
+from interfaces.messages import AlertAck, Outcome
+from interfaces.session import JSON, ZenohSettings, open_session
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
@@ -171,6 +171,17 @@ def start_skills(
     alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
     stack.parts.append(outbox)
     stack.parts.append(alert)
+    if cfg.sections.get("integrations"):
+        from robot_app.integrations import from_config
+
+        def publish_ack(alert_id: str, by: str) -> None:
+            # An acknowledgement made in Home Assistant or by a webhook receiver:
+            # monitors show it, the alert skill stops resending.
+            s.put(k.alert_ack, AlertAck(alert_id=alert_id, by=by).encode(), encoding=JSON)
+
+        forwarder = from_config(cfg.sections, k.robot_id, outbox, publish_ack)
+        if forwarder is not None:
+            stack.parts.append(forwarder)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
     from robot_app import explore as explore_cmd
     from skills.explore import ExploreSkill, validate_explore

@@ -36,6 +36,22 @@ CREATE TABLE IF NOT EXISTS alerts (
     acked_by TEXT
 )
 """
+# Each alert's delivery to every other channel (MQTT, a webhook …): its raising and
+# its acknowledgement are two events, each delivered once, retried until then.
+_DELIVERIES = """
+CREATE TABLE IF NOT EXISTS deliveries (
+    alert_id TEXT NOT NULL,
+    sink TEXT NOT NULL,
+    event TEXT NOT NULL,
+    delivered_at REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    next_try REAL NOT NULL DEFAULT 0,
+    last_error TEXT,
+    PRIMARY KEY (alert_id, sink, event)
+)
+"""
+RAISED = "raised"
+ACKED = "acked"
 
 
 class Outbox:
@@ -54,6 +70,7 @@ class Outbox:
                 else "PRAGMA journal_mode=MEMORY"
             )
             self._db.execute(_SCHEMA)
+            self._db.execute(_DELIVERIES)
         except sqlite3.DatabaseError as exc:
             raise RuntimeError(
                 f"alert outbox {self.path}: not a usable SQLite database ({exc})"
@@ -97,6 +114,85 @@ class Outbox:
             {"alert_id": a, "alert": json.loads(b), "attempts": n, "acked_at": t, "acked_by": by}
             for a, b, n, t, by in rows
         ]
+
+    # --- deliveries to other channels ---------------------------------------------
+
+    def due(self, sink: str, now: float, max_age_s: float) -> list[tuple[Alert, str, str]]:
+        """(alert, event, acked_by) that ``sink`` has yet to be told, whose retry is due.
+
+        Events are ``raised`` for every alert and ``acked`` once it is
+        acknowledged; alerts older than ``max_age_s`` are not offered to a sink
+        configured after the fact.
+        """
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT a.body, a.acked_at, a.acked_by, r.delivered_at, r.next_try,"
+                " k.delivered_at, k.next_try FROM alerts a"
+                " LEFT JOIN deliveries r ON r.alert_id = a.alert_id AND r.sink = ?"
+                "  AND r.event = 'raised'"
+                " LEFT JOIN deliveries k ON k.alert_id = a.alert_id AND k.sink = ?"
+                "  AND k.event = 'acked'"
+                " WHERE a.created >= ? ORDER BY a.created",
+                (sink, sink, now - max_age_s),
+            ).fetchall()
+        out: list[tuple[Alert, str, str]] = []
+        for body, acked_at, acked_by, r_done, r_next, k_done, k_next in rows:
+            alert = decode(Alert, body)
+            if r_done is None:
+                if (r_next or 0.0) <= now:
+                    out.append((alert, RAISED, ""))
+            elif acked_at is not None and k_done is None and (k_next or 0.0) <= now:
+                out.append((alert, ACKED, acked_by or ""))
+        return out
+
+    def delivered(self, alert_id: str, sink: str, event: str) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO deliveries (alert_id, sink, event, delivered_at, attempts)"
+                " VALUES (?, ?, ?, ?, 1) ON CONFLICT (alert_id, sink, event) DO UPDATE"
+                " SET delivered_at = excluded.delivered_at, attempts = attempts + 1",
+                (alert_id, sink, event, time.time()),
+            )
+
+    def failed(
+        self, alert_id: str, sink: str, event: str, error: str, base_s: float, max_s: float
+    ) -> tuple[int, float]:
+        """Record a failed attempt and when to try again: ``base_s`` doubling per
+        attempt, at most ``max_s``. Returns (attempts so far, delay)."""
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO deliveries (alert_id, sink, event, attempts, last_error)"
+                " VALUES (?, ?, ?, 1, ?) ON CONFLICT (alert_id, sink, event) DO UPDATE"
+                " SET attempts = attempts + 1, last_error = excluded.last_error",
+                (alert_id, sink, event, error),
+            )
+            row = self._db.execute(
+                "SELECT attempts FROM deliveries WHERE alert_id = ? AND sink = ? AND event = ?",
+                (alert_id, sink, event),
+            ).fetchone()
+            attempts = int(row[0]) if row else 1
+            delay = min(max_s, base_s * 2.0 ** (attempts - 1))
+            self._db.execute(
+                "UPDATE deliveries SET next_try = ? WHERE alert_id = ? AND sink = ? AND event = ?",
+                (time.time() + delay, alert_id, sink, event),
+            )
+        return attempts, delay
+
+    def deliveries(self, alert_id: str) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT sink, event, delivered_at, attempts, last_error FROM deliveries"
+                " WHERE alert_id = ? ORDER BY sink, event",
+                (alert_id,),
+            ).fetchall()
+        return [
+            {"sink": s, "event": e, "delivered_at": d, "attempts": n, "last_error": err}
+            for s, e, d, n, err in rows
+        ]
+
+    def active_classes(self) -> set[str]:
+        """Emergency classes with an alert not yet acknowledged."""
+        return {a.emergency_class for a in self.pending()}
 
     def close(self) -> None:
         with self._lock:
