@@ -46,7 +46,14 @@ from interfaces.messages import (
     TreeSnapshot,
     decode,
 )
-from interfaces.session import JSON, ZenohSettings, open_session, payload_bytes, undeclare
+from interfaces.session import (
+    JSON,
+    ZenohSettings,
+    on_zenoh_thread,
+    open_session,
+    payload_bytes,
+    undeclare,
+)
 from robot_app.errors import UserError
 from robot_app.monitor_state import AlertView, Entry, MonitorState
 
@@ -152,7 +159,10 @@ class Monitor:
     def alerts(self) -> list[Alert]:
         return [v.alert for v in self.state.alerts.values()]
 
-    def _guard(self, cls: type[M], handler: Callable[[M], Any]) -> Callable[[zenoh.Sample], None]:
+    def _guard(self, cls: type[M], handler: Callable[[M], Any]) -> Any:
+        """Decode, then hand over; on Zenoh's own thread, so messages are taken in
+        the order they arrived (an alert before the outcome that follows it)."""
+
         def callback(sample: zenoh.Sample) -> None:
             try:
                 msg = decode(cls, payload_bytes(sample))  # type: ignore[type-var]
@@ -164,7 +174,7 @@ class Monitor:
             except Exception:  # a view bug must not kill Zenoh's thread silently
                 log.exception("monitor: handling %s failed", sample.key_expr)
 
-        return callback
+        return on_zenoh_thread(callback)
 
     def _fetch_info(self) -> None:
         tries = 0
@@ -182,22 +192,21 @@ class Monitor:
             self._stop.wait(0.1 if tries < 50 else 1.0)
 
     def _on_alert(self, alert: Alert) -> None:
-        first = alert.alert_id not in self.state.alerts
-        view = self.state.add_alert(alert)
-        if first and self.save_images is not None:
-            self._save_image(view)
-        if self.ack and view.acked_at is None:
-            self.session.put(
-                self.keys.alert_ack,
-                AlertAck(alert_id=alert.alert_id, by=self.name).encode(),
-                encoding=JSON,
-            )
+        image = ""
+        if alert.alert_id not in self.state.alerts and self.save_images is not None:
+            image = self._save_image(alert)  # before it is shown, so the line can say where
+        view = self.state.add_alert(alert, image_path=image)
+        if self.ack:
+            # Every copy is answered: the robot resends until an acknowledgement reaches it.
+            ack = AlertAck(alert_id=alert.alert_id, by=self.name)
+            if view.acked_at is None:
+                self.state.add_ack(ack)  # shown before the robot can act on it
+            self.session.put(self.keys.alert_ack, ack.encode(), encoding=JSON)
 
-    def _save_image(self, view: AlertView) -> None:
-        jpeg = view.image_jpeg()
+    def _save_image(self, a: Alert) -> str:
+        jpeg = AlertView(a, 0.0).image_jpeg()
         if not jpeg or self.save_images is None:
-            return
-        a = view.alert
+            return ""
         stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(a.t))
         name = f"{stamp}-{_safe_name(a.emergency_class)}-{_safe_name(a.room)}-"
         path = self.save_images / f"{name}{_safe_name(a.alert_id)}.jpg"
@@ -205,8 +214,8 @@ class Monitor:
             atomic_write_bytes(path, jpeg)
         except OSError as exc:
             log.error("monitor: cannot save the alert image to %s: %s", path, exc)
-            return
-        self.state.set_image_path(a.alert_id, str(path))
+            return ""
+        return str(path)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         component = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -221,7 +230,7 @@ class Monitor:
 class LinePrinter:
     """Prints each timeline entry as one timestamped line (or one JSON object)."""
 
-    def __init__(self, state: MonitorState, as_json: bool, out: TextIO = sys.stdout) -> None:
+    def __init__(self, state: MonitorState, as_json: bool, out: TextIO | None = None) -> None:
         self.state = state
         self.as_json = as_json
         self.out = out
@@ -238,7 +247,7 @@ class LinePrinter:
                 if view is not None and view.image_path:
                     line += f"\n{' ' * 22}image saved to {view.image_path}"
         with self._lock:
-            print(line, file=self.out, flush=True)
+            print(line, file=self.out or sys.stdout, flush=True)
 
 
 def session_settings(args: argparse.Namespace, what: str) -> ZenohSettings:

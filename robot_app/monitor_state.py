@@ -250,7 +250,7 @@ class MonitorState:
             self._changed(*entries)
         self._emit(entries)
 
-    def add_alert(self, alert: Alert, now: float | None = None) -> AlertView:
+    def add_alert(self, alert: Alert, now: float | None = None, image_path: str = "") -> AlertView:
         """Store an alert; the robot republishes it until acknowledged, so only the
         first copy makes a timeline line."""
         now = time.time() if now is None else now
@@ -258,7 +258,7 @@ class MonitorState:
             view = self.alerts.get(alert.alert_id)
             entries: list[Entry] = []
             if view is None:
-                view = AlertView(alert, now)
+                view = AlertView(alert, now, image_path=image_path)
                 self.alerts[alert.alert_id] = view
                 entries.append(
                     Entry(

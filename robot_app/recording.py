@@ -23,6 +23,7 @@ import base64
 import json
 import logging
 import os
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -45,7 +46,7 @@ from interfaces.messages import (
     Posterior,
     TreeSnapshot,
 )
-from interfaces.session import JSON, attachment_bytes, payload_bytes, undeclare
+from interfaces.session import JSON, attachment_bytes, on_zenoh_thread, payload_bytes, undeclare
 from robot_app.errors import UserError
 
 log = logging.getLogger(__name__)
@@ -64,6 +65,9 @@ DEFAULT_KEYS = (
 )
 AUDIO_KEY = "sensor/audio"
 ALIVE = "alive"
+# Zenoh drops a put when the link's queue is full; a replay sends bursts faster than
+# the robot did (and a slow watcher must not lose the alert), so it waits instead.
+_BLOCK = zenoh.CongestionControl.BLOCK
 INFO = "backend/info"
 
 # Message types by payload schema name, for the channels' JSON Schemas.
@@ -149,9 +153,17 @@ class Recorder:
         self._closed = False
         prefix = robot.root + "/"
         self._prefix = prefix
+        self._queue: queue.SimpleQueue[tuple[str, bytes, bytes | None, int] | None] = (
+            queue.SimpleQueue()
+        )
+        self._writer_thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
+        self._writer_thread.start()
+
         chosen = list(keys) + ([AUDIO_KEY] if audio and AUDIO_KEY not in keys else [])
+        # On Zenoh's own thread: each message is stamped and written in the order it
+        # arrived (a Python handler thread per sample could reorder them).
         self._subs: list[Any] = [
-            session.declare_subscriber(prefix + k, self._on_sample) for k in chosen
+            session.declare_subscriber(prefix + k, on_zenoh_thread(self._on_sample)) for k in chosen
         ]
         if liveliness:
             self._subs.append(
@@ -178,8 +190,15 @@ class Recorder:
             )
         return self._channels[key]
 
-    def write(self, topic: str, data: bytes, schema_name: str, schema: dict[str, Any]) -> None:
-        now = time.time_ns()
+    def write(
+        self,
+        topic: str,
+        data: bytes,
+        schema_name: str,
+        schema: dict[str, Any],
+        t_ns: int | None = None,
+    ) -> None:
+        now = time.time_ns() if t_ns is None else t_ns
         with self._lock:
             if self._closed:
                 return
@@ -189,27 +208,44 @@ class Recorder:
             self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+        # On Zenoh's thread: stamp and queue only; the writer thread does the rest.
+        self._queue.put(
+            (str(sample.key_expr), payload_bytes(sample), attachment_bytes(sample), time.time_ns())
+        )
+
+    def _drain(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self._record(*item)
+            except Exception:  # one bad message must not end the recording
+                log.exception("record: could not write a message on %s", item[0])
+
+    def _record(self, key: str, data: bytes, attachment: bytes | None, t_ns: int) -> None:
         topic = key[len(self._prefix) :] if key.startswith(self._prefix) else key
-        data = payload_bytes(sample)
+        if topic.startswith(ALIVE + "/"):
+            self.write(topic, data, "liveliness", _LIVELINESS_SCHEMA, t_ns)
+            return
         if topic == AUDIO_KEY:
-            header = attachment_bytes(sample) or b"{}"
-            doc = {"header": json.loads(header), "pcm_b64": base64.b64encode(data).decode()}
-            self.write(topic, json.dumps(doc).encode(), "audio_frame", _AUDIO_SCHEMA)
+            doc = {
+                "header": json.loads(attachment or b"{}"),
+                "pcm_b64": base64.b64encode(data).decode(),
+            }
+            self.write(topic, json.dumps(doc).encode(), "audio_frame", _AUDIO_SCHEMA, t_ns)
             return
         try:
             name = json.loads(data).get("schema", "unknown")
         except (ValueError, AttributeError):
             log.debug("record: %s is not a JSON object; not recorded", key)
             return
-        self.write(topic, data, str(name), json_schema(str(name)))
+        self.write(topic, data, str(name), json_schema(str(name)), t_ns)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         component = str(sample.key_expr).rsplit("/", 1)[-1]
         doc = {"component": component, "alive": sample.kind == zenoh.SampleKind.PUT}
-        self.write(
-            f"{ALIVE}/{component}", json.dumps(doc).encode(), "liveliness", _LIVELINESS_SCHEMA
-        )
+        self._queue.put((f"{ALIVE}/{component}", json.dumps(doc).encode(), None, time.time_ns()))
 
     def _fetch_info(self) -> None:
         deadline = time.monotonic() + 30.0
@@ -217,12 +253,7 @@ class Recorder:
             try:
                 for reply in self.session.get(self.robot.backend_info, timeout=2.0):
                     if reply.ok is not None:
-                        self.write(
-                            INFO,
-                            payload_bytes(reply.ok),
-                            BackendInfo.SCHEMA,
-                            json_schema(BackendInfo.SCHEMA),
-                        )
+                        self._queue.put((INFO, payload_bytes(reply.ok), None, time.time_ns()))
                         return
             except zenoh.ZError as exc:
                 log.debug("record: backend info: %s", exc)
@@ -231,6 +262,8 @@ class Recorder:
     def close(self) -> Path:
         """Finish the file (its index and summary) and move it to its name."""
         undeclare(*self._subs)
+        self._queue.put(None)
+        self._writer_thread.join()
         with self._lock:
             if self._closed:
                 return self.out
@@ -331,9 +364,10 @@ class Replayer:
                 f"{root}/{m.topic}",
                 base64.b64decode(doc["pcm_b64"]),
                 attachment=json.dumps(doc["header"]).encode(),
+                congestion_control=_BLOCK,
             )
         else:
-            self.session.put(f"{root}/{m.topic}", m.data, encoding=JSON)
+            self.session.put(f"{root}/{m.topic}", m.data, encoding=JSON, congestion_control=_BLOCK)
 
     def close(self) -> None:
         undeclare(*self._tokens.values())
@@ -434,6 +468,13 @@ def add_replay_arguments(p: Any) -> None:
         help="wait up to S seconds for a subscriber to the robot's alerts before playing "
         "(default 10; 0 to start at once)",
     )
+    p.add_argument(
+        "--linger",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="keep serving this long after the last message (default 3; -1 until Ctrl-C)",
+    )
 
 
 def record_main(args: Any) -> int:
@@ -450,7 +491,7 @@ def record_main(args: Any) -> int:
     outcome = threading.Event()
     with connect(settings, args.wait_s, "record") as session:
         recorder = Recorder(session, keys, args.out, chosen, audio=args.audio)
-        watch = session.declare_subscriber(keys.outcome, lambda _s: outcome.set())
+        watch = session.declare_subscriber(keys.outcome, on_zenoh_thread(lambda _s: outcome.set()))
         print(f"record: recording robot {args.robot_id!r} to {args.out}", flush=True)
         end = time.monotonic() + args.seconds if args.seconds > 0 else None
         while not stop.is_set():
@@ -504,8 +545,14 @@ def replay_main(args: Any) -> int:
             and not stop.is_set()
         ):
             stop.wait(0.05)
-        undeclare(probe)
         n = player.play(args.speed, stop=stop.is_set)
         print(f"replay: sent {n} messages", flush=True)
+        # Closing the session at once would drop what is still queued for sending
+        # (the last messages: the alert, the outcome); a watcher may also still ask
+        # for the map.
+        stop.wait(args.linger) if args.linger >= 0 else stop.wait()
+        # Undeclared only now: undeclaring it before playing was seen to drop the
+        # routes to a client's subscription on the same key (zenoh 1.10).
+        undeclare(probe)
         player.close()
     return 0

@@ -192,13 +192,14 @@ def test_alerts_wait_in_the_outbox_until_acknowledged(
 
 
 def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -> None:
-    from robot_app.monitor import Monitor
+    from robot_app.monitor import LinePrinter, Monitor
 
     keys = Keys()
     outbox = Outbox(":memory:")
     skill = AlertSkill(session, keys, outbox, resend_s=0.1)
     server = ActionServer(session, keys, "alert", skill.execute)
-    monitor = Monitor(session, keys, ack=True, as_json=False, name="test-monitor")
+    monitor = Monitor(session, keys, ack=True, name="test-monitor")
+    monitor.state.on_entry = LinePrinter(monitor.state, as_json=False)
     client = ActionClient(session, keys, "alert")
     assert client.wait_for_server(2.0)
     goal = {
@@ -213,7 +214,9 @@ def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -
         time.sleep(0.02)
     assert outbox.pending() == [] and outbox.all()[0]["acked_by"] == "test-monitor"
     assert len(monitor.alerts) == 1  # resent copies are not shown twice
-    assert "[ALERT] fall in the office at (7.4, 2.6)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "ALERT    fall in the office at (7.4, 2.6)" in out
+    assert "acknowledged by test-monitor" in out
     monitor.close()
     server.close()
     skill.close()

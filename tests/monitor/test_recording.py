@@ -1,0 +1,190 @@
+"""Recording a robot to MCAP and replaying it: the same outcome, live or replayed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from interfaces.keys import Keys
+from interfaces.session import ZenohSettings, open_session
+from robot_app.config import load_config
+from robot_app.demo import demo_episode, example_scene_path
+from robot_app.launch import run_episode
+from robot_app.monitor import Monitor
+from robot_app.recording import Recorder, Replayer, read_recording
+from sim_backend.scene import load_scene
+from tests.conftest import free_port
+
+CLI = [sys.executable, "-m", "robot_app.cli"]
+
+
+def _lines(monitor: Monitor, kinds: tuple[str, ...] = ("ALERT", "OUTCOME")) -> list[str]:
+    # Without the clock: what happened, not when it was shown.
+    return [f"{e.kind} {e.text}" for e in monitor.state.timeline if e.kind in kinds]
+
+
+def _until(what: str, check: Any, timeout: float = 20.0) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = check()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_a_recorded_demo_replays_to_the_same_outcome(tmp_path: Path) -> None:
+    out = tmp_path / "demo.mcap"
+    with open_session(ZenohSettings()) as session:
+        live = Monitor(session, Keys())
+        recorder = Recorder(session, Keys(), out)
+        run_episode(
+            load_scene(example_scene_path()), demo_episode(), load_config(), session=session
+        )
+        _until("the outcome", lambda: live.state.outcomes)
+        recorder.close()
+        live.close()
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~_umask()
+
+    with open_session(ZenohSettings()) as session:
+        watching = Monitor(session, Keys())
+        player = Replayer(session, Keys(), out)
+        player.play(speed=0)  # as fast as it goes
+        _until("the replayed outcome", lambda: watching.state.outcomes)
+        assert _lines(watching) == _lines(live)
+        assert len(_lines(live)) == 2
+        # The floor plan (backend info) and the components' liveliness came back too.
+        _until("the map", lambda: watching.state.info is not None)
+        assert set(watching.state.components) == set(live.state.components)
+        assert len(watching.state.path) == len(live.state.path)
+        player.close()
+        watching.close()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_recording_has_json_schemas_for_foxglove(demo_recording: tuple[Path, Any]) -> None:
+    from mcap.reader import make_reader
+
+    path, _ = demo_recording
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    topics = {c.topic: c for c in summary.channels.values()}
+    for topic in ("alert", "tree/outcome", "tree/snapshot", "world/posterior", "state/pose"):
+        assert topic in topics, topic
+    assert "backend/info" in topics and "alive/navigate" in topics
+    for channel in topics.values():
+        assert channel.message_encoding == "json"
+        schema = summary.schemas[channel.schema_id]
+        assert schema.encoding == "jsonschema"
+        doc = json.loads(schema.data)
+        assert doc["type"] == "object" or "properties" in doc
+    alert_schema = json.loads(summary.schemas[topics["alert"].schema_id].data)
+    assert {"room", "emergency_class", "image_jpeg_b64"} <= set(alert_schema["properties"])
+    meta, messages = read_recording(path)
+    assert meta["robot_id"] == "robot"
+    assert [json.loads(m.data)["outcome"] for m in messages if m.topic == "tree/outcome"] == [
+        "alert"
+    ]
+
+
+def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    fh = open(log, "wb")  # noqa: SIM115 (the child owns it)
+    return subprocess.Popen(CLI + args, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+
+
+def _replay(path: Path, endpoint: str, log: Path) -> subprocess.Popen[bytes]:
+    # It waits for its first subscriber before playing: start one watcher per replay.
+    args = ["replay", str(path), "--listen", endpoint, "--speed", "4", "--wait-for-monitor", "30"]
+    proc = _spawn(args, log)
+    _until("the replay to listen", lambda: "serving robot" in log.read_text())
+    return proc
+
+
+def test_replay_into_the_monitor_command(demo_recording: tuple[Path, Any], tmp_path: Path) -> None:
+    """`replay` and `monitor --plain` in two processes over loopback TCP."""
+    path, run = demo_recording
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    replay = _replay(path, endpoint, tmp_path / "replay.log")
+    try:
+        monitor = subprocess.run(
+            [
+                *CLI,
+                "monitor",
+                "--connect",
+                endpoint,
+                "--plain",
+                "--until-outcome",
+                "--seconds",
+                "60",
+            ]
+            + ["--save-images", str(tmp_path / "images")],
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
+        assert monitor.returncode == 0, monitor.stderr
+        assert monitor.stderr.startswith("monitor: watching robot 'robot'")
+        lines = monitor.stdout.splitlines()
+        outcome = [ln[13:] for ln in lines if " OUTCOME " in ln]
+        assert outcome == [
+            "OUTCOME  ALERT in the office; rooms checked: "
+            f"{', '.join(run.outcome.rooms_checked)}; steps {run.outcome.steps}"
+        ]
+        assert sum(ln[13:22] == "ALERT    " for ln in lines) == 1
+        assert len(list((tmp_path / "images").glob("*.jpg"))) == 1
+    finally:
+        _stop(replay)
+
+
+def test_record_command_records_a_robot_over_the_network(
+    demo_recording: tuple[Path, Any], tmp_path: Path
+) -> None:
+    path, _ = demo_recording
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    again = tmp_path / "again.mcap"
+    replay = _replay(path, endpoint, tmp_path / "replay.log")
+    try:
+        record = subprocess.run(
+            [*CLI, "record", "--connect", endpoint, "--out", str(again), "--until-outcome"]
+            + ["--seconds", "60"],
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
+        assert record.returncode == 0, record.stderr
+        assert f"{again}: robot 'robot'" in record.stdout
+        _, original = read_recording(path)
+        _, messages = read_recording(again)
+        topics = {m.topic for m in messages}
+        from robot_app.recording import summary
+
+        assert {"alert", "tree/outcome", "state/pose", "backend/info"} <= topics, (
+            record.stdout + summary(path)
+        )
+        poses = [m.data for m in messages if m.topic == "state/pose"]
+        assert poses == [m.data for m in original if m.topic == "state/pose"]
+    finally:
+        _stop(replay)
