@@ -2,7 +2,7 @@
 VENV   ?= .venv
 PYTHON ?= python3
 BIN    := $(VENV)/bin
-APT    := libportaudio2 espeak-ng
+APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz
 
 .PHONY: demo test test-fast bench lint typecheck clean system-deps
 
@@ -20,8 +20,10 @@ $(VENV)/.dev: pyproject.toml $(VENV)/.core
 	$(BIN)/pip install -q -e ".[dev,torch,audio,acoustics]"
 	touch $@
 
-# PortAudio for sounddevice and espeak-ng for spoken test audio; best effort,
-# tests that need them say so and skip when they cannot be installed.
+# PortAudio for sounddevice, espeak-ng for spoken test audio, mosquitto (the MQTT
+# broker the alert tests start), Chromium and its driver (the web view's browser
+# test, through Selenium) and Graphviz (`tree --render`); best effort, tests that
+# need them say so and skip when they cannot be installed.
 system-deps:
 	@missing=""; for p in $(APT); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \

@@ -66,6 +66,8 @@ class Incident:
             score=event.score,
             emergency_class=event.emergency_class,
             direction=event.direction,
+            direction_sigma=event.direction_sigma,
+            at=None if event.robot_pose is None else (event.robot_pose.x, event.robot_pose.y),
         )
 
     def new_room(self, room: str | None, target: tuple[float, float] | None) -> None:

@@ -80,7 +80,7 @@ def cmd_tree(args: argparse.Namespace) -> int:
                 "--render: Graphviz's `dot` program is not installed (apt-get install graphviz)",
                 code=1,
             ) from None
-        atomic_write_bytes(Path(args.render), data)
+        atomic_write_bytes(Path(args.render), data if isinstance(data, bytes) else data.encode())
         print(f"tree drawn to {args.render}", file=sys.stderr)
     return 0
 

@@ -141,7 +141,37 @@ def print_timeline(run: EpisodeRun, file: TextIO = sys.stdout) -> None:
     )
 
 
-def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None) -> Path:
+def visit_order(run: EpisodeRun) -> list[str]:
+    """Rooms in the order the robot set out to search them."""
+    order: list[str] = []
+    for e in run.runner_incident.timeline:
+        if e["kind"] == "target" and e.get("room") and (not order or order[-1] != e["room"]):
+            order.append(e["room"])
+    return order
+
+
+def search_order_note(run: EpisodeRun, cfg: AppConfig | None = None) -> str:
+    """Why the robot searched in this order, when it is not the order of P(room | sound)."""
+    order = visit_order(run)
+    post = first_posterior(run) or {}
+    by_p = [r for r, _ in sorted(post.items(), key=lambda kv: -kv[1])][: len(order)]
+    if not order or order == by_p:
+        return ""
+    from robot_app.launch import inference_options
+
+    expected_time = cfg is not None and inference_options(cfg).order == "expected_time"
+    why = (
+        "the next room is the one with the shortest expected time to find the person: "
+        "its probability weighed against the time to drive there and search it, so a "
+        "near, fairly likely room goes before a far, likelier one"
+        if expected_time
+        else "after each room is searched and found empty the posterior is updated, "
+        "and the likeliest room of the new posterior is next"
+    )
+    return f"Searched {' → '.join(order)}, not in P order ({', '.join(by_p)}): {why}."
+
+
+def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None, note: str = "") -> Path:
     from sim_backend.drawing import draw_home
 
     w = run.world
@@ -149,9 +179,22 @@ def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None) -> Pat
     title = f"{w.episode.id}: {out.outcome if out else 'no outcome'}"
     if out is not None and out.alert_room:
         title += f" in the {out.alert_room}"
-    draw_home(
+    centroids = {r.id: r.centroid() for r in w.scene.rooms}
+    visits = [(room, centroids[room]) for room in visit_order(run) if room in centroids]
+    heard = next((e for e in run.runner_incident.timeline if e["kind"] == "heard"), None)
+    sound = None
+    if heard is not None and heard.get("direction") is not None:
+        at = heard.get("at") or w.episode.start[:2]
+        sound = (
+            float(at[0]),
+            float(at[1]),
+            float(heard["direction"]),
+            heard.get("direction_sigma"),
+        )
+    end = w.trajectory[-1] if w.trajectory else None
+    fig = draw_home(
         w.scene,
-        path,
+        None,
         grid=w.grid,
         room_colors=posterior,
         trajectory=[(x, y) for x, y, _ in w.trajectory],
@@ -159,7 +202,22 @@ def draw(run: EpisodeRun, path: Path, posterior: dict[str, float] | None) -> Pat
         start=w.episode.start,
         title=title,
         color_label="P(room | sound), first inference",
+        visits=visits,
+        sound=sound,
+        end=(float(end[0]), float(end[1]), float(end[2])) if end is not None else None,
     )
+    if note:
+        import textwrap
+
+        fig.text(0.02, 0.01, textwrap.fill(note, 130), fontsize=7, va="bottom")
+        fig.subplots_adjust(bottom=0.12)
+    import io
+
+    from interfaces.files import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 
@@ -191,13 +249,17 @@ def main(
     summary = summarise(run)
     picture = out_dir / f"{episode.id}.png"
     out_dir.mkdir(parents=True, exist_ok=True)
-    draw(run, picture, first_posterior(run))
+    note = search_order_note(run, cfg)
+    draw(run, picture, first_posterior(run), note)
     summary["picture"] = str(picture)
+    summary["search_order"] = visit_order(run)
     summary["total_s"] = round(time.perf_counter() - t0, 2)
     if as_json:
         print(json.dumps(summary))
     else:
         print_timeline(run)
+        if note:
+            print(note)
         print(f"Picture: {picture}")
         if record is not None:
             print(f"Recording: {record} (replay it with `home-emergency replay {record}`)")

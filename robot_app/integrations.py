@@ -115,6 +115,7 @@ class MqttSink:
 
     def __init__(self, settings: MqttSettings, robot_id: str, on_ack: AckCallback) -> None:
         import paho.mqtt.client as mqtt
+        from paho.mqtt.enums import CallbackAPIVersion
 
         self.settings = settings
         self.robot_id = robot_id
@@ -127,7 +128,7 @@ class MqttSink:
         self._announced: set[str] = set()
         self._lock = threading.Lock()
         client = mqtt.Client(
-            mqtt.CallbackAPIVersion.VERSION2,
+            CallbackAPIVersion.VERSION2,
             client_id=f"home-emergency-{robot_id}",
             protocol=mqtt.MQTTv311,
         )

@@ -268,7 +268,7 @@ class Recorder:
             if self._closed:
                 return self.out
             self._closed = True
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
             self._file.flush()
             os.fsync(self._file.fileno())
             self._file.close()
@@ -491,7 +491,11 @@ def record_main(args: Any) -> int:
     outcome = threading.Event()
     with connect(settings, args.wait_s, "record") as session:
         recorder = Recorder(session, keys, args.out, chosen, audio=args.audio)
-        watch = session.declare_subscriber(keys.outcome, on_zenoh_thread(lambda _s: outcome.set()))
+
+        def on_outcome(_sample: zenoh.Sample) -> None:
+            outcome.set()
+
+        watch = session.declare_subscriber(keys.outcome, on_zenoh_thread(on_outcome))
         print(f"record: recording robot {args.robot_id!r} to {args.out}", flush=True)
         end = time.monotonic() + args.seconds if args.seconds > 0 else None
         while not stop.is_set():

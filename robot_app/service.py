@@ -21,6 +21,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -179,7 +180,13 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             runner = TreeRunner(context)
             runner.setup()
         notifier.notify("READY=1")
-        log.info("running: %s", ", ".join(parts))
+        # One line per process, whatever it runs, for people and scripts to wait on.
+        where = ", ".join(args.listen or args.connect) or "an embedded session"
+        print(
+            f"home-emergency: ready: {', '.join(parts)} for robot {robot_id!r} on {where}",
+            file=sys.stderr,
+            flush=True,
+        )
         if runner is not None and not args.service:
             outcome = runner.run(
                 until=lambda r: r.outcome is not None, max_wall_s=args.max_wall_s, stop=stop.is_set

@@ -62,12 +62,18 @@ def draw_home(
     color_label: str = "P(room)",
     cmap: str = "viridis",
     label_objects: bool = True,
+    visits: Sequence[tuple[str, tuple[float, float]]] | None = None,
+    sound: tuple[float, float, float, float | None] | None = None,
+    end: tuple[float, float, float] | None = None,
 ) -> Figure:
     """Draw ``scene`` top-down; save a PNG to ``path`` if given; return the figure.
 
     ``grid`` shows an occupancy map underneath; ``room_colors`` fills each room
     by a value (e.g. a posterior) with a colour bar; ``trajectory`` is a list of
-    (x, y); ``start`` may carry a yaw (radians) drawn as an arrow.
+    (x, y); ``start`` may carry a yaw (radians) drawn as an arrow. ``visits``
+    numbers the rooms in the order they were searched (name, where to mark);
+    ``sound`` is (x, y, direction, σ) in radians, drawn as a ray with a ±σ wedge
+    from where it was heard; ``end`` is the final pose (x, y, yaw).
     """
     # Figure objects, never pyplot: no global backend switch and nothing to close.
     from matplotlib import colormaps
@@ -220,7 +226,71 @@ def draw_home(
             linestyle="none",
             label="source",
         )
-    if trajectory or start is not None or source is not None:
+    if sound is not None:
+        from matplotlib.patches import Wedge
+
+        sx, sy, direction, sigma = sound
+        reach = 0.45 * max(x1 - x0, y1 - y0)
+        if sigma is not None and sigma > 0:
+            lo, hi = math.degrees(direction - sigma), math.degrees(direction + sigma)
+            ax.add_patch(
+                Wedge(
+                    (sx, sy),
+                    reach,
+                    lo,
+                    hi,
+                    facecolor="#f39c12",
+                    alpha=0.18,
+                    edgecolor="none",
+                    zorder=5,
+                )
+            )
+        label = f"sound direction {math.degrees(direction):.0f}°"
+        if sigma is not None:
+            label += f" ± {math.degrees(sigma):.0f}° (σ)"
+        ax.plot(
+            [sx, sx + reach * math.cos(direction)],
+            [sy, sy + reach * math.sin(direction)],
+            color="#e67e22",
+            linewidth=1.6,
+            linestyle="--",
+            zorder=8,
+            label=label,
+        )
+    if visits:
+        for i, (_room, (vx, vy)) in enumerate(visits, start=1):
+            ax.annotate(
+                str(i),
+                (vx, vy + 0.55),
+                ha="center",
+                va="center",
+                fontsize=9,
+                fontweight="bold",
+                color="white",
+                zorder=10,
+                bbox={"boxstyle": "circle,pad=0.25", "facecolor": "#1f3a5f", "edgecolor": "white"},
+            )
+        ax.plot([], [], " ", label="1, 2, … order the rooms were searched")
+    if end is not None:
+        ex, ey, eyaw = end
+        ax.plot(
+            ex,
+            ey,
+            marker="s",
+            markersize=8,
+            color="#8e44ad",
+            zorder=9,
+            linestyle="none",
+            label="end pose",
+        )
+        ax.annotate(
+            "",
+            xy=(ex + 0.6 * math.cos(eyaw), ey + 0.6 * math.sin(eyaw)),
+            xytext=(ex, ey),
+            arrowprops={"arrowstyle": "->", "color": "#8e44ad", "lw": 1.5},
+            zorder=9,
+        )
+    if trajectory or start is not None or source is not None or sound or visits or end:
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
 
     if norm is not None and colours is not None:

@@ -403,7 +403,7 @@ def run_generate(args: argparse.Namespace) -> int:
         )
         return 0
     except (ValueError, SceneError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -241,7 +241,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         try:
             print(compare_table(args.compare))
         except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"home-emergency: error: {exc}", file=sys.stderr)
             return 2
         return 0
     try:
@@ -266,7 +266,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         for p in sorted(set(scene_paths.values())):
             load_scene(p)  # fail early, naming the bad file and field
     except (ValueError, EpisodeError, SceneError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
     results_path = out / RESULTS_FILE
@@ -297,13 +297,13 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     if args.trajectory:
         match = [e for e in episodes if e.id == args.trajectory]
         if not match:
-            print(f"error: --trajectory: no episode {args.trajectory!r}", file=sys.stderr)
+            print(f"home-emergency: error: --trajectory: no episode {args.trajectory!r}", file=sys.stderr)
             return 2
         for a in agents:
             draw_trajectory(a, match[0], _scene(scene_paths[match[0].id]), cfg, out, ours)
     print(markdown_table(summary, agents))
     for e in errors[:10]:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"home-emergency: error: {e}", file=sys.stderr)
     return 0 if not errors else 1
 
 

@@ -90,11 +90,12 @@ class Listener:
 
     def __init__(self, port: int) -> None:
         import paho.mqtt.client as mqtt
+        from paho.mqtt.enums import CallbackAPIVersion
 
         self.messages: dict[str, bytes] = {}
         self.history: list[tuple[str, bytes]] = []
         self._lock = threading.Lock()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="test-listener")
+        self.client = mqtt.Client(CallbackAPIVersion.VERSION2, client_id="test-listener")
         self.client.on_connect = lambda c, *_: c.subscribe(
             [("homeassistant/#", 1), ("homeemergency/#", 1)]
         )

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 import zenoh
 
 from interfaces.action import ActionClient, ActionServer
@@ -36,7 +37,9 @@ def _until(what: str, check: Any, timeout: float = 10.0) -> Any:
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_monitor_follows_a_demo_episode(session: zenoh.Session, tmp_path: Path, capsys) -> None:
+def test_monitor_follows_a_demo_episode(
+    session: zenoh.Session, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     old = os.umask(0o022)
     try:
         monitor = Monitor(session, Keys(), save_images=tmp_path / "images")
@@ -76,7 +79,9 @@ def test_monitor_follows_a_demo_episode(session: zenoh.Session, tmp_path: Path, 
         os.umask(old)
 
 
-def test_a_resent_alert_is_shown_once(session: zenoh.Session, capsys) -> None:
+def test_a_resent_alert_is_shown_once(
+    session: zenoh.Session, capsys: pytest.CaptureFixture[str]
+) -> None:
     keys = Keys()
     outbox = Outbox(":memory:")
     skill = AlertSkill(session, keys, outbox, resend_s=0.05)
