@@ -330,7 +330,7 @@ def main(args: argparse.Namespace) -> int:
             if full_screen:
                 from robot_app.monitor_screen import run_screen
 
-                run_screen(state, done, ready)
+                run_screen(state, done, "Ctrl-C to quit")
             else:
                 while not done():
                     stop.wait(0.1)

@@ -9,6 +9,7 @@ state, so tests can draw a screen into a string without a terminal.
 from __future__ import annotations
 
 import io
+import math
 import time
 from collections.abc import Callable
 
@@ -115,10 +116,19 @@ def _timeline(state: MonitorState, height: int) -> RenderableType:
 
 def render(state: MonitorState, width: int = 120, height: int = 40, header: str = "") -> Layout:
     """The whole screen for ``state`` at this size."""
+    pose = state.pose
+    where = (
+        f"pose ({pose.x:.2f}, {pose.y:.2f}) {math.degrees(pose.yaw):.0f}°, step {pose.step}"
+        if pose is not None
+        else "no pose yet"
+    )
+    outcome = f" · {state.outcomes[-1].outcome.upper()}" if state.outcomes else ""
     top = Text(
-        f" HomeEmergency monitor · robot {state.robot_id!r} · {state.endpoint} · "
-        f"{time.strftime('%H:%M:%S')} · {header}",
+        f" HomeEmergency monitor · robot {state.robot_id!r} on {state.endpoint} · "
+        f"{time.strftime('%H:%M:%S')} · {where}{outcome}{' · ' + header if header else ''}",
         style="bold white on blue",
+        no_wrap=True,
+        overflow="ellipsis",
     )
     layout = Layout()
     timeline_h = max(6, height // 3)

@@ -45,13 +45,14 @@ def clock(t: float) -> str:
     return time.strftime("%H:%M:%S", time.localtime(t)) + f".{int((t % 1) * 1000):03d}"
 
 
-def when(t: float) -> float:
-    """A message's own time when it is a wall-clock time, else now.
+def when(_t: float) -> float:
+    """The time a timeline line shows: when the monitor got the message.
 
-    Simulated components stamp some messages with the simulation's clock
-    (seconds since the episode started); the timeline shows wall-clock times.
+    Messages carry their sender's clock (a simulation's is seconds since the
+    episode began; a replay's is the recording's): arrival time keeps the
+    timeline in one clock and in order. Alerts also show their own time.
     """
-    return t if t > 1e9 else time.time()
+    return time.time()
 
 
 def compass(rad: float) -> str:

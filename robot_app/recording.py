@@ -69,6 +69,7 @@ ALIVE = "alive"
 # the robot did (and a slow watcher must not lose the alert), so it waits instead.
 _BLOCK = zenoh.CongestionControl.BLOCK
 INFO = "backend/info"
+OUTCOME = "tree/outcome"
 
 # Message types by payload schema name, for the channels' JSON Schemas.
 _TYPES: dict[str, type[Any]] = {
@@ -328,8 +329,14 @@ class Replayer:
     def timeline(self) -> Iterator[Recorded]:
         return iter(m for m in self.messages if m.topic != INFO)
 
-    def play(self, speed: float = 1.0, stop: Callable[[], bool] | None = None) -> int:
-        """Send every message; ``speed`` 0 sends them as fast as possible. Returns the count."""
+    def play(
+        self,
+        speed: float = 1.0,
+        stop: Callable[[], bool] | None = None,
+        until_outcome: bool = False,
+    ) -> int:
+        """Send every message (``until_outcome``: up to the first outcome); ``speed`` 0
+        sends them as fast as possible. Returns the count."""
         messages = list(self.timeline())
         if not messages:
             return 0
@@ -345,6 +352,8 @@ class Replayer:
                     time.sleep(delay)  # pacing the replay itself, not synchronisation
             self._send(m)
             self.sent += 1
+            if until_outcome and m.topic == OUTCOME:
+                break
         return self.sent
 
     def _send(self, m: Recorded) -> None:
@@ -469,6 +478,11 @@ def add_replay_arguments(p: Any) -> None:
         "(default 10; 0 to start at once)",
     )
     p.add_argument(
+        "--until-outcome",
+        action="store_true",
+        help="stop after the first outcome (leave out the components shutting down)",
+    )
+    p.add_argument(
         "--linger",
         type=float,
         default=3.0,
@@ -549,7 +563,7 @@ def replay_main(args: Any) -> int:
             and not stop.is_set()
         ):
             stop.wait(0.05)
-        n = player.play(args.speed, stop=stop.is_set)
+        n = player.play(args.speed, stop=stop.is_set, until_outcome=args.until_outcome)
         print(f"replay: sent {n} messages", flush=True)
         # Closing the session at once would drop what is still queued for sending
         # (the last messages: the alert, the outcome); a watcher may also still ask

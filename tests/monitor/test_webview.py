@@ -44,7 +44,8 @@ def test_page_shows_the_replayed_alert_and_follows_the_robot(
             _until("the page", lambda: browser.find_element(By.ID, "pose").text)
             # A slow replay (the demo drives 156 steps in about a second) so the page
             # can be seen following the robot; poses are sampled as the page shows them.
-            thread = threading.Thread(target=player.play, args=(0.3,), daemon=True)
+            # Up to the outcome: the components stay up on the page (and in its picture).
+            thread = threading.Thread(target=player.play, args=(0.3, None, True), daemon=True)
             thread.start()
             poses: list[str] = []
             end = time.monotonic() + 30
@@ -92,6 +93,7 @@ def test_page_shows_the_replayed_alert_and_follows_the_robot(
             timeline = browser.find_element(By.ID, "timeline").text
             assert "ALERT" in timeline and "OUTCOME" in timeline and "heard" in timeline
             if shot := _screenshot_dir():
+                browser.set_window_size(1400, 1180)
                 browser.save_screenshot(str(shot / "web_view.png"))
         finally:
             player.close()
