@@ -406,10 +406,18 @@ class AlertForwarder:
             self._wake.clear()
 
     def close(self) -> None:
+        """Stop; what is due is offered once more first (an alert raised just before
+        a shutdown), and whatever fails stays in the outbox for the next start."""
         self._stop.set()
         self._wake.set()
         if self._thread.is_alive():
             self._thread.join(timeout=10.0)
+        self._stop.clear()
+        try:
+            self.run_once()
+        except Exception:
+            log.exception("last alert forwarding pass failed")
+        self._stop.set()
         for sink in self.sinks:
             try:
                 sink.close()

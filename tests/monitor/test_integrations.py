@@ -275,3 +275,40 @@ def test_an_outbox_reopened_after_a_restart_does_not_deliver_twice(tmp_path: Pat
         Hook.fail_first = 2
         server.shutdown()
         server.server_close()
+
+
+def test_a_demo_alert_reaches_the_webhook_named_in_the_config(tmp_path: Path) -> None:
+    from robot_app.config import load_config
+    from robot_app.demo import demo_episode, example_scene_path
+    from robot_app.launch import run_episode
+    from sim_backend.scene import load_scene
+
+    Hook.received = []
+    Hook.fail_first = 0
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Hook)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/hook"
+        cfg = load_config(overrides={"integrations.webhook.url": url})
+        run = run_episode(load_scene(example_scene_path()), demo_episode(), cfg)
+        assert run.outcome is not None and run.outcome.outcome == "alert"
+        # Delivered by the time the robot has shut down (its last forwarding pass).
+        alert = Hook.received[0][0]
+        assert alert["event"] == "alert" and alert["alert"]["room"] == "office"
+        assert alert["alert"]["image_jpeg_b64"]
+    finally:
+        Hook.fail_first = 2
+        server.shutdown()
+        server.server_close()
+
+
+def test_a_bad_integrations_section_is_one_config_error() -> None:
+    from robot_app.config import ConfigError
+    from robot_app.integrations import from_config
+
+    with pytest.raises(ConfigError, match="integrations.webhook.url: expected an http"):
+        from_config(
+            {"integrations": {"webhook": {"url": "ftp://x"}}}, "robot", Outbox(":memory:"), None
+        )
+    with pytest.raises(ConfigError, match="integrations.slack: unknown key"):
+        from_config({"integrations": {"slack": {}}}, "robot", Outbox(":memory:"), None)
