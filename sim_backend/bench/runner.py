@@ -49,7 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         nargs="+",
         metavar="DIR",
-        help="print one table of earlier runs' results (e.g. one per --inference) and exit",
+        help="print one table of earlier runs' results (e.g. one per --inference) and exit; "
+        "with --out, also draw them as a forest plot (compare.png)",
     )
     src.add_argument(
         "--generate",
@@ -240,6 +241,9 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     if args.compare:
         try:
             print(compare_table(args.compare))
+            if args.out is not None:
+                picture = plot_compare(args.compare, Path(args.out) / "compare.png")
+                print(f"forest plot: {picture}", file=sys.stderr)
         except ValueError as exc:
             print(f"home-emergency: error: {exc}", file=sys.stderr)
             return 2
@@ -297,7 +301,10 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     if args.trajectory:
         match = [e for e in episodes if e.id == args.trajectory]
         if not match:
-            print(f"home-emergency: error: --trajectory: no episode {args.trajectory!r}", file=sys.stderr)
+            print(
+                f"home-emergency: error: --trajectory: no episode {args.trajectory!r}",
+                file=sys.stderr,
+            )
             return 2
         for a in agents:
             draw_trajectory(a, match[0], _scene(scene_paths[match[0].id]), cfg, out, ours)
@@ -434,26 +441,103 @@ def write_outputs(
     plot_outcomes(results, agents, out / "outcomes.png")
 
 
+# The research's metrics, split by which way is better so no chart mixes them.
+HIGHER_IS_BETTER = (("sr", "AG SR"), ("spl", "AG SPL"))
+LOWER_IS_BETTER = (("edfnr", "EDFNR (missed emergencies)"), ("edfpr", "EDFPR (false alarms)"))
+
+
+def _ci(s: dict[str, Any], m: str) -> tuple[float, float, float] | None:
+    """(rate, below, above) for error bars; None where no episode measures it."""
+    v = s.get(m)
+    if v is None or math.isnan(v):
+        return None
+    lo, hi = s.get(f"{m}_ci") or (v, v)
+    return float(v), max(0.0, v - lo), max(0.0, hi - v)
+
+
 def plot_metrics(summary: dict[str, Any], agents: Sequence[str], path: Path) -> None:
+    """Bars with 95 % intervals: higher-is-better metrics on the top row, lower-is-better
+    on the bottom, one column per emergency class, n in every title."""
     from matplotlib.figure import Figure
 
-    metrics = ("sr", "spl", "edfnr", "edfpr")
-    fig = Figure(figsize=(10, 4), constrained_layout=True)
-    axes = fig.subplots(1, 2, sharey=True)
+    fig = Figure(figsize=(11, 7), constrained_layout=True)
+    axes = fig.subplots(2, 2, sharey=True)
     width = 0.8 / max(1, len(agents))
-    for ax, cls in zip(axes, ("falls", "fires"), strict=True):
-        for i, a in enumerate(agents):
-            s = summary[a][cls]
-            vals = [0.0 if math.isnan(s[m]) else s[m] for m in metrics]
-            lo = [max(0.0, v - s[f"{m}_ci"][0]) for m, v in zip(metrics, vals, strict=True)]
-            hi = [max(0.0, s[f"{m}_ci"][1] - v) for m, v in zip(metrics, vals, strict=True)]
-            xs = [k + (i - (len(agents) - 1) / 2) * width for k in range(len(metrics))]
-            ax.bar(xs, vals, width, yerr=[lo, hi], capsize=2, label=a)
-        ax.set_xticks(range(len(metrics)), ["AG SR", "AG SPL", "EDFNR", "EDFPR"])
-        ax.set_title(cls.capitalize())
-        ax.set_ylim(0, 1.05)
-    axes[0].legend(fontsize=8)
-    fig.savefig(path, dpi=110)
+    for row, (metrics, how) in enumerate(
+        ((HIGHER_IS_BETTER, "higher is better ↑"), (LOWER_IS_BETTER, "lower is better ↓"))
+    ):
+        for col, cls in enumerate(("falls", "fires")):
+            ax = axes[row][col]
+            ns = sorted({int(summary[a][cls]["n"]) for a in agents})
+            for i, a in enumerate(agents):
+                s = summary[a][cls]
+                cells = [(k, _ci(s, m)) for k, (m, _) in enumerate(metrics)]
+                shown = [(k, c) for k, c in cells if c is not None]
+                xs = [k + (i - (len(agents) - 1) / 2) * width for k, _ in shown]
+                ax.bar(
+                    xs,
+                    [c[0] for _, c in shown],
+                    width,
+                    yerr=[[c[1] for _, c in shown], [c[2] for _, c in shown]],
+                    capsize=2,
+                    label=a,
+                    color=f"C{i}",
+                )
+            if not any(_ci(summary[a][cls], m) for a in agents for m, _ in metrics):
+                ax.text(0.5, 0.5, "no episodes", ha="center", transform=ax.transAxes)
+            ax.set_xticks(range(len(metrics)), [label for _, label in metrics])
+            ax.set_xlim(-0.5, len(metrics) - 0.5)
+            n = "/".join(str(v) for v in ns)
+            ax.set_title(f"{cls.capitalize()}: {how} (n = {n} episodes per agent)", fontsize=10)
+            ax.set_ylim(0, 1.05)
+            ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("HomeEmergency benchmark: rates with 95 % intervals")
+    _save(fig, path)
+
+
+def _save(fig: Any, path: Path) -> None:
+    from interfaces.files import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_compare(dirs: Sequence[Path], path: Path, agent: str = "ours") -> Path:
+    """A forest plot of earlier runs: one row per run, each metric's rate and 95 % interval."""
+    from matplotlib.figure import Figure
+
+    runs: list[tuple[str, dict[str, Any]]] = []
+    for d in dirs:
+        doc = json.loads((d / "results.json").read_text(encoding="utf-8"))
+        runs.append((str(doc.get("_run", {}).get("inference") or d.name), doc[agent]))
+    panels = [
+        (m, label, cls)
+        for m, label in HIGHER_IS_BETTER + LOWER_IS_BETTER
+        for cls in ("falls", "fires")
+    ]
+    fig = Figure(figsize=(13, 1.6 + 0.45 * len(runs) * 2), constrained_layout=True)
+    axes = fig.subplots(2, 4, sharey=True)
+    for k, (m, label, cls) in enumerate(panels):
+        ax = axes[k % 2][k // 2]
+        for row, (_, s) in enumerate(runs):
+            cell = _ci(s[cls], m)
+            if cell is None:
+                ax.text(0.02, row, "no episodes", va="center", fontsize=7, color="#666666")
+                continue
+            v, lo, hi = cell
+            ax.errorbar(v, row, xerr=[[lo], [hi]], fmt="o", color="#1f3a5f", capsize=3)
+        how = "↑ better" if (m, label) in HIGHER_IS_BETTER else "↓ better"
+        n = "/".join(sorted({str(s[cls]["n"]) for _, s in runs}))
+        ax.set_title(f"{cls.capitalize()} {label.split(' (')[0]} ({how}; n = {n})", fontsize=9)
+        ax.set_xlim(0, 1)
+        ax.grid(axis="x", alpha=0.3)
+        ax.set_yticks(range(len(runs)), [name for name, _ in runs])
+    axes[0][0].invert_yaxis()
+    fig.suptitle(f"'{agent}' across runs: rate and 95 % interval per metric")
+    _save(fig, path)
+    return path
 
 
 def plot_outcomes(results: Sequence[EpisodeResult], agents: Sequence[str], path: Path) -> None:

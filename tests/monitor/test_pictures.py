@@ -54,3 +54,42 @@ def test_bench_records_only_the_chosen_episodes(
     assert visit_order(run) == ["living_room", "hallway", "office"]
     note = search_order_note(run, load_config())
     assert note.startswith("Searched living_room → hallway → office, not in P order (office")
+
+
+def _results(sr: float) -> dict[str, object]:
+    cls = {
+        "n": 20,
+        **{m: v for m, v in (("sr", sr), ("spl", 0.7), ("edfnr", 0.2), ("edfpr", 0.05))},
+        **{f"{m}_ci": [0.1, 0.9] for m in ("sr", "spl", "edfnr", "edfpr")},
+    }
+    empty = {"n": 0, **{m: float("nan") for m in ("sr", "spl", "edfnr", "edfpr")}}
+    return {"ours": {"falls": cls, "fires": empty, "all": {"n": 20}}}
+
+
+def test_bench_compare_draws_a_forest_plot(tmp_path: Path) -> None:
+    import json
+
+    runs = []
+    for name, sr in (("paper", 0.8), ("default", 0.9)):
+        d = tmp_path / name
+        d.mkdir()
+        doc = {**_results(sr), "_run": {"inference": name}}
+        (d / "results.json").write_text(json.dumps(doc))
+        runs.append(str(d))
+    out = tmp_path / "cmp"
+    proc = subprocess.run(
+        [*CLI, "bench", "--compare", *runs, "--out", str(out)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| paper | 20 | 0.80" in proc.stdout
+    assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bench_chart_separates_higher_from_lower_is_better(tmp_path: Path) -> None:
+    from sim_backend.bench.runner import HIGHER_IS_BETTER, LOWER_IS_BETTER, plot_metrics
+
+    assert {m for m, _ in HIGHER_IS_BETTER} == {"sr", "spl"}
+    assert {m for m, _ in LOWER_IS_BETTER} == {"edfnr", "edfpr"}
+    summary = _results(0.9)
+    plot_metrics(summary, ["ours"], tmp_path / "metrics.png")
+    assert (tmp_path / "metrics.png").read_bytes()[:4] == b"\x89PNG"
