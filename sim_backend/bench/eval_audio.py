@@ -218,6 +218,60 @@ def false_alarms_per_hour(clf: SoundClassifier, stream: NDArray[np.float32]) -> 
     return count / hours, count
 
 
+def _rate(hits: list[bool]) -> dict[str, float | int]:
+    return {"rate": round(sum(hits) / len(hits), 4) if hits else float("nan"), "n": len(hits)}
+
+
+def plot_report(report: dict[str, object], path: Path) -> Path:
+    """Recall by class × level (higher is better) and false triggers by source (lower is
+    better), with the number of windows behind each cell."""
+    from matplotlib.figure import Figure
+
+    from interfaces.files import atomic_write_bytes
+
+    recall = report["recall_by_class_and_level"]
+    false = report["false_triggers_by_source"]
+    assert isinstance(recall, dict) and isinstance(false, dict)
+    classes = list(recall)
+    levels = list(next(iter(recall.values()))) if recall else []
+    fig = Figure(figsize=(12, 4.8), constrained_layout=True)
+    left, right = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1]})
+    grid = np.array([[recall[c][lv]["rate"] for lv in levels] for c in classes], dtype=float)
+    image = left.imshow(grid, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    for i, c in enumerate(classes):
+        for j, lv in enumerate(levels):
+            cell = recall[c][lv]
+            text = "–" if cell["n"] == 0 else f"{cell['rate']:.2f}\nn={cell['n']}"
+            dark = cell["n"] == 0 or cell["rate"] < 0.6  # viridis is light at the top
+            left.text(
+                j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black"
+            )
+    left.set_xticks(range(len(levels)), [f"−{lv} dB" for lv in levels])
+    left.set_yticks(range(len(classes)), classes)
+    left.set_xlabel(f"sound level below full scale (noise floor {NOISE_DBFS:.0f} dBFS)")
+    left.set_title("Recall by class and level (higher is better)")
+    fig.colorbar(image, ax=left, shrink=0.8, label="recall")
+    names = sorted(false, key=lambda s: -false[s]["rate"])
+    rates = [false[s]["rate"] for s in names]
+    right.barh(range(len(names)), rates, color="#c0392b")
+    for k, s in enumerate(names):
+        right.text(
+            rates[k] + 0.01, k, f"{rates[k]:.2f} (n={false[s]['n']})", va="center", fontsize=7
+        )
+    right.set_yticks(range(len(names)), names)
+    right.invert_yaxis()
+    right.set_xlim(0, 1.15)
+    right.set_xlabel("fraction of windows that triggered")
+    right.set_title("False triggers by source (lower is better)")
+    fig.suptitle("Sound-event detection (detector bank)")
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
 def _group(clip: Clip) -> str:
     return clip.source.split(":")[0]
 
@@ -259,6 +313,21 @@ def evaluate(
             else:
                 cells.append(f"{sum(p == c.truth for c, p in sel)}/{len(sel)}")
         by_level.append(f"| {src} | " + " | ".join(cells) + " |")
+    # For the picture: recall per class and level, false triggers per non-emergency source.
+    report["recall_by_class_and_level"] = {
+        cls: {
+            f"{atten:.0f}": _rate(
+                [p == cls for c, a, _, p in rows if a == atten and c.truth == cls]
+            )
+            for atten in ATTENUATIONS_DB
+        }
+        for cls in CLASS_NAMES
+    }
+    report["false_triggers_by_source"] = {
+        src: _rate([p is not None for c, _, _, p in rows if c.truth is None and _group(c) == src])
+        for src in sources
+        if any(c.truth is None and _group(c) == src for c in clips)
+    }
     stream = background_stream(seconds_of_background, [c for c in real if c.truth is None], 11)
     fa_rate, fa_count = false_alarms_per_hour(bank, stream)
     report["false_alarms_per_hour"] = round(fa_rate, 3)
@@ -305,6 +374,7 @@ def main(argv: list[str] | None = None) -> int:
 
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "audio_eval.json", json.dumps(report, indent=2) + "\n")
+        print(f"picture: {plot_report(report, args.out / 'audio_eval.png')}")
     return 0
 
 

@@ -25,7 +25,19 @@ def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixtu
     )
     assert rc == 0
     report = json.loads((tmp_path / "audio_eval.json").read_text())
-    assert set(report) == {"falls", "fires", "distress", "false_alarms_per_hour", "ms_per_window"}
+    assert set(report) == {
+        "falls",
+        "fires",
+        "distress",
+        "false_alarms_per_hour",
+        "ms_per_window",
+        "recall_by_class_and_level",
+        "false_triggers_by_source",
+    }
+    # The picture's data: recall by class × level, false triggers by source, with n.
+    assert report["recall_by_class_and_level"]["fires"]["30"]["rate"] == 1.0
+    assert all(v["n"] > 0 for v in report["false_triggers_by_source"].values())
+    assert (tmp_path / "audio_eval.png").read_bytes()[:4] == b"\x89PNG"
     for cls in ("falls", "fires", "distress"):
         assert set(report[cls]) == {"precision", "recall"}
         assert 0.0 <= report[cls]["precision"] <= 1.0
