@@ -108,8 +108,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from robot_app import recording
 
-    _robot_id_from_config(args)
-    return recording.replay_main(args)
+    return recording.replay_main(args)  # as the recorded robot unless --robot-id says
 
 
 def _robot_id_from_config(args: argparse.Namespace) -> None:
@@ -158,7 +157,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "bench": ("run the HomeEmergency benchmark", True),
     "monitor": ("watch a robot live: terminal or web view; acknowledge alerts", True),
     "record": ("record a robot's Zenoh traffic to an MCAP file", True),
-    "replay": ("play an MCAP recording back onto Zenoh", True),
+    "replay": ("play an MCAP recording back onto Zenoh", False),
     "explore": ("build the P-DSG by exploring a home", True),
     "routine": ("the person's learned routine", True),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
