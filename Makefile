@@ -2,7 +2,7 @@
 VENV   ?= .venv
 PYTHON ?= python3
 BIN    := $(VENV)/bin
-APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz
+APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz tmux
 
 .PHONY: demo test test-fast bench lint typecheck clean system-deps
 
@@ -22,7 +22,8 @@ $(VENV)/.dev: pyproject.toml $(VENV)/.core
 
 # PortAudio for sounddevice, espeak-ng for spoken test audio, mosquitto (the MQTT
 # broker the alert tests start), Chromium and its driver (the web view's browser
-# test, through Selenium) and Graphviz (`tree --render`); best effort, tests that
+# test, through Selenium), Graphviz (`tree --render`) and tmux (the terminal
+# view's test); best effort, tests that
 # need them say so and skip when they cannot be installed.
 system-deps:
 	@missing=""; for p in $(APT); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \

@@ -53,8 +53,8 @@ def _tree(state: MonitorState, height: int) -> RenderableType:
 def _posterior(state: MonitorState) -> RenderableType:
     post = state.posterior
     table = Table(expand=True, box=None, pad_edge=False)
-    table.add_column("room")
-    table.add_column("P(room | sound)", ratio=1)
+    table.add_column("room", no_wrap=True)
+    table.add_column("P(room | sound)", ratio=1, no_wrap=True, overflow="crop")
     table.add_column("", no_wrap=True)
     if post is None:
         return Panel(Text("no posterior yet"), title="Where the sound came from")
@@ -88,14 +88,18 @@ def _alerts(state: MonitorState) -> RenderableType:
     if not state.alerts:
         return Panel(Text("none", style="green"), title="Alerts", title_align="left")
     table = Table(expand=True, box=None, pad_edge=False)
-    for col in ("time", "class", "room", "conf", "state", "image"):
-        table.add_column(col)
+    table.add_column("time", no_wrap=True)
+    table.add_column("class", no_wrap=True)
+    table.add_column("room", no_wrap=True)
+    table.add_column("conf", no_wrap=True)
+    table.add_column("state", no_wrap=True, min_width=6)  # ACTIVE must stay readable
+    table.add_column("image", overflow="ellipsis", ratio=1)
     for v in state.alerts.values():
         a = v.alert
         style = "green" if v.acked_at else "bold red"
         image = v.image_path or ("yes" if a.image_jpeg_b64 else "-")
         table.add_row(
-            clock(a.t),
+            clock(a.t)[:8],
             a.emergency_class,
             a.room,
             f"{a.confidence:.2f}",

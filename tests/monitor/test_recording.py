@@ -115,9 +115,10 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
             proc.wait(timeout=10)
 
 
-def _replay(path: Path, endpoint: str, log: Path) -> subprocess.Popen[bytes]:
+def _replay(path: Path, endpoint: str, log: Path, *extra: str) -> subprocess.Popen[bytes]:
     # It waits for its first subscriber before playing: start one watcher per replay.
     args = ["replay", str(path), "--listen", endpoint, "--speed", "4", "--wait-for-monitor", "30"]
+    args += list(extra)
     proc = _spawn(args, log)
     _until("the replay to listen", lambda: "serving robot" in log.read_text())
     return proc
@@ -188,3 +189,93 @@ def test_record_command_records_a_robot_over_the_network(
         assert poses == [m.data for m in original if m.topic == "state/pose"]
     finally:
         _stop(replay)
+
+
+def test_the_terminal_view_in_a_real_terminal(
+    demo_recording: tuple[Path, Any], tmp_path: Path
+) -> None:
+    """`monitor` full-screen inside tmux, read back with capture-pane, as a person sees it."""
+    import shutil
+
+    if shutil.which("tmux") is None:
+        import pytest
+
+        pytest.skip("tmux is not installed (make test installs it)")
+    path, _ = demo_recording
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # Up to the outcome: the components' shutdown would push it out of the timeline.
+    replay = _replay(path, endpoint, tmp_path / "replay.log", "--until-outcome", "--linger", "30")
+    name = f"he-monitor-{os.getpid()}"
+    command = " ".join([*CLI, "monitor", "--connect", endpoint, "--seconds", "60"])
+    # COLUMNS/LINES inherited from a test runner would override the pane size.
+    env = f"env -u COLUMNS -u LINES PYTHONPATH={os.environ.get('PYTHONPATH', '')}"
+    # A tmux server of its own (-L): its own window size, nobody else's sessions.
+    tmux = ["tmux", "-L", name, "-f", "/dev/null"]
+    subprocess.run(
+        [*tmux, "new-session", "-d", "-s", name, "-x", "150", "-y", "46"]
+        + ["-c", os.getcwd(), f"{env} {command}; sleep 30"],
+        check=True,
+    )
+    try:
+
+        def screen() -> str:
+            return subprocess.run(
+                [*tmux, "capture-pane", "-t", name, "-p"], capture_output=True, text=True
+            ).stdout
+
+        parts = ("Tree · tick", "Alerts", "ACTIVE", "next to search", "Health", "OUTCOME")
+
+        def complete() -> str:
+            text = screen()  # redrawn a few times a second (and after the resize)
+            return text if all(p in text for p in parts) else ""
+
+        try:
+            text = _until("the whole view with the outcome", complete)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the screen:\n{screen()}") from None
+        assert "HomeEmergency monitor · robot 'robot'" in text
+        assert "office" in text and "heard" in text
+    finally:
+        subprocess.run([*tmux, "kill-server"], capture_output=True)
+        _stop(replay)
+
+
+def test_a_component_process_prints_one_ready_line(tmp_path: Path) -> None:
+    from sim_backend.episode import save_episodes
+    from tests.conftest import EXAMPLE_HOME
+
+    episodes = tmp_path / "demo.jsonl"
+    save_episodes([demo_episode()], episodes)
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path / "backend.log"
+    proc = _spawn(
+        ["run", "--only", "backend", "--listen", hub, "--scene", str(EXAMPLE_HOME)]
+        + ["--episode", str(episodes), "--service"],
+        log,
+    )
+    try:
+        _until("the ready line", lambda: "ready" in log.read_text())
+        lines = [ln for ln in log.read_text().splitlines() if "ready" in ln]
+        assert lines == [f"home-emergency: ready: backend for robot 'robot' on {hub}"]
+    finally:
+        _stop(proc)
+
+
+def test_monitor_web_on_a_port_in_use_is_one_line(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = subprocess.run(
+            [*CLI, "monitor", "--connect", "tcp/127.0.0.1:1", "--web", f"127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line == f"home-emergency: error: --web 127.0.0.1:{port}: cannot listen there (" + (
+        "Address already in use)"
+    )
