@@ -23,8 +23,8 @@ $(VENV)/.dev: pyproject.toml $(VENV)/.core
 # PortAudio for sounddevice, espeak-ng for spoken test audio, mosquitto (the MQTT
 # broker the alert tests start), Chromium and its driver (the web view's browser
 # test, through Selenium), Graphviz (`tree --render`) and tmux (the terminal
-# view's test); best effort, tests that
-# need them say so and skip when they cannot be installed.
+# view's test); best effort, tests that need them say so and skip when they
+# cannot be installed.
 system-deps:
 	@missing=""; for p in $(APT); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \

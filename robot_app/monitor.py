@@ -238,14 +238,11 @@ class LinePrinter:
 
     def __call__(self, e: Entry) -> None:
         if self.as_json:
-            line = json.dumps({"t": e.t, "kind": e.kind, "text": e.text})
+            line = json.dumps({"t": e.t, "kind": e.kind, "text": e.text, **e.data})
         else:
             line = e.line()
-            if e.kind == "ALERT":
-                alert_id = e.text.rsplit("[id ", 1)[-1].rstrip("]")
-                view = self.state.alerts.get(alert_id)
-                if view is not None and view.image_path:
-                    line += f"\n{' ' * 22}image saved to {view.image_path}"
+            if e.kind == "ALERT" and e.data.get("image_saved"):
+                line += f"\n{' ' * 22}image saved to {e.data['image_saved']}"
         with self._lock:
             print(line, file=self.out or sys.stdout, flush=True)
 

@@ -68,6 +68,8 @@ class Entry:
     t: float
     kind: str
     text: str
+    # The message's fields for machine-readable output (alerts, outcomes).
+    data: dict[str, Any] = field(default_factory=dict)
 
     def line(self) -> str:
         return f"{clock(self.t)} {self.kind:<8} {self.text}"
@@ -269,6 +271,17 @@ class MonitorState:
                         f"({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
                         f"confidence {alert.confidence:.2f}: {alert.reasoning} "
                         f"[id {alert.alert_id}]",
+                        {
+                            "alert_id": alert.alert_id,
+                            "robot_id": alert.robot_id,
+                            "emergency_class": alert.emergency_class,
+                            "room": alert.room,
+                            "position": list(alert.position),
+                            "confidence": alert.confidence,
+                            "reasoning": alert.reasoning,
+                            "alert_t": alert.t,
+                            "image_saved": image_path,
+                        },
                     )
                 )
             else:
@@ -302,7 +315,14 @@ class MonitorState:
         text = f"{out.outcome.upper()}{room}; rooms checked: {checked}; steps {out.steps}"
         if out.message:
             text += f"; {out.message}"
-        entries = [Entry(when(out.t), "OUTCOME", text)]
+        data = {
+            "outcome": out.outcome,
+            "alert_room": out.alert_room,
+            "rooms_checked": list(out.rooms_checked),
+            "steps": out.steps,
+            "message": out.message,
+        }
+        entries = [Entry(when(out.t), "OUTCOME", text, data)]
         with self._cond:
             self.outcomes.append(out)
             self._changed(*entries)

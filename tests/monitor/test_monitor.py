@@ -164,3 +164,21 @@ def _timed(cmd: list[str]) -> float:
     t0 = time.monotonic()
     subprocess.run(cmd, capture_output=True, timeout=60, check=True)
     return time.monotonic() - t0
+
+
+def test_json_lines_carry_the_alert_and_the_outcome(
+    session: zenoh.Session, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    monitor = Monitor(session, Keys())
+    monitor.state.on_entry = LinePrinter(monitor.state, as_json=True)
+    run_episode(load_scene(example_scene_path()), demo_episode(), load_config(), session=session)
+    _until("the outcome", lambda: monitor.state.outcomes and monitor.state.alerts)
+    monitor.close()
+    docs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
+    (alert,) = [d for d in docs if d["kind"] == "ALERT"]
+    assert alert["room"] == "office" and alert["emergency_class"] == "fall"
+    assert "image_jpeg_b64" not in alert  # the image goes to --save-images, not the log
+    (outcome,) = [d for d in docs if d["kind"] == "OUTCOME"]
+    assert outcome["outcome"] == "alert" and outcome["rooms_checked"] == ["living_room", "hallway"]
