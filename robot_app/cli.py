@@ -8,6 +8,7 @@
     home-emergency monitor --connect EP [--web]      watch a robot; acknowledge its alerts
     home-emergency record --connect EP --out F.mcap  record a robot's Zenoh traffic
     home-emergency replay F.mcap --listen EP         play a recording back onto Zenoh
+    home-emergency certs --out DIR                   CA, per-role certificates, mTLS configs
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
@@ -117,6 +118,12 @@ def _robot_id_from_config(args: argparse.Namespace) -> None:
         args.robot_id = _config(args).robot.robot_id
 
 
+def cmd_certs(args: argparse.Namespace) -> int:
+    from robot_app import certs
+
+    return certs.main(args)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from robot_app.launch import run_episode
     from sim_backend.bench import runner as bench
@@ -156,6 +163,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "generate": ("generate procedural homes or benchmark episodes", False),
     "bench": ("run the HomeEmergency benchmark", True),
     "monitor": ("watch a robot live: terminal or web view; acknowledge alerts", True),
+    "certs": ("make a CA, per-role certificates and mutual-TLS Zenoh configs", False),
     "record": ("record a robot's Zenoh traffic to an MCAP file", True),
     "replay": ("play an MCAP recording back onto Zenoh", False),
     "explore": ("build the P-DSG by exploring a home", True),
@@ -259,7 +267,15 @@ def _add_eval(ev: argparse.ArgumentParser) -> None:
     ev.set_defaults(func=cmd_eval)
 
 
+def _add_certs(c: argparse.ArgumentParser) -> None:
+    from robot_app import certs as certs_mod
+
+    certs_mod.add_arguments(c)
+    c.set_defaults(func=cmd_certs)
+
+
 _BUILDERS = {
+    "certs": _add_certs,
     "demo": _add_demo,
     "tree": _add_tree,
     "run": _add_run,

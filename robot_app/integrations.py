@@ -366,7 +366,7 @@ class AlertForwarder:
         """An acknowledgement from outside Zenoh (a sink): store it, tell the robot."""
         ids = [a.alert_id for a in self.outbox.pending()] if alert_id == "all" else [alert_id]
         for i in ids:
-            if self.outbox.ack(i, by):
+            if self.outbox.ack(i, by, role=f"integration:{by}"):
                 log.info("alert %s acknowledged by %s", i, by)
             if self.on_ack is not None:
                 self.on_ack(i, by)

@@ -10,8 +10,12 @@ shown three ways:
 * a live web page with the floor plan (``--web [HOST:]PORT``, loopback by default).
 
 Alerts are republished by the robot until acknowledged; each is shown once.
-``--ack`` acknowledges every alert, ``--save-images DIR`` writes each alert's
-camera image as a JPEG.
+``--ack`` acknowledges every alert whose origin is verified, which empties the
+robot's outbox; ``--save-images DIR`` writes each alert's camera image as a
+JPEG. An alert is verified when it carries a signature by a certificate of
+the robot's CA (``--ca``, or the ``root_ca_certificate`` of the ``--zenoh``
+config) whose role may raise alerts; anything else is shown, flagged
+UNVERIFIED, and never acknowledged.
 """
 
 from __future__ import annotations
@@ -46,12 +50,15 @@ from interfaces.messages import (
     TreeSnapshot,
     decode,
 )
+from interfaces.security import AlertVerifier, TlsFiles
 from interfaces.session import (
     JSON,
     ZenohSettings,
+    attachment_bytes,
     on_zenoh_thread,
     open_session,
     payload_bytes,
+    security_of,
     undeclare,
 )
 from robot_app.errors import UserError
@@ -71,7 +78,12 @@ def add_connection_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="the robot's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (what `run --listen` opened)",
     )
-    p.add_argument("--zenoh", type=Path, help="a Zenoh JSON5 config file (instead of --connect)")
+    p.add_argument(
+        "--zenoh",
+        type=Path,
+        help="a Zenoh JSON5 config file, honoured as given (--connect adds to it), "
+        "e.g. zenoh-monitor.json5 from `home-emergency certs`",
+    )
     p.add_argument(
         "--robot-id", default=None, help="the robot's id in the keys (default: the config's)"
     )
@@ -86,7 +98,15 @@ def add_connection_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_connection_arguments(p)
-    p.add_argument("--ack", action="store_true", help="acknowledge every alert received")
+    p.add_argument(
+        "--ca",
+        type=Path,
+        help="the robot's CA certificate, to verify alert signatures "
+        "(default: the --zenoh config's root_ca_certificate)",
+    )
+    p.add_argument(
+        "--ack", action="store_true", help="acknowledge every alert received (and verified)"
+    )
     p.add_argument("--plain", action="store_true", help="timestamped lines, not the full screen")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument(
@@ -112,26 +132,40 @@ def _safe_name(text: str) -> str:
 
 
 class Monitor:
-    """Zenoh subscribers that fill a :class:`MonitorState` (and optionally acknowledge)."""
+    """Zenoh subscribers that fill a :class:`MonitorState` (and optionally acknowledge).
+
+    ``as_json``: also print each timeline entry, as a line (False) or a JSON
+    object (True); None prints nothing (the views read :attr:`state`).
+    ``verify``: checks an alert's origin from its payload and attachment
+    (``None`` if genuine, else why not); alerts failing it are shown as
+    UNVERIFIED and not acknowledged. ``None`` trusts every alert: only for a
+    monitor sharing the robot's own in-process session.
+    """
 
     def __init__(
         self,
         session: zenoh.Session,
         keys: Keys,
         ack: bool = False,
-        state: MonitorState | None = None,
+        as_json: bool | None = None,
         name: str = "monitor",
+        verify: Callable[[bytes, bytes | None], str | None] | None = None,
+        state: MonitorState | None = None,
         save_images: Path | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
         self.ack = ack
         self.name = name
+        self.verify = verify
+        self.unverified = 0  # copies received that failed verification
         self.save_images = save_images
         self.state = state or MonitorState(robot_id=keys.robot_id)
+        if as_json is not None:
+            self.state.on_entry = LinePrinter(self.state, as_json)
         self._stop = threading.Event()
         self._subs: list[Any] = [
-            session.declare_subscriber(keys.alert, self._guard(Alert, self._on_alert)),
+            session.declare_subscriber(keys.alert, on_zenoh_thread(self._on_alert_sample)),
             session.declare_subscriber(keys.alert_ack, self._guard(AlertAck, self.state.add_ack)),
             session.declare_subscriber(keys.outcome, self._guard(Outcome, self.state.add_outcome)),
             session.declare_subscriber(
@@ -157,7 +191,8 @@ class Monitor:
 
     @property
     def alerts(self) -> list[Alert]:
-        return [v.alert for v in self.state.alerts.values()]
+        """The verified (or trusted) alerts, each once."""
+        return [v.alert for v in self.state.alerts.values() if not v.unverified]
 
     def _guard(self, cls: type[M], handler: Callable[[M], Any]) -> Any:
         """Decode, then hand over; on Zenoh's own thread, so messages are taken in
@@ -191,12 +226,29 @@ class Monitor:
             # Often at first (the robot may be starting too), then every second.
             self._stop.wait(0.1 if tries < 50 else 1.0)
 
-    def _on_alert(self, alert: Alert) -> None:
+    def _on_alert_sample(self, sample: zenoh.Sample) -> None:
+        payload = payload_bytes(sample)
+        try:
+            alert = decode(Alert, payload)
+        except (SchemaError, ValueError) as exc:
+            self.state.add_malformed(str(sample.key_expr), str(exc))
+            return
+        why = self.verify(payload, attachment_bytes(sample)) if self.verify else None
+        try:
+            self._on_alert(alert, why)
+        except Exception:
+            log.exception("monitor: handling an alert failed")
+
+    def _on_alert(self, alert: Alert, unverified: str | None = None) -> None:
+        if unverified is not None:
+            self.unverified += 1
+            if len(self.state.alerts) >= 1000 and alert.alert_id not in self.state.alerts:
+                return  # a flood of forged ids must not grow the monitor without bound
         image = ""
         if alert.alert_id not in self.state.alerts and self.save_images is not None:
             image = self._save_image(alert)  # before it is shown, so the line can say where
-        view = self.state.add_alert(alert, image_path=image)
-        if self.ack:
+        view = self.state.add_alert(alert, image_path=image, unverified=unverified or "")
+        if self.ack and not view.unverified:
             # Every copy is answered: the robot resends until an acknowledgement reaches it.
             ack = AlertAck(alert_id=alert.alert_id, by=self.name)
             if view.acked_at is None:
@@ -238,10 +290,10 @@ class LinePrinter:
 
     def __call__(self, e: Entry) -> None:
         if self.as_json:
-            line = json.dumps({"t": e.t, "kind": e.kind, "text": e.text, **e.data})
+            line = json.dumps({"t": e.t, "kind": e.kind.lower(), "text": e.text, **e.data})
         else:
             line = e.line()
-            if e.kind == "ALERT" and e.data.get("image_saved"):
+            if e.kind in ("ALERT", "UNVERIFIED") and e.data.get("image_saved"):
                 line += f"\n{' ' * 22}image saved to {e.data['image_saved']}"
         with self._lock:
             print(line, file=self.out or sys.stdout, flush=True)
@@ -277,6 +329,21 @@ def connect(settings: ZenohSettings, wait_s: float, what: str) -> zenoh.Session:
         ) from None
 
 
+def alert_verifier(
+    settings: ZenohSettings, ca: Path | None
+) -> Callable[[bytes, bytes | None], str | None]:
+    """Signature check against the robot's CA; without a CA nothing can be verified."""
+    ca_file = str(ca) if ca else (security_of(settings).tls or TlsFiles("", "", "")).ca
+    if not ca_file:
+        print(
+            "monitor: no CA certificate (--ca, or --zenoh with TLS): alerts cannot be "
+            "verified and none will be acknowledged",
+            file=sys.stderr,
+        )
+        return lambda _payload, _att: "no CA certificate to check the robot's signature against"
+    return AlertVerifier.from_file(ca_file).check
+
+
 def _parse_web(spec: str) -> tuple[str, int]:
     host, _, port = spec.rpartition(":")
     try:
@@ -309,7 +376,10 @@ def main(args: argparse.Namespace) -> int:
             raise UserError(f"--web {args.web}: cannot listen there ({exc.strerror})") from None
     session = connect(settings, args.wait_s, "monitor")
     with session:
-        mon = Monitor(session, keys, args.ack, state, save_images=args.save_images)
+        verify = alert_verifier(settings, args.ca)
+        mon = Monitor(
+            session, keys, args.ack, verify=verify, state=state, save_images=args.save_images
+        )
         where = state.endpoint
         ready = f"monitor: watching robot {args.robot_id!r} on {where}"
         if web is not None:

@@ -96,7 +96,7 @@ def _alerts(state: MonitorState) -> RenderableType:
     table.add_column("image", overflow="ellipsis", ratio=1)
     for v in state.alerts.values():
         a = v.alert
-        style = "green" if v.acked_at else "bold red"
+        style = "green" if v.acked_at else ("bold magenta" if v.unverified else "bold red")
         image = v.image_path or ("yes" if a.image_jpeg_b64 else "-")
         table.add_row(
             clock(a.t)[:8],
@@ -113,7 +113,12 @@ def _timeline(state: MonitorState, height: int) -> RenderableType:
     entries = state.timeline[-max(1, height - 2) :]
     text = Text(no_wrap=True, overflow="ellipsis")
     for e in entries:
-        style = {"ALERT": "bold red", "OUTCOME": "bold", "heard": "yellow"}.get(e.kind, "")
+        style = {
+            "ALERT": "bold red",
+            "UNVERIFIED": "bold magenta",
+            "OUTCOME": "bold",
+            "heard": "yellow",
+        }.get(e.kind, "")
         text.append(e.line() + "\n", style=style)
     return Panel(text or Text("nothing yet"), title="Timeline", title_align="left")
 

@@ -94,10 +94,14 @@ class AlertView:
     acked_by: str = ""
     acked_at: float | None = None
     image_path: str = ""
+    # Why its origin could not be verified ("" when it was, or when nothing checks).
+    unverified: str = ""
 
     @property
     def state(self) -> str:
-        return f"acknowledged by {self.acked_by or 'a monitor'}" if self.acked_at else "ACTIVE"
+        if self.acked_at:
+            return f"acknowledged by {self.acked_by or 'a monitor'}"
+        return f"UNVERIFIED ({self.unverified})" if self.unverified else "ACTIVE"
 
     def image_jpeg(self) -> bytes:
         if not self.alert.image_jpeg_b64:
@@ -253,7 +257,9 @@ class MonitorState:
             self._changed(*entries)
         self._emit(entries)
 
-    def add_alert(self, alert: Alert, now: float | None = None, image_path: str = "") -> AlertView:
+    def add_alert(
+        self, alert: Alert, now: float | None = None, image_path: str = "", unverified: str = ""
+    ) -> AlertView:
         """Store an alert; the robot republishes it until acknowledged, so only the
         first copy makes a timeline line."""
         now = time.time() if now is None else now
@@ -261,13 +267,16 @@ class MonitorState:
             view = self.alerts.get(alert.alert_id)
             entries: list[Entry] = []
             if view is None:
-                view = AlertView(alert, now, image_path=image_path)
+                view = AlertView(alert, now, image_path=image_path, unverified=unverified)
                 self.alerts[alert.alert_id] = view
+                # Shown in full even when unverified (it may be real, from a robot
+                # without a certificate), but flagged, and never acknowledged.
+                flag = f"ALERT, not acknowledged: {unverified}: " if unverified else ""
                 entries.append(
                     Entry(
                         when(alert.t),
-                        "ALERT",
-                        f"{alert.emergency_class} in the {alert.room} at "
+                        "UNVERIFIED" if unverified else "ALERT",
+                        f"{flag}{alert.emergency_class} in the {alert.room} at "
                         f"({alert.position[0]:.1f}, {alert.position[1]:.1f}), "
                         f"confidence {alert.confidence:.2f}: {alert.reasoning} "
                         f"[id {alert.alert_id}]",
@@ -281,6 +290,7 @@ class MonitorState:
                             "reasoning": alert.reasoning,
                             "alert_t": alert.t,
                             "image_saved": image_path,
+                            "unverified": unverified,
                         },
                     )
                 )
@@ -414,6 +424,7 @@ class MonitorState:
                         "clock": clock(v.alert.t),
                         "state": v.state,
                         "acked": v.acked_at is not None,
+                        "unverified": v.unverified,
                         "has_image": bool(v.alert.image_jpeg_b64),
                         "received": v.received,
                     }

@@ -177,8 +177,8 @@ def test_json_lines_carry_the_alert_and_the_outcome(
     _until("the outcome", lambda: monitor.state.outcomes and monitor.state.alerts)
     monitor.close()
     docs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
-    (alert,) = [d for d in docs if d["kind"] == "ALERT"]
+    (alert,) = [d for d in docs if d["kind"] == "alert"]
     assert alert["room"] == "office" and alert["emergency_class"] == "fall"
     assert "image_jpeg_b64" not in alert  # the image goes to --save-images, not the log
-    (outcome,) = [d for d in docs if d["kind"] == "OUTCOME"]
+    (outcome,) = [d for d in docs if d["kind"] == "outcome"]
     assert outcome["outcome"] == "alert" and outcome["rooms_checked"] == ["living_room", "hallway"]

@@ -147,14 +147,18 @@ def test_replay_into_the_monitor_command(demo_recording: tuple[Path, Any], tmp_p
             timeout=90,
         )
         assert monitor.returncode == 0, monitor.stderr
-        assert monitor.stderr.startswith("monitor: watching robot 'robot'")
+        assert "monitor: watching robot 'robot'" in monitor.stderr
+        # No CA on this plain TCP link: the alert is shown, flagged, never acknowledged.
+        assert "alerts cannot be verified" in monitor.stderr
         lines = monitor.stdout.splitlines()
         outcome = [ln[13:] for ln in lines if " OUTCOME " in ln]
         assert outcome == [
             "OUTCOME  ALERT in the office; rooms checked: "
             f"{', '.join(run.outcome.rooms_checked)}; steps {run.outcome.steps}"
         ]
-        assert sum(ln[13:22] == "ALERT    " for ln in lines) == 1
+        alerts = [ln for ln in lines if ln[13:].startswith(("ALERT ", "UNVERIFIED "))]
+        assert len(alerts) == 1 and "fall in the office" in alerts[0]
+        assert alerts[0][13:].startswith("UNVERIFIED ALERT, not acknowledged: no CA")
         assert len(list((tmp_path / "images").glob("*.jpg"))) == 1
     finally:
         _stop(replay)
@@ -223,7 +227,7 @@ def test_the_terminal_view_in_a_real_terminal(
                 [*tmux, "capture-pane", "-t", name, "-p"], capture_output=True, text=True
             ).stdout
 
-        parts = ("Tree · tick", "Alerts", "ACTIVE", "next to search", "Health", "OUTCOME")
+        parts = ("Tree · tick", "Alerts", "UNVERIFIED", "next to search", "Health", "OUTCOME")
 
         def complete() -> str:
             text = screen()  # redrawn a few times a second (and after the resize)
