@@ -103,7 +103,7 @@ def _alerts(state: MonitorState) -> RenderableType:
             a.emergency_class,
             a.room,
             f"{a.confidence:.2f}",
-            f"[{style}]{v.state}[/]",
+            f"[{style}]{'UNVERIFIED' if v.unverified and not v.acked_at else v.state}[/]",
             image,
         )
     return Panel(table, title="Alerts", title_align="left", border_style="red")
