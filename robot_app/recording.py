@@ -70,6 +70,7 @@ ALIVE = "alive"
 _BLOCK = zenoh.CongestionControl.BLOCK
 INFO = "backend/info"
 OUTCOME = "tree/outcome"
+ATTACHMENT = "attachment"
 
 # Message types by payload schema name, for the channels' JSON Schemas.
 _TYPES: dict[str, type[Any]] = {
@@ -93,6 +94,14 @@ _LIVELINESS_SCHEMA = {
     "type": "object",
     "properties": {"component": {"type": "string"}, "alive": {"type": "boolean"}},
     "required": ["component", "alive"],
+}
+_ATT_SCHEMA = {
+    "title": "attachment",
+    "description": "The Zenoh attachment of the next message on the topic after the prefix "
+    "(an alert's signature), base64.",
+    "type": "object",
+    "properties": {"attachment_b64": {"type": "string"}},
+    "required": ["attachment_b64"],
 }
 _AUDIO_SCHEMA = {
     "title": "audio_frame",
@@ -241,6 +250,18 @@ class Recorder:
         except (ValueError, AttributeError):
             log.debug("record: %s is not a JSON object; not recorded", key)
             return
+        if attachment:
+            # An alert's signature rides in the attachment: kept on its own channel,
+            # written just before its message, so a replayed alert still verifies.
+            doc = {"attachment_b64": base64.b64encode(attachment).decode()}
+            # 1 ns earlier: readers order by time, and equal times in any order.
+            self.write(
+                f"{ATTACHMENT}/{topic}",
+                json.dumps(doc).encode(),
+                "attachment",
+                _ATT_SCHEMA,
+                t_ns - 1,
+            )
         self.write(topic, data, str(name), json_schema(str(name)), t_ns)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -313,6 +334,7 @@ class Replayer:
         self.robot = robot
         self.meta, self.messages = read_recording(path)
         self._tokens: dict[str, Any] = {}
+        self._attachments: dict[str, bytes] = {}
         self._info: bytes | None = next((m.data for m in self.messages if m.topic == INFO), None)
         self._queryable: Any = None
         if self._info is not None:
@@ -358,6 +380,12 @@ class Replayer:
 
     def _send(self, m: Recorded) -> None:
         root = self.robot.root
+        if m.topic.startswith(ATTACHMENT + "/"):
+            doc = json.loads(m.data)
+            self._attachments[m.topic[len(ATTACHMENT) + 1 :]] = base64.b64decode(
+                doc["attachment_b64"]
+            )
+            return
         if m.topic.startswith(ALIVE + "/"):
             doc = json.loads(m.data)
             component = str(doc["component"])
@@ -376,7 +404,13 @@ class Replayer:
                 congestion_control=_BLOCK,
             )
         else:
-            self.session.put(f"{root}/{m.topic}", m.data, encoding=JSON, congestion_control=_BLOCK)
+            self.session.put(
+                f"{root}/{m.topic}",
+                m.data,
+                encoding=JSON,
+                attachment=self._attachments.pop(m.topic, None),
+                congestion_control=_BLOCK,
+            )
 
     def close(self) -> None:
         undeclare(*self._tokens.values())

@@ -283,3 +283,29 @@ def test_monitor_web_on_a_port_in_use_is_one_line(tmp_path: Path) -> None:
     assert line == f"home-emergency: error: --web 127.0.0.1:{port}: cannot listen there (" + (
         "Address already in use)"
     )
+
+
+def test_a_replayed_alert_keeps_its_signature_attachment(tmp_path: Path) -> None:
+    """Signed alerts stay verifiable after a replay: the attachment comes back with it."""
+    from interfaces.messages import Alert
+    from interfaces.session import attachment_bytes, payload_bytes
+
+    keys = Keys()
+    alert = Alert("s1", "robot", "fall", "office", (1.0, 2.0), 0.9, "Yes.", time.time())
+    out = tmp_path / "signed.mcap"
+    with open_session(ZenohSettings()) as session:
+        recorder = Recorder(session, keys, out, info=False, liveliness=False)
+        session.put(keys.alert, alert.encode(), attachment=b"signature bytes")
+        _until("the alert recorded", lambda: recorder.counts.get("alert"))
+        recorder.close()
+    got: list[tuple[bytes, bytes | None]] = []
+    with open_session(ZenohSettings()) as session:
+        sub = session.declare_subscriber(
+            keys.alert, lambda s: got.append((payload_bytes(s), attachment_bytes(s)))
+        )
+        player = Replayer(session, keys, out)
+        player.play(speed=0)
+        _until("the replayed alert", lambda: got)
+        player.close()
+        sub.undeclare()
+    assert got == [(alert.encode(), b"signature bytes")]
