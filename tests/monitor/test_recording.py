@@ -288,7 +288,7 @@ def test_monitor_web_on_a_port_in_use_is_one_line(tmp_path: Path) -> None:
 def test_a_replayed_alert_keeps_its_signature_attachment(tmp_path: Path) -> None:
     """Signed alerts stay verifiable after a replay: the attachment comes back with it."""
     from interfaces.messages import Alert
-    from interfaces.session import attachment_bytes, payload_bytes
+    from interfaces.session import attachment_bytes, payload_bytes, undeclare
 
     keys = Keys()
     alert = Alert("s1", "robot", "fall", "office", (1.0, 2.0), 0.9, "Yes.", time.time())
@@ -307,5 +307,5 @@ def test_a_replayed_alert_keeps_its_signature_attachment(tmp_path: Path) -> None
         player.play(speed=0)
         _until("the replayed alert", lambda: got)
         player.close()
-        sub.undeclare()
+        undeclare(sub)
     assert got == [(alert.encode(), b"signature bytes")]
