@@ -36,6 +36,7 @@ def test_page_shows_the_replayed_alert_and_follows_the_robot(
     path, run = demo_recording
     with open_session(ZenohSettings()) as session:
         monitor = Monitor(session, Keys())
+        monitor.state.endpoint = "a replay of the demo"
         web = WebServer(monitor.state, "127.0.0.1", 0)
         url = web.start()
         player = Replayer(session, Keys(), path)
