@@ -2,34 +2,34 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from pydantic import Field
+
+from interfaces.validation import Document, StrictFloat, StrictInt
 
 
-@dataclass(frozen=True)
-class TreeSettings:
+class TreeSettings(Document):
     """Knobs of the behaviour tree."""
 
-    tick_hz: float = 20.0
-    skill_timeout_s: float = 30.0
-    setup_timeout_s: float = 5.0
-    # A navigate goal drives at most this many steps, then the tree looks (verify) and goes on.
-    leg_steps: int = 12
-    scan_leg_deg: float = 45.0
-    # Listen again every this many legs while searching (periodic alarms, calls for help).
-    listen_every_legs: int = 3
-    # A candidate emergency is raised only after this many positive views from different viewpoints.
-    confirm_views: int = 4
-    confirm_turn_deg: float = 15.0
-    navigate_retries: int = 2
-    skill_retries: int = 1
-    snapshot_every_ticks: int = 10
-
-    def __post_init__(self) -> None:
-        if self.tick_hz <= 0:
-            raise ValueError(f"tick_hz: expected > 0, got {self.tick_hz}")
-        if self.leg_steps < 1:
-            raise ValueError(f"leg_steps: expected >= 1, got {self.leg_steps}")
-        if self.confirm_views < 1:
-            raise ValueError(f"confirm_views: expected >= 1, got {self.confirm_views}")
-        if not 15.0 <= self.scan_leg_deg <= 360.0:
-            raise ValueError(f"scan_leg_deg: expected 15-360, got {self.scan_leg_deg}")
+    tick_hz: StrictFloat = Field(20.0, gt=0, le=1000)
+    """Ticks per second."""
+    skill_timeout_s: StrictFloat = Field(30.0, gt=0, le=86_400)
+    """A skill goal taking longer than this fails with TIMEOUT."""
+    setup_timeout_s: StrictFloat = Field(5.0, gt=0, le=3600)
+    """A skill not alive by then fails the tree's setup loudly."""
+    leg_steps: StrictInt = Field(12, ge=1, le=10_000)
+    """A navigate goal drives at most this many steps, then the tree looks (verify) and goes on."""
+    scan_leg_deg: StrictFloat = Field(45.0, ge=15, le=360)
+    """A 360° scan looks every this many degrees."""
+    listen_every_legs: StrictInt = Field(3, ge=1, le=10_000)
+    """Listen again every this many legs while searching (periodic alarms, calls for help)."""
+    confirm_views: StrictInt = Field(4, ge=1, le=100)
+    """A candidate emergency is raised only after this many positive views from different
+    viewpoints."""
+    confirm_turn_deg: StrictFloat = Field(15.0, ge=0, le=360)
+    """Turn between confirming views."""
+    navigate_retries: StrictInt = Field(2, ge=0, le=100)
+    """Back off and replan this often before skipping a room."""
+    skill_retries: StrictInt = Field(1, ge=0, le=100)
+    """Extra attempts of a failed skill goal."""
+    snapshot_every_ticks: StrictInt = Field(10, ge=1, le=1_000_000)
+    """Publish the tree's snapshot every this many ticks."""

@@ -11,11 +11,13 @@ AudioSet display names with scores in [0, 1], best first. Three backends:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
+
+from interfaces.validation import Document, StrictInt, StrictStr
 
 LabelScores = list[tuple[str, float]]
 
@@ -33,8 +35,7 @@ class SoundClassifier(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class ClassifierSettings:
+class ClassifierSettings(Document):
     """Which backend to load and where its files are.
 
     ``checkpoint`` and ``labels`` are used by the ``cnn`` backend (a torch state
@@ -42,20 +43,18 @@ class ClassifierSettings:
     ``whisper_model`` names the Whisper-AT model size for ``whisper_at``.
     """
 
-    backend: str = "detectors"
-    checkpoint: str = ""
-    labels: str = ""
-    device: str = "cpu"
-    whisper_model: str = "tiny"
-    top_k: int = 10
-
-    def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"classifier.backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.top_k < 1:
-            raise ValueError(f"classifier.top_k must be >= 1, got {self.top_k}")
-        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise ValueError(f"classifier.device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+    backend: Literal["detectors", "cnn", "whisper_at"] = "detectors"
+    """detectors (no weights) | cnn | whisper_at."""
+    checkpoint: StrictStr = ""
+    """``cnn``: the torch state dict."""
+    labels: StrictStr = ""
+    """``cnn``: one AudioSet display name per line."""
+    device: StrictStr = Field("cpu", pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")
+    """cpu or cuda[:N]."""
+    whisper_model: StrictStr = "tiny"
+    """``whisper_at``: the model size."""
+    top_k: StrictInt = Field(10, ge=1, le=1000)
+    """Labels kept per window."""
 
 
 def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:

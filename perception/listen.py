@@ -18,12 +18,12 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.angles import wrap
@@ -47,6 +47,7 @@ from interfaces.session import (
     safe_handler,
     undeclare,
 )
+from interfaces.validation import Document, StrictFloat, StrictInt
 from perception.audio_in import Windower, WindowSettings
 from perception.classifier import SoundClassifier
 from perception.triggers import TriggerRules
@@ -54,8 +55,7 @@ from perception.triggers import TriggerRules
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class DirectionSettings:
+class DirectionSettings(Document):
     """How the direction of a sound is estimated.
 
     ``privileged`` uses the simulator's pseudo-truth (the research protocol);
@@ -63,18 +63,14 @@ class DirectionSettings:
     ``srp_phat`` use the array geometry.
     """
 
-    method: str = "privileged"
-    # Spread assumed for the pseudo-truth direction (it is exact, doorways are not points).
-    privileged_sigma_deg: float = 15.0
-    mic_radius_m: float = 0.05
-    mic_count: int = 4
-
-    def __post_init__(self) -> None:
-        if self.method not in ("privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"):
-            raise ValueError(
-                "method: expected privileged, loudest_mic, gcc_phat, srp_phat or none, "
-                f"got {self.method!r}"
-            )
+    method: Literal["privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"] = "privileged"
+    """privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none."""
+    privileged_sigma_deg: StrictFloat = Field(15.0, gt=0, le=180)
+    """Spread assumed for the pseudo-truth direction (it is exact, doorways are not points)."""
+    mic_radius_m: StrictFloat = Field(0.05, gt=0, le=2, json_schema_extra={"unit": "m"})
+    """Radius of the microphone array."""
+    mic_count: StrictInt = Field(4, ge=1, le=64)
+    """Microphones on the array."""
 
 
 class AudioPipeline:

@@ -25,41 +25,37 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from pydantic import Field
+
+from interfaces.validation import Document, StrictBool, StrictFloat, StrictInt, StrictStr
+
 log = logging.getLogger(__name__)
 
 Outcome = Literal["emergency", "no_emergency", "unverified"]
 _REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-@dataclass(frozen=True)
-class VlmSettings:
-    # The server root (``http://host:port``); a trailing ``/v1`` is accepted too.
-    base_url: str = "http://127.0.0.1:8080"
-    model: str = "llava-v1.6-mistral-7b"
-    # Name of the environment variable holding a bearer token; "" sends none.
-    api_key_env: str = ""
-    timeout_s: float = 30.0
-    retries: int = 2  # extra attempts after a 5xx, 429 or refused connection
-    backoff_s: float = 0.5  # first wait between attempts, doubled each time
-    retry_on_timeout: bool = False  # a slow model rarely gets faster on retry
-    max_tokens: int = 200
-    temperature: float = 0.0
-    # Relative paths are looked up from the working directory, then the repository.
-    prompt_file: str = "config/prompts/verify.txt"
-
-    def __post_init__(self) -> None:
-        if not re.match(r"^https?://[^/\s]+", self.base_url):
-            raise ValueError(f"base_url: expected http(s)://host[:port], got {self.base_url!r}")
-        if self.timeout_s <= 0:
-            raise ValueError(f"timeout_s: expected > 0, got {self.timeout_s}")
-        if not 0 <= self.retries <= 10:
-            raise ValueError(f"retries: expected 0–10, got {self.retries}")
-        if self.backoff_s < 0:
-            raise ValueError(f"backoff_s: expected >= 0, got {self.backoff_s}")
-        if not 1 <= self.max_tokens <= 8192:
-            raise ValueError(f"max_tokens: expected 1–8192, got {self.max_tokens}")
-        if not 0.0 <= self.temperature <= 2.0:
-            raise ValueError(f"temperature: expected 0–2, got {self.temperature}")
+class VlmSettings(Document):
+    base_url: StrictStr = Field("http://127.0.0.1:8080", pattern=r"^https?://[^/\s]+")
+    """The server root (``http://host:port``); a trailing ``/v1`` is accepted too."""
+    model: StrictStr = Field("llava-v1.6-mistral-7b", min_length=1)
+    """The model name the endpoint serves."""
+    api_key_env: StrictStr = ""
+    """Name of the environment variable holding a bearer token; "" sends none."""
+    timeout_s: StrictFloat = Field(30.0, gt=0, le=3600)
+    """One request."""
+    retries: StrictInt = Field(2, ge=0, le=10)
+    """Extra attempts after a 5xx, 429 or refused connection."""
+    backoff_s: StrictFloat = Field(0.5, ge=0, le=60)
+    """First wait between attempts, doubled each time."""
+    retry_on_timeout: StrictBool = False
+    """A slow model rarely gets faster on retry."""
+    max_tokens: StrictInt = Field(200, ge=1, le=8192)
+    """Longest answer asked for."""
+    temperature: StrictFloat = Field(0.0, ge=0, le=2)
+    """Sampling temperature."""
+    prompt_file: StrictStr = "config/prompts/verify.txt"
+    """Relative paths are looked up from the working directory, then the repository."""
 
     @property
     def endpoint(self) -> str:

@@ -23,19 +23,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robot_app.config import ConfigError, load_config
+from interfaces.validation import DocumentError
+from robot_app.config import load_config, parse_overrides
 
 
 def _config(args: argparse.Namespace) -> Any:
-    overrides = {}
-    for item in getattr(args, "set", None) or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. tree.leg_steps=8")
-        key, value = item.split("=", 1)
-        import yaml
-
-        overrides[key] = yaml.safe_load(value)
-    return load_config(args.config, overrides)
+    return load_config(args.config, parse_overrides(getattr(args, "set", None) or []))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -204,13 +197,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(2, args.verbose)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    from sim_backend.episode import EpisodeError
-    from sim_backend.scene import SceneError
-
     try:
         code: int = args.func(args)
         return code
-    except (ConfigError, SceneError, EpisodeError, FileNotFoundError) as exc:
+    except (DocumentError, FileNotFoundError) as exc:
+        # Every document error (config, scene, episode, P-DSG, triggers, traits) is one line.
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

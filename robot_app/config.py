@@ -1,33 +1,43 @@
-"""Configuration: YAML files under ``config/`` read into typed, validated settings.
+"""Configuration: ``config/robot.yaml`` read into one typed, validated document.
 
-Each section of a YAML file maps onto a frozen dataclass by field name and type
-annotation. A wrong key, type or range fails at start with a :class:`ConfigError`
-naming the file, the key and what was expected — the CLI prints it and exits
-non-zero, without a traceback.
+Every section is a pydantic model that lives with its component (the tree's in
+``behaviours.settings``, the skills' in ``skills.settings`` …) and forbids unknown
+keys, so a misspelt key fails like a wrong value: at start, with one
+:class:`ConfigError` line naming the file, the path to the key and what was
+expected. ``--set KEY=VALUE`` overrides go through the same validation. The CLI
+prints the line and exits with status 2, without a traceback.
+
+``home-emergency config reference`` prints every key, type and default (the
+reference in ``docs/configuration.md`` is that output).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import sys
-import types
-import typing
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, TypeVar, Union
+from typing import Any
 
-import yaml
+from pydantic import Field
 
 from behaviours.settings import TreeSettings
+from interfaces.documents import MiB, parse_yaml, read_text
+from interfaces.validation import Document, DocumentError, StrictFloat, StrictStr, validate
+from perception.classifier import ClassifierSettings
+from perception.listen import DirectionSettings
+from perception.triggers import TriggerSettings, TriggersFile
+from perception.vlm import VlmSettings
+from skills.explore import ExploreSettings
 from skills.settings import AlertSettings, NavigationSettings, VerifySettings
+from world_model.routine import RoutineSettings
 from world_model.settings import InferenceSettings
 
-T = TypeVar("T")
+MAX_CONFIG_BYTES = 1 * MiB
+# A robot id is one chunk of every Zenoh key expression: no '/', wildcards or '$'.
+ROBOT_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 
 
-class ConfigError(ValueError):
+class ConfigError(DocumentError):
     """A user-facing configuration error: names the file, the key and the expectation."""
 
 
@@ -43,17 +53,11 @@ def config_dir() -> Path:
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
+    """A YAML file whose top level is a mapping (an empty file is an empty mapping)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from exc
+        doc = parse_yaml(read_text(path, MAX_CONFIG_BYTES, "config file"), str(path))
+    except DocumentError as exc:
+        raise ConfigError(str(exc)) from None
     if doc is None:
         return {}
     if not isinstance(doc, dict):
@@ -61,131 +65,61 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return doc
 
 
-def build(cls: type[T], doc: Mapping[str, Any] | None, source: str, prefix: str = "") -> T:
-    """Build the dataclass ``cls`` from ``doc``; unknown keys and bad values are errors."""
-    doc = {} if doc is None else doc
-    where = f"{source}: {prefix}" if prefix else f"{source}: "
-    if not isinstance(doc, Mapping):
-        section = prefix.rstrip(".") or "top level"
-        raise ConfigError(f"{source}: {section}: expected a mapping, got {type(doc).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    for key in doc:
-        if key not in names:
-            raise ConfigError(
-                f"{where}{key}: unknown key (expected one of: {', '.join(sorted(names))})"
-            )
-    kwargs: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        if f.name in doc:
-            kwargs[f.name] = _coerce(hints[f.name], doc[f.name], source, f"{prefix}{f.name}")
-    try:
-        return cls(**kwargs)
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{source}: {prefix}{exc}") from exc
-
-
-def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
-    def fail(expected: str) -> ConfigError:
-        return ConfigError(f"{source}: {key}: expected {expected}, got {value!r}")
-
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        last: ConfigError | None = None
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(a, value, source, key)
-            except ConfigError as exc:
-                last = exc
-        assert last is not None
-        raise last
-    if tp is Any:
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise fail("true or false")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise fail("an integer")
-        return value
-    if tp is float:
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            raise fail("a number")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise fail("a string")
-        return value
-    if origin is typing.Literal:
-        if value not in args:
-            raise fail("one of " + ", ".join(repr(a) for a in args))
-        return value
-    if origin in (list, tuple):
-        if not isinstance(value, list):
-            raise fail("a list")
-        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
-            if len(value) != len(args):
-                raise fail(f"a list of {len(args)} items")
-            return tuple(
-                _coerce(a, v, source, f"{key}[{i}]")
-                for i, (a, v) in enumerate(zip(args, value, strict=True))
-            )
-        item = args[0] if args else Any
-        items = [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise fail("a mapping")
-        return {str(k): _coerce(args[1], v, source, f"{key}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-        return build(tp, value, source, prefix=f"{key}.")
-    raise TypeError(f"config type {tp!r} is not supported")  # programming error
-
-
 # --- the application's own settings -----------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RobotSettings:
-    robot_id: str = "robot"
-    radius: float = 0.25
-    map_resolution: float = 0.05
-    state_dir: str = "~/.local/state/home-emergency"
-
-    def __post_init__(self) -> None:
-        if not 0.05 <= self.radius <= 1.0:
-            raise ValueError(f"radius: expected 0.05–1.0 m, got {self.radius}")
-
-
-@dataclass(frozen=True)
-class AppConfig:
-    robot: RobotSettings = field(default_factory=RobotSettings)
-    tree: TreeSettings = field(default_factory=TreeSettings)
-    inference: InferenceSettings = field(default_factory=InferenceSettings)
-    navigation: NavigationSettings = field(default_factory=NavigationSettings)
-    verify: VerifySettings = field(default_factory=VerifySettings)
-    alert: AlertSettings = field(default_factory=AlertSettings)
-    sections: dict[str, Any] = field(default_factory=dict)
+class RobotSettings(Document):
+    robot_id: StrictStr = Field("robot", pattern=ROBOT_ID_PATTERN)
+    """Names the robot in every Zenoh key (``homeemergency/<robot_id>/…``)."""
+    radius: StrictFloat = Field(0.25, ge=0.05, le=1.0, json_schema_extra={"unit": "m"})
+    """The disc the planner keeps clear."""
+    map_resolution: StrictFloat = Field(0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"})
+    """Metres per cell of the occupancy and room maps."""
+    state_dir: StrictStr = Field("~/.local/state/home-emergency", min_length=1, max_length=4096)
+    """P-DSG, routine history, alert outbox."""
 
 
-_SECTIONS: dict[str, type[Any]] = {
-    "robot": RobotSettings,
-    "tree": TreeSettings,
-    "inference": InferenceSettings,
-    "navigation": NavigationSettings,
-    "verify": VerifySettings,
-    "alert": AlertSettings,
-}
+class PerceptionSettings(Document):
+    classifier: ClassifierSettings = ClassifierSettings()
+    """The sound-event classifier."""
+    direction: DirectionSettings = DirectionSettings()
+    """The direction-of-arrival estimate."""
+
+
+class AppConfig(Document):
+    """The robot config (``config/robot.yaml``): every section optional, every key too."""
+
+    robot: RobotSettings = RobotSettings()
+    tree: TreeSettings = TreeSettings()
+    inference: InferenceSettings = InferenceSettings()
+    navigation: NavigationSettings = NavigationSettings()
+    verify: VerifySettings = VerifySettings()
+    vlm: VlmSettings = VlmSettings()
+    """The vision-language model endpoint (``verify.backend: vlm``)."""
+    alert: AlertSettings = AlertSettings()
+    perception: PerceptionSettings = PerceptionSettings()
+    triggers: TriggerSettings | None = None
+    """Which sound labels start a search; absent: the shipped ``config/triggers.yaml``."""
+    explore: ExploreSettings = ExploreSettings()
+    """Exploration (``home-emergency explore``)."""
+    routine: RoutineSettings = RoutineSettings()
+    """The person's learned routine (``home-emergency routine``)."""
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``["tree.leg_steps=8"]`` → ``{"tree.leg_steps": 8}``; values are YAML."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item[:60]!r}: expected KEY=VALUE, e.g. tree.leg_steps=8")
+        key, value = item.split("=", 1)
+        if not key or any(not p for p in key.split(".")):
+            raise ConfigError(f"--set {item[:60]!r}: expected a dotted key, e.g. tree.leg_steps")
+        try:
+            out[key] = parse_yaml(value, f"--set {key[:60]}")
+        except DocumentError as exc:
+            raise ConfigError(str(exc)) from None
+    return out
 
 
 def load_config(
@@ -193,24 +127,41 @@ def load_config(
 ) -> AppConfig:
     """Read the app config (default ``config/robot.yaml``) with dotted-key overrides.
 
-    Sections not owned by the app itself (``sim``, ``perception``, ``triggers`` …)
-    are kept raw in ``sections`` for their components to build.
+    A bad file names the file; once the file is good, a bad override names ``--set``.
     """
     path = Path(path) if path is not None else config_dir() / "robot.yaml"
     doc = read_yaml(path)
-    for dotted, value in (overrides or {}).items():
+    cfg = _validate(doc, str(path))
+    if not overrides:
+        return cfg
+    for dotted, value in overrides.items():
         node = doc
         parts = dotted.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"override {dotted}: {p} is not a section")
+        for i, p in enumerate(parts[:-1]):
+            child = node.setdefault(p, {})
+            if child is None:  # an empty YAML section
+                child = node[p] = {}
+            if not isinstance(child, dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(f"--set {dotted[:60]}: {where[:60]} is not a section")
+            node = child
         node[parts[-1]] = value
-    built: dict[str, Any] = {}
-    extra: dict[str, Any] = {}
-    for key, value in doc.items():
-        if key in _SECTIONS:
-            built[key] = build(_SECTIONS[key], value, str(path), prefix=f"{key}.")
-        else:
-            extra[key] = value
-    return AppConfig(**built, sections=extra)
+    return _validate(doc, "--set")
+
+
+def _validate(doc: Mapping[str, Any], source: str) -> AppConfig:
+    try:
+        return validate(AppConfig, doc, source)
+    except DocumentError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def triggers_of(cfg: AppConfig) -> TriggerSettings:
+    """The ``triggers`` section of the robot config, else the shipped ``config/triggers.yaml``."""
+    if cfg.triggers is not None:
+        return cfg.triggers
+    path = config_dir() / "triggers.yaml"
+    try:
+        return validate(TriggersFile, read_yaml(path), str(path)).triggers
+    except DocumentError as exc:
+        raise ConfigError(str(exc)) from None

@@ -21,7 +21,7 @@ import math
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ import numpy as np
 from interfaces.action import ActionClient, GoalHandle
 from interfaces.files import atomic_write_bytes
 from interfaces.messages import SkillResult
-from robot_app.config import AppConfig, ConfigError, build
+from robot_app.config import AppConfig, ConfigError
 from robot_app.launch import new_stack, start_backend, start_skills
 from sim_backend.episode import AudioSpec, Episode, Source
 from sim_backend.raster import rasterize
@@ -51,7 +51,7 @@ def example_scene_path() -> Path:
 
 def explore_settings(cfg: AppConfig) -> ExploreSettings:
     """The ``explore`` config section as :class:`ExploreSettings`."""
-    return build(ExploreSettings, cfg.sections.get("explore"), "config", prefix="explore.")
+    return cfg.explore
 
 
 def sim_settings(cfg: AppConfig) -> SimSettings:
@@ -186,9 +186,9 @@ def cache_key(scene_path: str | Path, cfg: AppConfig) -> str:
     """Content hash of the scene file plus every setting that changes the graph."""
     h = hashlib.sha256(Path(scene_path).read_bytes())
     shaping = {
-        "explore": asdict(explore_settings(cfg)),
+        "explore": explore_settings(cfg).model_dump(),
         "sim": {"radius": cfg.robot.radius, "resolution": cfg.robot.map_resolution},
-        "navigation": asdict(cfg.navigation),
+        "navigation": cfg.navigation.model_dump(),
     }
     h.update(json.dumps(shaping, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]

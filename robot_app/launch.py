@@ -11,7 +11,7 @@ import functools
 import hashlib
 import logging
 import tempfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +24,10 @@ from interfaces.keys import Keys
 from interfaces.messages import Outcome
 from interfaces.security import AlertSigner
 from interfaces.session import Security, ZenohSettings, open_session, security_of
-from perception.classifier import ClassifierSettings, load_classifier
-from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
+from perception.classifier import load_classifier
+from perception.listen import AudioPipeline, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
-from robot_app.config import AppConfig, ConfigError, build, config_dir, read_yaml
+from robot_app.config import AppConfig, config_dir, triggers_of
 from robot_app.runner import TreeRunner
 from sim_backend.episode import Episode
 from sim_backend.scene import Scene
@@ -43,6 +43,7 @@ from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.service import WorldModelService
+from world_model.settings import options_of
 from world_model.traits import TableTraitProvider, TraitProvider, object_traits
 
 log = logging.getLogger(__name__)
@@ -54,7 +55,7 @@ def inference_options(cfg: AppConfig, name: str | None = None) -> InferenceOptio
     """The named preset (``inference.preset`` unless ``name``) with the config's overrides."""
     if name is not None:
         return preset(name)
-    return replace(preset(cfg.inference.preset), **cfg.inference.options)
+    return options_of(cfg.inference)
 
 
 def scene_objects(scene: Scene, traits: TraitProvider) -> list[ObjectNode]:
@@ -154,10 +155,9 @@ def start_skills(
     stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
     stack.parts.append(ActionServer(s, k, "scan", ScanSkill(backend).execute, validate_scan))
     if cfg.verify.backend == "vlm":
-        from perception.vlm import VlmClient, VlmSettings
+        from perception.vlm import VlmClient
 
-        vlm_settings = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
-        verifier: Any = VlmVerifier(backend, VlmClient(vlm_settings))
+        verifier: Any = VlmVerifier(backend, VlmClient(cfg.vlm))
     else:
         verifier = SimVerifier(s, k, cfg.verify.timeout_s)
     stack.parts.append(
@@ -197,28 +197,14 @@ def start_skills(
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
     """The ``triggers`` section of the robot config, else the shipped ``config/triggers.yaml``."""
-    if "triggers" in cfg.sections:
-        doc, source = cfg.sections["triggers"], "robot config"
-    else:
-        path = config_dir() / "triggers.yaml"
-        doc, source = read_yaml(path).get("triggers"), str(path)
-    try:
-        return TriggerSettings.from_dict(doc)
-    except ValueError as exc:
-        raise ConfigError(f"{source}: {exc}") from exc
+    return triggers_of(cfg)
 
 
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
     s, k = stack.session, stack.keys
-    section = cfg.sections.get("perception", {}) or {}
-    classifier = load_classifier(
-        build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier.")
-    )
+    classifier = load_classifier(cfg.perception.classifier)
     triggers = trigger_settings(cfg)
-    direction = build(
-        DirectionSettings, section.get("direction", {}), "config", "perception.direction."
-    )
-    pipeline = AudioPipeline(classifier, TriggerRules(triggers), direction)
+    pipeline = AudioPipeline(classifier, TriggerRules(triggers), cfg.perception.direction)
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
     stack.parts.append(listen)

@@ -17,9 +17,9 @@ import json
 import sys
 from pathlib import Path
 
-from robot_app.config import AppConfig, ConfigError, build
+from robot_app.config import AppConfig, ConfigError
 from world_model.pdsg import GraphFileError, SceneGraph
-from world_model.routine import RoutineError, RoutineModel, RoutineSettings
+from world_model.routine import RoutineError, RoutineModel
 
 
 class _UsageError(Exception):
@@ -97,8 +97,7 @@ def _show(args: argparse.Namespace, cfg: AppConfig) -> int:
     rooms, prior = rooms_from_file(rooms_path)
     if not rooms:
         raise _UsageError(f"{rooms_path}: names no rooms")
-    settings = build(RoutineSettings, cfg.sections.get("routine"), "config", prefix="routine.")
-    with RoutineModel(db, rooms, prior, settings) as model:
+    with RoutineModel(db, rooms, prior, cfg.routine) as model:
         print(model.table())
         if args.plot is not None:
             model.plot(args.plot)

@@ -32,7 +32,8 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.security import ROBOT_SKILLS
 from interfaces.session import ZenohSettings, undeclare
-from robot_app.config import AppConfig, ConfigError
+from interfaces.validation import validate
+from robot_app.config import AppConfig, ConfigError, RobotSettings
 from robot_app.launch import (
     COMPONENTS,
     Stack,
@@ -135,6 +136,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         raise ConfigError(
             f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
         )
+    if args.robot_id:  # the same rule as the config's robot.robot_id: one key chunk
+        validate(RobotSettings, {"robot_id": args.robot_id}, "--robot-id")
     robot_id = args.robot_id or cfg.robot.robot_id
     # A process that only connects is a client of the peer it connects to: Zenoh
     # peers do not forward between other peers without gossip, clients route via their peer.

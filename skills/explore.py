@@ -28,10 +28,12 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.backend import Backend
 from interfaces.messages import ErrorCode, Pose, SemanticFrame, SkillGoal, decode
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr
 from skills.navigate import NavigateSkill
 from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import ObjectNode, SceneGraph
@@ -49,46 +51,33 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class ExploreSettings:
+class ExploreSettings(Document):
     """Knobs of exploration (config section ``explore``)."""
 
-    leg_steps: int = 8  # navigate actions between looks while driving to a room
-    scan_deg: float = 360.0  # the look-around at each room's viewpoint
-    look_every_turns: int = 1  # semantic frames per scan: one every this many turns
-    max_steps_per_room: int = 600  # give a room up after this many driving steps
-    min_pixels: int = 6  # an object must cover this many pixels of a frame to count as seen
-    max_range_m: float = 6.0  # points farther than this are not trusted
-    cell_m: float = 0.05  # observed points are fused on a grid of this pitch
-    extent_percentile: float = 2.0  # robust footprint: drop this % of points each side
+    leg_steps: StrictInt = Field(8, ge=1, le=1000)
+    """Navigate actions between looks while driving to a room."""
+    scan_deg: StrictFloat = Field(360.0, ge=0, le=720)
+    """The look-around at each room's viewpoint."""
+    look_every_turns: StrictInt = Field(1, ge=1, le=24)
+    """Semantic frames per scan: one every this many turns."""
+    max_steps_per_room: StrictInt = Field(600, ge=10, le=100_000)
+    """Give a room up after this many driving steps."""
+    min_pixels: StrictInt = Field(6, ge=1, le=10_000)
+    """An object must cover this many pixels of a frame to count as seen."""
+    max_range_m: StrictFloat = Field(6.0, ge=0.5, le=50, json_schema_extra={"unit": "m"})
+    """Points farther than this are not trusted."""
+    cell_m: StrictFloat = Field(0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"})
+    """Observed points are fused on a grid of this pitch."""
+    extent_percentile: StrictFloat = Field(2.0, ge=0, lt=50)
+    """Robust footprint: drop this % of points each side."""
     traits: Literal["table", "llm"] = "table"
-    traits_table: str = ""  # empty: the shipped config/traits.yaml
-    llm: LlmTraitSettings = field(default_factory=LlmTraitSettings)
-    timeout_s: float = 900.0  # a whole exploration goal
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.leg_steps <= 1000:
-            raise ValueError(f"leg_steps: expected 1–1000, got {self.leg_steps}")
-        if not 0.0 <= self.scan_deg <= 720.0:
-            raise ValueError(f"scan_deg: expected 0–720 degrees, got {self.scan_deg}")
-        if not 1 <= self.look_every_turns <= 24:
-            raise ValueError(f"look_every_turns: expected 1–24, got {self.look_every_turns}")
-        if not 10 <= self.max_steps_per_room <= 100_000:
-            raise ValueError(
-                f"max_steps_per_room: expected 10–100000, got {self.max_steps_per_room}"
-            )
-        if not 1 <= self.min_pixels <= 10_000:
-            raise ValueError(f"min_pixels: expected 1–10000, got {self.min_pixels}")
-        if not 0.5 <= self.max_range_m <= 50.0:
-            raise ValueError(f"max_range_m: expected 0.5–50 m, got {self.max_range_m}")
-        if not 0.01 <= self.cell_m <= 0.5:
-            raise ValueError(f"cell_m: expected 0.01–0.5 m, got {self.cell_m}")
-        if not 0.0 <= self.extent_percentile < 50.0:
-            raise ValueError(
-                f"extent_percentile: expected 0–50 (exclusive), got {self.extent_percentile}"
-            )
-        if not 1.0 <= self.timeout_s <= 86_400.0:
-            raise ValueError(f"timeout_s: expected 1–86400 s, got {self.timeout_s}")
+    """Where object traits come from: the curated table or an LLM (``llm``)."""
+    traits_table: StrictStr = ""
+    """Empty: the shipped config/traits.yaml."""
+    llm: LlmTraitSettings = LlmTraitSettings()
+    """The LLM trait endpoint (``traits: llm``)."""
+    timeout_s: StrictFloat = Field(900.0, ge=1, le=86_400, json_schema_extra={"unit": "s"})
+    """A whole exploration goal."""
 
 
 class SemanticBackend(Backend, Protocol):

@@ -3,34 +3,39 @@
 from __future__ import annotations
 
 import typing
-from dataclasses import dataclass
+
+from pydantic import Field
+
+from interfaces.validation import Document, StrictBool, StrictFloat, StrictInt
 
 PlannerName = typing.Literal["RRTConnect", "RRTstar", "PRM", "KPIECE1"]
 
 
-@dataclass(frozen=True)
-class NavigationSettings:
+class NavigationSettings(Document):
     planner: PlannerName = "RRTConnect"
-    plan_time_s: float = 0.5
-    # Plan on the map inflated by the robot radius plus this margin.
-    clearance_margin: float = 0.05
-    simplify: bool = True
-    # Followed within this many metres of a waypoint before turning to the next.
-    waypoint_tolerance: float = 0.12
-    seed: int = 1
+    """The OMPL planner."""
+    plan_time_s: StrictFloat = Field(0.5, gt=0, le=60)
+    """Planning time per goal."""
+    clearance_margin: StrictFloat = Field(0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
+    """Plan on the map inflated by the robot radius plus this margin."""
+    simplify: StrictBool = True
+    """Simplify the planned path."""
+    waypoint_tolerance: StrictFloat = Field(0.12, gt=0, le=5, json_schema_extra={"unit": "m"})
+    """Followed within this many metres of a waypoint before turning to the next."""
+    seed: StrictInt = Field(1, ge=0, le=2**31 - 1)
+    """The planner's random seed."""
 
-    def __post_init__(self) -> None:
-        if self.plan_time_s <= 0:
-            raise ValueError(f"plan_time_s: expected > 0, got {self.plan_time_s}")
 
-
-@dataclass(frozen=True)
-class VerifySettings:
+class VerifySettings(Document):
     backend: typing.Literal["sim", "vlm"] = "sim"
-    timeout_s: float = 20.0
+    """``sim``: the simulator's verifier; ``vlm``: an OpenAI-compatible endpoint (the ``vlm``
+    section)."""
+    timeout_s: StrictFloat = Field(20.0, gt=0, le=3600)
+    """Waiting for one verification."""
 
 
-@dataclass(frozen=True)
-class AlertSettings:
-    resend_s: float = 5.0
-    include_image: bool = True
+class AlertSettings(Document):
+    resend_s: StrictFloat = Field(5.0, gt=0, le=86_400)
+    """Unacknowledged alerts are published again this often."""
+    include_image: StrictBool = True
+    """Attach the camera image that confirmed the emergency."""

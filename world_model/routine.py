@@ -17,16 +17,18 @@ import math
 import sqlite3
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from datetime import datetime, tzinfo
 from pathlib import Path
 from typing import Any
 from zoneinfo import ZoneInfo
 
 import numpy as np
+import pydantic
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.files import atomic_write_bytes
+from interfaces.validation import Document, StrictFloat, StrictStr
 
 DB_VERSION = 1
 HOURS = 24
@@ -38,40 +40,35 @@ class RoutineError(RuntimeError):
     """The routine database cannot be used (corrupt, wrong format, newer version)."""
 
 
-@dataclass(frozen=True)
-class RoutineSettings:
+class RoutineSettings(Document):
     """Knobs of the routine model."""
 
-    prior_strength: float = 20.0  # pseudo-sightings per hour the heatmap is worth
-    hour_sigma: float = 1.0  # hours: how far a sighting spreads to neighbouring hours
-    checked_factor: float = 0.1  # P(Ag | r) multiplier right after r was seen empty
-    checked_decay_min: float = 15.0  # minutes for that reduction to fade by 1/e
-    floor: float = 1e-3  # no room ever drops to exactly zero
-    timezone: str = "local"  # "local" or an IANA name ("UTC", "Europe/Berlin")
-    half_life_days: float = 0.0  # > 0: a sighting counts half as much this much later; 0 = never
+    prior_strength: StrictFloat = Field(20.0, gt=0, le=1e6)
+    """Pseudo-sightings per hour the heatmap is worth."""
+    hour_sigma: StrictFloat = Field(1.0, ge=0.05, le=12, json_schema_extra={"unit": "h"})
+    """How far a sighting spreads to neighbouring hours."""
+    checked_factor: StrictFloat = Field(0.1, ge=0, le=1)
+    """P(Ag | r) multiplier right after r was seen empty."""
+    checked_decay_min: StrictFloat = Field(
+        15.0, gt=0, le=24 * 60, json_schema_extra={"unit": "min"}
+    )
+    """Minutes for that reduction to fade by 1/e."""
+    floor: StrictFloat = Field(1e-3, gt=0, lt=0.5)
+    """No room ever drops to exactly zero."""
+    timezone: StrictStr = Field("local", max_length=64)
+    """"local" or an IANA name ("UTC", "Europe/Berlin")."""
+    half_life_days: StrictFloat = Field(0.0, ge=0, le=3650, json_schema_extra={"unit": "days"})
+    """> 0: a sighting counts half as much this much later; 0 = never forget."""
 
-    def __post_init__(self) -> None:
-        if not 0.0 < self.prior_strength <= 1e6:
-            raise ValueError(f"prior_strength: expected > 0, got {self.prior_strength}")
-        if not 0.05 <= self.hour_sigma <= 12.0:
-            raise ValueError(f"hour_sigma: expected 0.05–12 h, got {self.hour_sigma}")
-        if not 0.0 <= self.checked_factor <= 1.0:
-            raise ValueError(f"checked_factor: expected 0–1, got {self.checked_factor}")
-        if not 0.0 < self.checked_decay_min <= 24 * 60:
-            raise ValueError(
-                f"checked_decay_min: expected 0–1440 min, got {self.checked_decay_min}"
-            )
-        if not 0.0 < self.floor < 0.5:
-            raise ValueError(f"floor: expected 0–0.5, got {self.floor}")
-        if not 0.0 <= self.half_life_days <= 3650.0:
-            raise ValueError(
-                f"half_life_days: expected 0–3650 (0 = no forgetting), got {self.half_life_days}"
-            )
-        if self.timezone != "local":
+    @pydantic.field_validator("timezone")
+    @classmethod
+    def _known_zone(cls, name: str) -> str:
+        if name != "local":
             try:
-                ZoneInfo(self.timezone)
-            except (KeyError, ValueError) as exc:
-                raise ValueError(f"timezone: unknown zone {self.timezone!r}") from exc
+                ZoneInfo(name)
+            except (KeyError, ValueError, OSError) as exc:
+                raise ValueError(f"unknown time zone {name!r}") from exc
+        return name
 
 
 class RoutineModel:

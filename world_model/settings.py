@@ -3,24 +3,82 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+import typing
 from typing import Any
 
+import pydantic
+from pydantic import Field
 
-@dataclass(frozen=True)
-class InferenceSettings:
+from interfaces.validation import (
+    Document,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    error_line,
+)
+from world_model.inference_options import InferenceOptions, preset
+
+_STRICT: dict[Any, Any] = {float: StrictFloat, int: StrictInt, bool: StrictBool, str: StrictStr}
+
+
+def _overrides_model() -> type[Document]:
+    """A document model of every :class:`InferenceOptions` field, each optional."""
+    hints = typing.get_type_hints(InferenceOptions)
+    fields: dict[str, Any] = {
+        f.name: (_STRICT.get(hints[f.name], hints[f.name]) | None, None)
+        for f in dataclasses.fields(InferenceOptions)
+    }
+    model: type[Document] = pydantic.create_model("InferenceOverrides", __base__=Document, **fields)
+    return model
+
+
+InferenceOverrides = _overrides_model()
+
+
+def _options_schema(schema: dict[str, Any]) -> None:
+    """Document the overrides' keys in the JSON Schema although the field is a plain dict."""
+    overrides = InferenceOverrides.model_json_schema()
+    schema.pop("additionalProperties", None)
+    schema["properties"] = overrides["properties"]
+    schema["additionalProperties"] = False
+
+
+class InferenceSettings(Document):
     """The source-room inference: a named preset plus field overrides.
 
     Presets and fields are those of ``world_model.inference_options``; ``paper``
     is the research's settings.
     """
 
-    preset: str = "default"
-    options: dict[str, Any] = field(default_factory=dict)
+    preset: StrictStr = "default"
+    """default (= all, measured best) | paper | no-direction | no-label | soft-direction |
+    coverage | expected-time | all."""
+    options: dict[StrictStr, Any] = Field(default_factory=dict, json_schema_extra=_options_schema)
+    """Override any field of the preset, e.g. ``{step_threshold_deg: 30}``."""
 
-    def __post_init__(self) -> None:
-        from world_model.inference_options import preset
+    @pydantic.field_validator("preset")
+    @classmethod
+    def _known_preset(cls, name: str) -> str:
+        preset(name)  # raises ValueError naming the presets
+        return name
 
-        base = preset(self.preset)
+    @pydantic.model_validator(mode="after")
+    def _options_fit_the_preset(self) -> InferenceSettings:
         if self.options:
-            dataclasses.replace(base, **self.options)
+            options_of(self)
+        return self
+
+
+def options_of(settings: InferenceSettings) -> InferenceOptions:
+    """The preset's :class:`~world_model.inference_options.InferenceOptions` with the overrides."""
+    try:
+        given = InferenceOverrides.model_validate(settings.options)
+    except pydantic.ValidationError as exc:
+        line = error_line(exc, "options", InferenceOverrides)
+        raise ValueError(line.replace("options: ", "options.", 1)) from None
+    changes = given.model_dump(exclude_none=True)
+    try:
+        return dataclasses.replace(preset(settings.preset), **changes)
+    except ValueError as exc:
+        raise ValueError(f"options.{exc}") from None

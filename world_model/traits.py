@@ -19,13 +19,14 @@ import threading
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 import yaml
+from pydantic import Field
 
 from interfaces.files import atomic_write_text
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr
 
 log = logging.getLogger(__name__)
 
@@ -192,25 +193,23 @@ def parse_probability(text: str) -> float | None:
 # --- the LLM provider ---------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LlmTraitSettings:
+class LlmTraitSettings(Document):
     """Where and how to ask an OpenAI-compatible chat endpoint for traits."""
 
-    base_url: str = "http://127.0.0.1:8000"
-    model: str = "llava-v1.6"
-    prompt_file: str = str(DEFAULT_PROMPT)
-    cache_path: str = "traits_cache.json"
-    timeout_s: float = 10.0
-    retries: int = 1
-    api_key_env: str = ""  # name of an environment variable holding a bearer token
-
-    def __post_init__(self) -> None:
-        if not self.base_url.startswith(("http://", "https://")):
-            raise ValueError(f"base_url: expected an http(s) URL, got {self.base_url!r}")
-        if not 0.1 <= self.timeout_s <= 300:
-            raise ValueError(f"timeout_s: expected 0.1–300 s, got {self.timeout_s}")
-        if not 0 <= self.retries <= 10:
-            raise ValueError(f"retries: expected 0–10, got {self.retries}")
+    base_url: StrictStr = Field("http://127.0.0.1:8000", pattern=r"^https?://")
+    """The server root."""
+    model: StrictStr = "llava-v1.6"
+    """The model name the endpoint serves."""
+    prompt_file: StrictStr = str(DEFAULT_PROMPT)
+    """The prompt, with ``{object}`` and ``{trait}`` placeholders."""
+    cache_path: StrictStr = "traits_cache.json"
+    """Answers are cached here."""
+    timeout_s: StrictFloat = Field(10.0, ge=0.1, le=300, json_schema_extra={"unit": "s"})
+    """One request."""
+    retries: StrictInt = Field(1, ge=0, le=10)
+    """Extra attempts after a failure."""
+    api_key_env: StrictStr = ""
+    """Name of an environment variable holding a bearer token."""
 
 
 class LlmError(RuntimeError):
@@ -231,7 +230,14 @@ class LlmTraitProvider:
         fallback: TraitProvider | None = None,
         api_key: str | None = None,
     ) -> None:
-        LlmTraitSettings(base_url, model, str(prompt_file), str(cache_path), timeout_s, retries)
+        LlmTraitSettings(
+            base_url=base_url,
+            model=model,
+            prompt_file=str(prompt_file),
+            cache_path=str(cache_path),
+            timeout_s=timeout_s,
+            retries=retries,
+        )
         self.base_url = base_url.rstrip("/")
         self.model = model
         self.prompt = Path(prompt_file).read_text(encoding="utf-8")

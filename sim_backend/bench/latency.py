@@ -23,7 +23,6 @@ session, and reports:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import threading
 import time
@@ -420,7 +419,7 @@ def run_latency(
     )
     device = PacedArrayDevice(pcm)
     keys = Keys(robot_id="bench-latency")
-    triggers = dataclasses.replace(TriggerSettings(), debounce_s=settings.debounce_s)
+    triggers = TriggerSettings(debounce_s=settings.debounce_s)
     path = LivePath.start(session, keys, device, settings.robot_pose, triggers=triggers)
     try:
         wait_for(device.finished.is_set, timeout=duration + 10.0, poll_s=0.1)

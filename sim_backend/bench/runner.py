@@ -26,6 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from interfaces.validation import validate
 from sim_backend.episode import Episode, EpisodeError, load_episodes, save_episodes
 from sim_backend.metrics import (
     CLASSES,
@@ -171,7 +172,10 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
 def _with_preset(cfg: Any, name: str | None) -> Any:
     if name is None:
         return cfg
-    return replace(cfg, inference=replace(cfg.inference, preset=name))
+    inference = validate(
+        type(cfg.inference), {**cfg.inference.model_dump(), "preset": name}, "--inference"
+    )
+    return cfg.model_copy(update={"inference": inference})
 
 
 def _parse_agents(text: str) -> list[str]:

@@ -205,9 +205,9 @@ def test_load_classifier_detectors_and_settings_validation() -> None:
     clf = load_classifier(ClassifierSettings())
     assert isinstance(clf, SoundClassifier)
     assert clf.name == "detectors"
-    with pytest.raises(ValueError, match=r"classifier\.backend"):
+    with pytest.raises(ValueError, match=r"backend"):
         ClassifierSettings(backend="yamnet")
-    with pytest.raises(ValueError, match=r"classifier\.top_k"):
+    with pytest.raises(ValueError, match=r"top_k"):
         ClassifierSettings(top_k=0)
     with pytest.raises(FileNotFoundError, match=r"classifier\.checkpoint"):
         load_classifier(ClassifierSettings(backend="cnn"))

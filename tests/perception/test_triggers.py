@@ -62,7 +62,7 @@ def test_nan_scores_are_ignored() -> None:
 
 def test_custom_classes_and_thresholds() -> None:
     settings = TriggerSettings(
-        TriggerClasses(fires=TriggerClass(("Fire alarm", "Alarm"), threshold=0.3))
+        classes=TriggerClasses(fires=TriggerClass(labels=("Fire alarm", "Alarm"), threshold=0.3))
     )
     rules = TriggerRules(settings)
     assert rules.match([("Alarm", 0.35)], 0.0) == ("fires", "Alarm", 0.35)
@@ -71,13 +71,13 @@ def test_custom_classes_and_thresholds() -> None:
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"classes": {"flood": {"labels": ["Water"]}}}, "unknown classes"),
+        ({"classes": {"flood": {"labels": ["Water"]}}}, "flood: unknown key"),
         ({"classes": {"falls": {"labels": "Thunk"}}}, "falls"),
         ({"classes": {"falls": {"labels": []}}}, "at least one"),
         ({"classes": {"fires": {"threshold": 1.5}}}, "threshold"),
         ({"debounce_s": -1}, "debounce_s"),
         ({"debounce_s": "soon"}, "debounce_s"),
-        ({"debounse_s": 3}, "unknown keys"),
+        ({"debounse_s": 3}, "debounse_s: unknown key"),
     ],
 )
 def test_bad_config_names_the_field(doc: dict[str, object], message: str) -> None:

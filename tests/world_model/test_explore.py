@@ -14,7 +14,7 @@ import pytest
 from interfaces.action import ActionClient, ActionServer
 from interfaces.backend import ZenohBackend
 from interfaces.messages import ErrorCode
-from robot_app.config import AppConfig, ConfigError
+from robot_app.config import AppConfig, ConfigError, load_config
 from robot_app.explore import (
     Exploration,
     cache_key,
@@ -228,8 +228,8 @@ def test_settings_are_validated_by_field() -> None:
     with pytest.raises(ValueError, match="min_pixels"):
         ExploreSettings(min_pixels=0)
     with pytest.raises(ConfigError, match="explore.leg_steps"):
-        explore_settings(AppConfig(sections={"explore": {"leg_steps": 0}}))
-    assert explore_settings(AppConfig(sections={"explore": {"scan_deg": 180}})).scan_deg == 180.0
+        explore_settings(load_config(overrides={"explore.leg_steps": 0}))
+    assert explore_settings(load_config(overrides={"explore.scan_deg": 180})).scan_deg == 180.0
 
 
 def test_cached_graph_explores_each_home_once(
@@ -260,7 +260,7 @@ def test_cached_graph_explores_each_home_once(
     assert cache_key(scene_file, cfg) != key
     cached_graph(scene_file, cfg, tmp_path / "cache")
     assert len(calls) == 2
-    assert cache_key(scene_file, AppConfig(sections={"explore": {"min_pixels": 3}})) != cache_key(
+    assert cache_key(scene_file, load_config(overrides={"explore.min_pixels": 3})) != cache_key(
         scene_file, cfg
     )
     # A damaged cache entry is rebuilt, not trusted.

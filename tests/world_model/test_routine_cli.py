@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from robot_app import routine_cli
-from robot_app.config import AppConfig, RobotSettings
+from robot_app.config import AppConfig
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene
 from world_model.pdsg import SceneGraph
@@ -27,7 +27,7 @@ def parse(*argv: str) -> argparse.Namespace:
 
 
 def cfg_for(state: Path) -> AppConfig:
-    return AppConfig(robot=RobotSettings(state_dir=str(state)), sections=UTC_CFG)
+    return AppConfig.model_validate({"robot": {"state_dir": str(state)}, **UTC_CFG})
 
 
 def scripted_db(path: Path, rooms: tuple[str, ...]) -> None:
