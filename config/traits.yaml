@@ -48,6 +48,7 @@ categories:
   wardrobe:       {fire: 0.01, trip: 0.01, child_danger: 0.15}
   counter:        {fire: 0.01, trip: 0.01, child_danger: 0.05}
   coat_stand:     {fire: 0.01, trip: 0.10, child_danger: 0.15}
+  safe:           {fire: 0.01, trip: 0.02, child_danger: 0.05}
   shoe_rack:      {fire: 0.01, trip: 0.25, child_danger: 0.03}
   # on the floor
   box:            {fire: 0.02, trip: 0.45, child_danger: 0.05}

@@ -129,6 +129,8 @@ def _field_at(
             current = args[0] if part == "[key]" else args[1]
         else:
             return None, None, None
+    if info is None and typing.get_origin(current) is Annotated:
+        info = FieldInfo.from_annotation(current)  # constraints of an item type
     return owner, info, current
 
 
@@ -140,6 +142,9 @@ def _bounds(info: FieldInfo | None) -> str | None:
     """``0.05–1.0 m`` for a field with a closed range (and a unit), else None."""
     if info is None:
         return None
+    extra = info.json_schema_extra
+    if isinstance(extra, dict) and "expected" in extra:  # the field's own words
+        return str(extra["expected"])
     lo = hi = None
     for m in info.metadata:
         if isinstance(m, annotated_types.Ge | annotated_types.Gt):
@@ -148,7 +153,6 @@ def _bounds(info: FieldInfo | None) -> str | None:
             hi = m
     if lo is None or hi is None:
         return None
-    extra = info.json_schema_extra
     unit = f" {extra['unit']}" if isinstance(extra, dict) and "unit" in extra else ""
     low = lo.ge if isinstance(lo, annotated_types.Ge) else lo.gt
     high = hi.le if isinstance(hi, annotated_types.Le) else hi.lt
@@ -183,7 +187,10 @@ def _expectation(err: Any, info: FieldInfo | None) -> str:
     if kind in _EXPECTED:
         return f"expected {_EXPECTED[kind]}"
     if kind == "literal_error":
-        return "expected one of " + str(ctx.get("expected", "")).replace(" or ", ", ")
+        wanted = str(ctx.get("expected", ""))
+        if " or " not in wanted and ", " not in wanted:
+            return f"expected {wanted}"
+        return "expected one of " + wanted.replace(" or ", ", ")
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         bounds = _bounds(info)
         if bounds is not None:
@@ -251,6 +258,8 @@ def error_line(
         with contextlib.suppress(OverflowError):
             value = float(value)
     expected = _expectation(err, info)
+    if not loc and kind == "value_error":  # a whole-document check names its own path
+        return f"{source}: {expected}{tail}"
     # A custom message that says what went wrong in its own words needs no "got".
     got = f", got {excerpt(value)}" if expected.startswith("expected") else ""
     return f"{source}: {where}: {expected}{got}{tail}"

@@ -9,11 +9,26 @@ it repeats. The same record and seed always give the same episode.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+import pydantic
+from pydantic import AfterValidator, Field
+
+from interfaces.documents import iter_json_lines
+from interfaces.validation import (
+    Document,
+    DocumentError,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    excerpt,
+    validate,
+)
+from sim_backend.sound_sources import SOURCE_KINDS as SOUND_NAMES
 
 EPISODE_FORMAT = "homeemergency-episode"
 EPISODE_VERSION = 1
@@ -26,7 +41,7 @@ SOURCE_KINDS: tuple[str, ...] = ("person", "box", "suitcase", "fire", "alarm")
 PATTERNS: tuple[str, ...] = ("aperiodic", "periodic", "semi_periodic")
 
 
-class EpisodeError(ValueError):
+class EpisodeError(DocumentError):
     """An episode record is malformed; the message names the line and the field."""
 
 
@@ -91,105 +106,141 @@ class Episode:
         return p if p.is_absolute() else (base / p)
 
 
+# --- the file format ---------------------------------------------------------------
+
+MAX_COORD = 10_000.0
+MAX_EPISODE_BYTES = 256 * 1024 * 1024
+
+Coordinate = Annotated[
+    StrictFloat, Field(ge=-MAX_COORD, le=MAX_COORD, json_schema_extra={"unit": "m"})
+]
+Name = Annotated[StrictStr, Field(min_length=1, max_length=200)]
+Step = Annotated[StrictInt, Field(ge=0, le=10_000_000)]
+
+
+def _sound(name: str) -> str:
+    if name not in SOUND_NAMES:
+        raise ValueError(
+            f"unknown sound {excerpt(name)} (expected one of: {', '.join(SOUND_NAMES)})"
+        )
+    return name
+
+
+SoundName = Annotated[
+    StrictStr, Field(json_schema_extra={"enum": list(SOUND_NAMES)}), AfterValidator(_sound)
+]
+
+
+class SourceDoc(Document):
+    kind: Literal["person", "box", "suitcase", "fire", "alarm"]
+    """What makes the sound; ``person`` and ``fire`` are emergencies (positives)."""
+    room: Name
+    position: tuple[Coordinate, Coordinate]
+    size: tuple[
+        Annotated[StrictFloat, Field(gt=0.0, le=100.0)],
+        Annotated[StrictFloat, Field(gt=0.0, le=100.0)],
+    ] = (1.7, 0.5)
+    """Footprint [width, depth] the camera must see, metres."""
+    height: StrictFloat = Field(0.3, ge=0.0, le=100.0, json_schema_extra={"unit": "m"})
+    yaw: StrictFloat = Field(0.0, ge=-1000.0, le=1000.0)
+    object_id: StrictStr = Field("", max_length=200)
+    """For fires: the scene object burning."""
+
+
+class AudioDoc(Document):
+    sound: SoundName
+    """The source signal (a sound kind of the simulator)."""
+    pattern: Literal["aperiodic", "periodic", "semi_periodic"] = "aperiodic"
+    period_steps: StrictInt = Field(40, ge=1, le=10_000_000)
+    """Steps between repeats for periodic sounds."""
+    stop_step: Step | None = None
+    """semi_periodic: the sound stops after this step ..."""
+    extra_positions: tuple[tuple[Coordinate, Coordinate], ...] = Field((), max_length=1000)
+    """... or from ``extra_from_step`` on further alarms sound from these positions."""
+    extra_from_step: Step | None = None
+    level_db: StrictFloat = Field(0.0, ge=-200.0, le=200.0)
+
+
+class EpisodeFile(Document):
+    """One line of an episode file (``homeemergency-episode``, JSON Lines)."""
+
+    format: Literal["homeemergency-episode"]
+    version: StrictInt
+    """The format version (this program reads 1)."""
+    id: Name
+    scene: Annotated[StrictStr, Field(min_length=1, max_length=4096)]
+    """The scene file, relative to the episode file's folder unless absolute."""
+    seed: StrictInt = Field(ge=0, lt=2**63)
+    start: tuple[Coordinate, Coordinate, Annotated[StrictFloat, Field(ge=-1000.0, le=1000.0)]]
+    """The robot's start pose [x, y, yaw (rad)]."""
+    hour: StrictFloat = Field(ge=0.0, lt=24.0)
+    heatmap: dict[Name, Annotated[StrictFloat, Field(ge=0.0, le=1e6)]] = Field(
+        min_length=1, max_length=10_000
+    )
+    """The (noisy) activity heatmap the agent is given: room → weight."""
+    emergency_class: Literal["falls", "fires"]
+    positive: StrictBool
+    source: SourceDoc
+    audio: AudioDoc
+    step_budget: StrictInt = Field(500, ge=1, le=10_000_000)
+    distractors: tuple[SoundName, ...] = Field((), max_length=1000)
+    """Other sounds playing during the episode."""
+    meta: dict[StrictStr, Any] = Field(default_factory=dict)
+    """Free-form notes of the generator (household, activity …)."""
+
+    @pydantic.field_validator("version")
+    @classmethod
+    def _readable_version(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"expected a positive integer, got {excerpt(value)}")
+        if value > EPISODE_VERSION:
+            raise ValueError(
+                f"{excerpt(value)} is newer than this program reads ({EPISODE_VERSION})"
+            )
+        return value
+
+    @pydantic.model_validator(mode="after")
+    def _source_matches_positive(self) -> EpisodeFile:
+        emergency = self.source.kind in ("person", "fire")
+        if emergency != self.positive:
+            raise ValueError(
+                f"source.kind: {self.source.kind!r} does not match positive={self.positive}"
+            )
+        return self
+
+    def to_episode(self) -> Episode:
+        src, aud = self.source, self.audio
+        return Episode(
+            self.id,
+            self.scene,
+            self.seed,
+            self.start,
+            self.hour,
+            dict(self.heatmap),
+            self.emergency_class,
+            self.positive,
+            Source(src.kind, src.room, src.position, src.size, src.height, src.yaw, src.object_id),
+            AudioSpec(
+                aud.sound,
+                aud.pattern,
+                aud.period_steps,
+                aud.stop_step,
+                aud.extra_positions,
+                aud.extra_from_step,
+                aud.level_db,
+            ),
+            self.step_budget,
+            self.distractors,
+            dict(self.meta),
+        )
+
+
 def parse_episode(doc: Any, where: str = "episode") -> Episode:
-    if not isinstance(doc, dict):
-        raise EpisodeError(f"{where}: expected a JSON object")
-    if doc.get("format") != EPISODE_FORMAT:
-        raise EpisodeError(
-            f"{where}.format: expected {EPISODE_FORMAT!r}, got {doc.get('format')!r}"
-        )
-    version = doc.get("version")
-    if not isinstance(version, int) or version < 1:
-        raise EpisodeError(f"{where}.version: expected a positive integer, got {version!r}")
-    if version > EPISODE_VERSION:
-        raise EpisodeError(
-            f"{where}.version: {version} is newer than this program reads ({EPISODE_VERSION})"
-        )
-    eid = _str(doc, "id", where)
-    scene = _str(doc, "scene", where)
-    seed = _int(doc, "seed", where)
-    start = _nums(doc.get("start"), 3, f"{where}.start")
-    hour = _num(doc.get("hour"), f"{where}.hour")
-    if not 0.0 <= hour < 24.0:
-        raise EpisodeError(f"{where}.hour: expected 0 <= hour < 24, got {hour}")
-    heat = doc.get("heatmap")
-    if not isinstance(heat, dict) or not heat:
-        raise EpisodeError(f"{where}.heatmap: expected a non-empty object room -> probability")
-    heatmap = {}
-    for k, v in heat.items():
-        p = _num(v, f"{where}.heatmap.{k}")
-        if p < 0:
-            raise EpisodeError(f"{where}.heatmap.{k}: must not be negative, got {p}")
-        heatmap[str(k)] = p
-    eclass = _str(doc, "emergency_class", where)
-    if eclass not in ("falls", "fires"):
-        raise EpisodeError(f"{where}.emergency_class: expected 'falls' or 'fires', got {eclass!r}")
-    positive = doc.get("positive")
-    if not isinstance(positive, bool):
-        raise EpisodeError(f"{where}.positive: expected true or false, got {positive!r}")
-    sd = doc.get("source")
-    if not isinstance(sd, dict):
-        raise EpisodeError(f"{where}.source: expected an object")
-    kind = _str(sd, "kind", f"{where}.source")
-    if kind not in SOURCE_KINDS:
-        raise EpisodeError(
-            f"{where}.source.kind: expected one of {', '.join(SOURCE_KINDS)}, got {kind!r}"
-        )
-    source = Source(
-        kind=kind,
-        room=_str(sd, "room", f"{where}.source"),
-        position=_nums(sd.get("position"), 2, f"{where}.source.position"),
-        size=_nums(sd.get("size", [1.7, 0.5]), 2, f"{where}.source.size"),
-        height=_num(sd.get("height", 0.3), f"{where}.source.height"),
-        yaw=_num(sd.get("yaw", 0.0), f"{where}.source.yaw"),
-        object_id=str(sd.get("object_id", "")),
-    )
-    if source.is_emergency != positive:
-        raise EpisodeError(f"{where}.source.kind: {kind!r} does not match positive={positive}")
-    ad = doc.get("audio")
-    if not isinstance(ad, dict):
-        raise EpisodeError(f"{where}.audio: expected an object")
-    pattern = _str(ad, "pattern", f"{where}.audio")
-    if pattern not in PATTERNS:
-        raise EpisodeError(
-            f"{where}.audio.pattern: expected one of {', '.join(PATTERNS)}, got {pattern!r}"
-        )
-    extra = ad.get("extra_positions", [])
-    if not isinstance(extra, list):
-        raise EpisodeError(f"{where}.audio.extra_positions: expected a list of [x, y]")
-    audio = AudioSpec(
-        sound=_str(ad, "sound", f"{where}.audio"),
-        pattern=pattern,
-        period_steps=_int(ad, "period_steps", f"{where}.audio", default=40, minimum=1),
-        stop_step=_opt_int(ad, "stop_step", f"{where}.audio"),
-        extra_positions=tuple(
-            _nums(p, 2, f"{where}.audio.extra_positions[{i}]") for i, p in enumerate(extra)
-        ),
-        extra_from_step=_opt_int(ad, "extra_from_step", f"{where}.audio"),
-        level_db=_num(ad.get("level_db", 0.0), f"{where}.audio.level_db"),
-    )
-    budget = _int(doc, "step_budget", where, default=500, minimum=1)
-    distractors = doc.get("distractors", [])
-    if not isinstance(distractors, list) or not all(isinstance(d, str) for d in distractors):
-        raise EpisodeError(f"{where}.distractors: expected a list of sound names")
-    meta = doc.get("meta", {})
-    if not isinstance(meta, dict):
-        raise EpisodeError(f"{where}.meta: expected an object")
-    return Episode(
-        eid,
-        scene,
-        seed,
-        start,
-        hour,
-        heatmap,
-        eclass,
-        positive,
-        source,
-        audio,
-        budget,
-        tuple(distractors),
-        meta,
-    )
+    """Validate one decoded episode record; errors name ``where`` and the field."""
+    try:
+        return validate(EpisodeFile, doc, where).to_episode()
+    except DocumentError as exc:
+        raise EpisodeError(str(exc)) from None
 
 
 def load_episodes(path: str | Path) -> list[Episode]:
@@ -200,18 +251,12 @@ def load_episodes(path: str | Path) -> list[Episode]:
 def iter_episodes(path: str | Path) -> Iterator[Episode]:
     path = Path(path)
     try:
-        fh = path.open(encoding="utf-8")
-    except OSError as exc:
-        raise EpisodeError(f"{path}: cannot read episode file ({exc.strerror})") from exc
-    with fh:
-        for n, line in enumerate(fh, start=1):
-            if not line.strip():
-                continue
-            try:
-                doc = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise EpisodeError(f"{path}:{n}: not valid JSON ({exc.msg})") from exc
+        for n, doc in iter_json_lines(path, MAX_EPISODE_BYTES, "episode file"):
             yield parse_episode(doc, f"{path}:{n}")
+    except EpisodeError:
+        raise
+    except DocumentError as exc:
+        raise EpisodeError(str(exc)) from None
 
 
 def save_episodes(episodes: Iterable[Episode], path: str | Path) -> None:
@@ -219,37 +264,3 @@ def save_episodes(episodes: Iterable[Episode], path: str | Path) -> None:
 
     text = "".join(json.dumps(e.to_json(), separators=(",", ":")) + "\n" for e in episodes)
     atomic_write_text(Path(path), text)
-
-
-def _str(doc: dict[str, Any], key: str, where: str) -> str:
-    v = doc.get(key)
-    if not isinstance(v, str) or not v:
-        raise EpisodeError(f"{where}.{key}: expected a non-empty string, got {v!r}")
-    return v
-
-
-def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise EpisodeError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
-
-
-def _int(
-    doc: dict[str, Any], key: str, where: str, default: int | None = None, minimum: int = 0
-) -> int:
-    v = doc.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-        raise EpisodeError(f"{where}.{key}: expected an integer >= {minimum}, got {v!r}")
-    return v
-
-
-def _opt_int(doc: dict[str, Any], key: str, where: str) -> int | None:
-    if doc.get(key) is None:
-        return None
-    return _int(doc, key, where)
-
-
-def _nums(v: Any, n: int, where: str) -> Any:
-    if not isinstance(v, list | tuple) or len(v) != n:
-        raise EpisodeError(f"{where}: expected a list of {n} numbers, got {v!r}")
-    return tuple(_num(x, f"{where}[{i}]") for i, x in enumerate(v))

@@ -10,18 +10,36 @@ A scene is one JSON document in metres, in a 2-D frame with x right and y up::
                   "position": [x, y], "size": [w, d], "height": 0.9, "yaw": 0.0,
                   "traits": {"fire": 0.8}}]}
 
-Reading validates everything and raises :class:`SceneError` naming the field
-(``rooms[2].polygons[0]: needs at least 3 points``), never a bare KeyError.
+Reading validates everything against :class:`SceneFile` (a pydantic model: unknown
+keys, non-finite or absurd numbers and unknown room types or object categories are
+rejected) and raises :class:`SceneError` with one line naming the file and the field
+(``home.json: rooms[2].polygons[0]: needs at least 3 points, got 2``).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import pydantic
+from pydantic import AfterValidator, Field
+
+from interfaces.documents import parse_json, read_text
+from interfaces.validation import (
+    Document,
+    DocumentError,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    excerpt,
+    validate,
+)
+from world_model.traits import DEFAULT_TABLE, TableTraitProvider, normalise_category
 
 SCENE_FORMAT = "homeemergency-scene"
 SCENE_VERSION = 1
@@ -61,7 +79,7 @@ FIRE_SOURCES: tuple[str, ...] = (
 Point = tuple[float, float]
 
 
-class SceneError(ValueError):
+class SceneError(DocumentError):
     """A scene file is malformed; the message names the file and the field."""
 
 
@@ -204,23 +222,193 @@ class Scene:
         }
 
 
+# --- the file format ---------------------------------------------------------------
+
+# Homes are metres across; anything past this is a typo or an attack (1e308, 2**63).
+MAX_COORD = 10_000.0
+MAX_SCENE_BYTES = 64 * 1024 * 1024
+MAX_ITEMS = 100_000
+
+Coordinate = Annotated[
+    StrictFloat, Field(ge=-MAX_COORD, le=MAX_COORD, json_schema_extra={"unit": "m"})
+]
+PointDoc = tuple[Coordinate, Coordinate]
+Id = Annotated[StrictStr, Field(min_length=1, max_length=200)]
+Probability = Annotated[
+    StrictFloat, Field(ge=0.0, le=1.0, json_schema_extra={"expected": "a probability in [0, 1]"})
+]
+
+
+def _polygon(points: list[Point]) -> list[Point]:
+    if len(points) < 3:
+        raise ValueError(f"needs at least 3 points, got {len(points)}")
+    if abs(_shoelace(points)) < 1e-6:
+        raise ValueError("has zero area")
+    return points
+
+
+PolygonDoc = Annotated[list[PointDoc], Field(max_length=MAX_ITEMS), AfterValidator(_polygon)]
+
+
+class RoomDoc(Document):
+    id: Id
+    """Unique room id; ``outside`` is reserved (a door to the outside names it)."""
+    type: StrictStr = Field(json_schema_extra={"enum": list(ROOM_TYPES)})
+    """One of the room types."""
+    polygons: list[PolygonDoc] = Field(min_length=1, max_length=MAX_ITEMS)
+    """The floor as one or more polygons of [x, y] points (at least 3, non-zero area)."""
+
+    @pydantic.field_validator("id")
+    @classmethod
+    def _not_reserved(cls, value: str) -> str:
+        if value == OUTSIDE:
+            raise ValueError(f"{OUTSIDE!r} is reserved")
+        return value
+
+    @pydantic.field_validator("type")
+    @classmethod
+    def _known_type(cls, value: str) -> str:
+        if value not in ROOM_TYPES:
+            raise ValueError(f"{excerpt(value)} is not one of {', '.join(ROOM_TYPES)}")
+        return value
+
+
+class DoorDoc(Document):
+    id: Id
+    rooms: tuple[Id, Id]
+    """The two rooms the door joins (or a room and ``outside``)."""
+    segment: tuple[PointDoc, PointDoc]
+    """The opening, from one jamb to the other (at least 0.5 m wide)."""
+
+    @pydantic.field_validator("rooms")
+    @classmethod
+    def _two_rooms(cls, value: tuple[str, str]) -> tuple[str, str]:
+        if value[0] == value[1]:
+            raise ValueError(f"a door joins two different rooms, got {excerpt(value[0])} twice")
+        return value
+
+    @pydantic.field_validator("segment")
+    @classmethod
+    def _wide_enough(cls, value: tuple[Point, Point]) -> tuple[Point, Point]:
+        (x0, y0), (x1, y1) = value
+        width = math.hypot(x1 - x0, y1 - y0)
+        if width < 0.5:
+            raise ValueError(f"opening is {width:.2f} m wide, at least 0.5 m expected")
+        return value
+
+
+class WallDoc(Document):
+    segment: tuple[PointDoc, PointDoc]
+    thickness: StrictFloat = Field(0.1, gt=0.0, le=1.0, json_schema_extra={"unit": "m"})
+
+
+class ObjectDoc(Document):
+    id: Id
+    category: StrictStr = Field(min_length=1, max_length=200)
+    """An object category of the trait table (``config/traits.yaml``)."""
+    room: Id
+    position: PointDoc
+    size: tuple[
+        Annotated[StrictFloat, Field(gt=0.0, le=100.0)],
+        Annotated[StrictFloat, Field(gt=0.0, le=100.0)],
+    ]
+    """Footprint [width, depth] in metres, both positive."""
+    height: StrictFloat = Field(ge=0.0, le=100.0, json_schema_extra={"unit": "m"})
+    yaw: StrictFloat = Field(0.0, ge=-1000.0, le=1000.0)
+    """Radians."""
+    traits: dict[StrictStr, Probability] = Field(default_factory=dict, max_length=100)
+    """Per-object trait probabilities (``fire``, ``trip``, ``child_danger``), over the table's."""
+
+    @pydantic.field_validator("category")
+    @classmethod
+    def _known_category(cls, value: str) -> str:
+        known = known_categories()
+        if normalise_category(value) not in known:
+            raise ValueError(
+                f"unknown object category {excerpt(value)} (not in the trait table "
+                f"config/traits.yaml, e.g. {', '.join(sorted(known)[:4])}, …)"
+            )
+        return value
+
+
+class SceneFile(Document):
+    """A scene file (``homeemergency-scene``): the home a robot lives in, in metres."""
+
+    format: Literal["homeemergency-scene"]
+    version: StrictInt
+    """The format version (this program reads 1)."""
+    name: Id
+    units: Literal["m"] = "m"
+    rooms: list[RoomDoc] = Field(min_length=1, max_length=MAX_ITEMS)
+    doors: list[DoorDoc] = Field(default_factory=list, max_length=MAX_ITEMS)
+    walls: list[WallDoc] = Field(default_factory=list, max_length=MAX_ITEMS)
+    """Optional extra walls (the room outlines already bound the floor)."""
+    objects: list[ObjectDoc] = Field(default_factory=list, max_length=MAX_ITEMS)
+
+    @pydantic.field_validator("version")
+    @classmethod
+    def _readable_version(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"expected a positive integer, got {excerpt(value)}")
+        if value > SCENE_VERSION:
+            raise ValueError(f"{excerpt(value)} is newer than this program reads ({SCENE_VERSION})")
+        return value
+
+    @pydantic.model_validator(mode="after")
+    def _references(self) -> SceneFile:
+        """Ids unique; doors and objects name rooms that exist (messages carry the path)."""
+        for where, items in (
+            ("rooms", self.rooms),
+            ("doors", self.doors),
+            ("objects", self.objects),
+        ):
+            seen: set[str] = set()
+            for i, item in enumerate(items):
+                if item.id in seen:
+                    raise ValueError(f"{where}[{i}].id: duplicate id {excerpt(item.id)}")
+                seen.add(item.id)
+        rooms = {r.id for r in self.rooms}
+        for i, d in enumerate(self.doors):
+            for r in d.rooms:
+                if r != OUTSIDE and r not in rooms:
+                    raise ValueError(f"doors[{i}].rooms: unknown room {excerpt(r)}")
+        for i, o in enumerate(self.objects):
+            if o.room not in rooms:
+                raise ValueError(f"objects[{i}].room: unknown room {excerpt(o.room)}")
+        return self
+
+    def to_scene(self) -> Scene:
+        return Scene(
+            self.name,
+            tuple(Room(r.id, r.type, tuple(tuple(p) for p in r.polygons)) for r in self.rooms),
+            tuple(Door(d.id, d.rooms, d.segment) for d in self.doors),
+            tuple(
+                SceneObject(
+                    o.id, o.category, o.room, o.position, o.size, o.height, o.yaw, dict(o.traits)
+                )
+                for o in self.objects
+            ),
+            tuple(Wall(w.segment, w.thickness) for w in self.walls),
+            self.version,
+        )
+
+
+@functools.cache
+def known_categories() -> frozenset[str]:
+    """Object categories a scene may use: those of the shipped trait table."""
+    return frozenset(
+        c for c in TableTraitProvider.from_yaml(DEFAULT_TABLE).categories if c != "default"
+    )
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; errors name the file and the field."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(f"{path}: cannot read scene file ({exc.strerror})") from exc
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SceneError(
-            f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
-        ) from exc
-    try:
-        return parse_scene(doc)
-    except SceneError as exc:
-        raise SceneError(f"{path}: {exc}") from exc
+        doc = parse_json(read_text(path, MAX_SCENE_BYTES, "scene file"), str(path))
+        return validate(SceneFile, doc, str(path)).to_scene()
+    except DocumentError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
@@ -229,170 +417,12 @@ def save_scene(scene: Scene, path: str | Path) -> None:
     atomic_write_text(Path(path), json.dumps(scene.to_json(), indent=1))
 
 
-def parse_scene(doc: Any) -> Scene:
+def parse_scene(doc: Any, source: str = "scene") -> Scene:
     """Validate a decoded scene document and build a :class:`Scene`."""
-    if not isinstance(doc, dict):
-        raise SceneError("top level: expected a JSON object")
-    fmt = doc.get("format")
-    if fmt != SCENE_FORMAT:
-        raise SceneError(f"format: expected {SCENE_FORMAT!r}, got {fmt!r}")
-    version = doc.get("version")
-    if not isinstance(version, int) or isinstance(version, bool):
-        raise SceneError(f"version: expected an integer, got {version!r}")
-    if version > SCENE_VERSION:
-        raise SceneError(f"version: {version} is newer than this program reads ({SCENE_VERSION})")
-    units = doc.get("units", "m")
-    if units != "m":
-        raise SceneError(f"units: only metres ('m') are supported, got {units!r}")
-    name = _str(doc, "name", "name")
-
-    rooms_doc = _list(doc, "rooms", "rooms")
-    if not rooms_doc:
-        raise SceneError("rooms: a scene needs at least one room")
-    rooms: list[Room] = []
-    for i, rd in enumerate(rooms_doc):
-        where = f"rooms[{i}]"
-        _obj(rd, where)
-        rid = _str(rd, "id", f"{where}.id")
-        if rid == OUTSIDE:
-            raise SceneError(f"{where}.id: {OUTSIDE!r} is reserved")
-        rtype = _str(rd, "type", f"{where}.type")
-        if rtype not in ROOM_TYPES:
-            raise SceneError(f"{where}.type: {rtype!r} is not one of {', '.join(ROOM_TYPES)}")
-        polys_doc = _list(rd, "polygons", f"{where}.polygons")
-        if not polys_doc:
-            raise SceneError(f"{where}.polygons: needs at least one polygon")
-        polys = []
-        for j, pd in enumerate(polys_doc):
-            poly = _points(pd, f"{where}.polygons[{j}]")
-            if len(poly) < 3:
-                raise SceneError(f"{where}.polygons[{j}]: needs at least 3 points, got {len(poly)}")
-            if abs(_shoelace(poly)) < 1e-6:
-                raise SceneError(f"{where}.polygons[{j}]: has zero area")
-            polys.append(poly)
-        rooms.append(Room(rid, rtype, tuple(polys)))
-    _unique([r.id for r in rooms], "rooms")
-    room_ids = {r.id for r in rooms}
-
-    doors: list[Door] = []
-    for i, dd in enumerate(_list(doc, "doors", "doors", default=[])):
-        where = f"doors[{i}]"
-        _obj(dd, where)
-        did = _str(dd, "id", f"{where}.id")
-        pair = _list(dd, "rooms", f"{where}.rooms")
-        if len(pair) != 2 or not all(isinstance(p, str) for p in pair):
-            raise SceneError(f"{where}.rooms: expected two room ids, got {pair!r}")
-        for p in pair:
-            if p != OUTSIDE and p not in room_ids:
-                raise SceneError(f"{where}.rooms: unknown room {p!r}")
-        if pair[0] == pair[1]:
-            raise SceneError(
-                f"{where}.rooms: a door joins two different rooms, got {pair[0]!r} twice"
-            )
-        seg = _points(dd.get("segment"), f"{where}.segment")
-        if len(seg) != 2:
-            raise SceneError(f"{where}.segment: expected two points, got {len(seg)}")
-        door = Door(did, (pair[0], pair[1]), (seg[0], seg[1]))
-        if door.width < 0.5:
-            raise SceneError(
-                f"{where}.segment: opening is {door.width:.2f} m wide, at least 0.5 m expected"
-            )
-        doors.append(door)
-    _unique([d.id for d in doors], "doors")
-
-    walls: list[Wall] = []
-    for i, wd in enumerate(_list(doc, "walls", "walls", default=[])):
-        where = f"walls[{i}]"
-        _obj(wd, where)
-        seg = _points(wd.get("segment"), f"{where}.segment")
-        if len(seg) != 2:
-            raise SceneError(f"{where}.segment: expected two points, got {len(seg)}")
-        thickness = _num(wd.get("thickness", 0.1), f"{where}.thickness")
-        if not 0.0 < thickness <= 1.0:
-            raise SceneError(f"{where}.thickness: expected a value in (0, 1] m, got {thickness}")
-        walls.append(Wall((seg[0], seg[1]), thickness))
-
-    objects: list[SceneObject] = []
-    for i, od in enumerate(_list(doc, "objects", "objects", default=[])):
-        where = f"objects[{i}]"
-        _obj(od, where)
-        oid = _str(od, "id", f"{where}.id")
-        category = _str(od, "category", f"{where}.category")
-        room = _str(od, "room", f"{where}.room")
-        if room not in room_ids:
-            raise SceneError(f"{where}.room: unknown room {room!r}")
-        pos = _points([od.get("position")], f"{where}.position")[0]
-        size_pts = _points([od.get("size")], f"{where}.size")[0]
-        if size_pts[0] <= 0 or size_pts[1] <= 0:
-            raise SceneError(f"{where}.size: both sides must be positive, got {list(size_pts)}")
-        height = _num(od.get("height"), f"{where}.height")
-        if height < 0:
-            raise SceneError(f"{where}.height: must not be negative, got {height}")
-        yaw = _num(od.get("yaw", 0.0), f"{where}.yaw")
-        traits_doc = od.get("traits", {})
-        if not isinstance(traits_doc, dict):
-            raise SceneError(f"{where}.traits: expected an object of trait -> probability")
-        traits: dict[str, float] = {}
-        for k, v in traits_doc.items():
-            p = _num(v, f"{where}.traits.{k}")
-            if not 0.0 <= p <= 1.0:
-                raise SceneError(f"{where}.traits.{k}: expected a probability in [0, 1], got {p}")
-            traits[str(k)] = p
-        objects.append(SceneObject(oid, category, room, pos, size_pts, height, yaw, traits))
-    _unique([o.id for o in objects], "objects")
-
-    return Scene(name, tuple(rooms), tuple(doors), tuple(objects), tuple(walls), version)
-
-
-# --- validation helpers -------------------------------------------------------
-
-
-def _obj(value: Any, where: str) -> None:
-    if not isinstance(value, dict):
-        raise SceneError(f"{where}: expected a JSON object, got {type(value).__name__}")
-
-
-def _str(doc: Mapping[str, Any], key: str, where: str) -> str:
-    value = doc.get(key)
-    if not isinstance(value, str) or not value:
-        raise SceneError(f"{where}: expected a non-empty string, got {value!r}")
-    return value
-
-
-def _list(
-    doc: Mapping[str, Any], key: str, where: str, default: list[Any] | None = None
-) -> list[Any]:
-    if key not in doc and default is not None:
-        return default
-    value = doc.get(key)
-    if not isinstance(value, list):
-        raise SceneError(f"{where}: expected a list, got {type(value).__name__}")
-    return value
-
-
-def _num(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise SceneError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _points(value: Any, where: str) -> tuple[Point, ...]:
-    if not isinstance(value, list):
-        raise SceneError(f"{where}: expected a list of [x, y] points, got {type(value).__name__}")
-    pts = []
-    for k, p in enumerate(value):
-        if not isinstance(p, Sequence) or isinstance(p, str) or len(p) != 2:
-            raise SceneError(f"{where}[{k}]: expected [x, y], got {p!r}")
-        pts.append((_num(p[0], f"{where}[{k}][0]"), _num(p[1], f"{where}[{k}][1]")))
-    return tuple(pts)
-
-
-def _unique(ids: list[str], where: str) -> None:
-    seen: set[str] = set()
-    for i, x in enumerate(ids):
-        if x in seen:
-            raise SceneError(f"{where}[{i}].id: duplicate id {x!r}")
-        seen.add(x)
+    try:
+        return validate(SceneFile, doc, source).to_scene()
+    except DocumentError as exc:
+        raise SceneError(str(exc)) from None
 
 
 # --- geometry ---------------------------------------------------------------------

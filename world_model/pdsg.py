@@ -13,9 +13,22 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import pydantic
+from pydantic import Field
+
+from interfaces.documents import MiB, parse_json, read_text
 from interfaces.files import atomic_write_text
+from interfaces.validation import (
+    Document,
+    DocumentError,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    excerpt,
+    validate,
+)
 from world_model.maps import GridMap
 from world_model.places import PlacesGraph
 
@@ -24,7 +37,7 @@ GRAPH_VERSION = 1
 LAYERS = ("rooms", "places", "objects", "agents")
 
 
-class GraphFileError(ValueError):
+class GraphFileError(DocumentError):
     """A P-DSG file is unreadable, corrupted or from a newer version."""
 
 
@@ -189,57 +202,13 @@ class SceneGraph:
 
     @classmethod
     def from_json(cls, doc: Any, where: str = "graph") -> SceneGraph:
+        """Validate a decoded P-DSG document (:class:`GraphFile`) and build the graph."""
         if not isinstance(doc, dict) or doc.get("format") != GRAPH_FORMAT:
             raise GraphFileError(f"{where}: not a {GRAPH_FORMAT} document")
-        version = doc.get("version")
-        if not isinstance(version, int) or version < 1:
-            raise GraphFileError(f"{where}: version must be a positive integer, got {version!r}")
-        if version > GRAPH_VERSION:
-            raise GraphFileError(
-                f"{where}: version {version} is newer than this program reads ({GRAPH_VERSION})"
-            )
         try:
-            return cls(
-                rooms=[
-                    RoomNode(
-                        r["symbol"], r["id"], r["type"], tuple(r["centroid"]), float(r["free_area"])
-                    )
-                    for r in doc["rooms"]
-                ],
-                places=[
-                    PlaceNode(
-                        p["symbol"],
-                        tuple(p["position"]),
-                        p["room"],
-                        tuple(p["door"]) if p.get("door") else None,
-                    )
-                    for p in doc["places"]
-                ],
-                objects=[
-                    ObjectNode(
-                        o["symbol"],
-                        o["id"],
-                        o["category"],
-                        o["room"],
-                        tuple(o["position"]),
-                        tuple(o["size"]),
-                        float(o["height"]),
-                        {k: float(v) for k, v in o.get("traits", {}).items()},
-                        o.get("source", "observed"),
-                    )
-                    for o in doc["objects"]
-                ],
-                agents=[
-                    AgentNode(
-                        a["symbol"], a["kind"], {k: float(v) for k, v in a["room_probs"].items()}
-                    )
-                    for a in doc["agents"]
-                ],
-                intra_edges=[Edge(e["source"], e["target"], e["kind"]) for e in doc["intra_edges"]],
-                inter_edges=[Edge(e["source"], e["target"], e["kind"]) for e in doc["inter_edges"]],
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise GraphFileError(f"{where}: malformed field ({type(exc).__name__}: {exc})") from exc
+            return validate(GraphFile, doc, where).to_graph()
+        except DocumentError as exc:
+            raise GraphFileError(str(exc)) from None
 
     def save(self, path: str | Path) -> None:
         """Write atomically, keeping the previous good file as ``<name>.bak``."""
@@ -258,15 +227,18 @@ class SceneGraph:
     def load(cls, path: str | Path) -> SceneGraph:
         path = Path(path)
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise GraphFileError(f"{path}: cannot read ({exc.strerror})") from exc
-        except json.JSONDecodeError as exc:
+            text = read_text(path, MAX_GRAPH_BYTES, "P-DSG file")
+        except DocumentError as exc:
+            message = str(exc)
+            if "not UTF-8" in message or "larger than" in message:
+                message = f"{path}: corrupted ({message.removeprefix(f'{path}: ')})"
+            raise GraphFileError(message) from None
+        try:
+            doc = parse_json(text, str(path))
+        except DocumentError as exc:
             raise GraphFileError(
-                f"{path}: corrupted (not JSON: {exc.msg} at line {exc.lineno})"
-            ) from exc
-        except UnicodeDecodeError as exc:
-            raise GraphFileError(f"{path}: corrupted (not UTF-8 text at byte {exc.start})") from exc
+                f"{path}: corrupted ({str(exc).removeprefix(f'{path}: ')})"
+            ) from None
         return cls.from_json(doc, str(path))
 
     @classmethod
@@ -280,3 +252,128 @@ class SceneGraph:
             if backup.exists():
                 return cls.load(backup)
             raise first
+
+
+# --- the file format ---------------------------------------------------------------
+
+MAX_GRAPH_BYTES = 256 * MiB
+MAX_COORD = 10_000.0
+MAX_NODES = 1_000_000
+
+Coordinate = Annotated[
+    StrictFloat, Field(ge=-MAX_COORD, le=MAX_COORD, json_schema_extra={"unit": "m"})
+]
+Point = tuple[Coordinate, Coordinate]
+Symbol = Annotated[StrictStr, Field(min_length=1, max_length=64)]
+Name = Annotated[StrictStr, Field(max_length=200)]
+Probability = Annotated[
+    StrictFloat, Field(ge=0.0, le=1.0, json_schema_extra={"expected": "a probability in [0, 1]"})
+]
+Size = Annotated[StrictFloat, Field(ge=0.0, le=100.0)]
+
+
+class RoomNodeDoc(Document):
+    symbol: Symbol
+    """``R0``, ``R1`` …"""
+    id: Name
+    type: Name
+    centroid: Point
+    free_area: StrictFloat = Field(ge=0.0, le=1e8)
+    """Square metres the robot can reach."""
+
+
+class PlaceNodeDoc(Document):
+    symbol: Symbol
+    """``p0``, ``p1`` …"""
+    position: Point
+    room: Name
+    door: tuple[Name, Name] | None = None
+    """The two rooms, for a place in a doorway."""
+
+
+class ObjectNodeDoc(Document):
+    symbol: Symbol
+    """``O0``, ``O1`` …"""
+    id: Name
+    category: Name
+    room: Name
+    position: Point
+    size: tuple[Size, Size]
+    height: Size
+    traits: dict[Name, Probability] = Field(default_factory=dict, max_length=100)
+    source: Literal["observed", "given"] = "observed"
+    """``observed`` (seen during exploration) or ``given`` (from a scene file)."""
+
+
+class AgentNodeDoc(Document):
+    symbol: Symbol
+    """``a0`` …"""
+    kind: Name
+    room_probs: dict[Name, Annotated[StrictFloat, Field(ge=0.0, le=1e6)]] = Field(
+        max_length=MAX_NODES
+    )
+    """P(agent | room), the probabilistic edges to rooms."""
+
+
+class EdgeDoc(Document):
+    source: Symbol
+    target: Annotated[StrictStr, Field(max_length=64)]
+    kind: Literal["door", "traversable", "in_room", "near_place"]
+
+
+class GraphFile(Document):
+    """A saved P-DSG (``homeemergency-pdsg``): layers in order, then the edges."""
+
+    format: Literal["homeemergency-pdsg"]
+    version: StrictInt
+    """The format version (this program reads 1)."""
+    layers: tuple[Name, ...] = LAYERS
+    rooms: list[RoomNodeDoc] = Field(max_length=MAX_NODES)
+    places: list[PlaceNodeDoc] = Field(max_length=MAX_NODES)
+    objects: list[ObjectNodeDoc] = Field(max_length=MAX_NODES)
+    agents: list[AgentNodeDoc] = Field(max_length=MAX_NODES)
+    intra_edges: list[EdgeDoc] = Field(max_length=10 * MAX_NODES)
+    """Edges within a layer: room–room through a door, place–place."""
+    inter_edges: list[EdgeDoc] = Field(max_length=10 * MAX_NODES)
+    """Edges between layers: place→room, object→room, object→place."""
+
+    @pydantic.field_validator("version")
+    @classmethod
+    def _readable_version(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"expected a positive integer, got {excerpt(value)}")
+        if value > GRAPH_VERSION:
+            raise ValueError(
+                f"version {excerpt(value)} is newer than this program reads ({GRAPH_VERSION})"
+            )
+        return value
+
+    @pydantic.field_validator("layers")
+    @classmethod
+    def _layers_in_order(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if tuple(value) != LAYERS:
+            raise ValueError(f"expected the layers {', '.join(LAYERS)} in this order")
+        return value
+
+    def to_graph(self) -> SceneGraph:
+        return SceneGraph(
+            rooms=[RoomNode(r.symbol, r.id, r.type, r.centroid, r.free_area) for r in self.rooms],
+            places=[PlaceNode(p.symbol, p.position, p.room, p.door) for p in self.places],
+            objects=[
+                ObjectNode(
+                    o.symbol,
+                    o.id,
+                    o.category,
+                    o.room,
+                    o.position,
+                    o.size,
+                    o.height,
+                    dict(o.traits),
+                    o.source,
+                )
+                for o in self.objects
+            ],
+            agents=[AgentNode(a.symbol, a.kind, dict(a.room_probs)) for a in self.agents],
+            intra_edges=[Edge(e.source, e.target, e.kind) for e in self.intra_edges],
+            inter_edges=[Edge(e.source, e.target, e.kind) for e in self.inter_edges],
+        )

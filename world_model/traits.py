@@ -20,13 +20,14 @@ import urllib.error
 import urllib.request
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Annotated, Any, Literal, Protocol
 
-import yaml
+import pydantic
 from pydantic import Field
 
+from interfaces.documents import read_yaml
 from interfaces.files import atomic_write_text
-from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr, validate
 
 log = logging.getLogger(__name__)
 
@@ -96,25 +97,11 @@ class TableTraitProvider:
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_TABLE) -> TableTraitProvider:
-        """Load a trait table; errors name the file and field."""
-        path = Path(path)
-        try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read trait table: {exc}") from exc
-        if not isinstance(doc, dict):
-            raise ValueError(f"{path}: expected a mapping at the top level")
-        if doc.get("format") != TRAITS_FORMAT:
-            raise ValueError(
-                f"{path}: format: expected {TRAITS_FORMAT!r}, got {doc.get('format')!r}"
-            )
-        cats = doc.get("categories")
-        if not isinstance(cats, dict):
-            raise ValueError(f"{path}: categories: expected a mapping of category → traits")
-        try:
-            return cls(cats)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from exc
+        """Load a trait table (:class:`TraitsFile`); errors name the file and field."""
+        doc = validate(TraitsFile, read_yaml(path, what="trait table"), str(path))
+        return cls(
+            {name: row.model_dump(exclude_none=True) for name, row in doc.categories.items()}
+        )
 
     @property
     def categories(self) -> tuple[str, ...]:
@@ -142,6 +129,47 @@ def _check_row(row: Any, where: str, required: bool) -> dict[str, float]:
     if required and missing:
         raise ValueError(f"{where}: missing traits {', '.join(missing)}")
     return out
+
+
+# --- the table's file format -------------------------------------------------------
+
+TraitProbability = Annotated[
+    StrictFloat, Field(ge=0.0, le=1.0, json_schema_extra={"expected": "a probability 0–1"})
+]
+
+
+class TraitRow(Document):
+    """One category's traits; a trait left out comes from the ``default`` row."""
+
+    fire: TraitProbability | None = None
+    """How likely it is to cause a fire."""
+    trip: TraitProbability | None = None
+    """How likely it is to make a person trip and fall."""
+    child_danger: TraitProbability | None = None
+    """How likely it is to seriously hurt a young child."""
+
+
+class TraitsFile(Document):
+    """``config/traits.yaml`` (``homeemergency-traits``): trait probabilities per category."""
+
+    format: Literal["homeemergency-traits"]
+    version: StrictInt = Field(1, ge=1, le=1)
+    traits: tuple[Literal["fire", "trip", "child_danger"], ...] = TRAITS
+    categories: dict[Annotated[StrictStr, Field(min_length=1, max_length=200)], TraitRow] = Field(
+        max_length=100_000
+    )
+    """Category → traits; needs a complete ``default`` row for categories not listed."""
+
+    @pydantic.field_validator("categories")
+    @classmethod
+    def _complete_default(cls, value: dict[str, TraitRow]) -> dict[str, TraitRow]:
+        row = value.get("default")
+        if row is None:
+            raise ValueError("the trait table needs a default row")
+        missing = [t for t in TRAITS if getattr(row, t) is None]
+        if missing:
+            raise ValueError(f"default: missing traits {', '.join(missing)}")
+        return value
 
 
 # --- parsing an LLM's answer --------------------------------------------------------

@@ -36,7 +36,7 @@ def _doc() -> dict:
         ),
         (
             lambda d: d["objects"][4].update(position=[1.0, "x"]),
-            "objects[4].position[0][1]: expected a finite number",
+            "objects[4].position[1]: expected a number",
         ),
         (lambda d: d["objects"][0].update(room="garage"), "objects[0].room: unknown room 'garage'"),
         (

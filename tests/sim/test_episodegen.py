@@ -136,7 +136,7 @@ def test_bad_episode_file_names_the_field(tmp_path: Path, episodes: list[Episode
     doc["source"]["position"] = [1.0, "x"]
     path = tmp_path / "bad.jsonl"
     path.write_text(json.dumps(episodes[1].to_json()) + "\n" + json.dumps(doc) + "\n")
-    with pytest.raises(EpisodeError, match=r"bad.jsonl:2.source.position\[1\]"):
+    with pytest.raises(EpisodeError, match=r"bad.jsonl:2: source.position\[1\]"):
         load_episodes(path)
 
 
