@@ -10,26 +10,26 @@ from interfaces.validation import Document, StrictFloat, StrictInt
 class TreeSettings(Document):
     """Knobs of the behaviour tree."""
 
-    tick_hz: StrictFloat = Field(20.0, gt=0, le=1000)
+    tick_hz: StrictFloat = Field(default=20.0, gt=0, le=1000)
     """Ticks per second."""
-    skill_timeout_s: StrictFloat = Field(30.0, gt=0, le=86_400)
+    skill_timeout_s: StrictFloat = Field(default=30.0, gt=0, le=86_400)
     """A skill goal taking longer than this fails with TIMEOUT."""
-    setup_timeout_s: StrictFloat = Field(5.0, gt=0, le=3600)
+    setup_timeout_s: StrictFloat = Field(default=5.0, gt=0, le=3600)
     """A skill not alive by then fails the tree's setup loudly."""
-    leg_steps: StrictInt = Field(12, ge=1, le=10_000)
+    leg_steps: StrictInt = Field(default=12, ge=1, le=10_000)
     """A navigate goal drives at most this many steps, then the tree looks (verify) and goes on."""
-    scan_leg_deg: StrictFloat = Field(45.0, ge=15, le=360)
+    scan_leg_deg: StrictFloat = Field(default=45.0, ge=15, le=360)
     """A 360° scan looks every this many degrees."""
-    listen_every_legs: StrictInt = Field(3, ge=1, le=10_000)
+    listen_every_legs: StrictInt = Field(default=3, ge=1, le=10_000)
     """Listen again every this many legs while searching (periodic alarms, calls for help)."""
-    confirm_views: StrictInt = Field(4, ge=1, le=100)
+    confirm_views: StrictInt = Field(default=4, ge=1, le=100)
     """A candidate emergency is raised only after this many positive views from different
     viewpoints."""
-    confirm_turn_deg: StrictFloat = Field(15.0, ge=0, le=360)
+    confirm_turn_deg: StrictFloat = Field(default=15.0, ge=0, le=360)
     """Turn between confirming views."""
-    navigate_retries: StrictInt = Field(2, ge=0, le=100)
+    navigate_retries: StrictInt = Field(default=2, ge=0, le=100)
     """Back off and replan this often before skipping a room."""
-    skill_retries: StrictInt = Field(1, ge=0, le=100)
+    skill_retries: StrictInt = Field(default=1, ge=0, le=100)
     """Extra attempts of a failed skill goal."""
-    snapshot_every_ticks: StrictInt = Field(10, ge=1, le=1_000_000)
+    snapshot_every_ticks: StrictInt = Field(default=10, ge=1, le=1_000_000)
     """Publish the tree's snapshot every this many ticks."""

@@ -29,6 +29,8 @@ MAX_INT_DIGITS = 100
 MAX_YAML_NODES = 200_000
 MAX_LINE_BYTES = 1 * MiB
 
+# A run of opening brackets deeper than MAX_DEPTH: PyYAML would scan all of it first.
+_DEEP_FLOW = re.compile(r"[\[{](?:\s*[\[{]){%d,}" % MAX_DEPTH)
 _JIT_POS = re.compile(r"^(?P<msg>.*) at line (?P<line>\d+) column (?P<col>\d+)$")
 
 
@@ -87,7 +89,12 @@ class _BoundedLoader(yaml.SafeLoader):
 
 def parse_yaml(text: str, source: str) -> Any:
     """Decode one YAML document with PyYAML's safe loader, bounded."""
-    loader = _BoundedLoader(text)
+    if _DEEP_FLOW.search(text):
+        raise DocumentError(f"{source}: nested deeper than {MAX_DEPTH} levels")
+    try:
+        loader = _BoundedLoader(text)  # the reader checks the characters here
+    except yaml.YAMLError as exc:
+        raise DocumentError(f"{source}: not valid YAML: {_cut(str(exc).splitlines()[0])}") from None
     try:
         try:
             node = loader.get_single_node()
@@ -97,9 +104,7 @@ def parse_yaml(text: str, source: str) -> Any:
             mark = getattr(exc, "problem_mark", None)
             where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
             problem = getattr(exc, "problem", None) or str(exc)
-            raise DocumentError(
-                f"{source}: not valid YAML{where}: {excerpt(problem, 80)}"
-            ) from None
+            raise DocumentError(f"{source}: not valid YAML{where}: {_cut(problem)}") from None
         if node is None:
             return None
         _check_nodes(node, source)
@@ -109,17 +114,19 @@ def parse_yaml(text: str, source: str) -> Any:
             mark = getattr(exc, "problem_mark", None)
             where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
             problem = getattr(exc, "problem", None) or str(exc)
-            raise DocumentError(
-                f"{source}: not valid YAML{where}: {excerpt(problem, 80)}"
-            ) from None
+            raise DocumentError(f"{source}: not valid YAML{where}: {_cut(problem)}") from None
         except (ValueError, OverflowError) as exc:  # e.g. an integer over Python's digit limit
-            raise DocumentError(
-                f"{source}: a value is out of range ({excerpt(str(exc), 60)})"
-            ) from None
+            raise DocumentError(f"{source}: a value is out of range ({_cut(str(exc))})") from None
     finally:
         loader.dispose()
     _check_tree(doc, source)
     return doc
+
+
+def _cut(text: str, limit: int = 80) -> str:
+    """One line of at most ``limit`` characters of a parser's message."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[: limit - 1] + "…"
 
 
 def read_yaml(path: str | Path, max_bytes: int = MiB, what: str = "file") -> Any:

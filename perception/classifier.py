@@ -49,11 +49,11 @@ class ClassifierSettings(Document):
     """``cnn``: the torch state dict."""
     labels: StrictStr = ""
     """``cnn``: one AudioSet display name per line."""
-    device: StrictStr = Field("cpu", pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")
+    device: StrictStr = Field(default="cpu", pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")
     """cpu or cuda[:N]."""
     whisper_model: StrictStr = "tiny"
     """``whisper_at``: the model size."""
-    top_k: StrictInt = Field(10, ge=1, le=1000)
+    top_k: StrictInt = Field(default=10, ge=1, le=1000)
     """Labels kept per window."""
 
 

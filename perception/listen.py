@@ -65,11 +65,11 @@ class DirectionSettings(Document):
 
     method: Literal["privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"] = "privileged"
     """privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none."""
-    privileged_sigma_deg: StrictFloat = Field(15.0, gt=0, le=180)
+    privileged_sigma_deg: StrictFloat = Field(default=15.0, gt=0, le=180)
     """Spread assumed for the pseudo-truth direction (it is exact, doorways are not points)."""
-    mic_radius_m: StrictFloat = Field(0.05, gt=0, le=2, json_schema_extra={"unit": "m"})
+    mic_radius_m: StrictFloat = Field(default=0.05, gt=0, le=2, json_schema_extra={"unit": "m"})
     """Radius of the microphone array."""
-    mic_count: StrictInt = Field(4, ge=1, le=64)
+    mic_count: StrictInt = Field(default=4, ge=1, le=64)
     """Microphones on the array."""
 
 

@@ -27,7 +27,7 @@ class TriggerClass(Document):
 
     labels: tuple[StrictStr, ...] = Field(min_length=1, max_length=1000)
     """AudioSet display names that start this class's search."""
-    threshold: StrictFloat = Field(0.5, ge=0.0, le=1.0)
+    threshold: StrictFloat = Field(default=0.5, ge=0.0, le=1.0)
     """The score a label needs."""
 
 
@@ -60,7 +60,7 @@ class TriggerSettings(Document):
 
     classes: TriggerClasses = TriggerClasses()
     """Per emergency class: its labels and threshold (a class given replaces its defaults)."""
-    debounce_s: StrictFloat = Field(4.5, ge=0.0, le=3600.0)
+    debounce_s: StrictFloat = Field(default=4.5, ge=0.0, le=3600.0)
     """A class that fired is quiet this long: one fall heard in overlapping windows is one
     trigger."""
 

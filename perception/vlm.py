@@ -36,23 +36,23 @@ _REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 class VlmSettings(Document):
-    base_url: StrictStr = Field("http://127.0.0.1:8080", pattern=r"^https?://[^/\s]+")
+    base_url: StrictStr = Field(default="http://127.0.0.1:8080", pattern=r"^https?://[^/\s]+")
     """The server root (``http://host:port``); a trailing ``/v1`` is accepted too."""
-    model: StrictStr = Field("llava-v1.6-mistral-7b", min_length=1)
+    model: StrictStr = Field(default="llava-v1.6-mistral-7b", min_length=1)
     """The model name the endpoint serves."""
     api_key_env: StrictStr = ""
     """Name of the environment variable holding a bearer token; "" sends none."""
-    timeout_s: StrictFloat = Field(30.0, gt=0, le=3600)
+    timeout_s: StrictFloat = Field(default=30.0, gt=0, le=3600)
     """One request."""
-    retries: StrictInt = Field(2, ge=0, le=10)
+    retries: StrictInt = Field(default=2, ge=0, le=10)
     """Extra attempts after a 5xx, 429 or refused connection."""
-    backoff_s: StrictFloat = Field(0.5, ge=0, le=60)
+    backoff_s: StrictFloat = Field(default=0.5, ge=0, le=60)
     """First wait between attempts, doubled each time."""
     retry_on_timeout: StrictBool = False
     """A slow model rarely gets faster on retry."""
-    max_tokens: StrictInt = Field(200, ge=1, le=8192)
+    max_tokens: StrictInt = Field(default=200, ge=1, le=8192)
     """Longest answer asked for."""
-    temperature: StrictFloat = Field(0.0, ge=0, le=2)
+    temperature: StrictFloat = Field(default=0.0, ge=0, le=2)
     """Sampling temperature."""
     prompt_file: StrictStr = "config/prompts/verify.txt"
     """Relative paths are looked up from the working directory, then the repository."""

@@ -69,13 +69,17 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 class RobotSettings(Document):
-    robot_id: StrictStr = Field("robot", pattern=ROBOT_ID_PATTERN)
+    robot_id: StrictStr = Field(default="robot", pattern=ROBOT_ID_PATTERN)
     """Names the robot in every Zenoh key (``homeemergency/<robot_id>/…``)."""
-    radius: StrictFloat = Field(0.25, ge=0.05, le=1.0, json_schema_extra={"unit": "m"})
+    radius: StrictFloat = Field(default=0.25, ge=0.05, le=1.0, json_schema_extra={"unit": "m"})
     """The disc the planner keeps clear."""
-    map_resolution: StrictFloat = Field(0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"})
+    map_resolution: StrictFloat = Field(
+        default=0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"}
+    )
     """Metres per cell of the occupancy and room maps."""
-    state_dir: StrictStr = Field("~/.local/state/home-emergency", min_length=1, max_length=4096)
+    state_dir: StrictStr = Field(
+        default="~/.local/state/home-emergency", min_length=1, max_length=4096
+    )
     """P-DSG, routine history, alert outbox."""
 
 

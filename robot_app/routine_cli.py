@@ -13,12 +13,13 @@ command never creates a database.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from interfaces.documents import parse_json, read_text
+from interfaces.validation import DocumentError
 from robot_app.config import AppConfig, ConfigError
-from world_model.pdsg import GraphFileError, SceneGraph
+from world_model.pdsg import MAX_GRAPH_BYTES, GraphFileError, SceneGraph
 from world_model.routine import RoutineError, RoutineModel
 
 
@@ -50,19 +51,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def rooms_from_file(path: Path) -> tuple[list[str], dict[str, float] | None]:
     """Room ids (and the P-DSG's person heatmap, if a P-DSG) from a P-DSG or scene file."""
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise _UsageError(f"{path}: cannot read rooms file ({exc.strerror})") from exc
-    except json.JSONDecodeError as exc:
-        raise _UsageError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from exc
+        doc = parse_json(read_text(path, MAX_GRAPH_BYTES, "rooms file"), str(path))
+    except DocumentError as exc:
+        raise _UsageError(str(exc)) from None
     fmt = doc.get("format") if isinstance(doc, dict) else None
     if fmt == "homeemergency-scene":
         from sim_backend.scene import SceneError, parse_scene
 
         try:
-            scene = parse_scene(doc)
+            scene = parse_scene(doc, str(path))
         except SceneError as exc:
-            raise _UsageError(f"{path}: {exc}") from exc
+            raise _UsageError(str(exc)) from None
         return list(scene.room_ids), None
     try:
         graph = SceneGraph.from_json(doc, str(path))

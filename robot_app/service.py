@@ -44,7 +44,7 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from sim_backend.episode import load_episodes
+from sim_backend.episode import check_in_scene, load_episodes
 from sim_backend.scene import load_scene
 
 log = logging.getLogger(__name__)
@@ -163,6 +163,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
                 f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}"
             )
         episode = episodes[args.index]
+        if scene is not None:
+            check_in_scene(episode, scene, f"{args.episode}: {episode.id}")
 
     stop = threading.Event()
 

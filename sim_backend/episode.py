@@ -28,6 +28,7 @@ from interfaces.validation import (
     excerpt,
     validate,
 )
+from sim_backend.scene import Scene
 from sim_backend.sound_sources import SOURCE_KINDS as SOUND_NAMES
 
 EPISODE_FORMAT = "homeemergency-episode"
@@ -141,9 +142,9 @@ class SourceDoc(Document):
         Annotated[StrictFloat, Field(gt=0.0, le=100.0)],
     ] = (1.7, 0.5)
     """Footprint [width, depth] the camera must see, metres."""
-    height: StrictFloat = Field(0.3, ge=0.0, le=100.0, json_schema_extra={"unit": "m"})
-    yaw: StrictFloat = Field(0.0, ge=-1000.0, le=1000.0)
-    object_id: StrictStr = Field("", max_length=200)
+    height: StrictFloat = Field(default=0.3, ge=0.0, le=100.0, json_schema_extra={"unit": "m"})
+    yaw: StrictFloat = Field(default=0.0, ge=-1000.0, le=1000.0)
+    object_id: StrictStr = Field(default="", max_length=200)
     """For fires: the scene object burning."""
 
 
@@ -151,14 +152,14 @@ class AudioDoc(Document):
     sound: SoundName
     """The source signal (a sound kind of the simulator)."""
     pattern: Literal["aperiodic", "periodic", "semi_periodic"] = "aperiodic"
-    period_steps: StrictInt = Field(40, ge=1, le=10_000_000)
+    period_steps: StrictInt = Field(default=40, ge=1, le=10_000_000)
     """Steps between repeats for periodic sounds."""
     stop_step: Step | None = None
     """semi_periodic: the sound stops after this step ..."""
-    extra_positions: tuple[tuple[Coordinate, Coordinate], ...] = Field((), max_length=1000)
+    extra_positions: tuple[tuple[Coordinate, Coordinate], ...] = Field(default=(), max_length=1000)
     """... or from ``extra_from_step`` on further alarms sound from these positions."""
     extra_from_step: Step | None = None
-    level_db: StrictFloat = Field(0.0, ge=-200.0, le=200.0)
+    level_db: StrictFloat = Field(default=0.0, ge=-200.0, le=200.0)
 
 
 class EpisodeFile(Document):
@@ -182,8 +183,8 @@ class EpisodeFile(Document):
     positive: StrictBool
     source: SourceDoc
     audio: AudioDoc
-    step_budget: StrictInt = Field(500, ge=1, le=10_000_000)
-    distractors: tuple[SoundName, ...] = Field((), max_length=1000)
+    step_budget: StrictInt = Field(default=500, ge=1, le=10_000_000)
+    distractors: tuple[SoundName, ...] = Field(default=(), max_length=1000)
     """Other sounds playing during the episode."""
     meta: dict[StrictStr, Any] = Field(default_factory=dict)
     """Free-form notes of the generator (household, activity …)."""
@@ -264,3 +265,32 @@ def save_episodes(episodes: Iterable[Episode], path: str | Path) -> None:
 
     text = "".join(json.dumps(e.to_json(), separators=(",", ":")) + "\n" for e in episodes)
     atomic_write_text(Path(path), text)
+
+
+def check_in_scene(episode: Episode, scene: Scene, where: str = "episode") -> None:
+    """The episode's rooms, object and positions exist in its scene (EpisodeError if not).
+
+    A file can be valid on its own and still name a room its home lacks; checked at
+    load, this is one line instead of a failure in the middle of a run.
+    """
+    rooms = set(scene.room_ids)
+    src = episode.source
+    if src.room not in rooms:
+        raise EpisodeError(
+            f"{where}: source.room: unknown room {excerpt(src.room)} in {scene.name}"
+        )
+    for room in episode.heatmap:
+        if room not in rooms:
+            raise EpisodeError(f"{where}: heatmap: unknown room {excerpt(room)} in {scene.name}")
+    if src.object_id and src.object_id not in {o.id for o in scene.objects}:
+        raise EpisodeError(
+            f"{where}: source.object_id: unknown object {excerpt(src.object_id)} in {scene.name}"
+        )
+    x0, y0, x1, y1 = scene.bounds()
+    points = [("start", episode.start[:2]), ("source.position", src.position)]
+    points += [
+        (f"audio.extra_positions[{i}]", p) for i, p in enumerate(episode.audio.extra_positions)
+    ]
+    for name, (x, y) in points:
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            raise EpisodeError(f"{where}: {name}: ({x:g}, {y:g}) is outside {scene.name}")

@@ -226,6 +226,10 @@ class Scene:
 
 # Homes are metres across; anything past this is a typo or an attack (1e308, 2**63).
 MAX_COORD = 10_000.0
+# The maps are rasters (5 cm cells): a home this wide is 4000 cells a side.
+MAX_EXTENT = 200.0
+# Doors, walls and objects lie within the rooms' bounding box, give or take this.
+MARGIN = 5.0
 MAX_SCENE_BYTES = 64 * 1024 * 1024
 MAX_ITEMS = 100_000
 
@@ -299,7 +303,7 @@ class DoorDoc(Document):
 
 class WallDoc(Document):
     segment: tuple[PointDoc, PointDoc]
-    thickness: StrictFloat = Field(0.1, gt=0.0, le=1.0, json_schema_extra={"unit": "m"})
+    thickness: StrictFloat = Field(default=0.1, gt=0.0, le=1.0, json_schema_extra={"unit": "m"})
 
 
 class ObjectDoc(Document):
@@ -314,7 +318,7 @@ class ObjectDoc(Document):
     ]
     """Footprint [width, depth] in metres, both positive."""
     height: StrictFloat = Field(ge=0.0, le=100.0, json_schema_extra={"unit": "m"})
-    yaw: StrictFloat = Field(0.0, ge=-1000.0, le=1000.0)
+    yaw: StrictFloat = Field(default=0.0, ge=-1000.0, le=1000.0)
     """Radians."""
     traits: dict[StrictStr, Probability] = Field(default_factory=dict, max_length=100)
     """Per-object trait probabilities (``fire``, ``trip``, ``child_danger``), over the table's."""
@@ -357,16 +361,38 @@ class SceneFile(Document):
     @pydantic.model_validator(mode="after")
     def _references(self) -> SceneFile:
         """Ids unique; doors and objects name rooms that exist (messages carry the path)."""
-        for where, items in (
-            ("rooms", self.rooms),
-            ("doors", self.doors),
-            ("objects", self.objects),
+        for where, ids in (
+            ("rooms", [r.id for r in self.rooms]),
+            ("doors", [d.id for d in self.doors]),
+            ("objects", [o.id for o in self.objects]),
         ):
             seen: set[str] = set()
-            for i, item in enumerate(items):
-                if item.id in seen:
-                    raise ValueError(f"{where}[{i}].id: duplicate id {excerpt(item.id)}")
-                seen.add(item.id)
+            for i, x in enumerate(ids):
+                if x in seen:
+                    raise ValueError(f"{where}[{i}].id: duplicate id {excerpt(x)}")
+                seen.add(x)
+        xs = [p[0] for r in self.rooms for poly in r.polygons for p in poly]
+        ys = [p[1] for r in self.rooms for poly in r.polygons for p in poly]
+        x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
+        if max(x1 - x0, y1 - y0) > MAX_EXTENT:
+            raise ValueError(
+                f"rooms: the home spans {x1 - x0:.0f} × {y1 - y0:.0f} m, "
+                f"at most {MAX_EXTENT:.0f} m a side expected"
+            )
+
+        def outside(where: str, points: Sequence[Point]) -> None:
+            for x, y in points:
+                if not (x0 - MARGIN <= x <= x1 + MARGIN and y0 - MARGIN <= y <= y1 + MARGIN):
+                    raise ValueError(
+                        f"{where}: ({x:g}, {y:g}) is more than {MARGIN:g} m outside the rooms"
+                    )
+
+        for i, d in enumerate(self.doors):
+            outside(f"doors[{i}].segment", d.segment)
+        for i, w in enumerate(self.walls):
+            outside(f"walls[{i}].segment", w.segment)
+        for i, o in enumerate(self.objects):
+            outside(f"objects[{i}].position", [o.position])
         rooms = {r.id for r in self.rooms}
         for i, d in enumerate(self.doors):
             for r in d.rooms:

@@ -54,21 +54,21 @@ FloatArray = NDArray[np.float64]
 class ExploreSettings(Document):
     """Knobs of exploration (config section ``explore``)."""
 
-    leg_steps: StrictInt = Field(8, ge=1, le=1000)
+    leg_steps: StrictInt = Field(default=8, ge=1, le=1000)
     """Navigate actions between looks while driving to a room."""
-    scan_deg: StrictFloat = Field(360.0, ge=0, le=720)
+    scan_deg: StrictFloat = Field(default=360.0, ge=0, le=720)
     """The look-around at each room's viewpoint."""
-    look_every_turns: StrictInt = Field(1, ge=1, le=24)
+    look_every_turns: StrictInt = Field(default=1, ge=1, le=24)
     """Semantic frames per scan: one every this many turns."""
-    max_steps_per_room: StrictInt = Field(600, ge=10, le=100_000)
+    max_steps_per_room: StrictInt = Field(default=600, ge=10, le=100_000)
     """Give a room up after this many driving steps."""
-    min_pixels: StrictInt = Field(6, ge=1, le=10_000)
+    min_pixels: StrictInt = Field(default=6, ge=1, le=10_000)
     """An object must cover this many pixels of a frame to count as seen."""
-    max_range_m: StrictFloat = Field(6.0, ge=0.5, le=50, json_schema_extra={"unit": "m"})
+    max_range_m: StrictFloat = Field(default=6.0, ge=0.5, le=50, json_schema_extra={"unit": "m"})
     """Points farther than this are not trusted."""
-    cell_m: StrictFloat = Field(0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"})
+    cell_m: StrictFloat = Field(default=0.05, ge=0.01, le=0.5, json_schema_extra={"unit": "m"})
     """Observed points are fused on a grid of this pitch."""
-    extent_percentile: StrictFloat = Field(2.0, ge=0, lt=50)
+    extent_percentile: StrictFloat = Field(default=2.0, ge=0, lt=50)
     """Robust footprint: drop this % of points each side."""
     traits: Literal["table", "llm"] = "table"
     """Where object traits come from: the curated table or an LLM (``llm``)."""
@@ -76,7 +76,7 @@ class ExploreSettings(Document):
     """Empty: the shipped config/traits.yaml."""
     llm: LlmTraitSettings = LlmTraitSettings()
     """The LLM trait endpoint (``traits: llm``)."""
-    timeout_s: StrictFloat = Field(900.0, ge=1, le=86_400, json_schema_extra={"unit": "s"})
+    timeout_s: StrictFloat = Field(default=900.0, ge=1, le=86_400, json_schema_extra={"unit": "s"})
     """A whole exploration goal."""
 
 

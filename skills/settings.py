@@ -14,15 +14,17 @@ PlannerName = typing.Literal["RRTConnect", "RRTstar", "PRM", "KPIECE1"]
 class NavigationSettings(Document):
     planner: PlannerName = "RRTConnect"
     """The OMPL planner."""
-    plan_time_s: StrictFloat = Field(0.5, gt=0, le=60)
+    plan_time_s: StrictFloat = Field(default=0.5, gt=0, le=60)
     """Planning time per goal."""
-    clearance_margin: StrictFloat = Field(0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
+    clearance_margin: StrictFloat = Field(default=0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
     """Plan on the map inflated by the robot radius plus this margin."""
     simplify: StrictBool = True
     """Simplify the planned path."""
-    waypoint_tolerance: StrictFloat = Field(0.12, gt=0, le=5, json_schema_extra={"unit": "m"})
+    waypoint_tolerance: StrictFloat = Field(
+        default=0.12, gt=0, le=5, json_schema_extra={"unit": "m"}
+    )
     """Followed within this many metres of a waypoint before turning to the next."""
-    seed: StrictInt = Field(1, ge=0, le=2**31 - 1)
+    seed: StrictInt = Field(default=1, ge=0, le=2**31 - 1)
     """The planner's random seed."""
 
 
@@ -30,12 +32,12 @@ class VerifySettings(Document):
     backend: typing.Literal["sim", "vlm"] = "sim"
     """``sim``: the simulator's verifier; ``vlm``: an OpenAI-compatible endpoint (the ``vlm``
     section)."""
-    timeout_s: StrictFloat = Field(20.0, gt=0, le=3600)
+    timeout_s: StrictFloat = Field(default=20.0, gt=0, le=3600)
     """Waiting for one verification."""
 
 
 class AlertSettings(Document):
-    resend_s: StrictFloat = Field(5.0, gt=0, le=86_400)
+    resend_s: StrictFloat = Field(default=5.0, gt=0, le=86_400)
     """Unacknowledged alerts are published again this often."""
     include_image: StrictBool = True
     """Attach the camera image that confirmed the emergency."""

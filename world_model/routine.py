@@ -43,21 +43,23 @@ class RoutineError(RuntimeError):
 class RoutineSettings(Document):
     """Knobs of the routine model."""
 
-    prior_strength: StrictFloat = Field(20.0, gt=0, le=1e6)
+    prior_strength: StrictFloat = Field(default=20.0, gt=0, le=1e6)
     """Pseudo-sightings per hour the heatmap is worth."""
-    hour_sigma: StrictFloat = Field(1.0, ge=0.05, le=12, json_schema_extra={"unit": "h"})
+    hour_sigma: StrictFloat = Field(default=1.0, ge=0.05, le=12, json_schema_extra={"unit": "h"})
     """How far a sighting spreads to neighbouring hours."""
-    checked_factor: StrictFloat = Field(0.1, ge=0, le=1)
+    checked_factor: StrictFloat = Field(default=0.1, ge=0, le=1)
     """P(Ag | r) multiplier right after r was seen empty."""
     checked_decay_min: StrictFloat = Field(
-        15.0, gt=0, le=24 * 60, json_schema_extra={"unit": "min"}
+        default=15.0, gt=0, le=24 * 60, json_schema_extra={"unit": "min"}
     )
     """Minutes for that reduction to fade by 1/e."""
-    floor: StrictFloat = Field(1e-3, gt=0, lt=0.5)
+    floor: StrictFloat = Field(default=1e-3, gt=0, lt=0.5)
     """No room ever drops to exactly zero."""
-    timezone: StrictStr = Field("local", max_length=64)
+    timezone: StrictStr = Field(default="local", max_length=64)
     """"local" or an IANA name ("UTC", "Europe/Berlin")."""
-    half_life_days: StrictFloat = Field(0.0, ge=0, le=3650, json_schema_extra={"unit": "days"})
+    half_life_days: StrictFloat = Field(
+        default=0.0, ge=0, le=3650, json_schema_extra={"unit": "days"}
+    )
     """> 0: a sighting counts half as much this much later; 0 = never forget."""
 
     @pydantic.field_validator("timezone")

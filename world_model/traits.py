@@ -153,8 +153,8 @@ class TraitsFile(Document):
     """``config/traits.yaml`` (``homeemergency-traits``): trait probabilities per category."""
 
     format: Literal["homeemergency-traits"]
-    version: StrictInt = Field(1, ge=1, le=1)
-    traits: tuple[Literal["fire", "trip", "child_danger"], ...] = TRAITS
+    version: StrictInt = Field(default=1, ge=1, le=1)
+    traits: tuple[Literal["fire", "trip", "child_danger"], ...] = ("fire", "trip", "child_danger")
     categories: dict[Annotated[StrictStr, Field(min_length=1, max_length=200)], TraitRow] = Field(
         max_length=100_000
     )
@@ -224,7 +224,7 @@ def parse_probability(text: str) -> float | None:
 class LlmTraitSettings(Document):
     """Where and how to ask an OpenAI-compatible chat endpoint for traits."""
 
-    base_url: StrictStr = Field("http://127.0.0.1:8000", pattern=r"^https?://")
+    base_url: StrictStr = Field(default="http://127.0.0.1:8000", pattern=r"^https?://")
     """The server root."""
     model: StrictStr = "llava-v1.6"
     """The model name the endpoint serves."""
@@ -232,9 +232,9 @@ class LlmTraitSettings(Document):
     """The prompt, with ``{object}`` and ``{trait}`` placeholders."""
     cache_path: StrictStr = "traits_cache.json"
     """Answers are cached here."""
-    timeout_s: StrictFloat = Field(10.0, ge=0.1, le=300, json_schema_extra={"unit": "s"})
+    timeout_s: StrictFloat = Field(default=10.0, ge=0.1, le=300, json_schema_extra={"unit": "s"})
     """One request."""
-    retries: StrictInt = Field(1, ge=0, le=10)
+    retries: StrictInt = Field(default=1, ge=0, le=10)
     """Extra attempts after a failure."""
     api_key_env: StrictStr = ""
     """Name of an environment variable holding a bearer token."""

@@ -27,7 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from interfaces.validation import validate
-from sim_backend.episode import Episode, EpisodeError, load_episodes, save_episodes
+from sim_backend.episode import (
+    Episode,
+    EpisodeError,
+    check_in_scene,
+    load_episodes,
+    save_episodes,
+)
 from sim_backend.metrics import (
     CLASSES,
     EpisodeResult,
@@ -267,8 +273,10 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
             raise ValueError(f"{ep_file}: no episodes")
         base = Path(ep_file).resolve().parent
         scene_paths = {e.id: str(e.scene_path(base)) for e in episodes}
-        for p in sorted(set(scene_paths.values())):
-            load_scene(p)  # fail early, naming the bad file and field
+        # Fail early, naming the bad file and field: each scene, then each episode in it.
+        scenes = {p: load_scene(p) for p in sorted(set(scene_paths.values()))}
+        for e in episodes:
+            check_in_scene(e, scenes[scene_paths[e.id]], f"{ep_file}: {e.id}")
     except (ValueError, EpisodeError, SceneError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
