@@ -30,7 +30,7 @@ MAX_YAML_NODES = 200_000
 MAX_LINE_BYTES = 1 * MiB
 
 # A run of opening brackets deeper than MAX_DEPTH: PyYAML would scan all of it first.
-_DEEP_FLOW = re.compile(r"[\[{](?:\s*[\[{]){%d,}" % MAX_DEPTH)
+_DEEP_FLOW = re.compile(r"[\[{](?:\s*[\[{]){" + str(MAX_DEPTH) + ",}")
 _JIT_POS = re.compile(r"^(?P<msg>.*) at line (?P<line>\d+) column (?P<col>\d+)$")
 
 
