@@ -30,6 +30,6 @@ class TreeSettings(Document):
     navigate_retries: StrictInt = Field(default=2, ge=0, le=100)
     """Back off and replan this often before skipping a room."""
     skill_retries: StrictInt = Field(default=1, ge=0, le=100)
-    """Extra attempts of a failed skill goal."""
-    snapshot_every_ticks: StrictInt = Field(default=10, ge=1, le=1_000_000)
-    """Publish the tree's snapshot every this many ticks."""
+    """Extra attempts of a failed alert."""
+    snapshot_every_ticks: StrictInt = Field(default=10, ge=0, le=1_000_000)
+    """Publish the tree's snapshot every this many ticks (while someone watches; 0 = never)."""

@@ -10,6 +10,7 @@
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
+    home-emergency config check|reference|schemas    validate the config; document the formats
 
 User errors (a bad config, scene or episode file) print one line naming the
 file and field and exit with status 2, without a traceback.
@@ -95,6 +96,20 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from sim_backend.bench import eval_audio
 
     return eval_audio.main(args.rest)
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    from robot_app import reference
+
+    if args.what == "reference":
+        sys.stdout.write(reference.config_reference())
+    elif args.what == "schemas":
+        for path in reference.write_schemas(args.out):
+            print(path)
+    else:  # check: load and validate, print nothing else
+        _config(args)
+        print(f"{args.config or 'config/robot.yaml'}: ok")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -184,6 +199,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     routine_cli.add_arguments(ro)
     ro.set_defaults(func=cmd_routine)
+
+    c = sub.add_parser(
+        "config",
+        parents=[common],
+        help="check the config; print its reference; write the file formats' JSON Schemas",
+    )
+    c.add_argument(
+        "what",
+        choices=["check", "reference", "schemas"],
+        help="check: validate --config/--set; reference: every key (Markdown); "
+        "schemas: JSON Schemas of the file formats",
+    )
+    c.add_argument(
+        "--out", type=Path, default=Path("docs/schemas"), help="schemas: the folder to write"
+    )
+    c.set_defaults(func=cmd_config)
 
     ev = sub.add_parser("eval", help="evaluations: `eval audio` (see --help of each)")
     ev.add_argument("what", choices=["audio"])

@@ -275,8 +275,8 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         scene_paths = {e.id: str(e.scene_path(base)) for e in episodes}
         # Fail early, naming the bad file and field: each scene, then each episode in it.
         scenes = {p: load_scene(p) for p in sorted(set(scene_paths.values()))}
-        for e in episodes:
-            check_in_scene(e, scenes[scene_paths[e.id]], f"{ep_file}: {e.id}")
+        for ep in episodes:
+            check_in_scene(ep, scenes[scene_paths[ep.id]], f"{ep_file}: {ep.id}")
     except (ValueError, EpisodeError, SceneError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

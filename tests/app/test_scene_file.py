@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -12,8 +14,9 @@ from sim_backend.scene import SceneError, load_scene, parse_scene, save_scene
 from tests.conftest import EXAMPLE_HOME
 
 
-def _doc() -> dict:
-    return json.loads(EXAMPLE_HOME.read_text())
+def _doc() -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads(EXAMPLE_HOME.read_text())
+    return doc
 
 
 @pytest.mark.parametrize(
@@ -46,7 +49,7 @@ def _doc() -> dict:
         (lambda d: d["objects"].append(dict(d["objects"][0])), "duplicate id 'stove_0'"),
     ],
 )
-def test_bad_field_is_named(mutate, expected: str) -> None:
+def test_bad_field_is_named(mutate: Callable[[dict[str, Any]], None], expected: str) -> None:
     doc = _doc()
     mutate(doc)
     with pytest.raises(

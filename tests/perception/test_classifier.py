@@ -206,7 +206,7 @@ def test_load_classifier_detectors_and_settings_validation() -> None:
     assert isinstance(clf, SoundClassifier)
     assert clf.name == "detectors"
     with pytest.raises(ValueError, match=r"backend"):
-        ClassifierSettings(backend="yamnet")
+        ClassifierSettings(backend="yamnet")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"top_k"):
         ClassifierSettings(top_k=0)
     with pytest.raises(FileNotFoundError, match=r"classifier\.checkpoint"):
