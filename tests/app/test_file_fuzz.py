@@ -195,10 +195,16 @@ def test_mutated_robot_configs(tmp_path: Path) -> None:
     assert 0 < loaded < N  # the mutations reach both sides
 
 
+def _scene_and_maps(path: Path) -> None:
+    """A scene that loads must also give maps and places (what `run` does next)."""
+    scene = load_scene(path)
+    PlacesGraph.build(rasterize(scene, 0.05), 0.25)
+
+
 def test_mutated_scenes(tmp_path: Path) -> None:
     text = EXAMPLE_HOME.read_text()
     mutants = _mutants(text, json.loads, json.dumps, seed=2, yaml_text=False)
-    loaded = _run_all(tmp_path, "home.json", mutants, load_scene)
+    loaded = _run_all(tmp_path, "home.json", mutants, _scene_and_maps)
     assert 0 < loaded < N
 
 
