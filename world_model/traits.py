@@ -25,7 +25,7 @@ from typing import Annotated, Any, Literal, Protocol
 import pydantic
 from pydantic import Field
 
-from interfaces.documents import read_yaml
+from interfaces.documents import MiB, parse_json, read_text, read_yaml
 from interfaces.files import atomic_write_text
 from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr, validate
 
@@ -35,6 +35,7 @@ TRAITS = ("fire", "trip", "child_danger")
 TRAITS_FORMAT = "homeemergency-traits"
 CACHE_FORMAT = "homeemergency-trait-cache"
 CACHE_VERSION = 1
+MAX_CACHE_BYTES = 16 * MiB
 _CONFIG = Path(__file__).resolve().parent.parent / "config"
 DEFAULT_TABLE = _CONFIG / "traits.yaml"
 DEFAULT_PROMPT = _CONFIG / "prompts" / "traits.txt"
@@ -379,7 +380,7 @@ class LlmTraitProvider:
         if not self.cache_path.exists():
             return {}
         try:
-            doc = json.loads(self.cache_path.read_text(encoding="utf-8"))
+            doc = parse_json(read_text(self.cache_path, MAX_CACHE_BYTES), str(self.cache_path))
             if doc.get("format") != CACHE_FORMAT:
                 raise ValueError(f"format is {doc.get('format')!r}")
             entries = doc["models"].get(self.model, {})
@@ -395,7 +396,7 @@ class LlmTraitProvider:
     def _save_cache(self) -> None:
         models: dict[str, Any] = {}
         try:
-            doc = json.loads(self.cache_path.read_text(encoding="utf-8"))
+            doc = parse_json(read_text(self.cache_path, MAX_CACHE_BYTES), str(self.cache_path))
             if isinstance(doc, dict) and doc.get("format") == CACHE_FORMAT:
                 models = dict(doc.get("models", {}))
         except (OSError, ValueError):
