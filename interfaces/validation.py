@@ -66,7 +66,8 @@ def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
 
 
 def _key(part: int | str) -> str:
-    text = str(part).replace("\n", "\\n").replace("\r", "\\r")
+    # Control characters escaped: a key must not start a new line or recolour a terminal.
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(part)[: KEY_CHARS + 1])
     return text if len(text) <= KEY_CHARS else text[: KEY_CHARS - 1] + "…"
 
 
@@ -80,6 +81,8 @@ def _path(loc: tuple[int | str, ...]) -> str:
             out += f"[{part}]"
         else:
             out += ("." if out else "") + _key(part)
+    if len(out) > 4 * KEY_CHARS:  # deep paths keep their ends
+        out = out[: 2 * KEY_CHARS] + "…" + out[-2 * KEY_CHARS :]
     return out or "top level"
 
 
@@ -100,21 +103,20 @@ def _unwrap(tp: Any) -> Any:
 
 def _field_at(
     model: type[pydantic.BaseModel] | None, loc: tuple[int | str, ...]
-) -> tuple[type[pydantic.BaseModel] | None, FieldInfo | None, Any]:
-    """Walk ``loc`` through ``model``'s annotations: (innermost model, field, its type).
+) -> tuple[FieldInfo | None, Any]:
+    """Walk ``loc`` through ``model``'s annotations: (the field's info, its type).
 
-    Best effort, only to phrase an error: ``(None, None, None)`` where the walk loses
-    its way (unions of models, ``Any``).
+    Best effort, only to phrase an error: ``(None, None)`` where the walk loses its
+    way (unions of models, ``Any``).
     """
     current: Any = model
     info: FieldInfo | None = None
-    owner: type[pydantic.BaseModel] | None = None
     for part in loc:
         current = _unwrap(current)
         if isinstance(current, type) and issubclass(current, pydantic.BaseModel):
             if not isinstance(part, str) or part not in current.model_fields:
-                return current, None, None
-            owner, info = current, current.model_fields[part]
+                return None, None
+            info = current.model_fields[part]
             current = info.annotation
             continue
         origin = typing.get_origin(current)
@@ -128,10 +130,10 @@ def _field_at(
         elif origin in (dict, Mapping) and args:
             current = args[0] if part == "[key]" else args[1]
         else:
-            return None, None, None
+            return None, None
     if info is None and typing.get_origin(current) is Annotated:
         info = FieldInfo.from_annotation(current)  # constraints of an item type
-    return owner, info, current
+    return info, current
 
 
 def _num(x: Any) -> str:
@@ -242,7 +244,7 @@ def error_line(
     if kind == "extra_forbidden":
         target: Any = model
         if loc[:-1]:
-            target = _unwrap(_field_at(model, loc[:-1])[2])
+            target = _unwrap(_field_at(model, loc[:-1])[1])
         names = (
             sorted(target.model_fields)
             if isinstance(target, type) and issubclass(target, pydantic.BaseModel)
@@ -252,7 +254,7 @@ def error_line(
         return f"{source}: {where}: unknown key{hint}{tail}"
     if kind == "missing":
         return f"{source}: {where}: required key missing{tail}"
-    _, info, tp = _field_at(model, loc)
+    info, tp = _field_at(model, loc)
     value = err["input"]
     if _unwrap(tp) is float and isinstance(value, int) and not isinstance(value, bool):
         with contextlib.suppress(OverflowError):

@@ -63,22 +63,29 @@ class InferenceSettings(Document):
         preset(name)  # raises ValueError naming the presets
         return name
 
-    @pydantic.model_validator(mode="after")
-    def _options_fit_the_preset(self) -> InferenceSettings:
-        if self.options:
-            options_of(self)
-        return self
+    @pydantic.field_validator("options")
+    @classmethod
+    def _options_fit_the_preset(
+        cls, options: dict[str, Any], info: pydantic.ValidationInfo
+    ) -> dict[str, Any]:
+        name = info.data.get("preset")
+        if options and name is not None:  # a bad preset has been reported already
+            _apply(name, options)
+        return options
 
 
 def options_of(settings: InferenceSettings) -> InferenceOptions:
     """The preset's :class:`~world_model.inference_options.InferenceOptions` with the overrides."""
+    return _apply(settings.preset, settings.options)
+
+
+def _apply(name: str, options: dict[str, Any]) -> InferenceOptions:
+    """Raises ValueError as ``key: expected …`` (the caller's path leads up to ``options``)."""
     try:
-        given = InferenceOverrides.model_validate(settings.options)
+        given = InferenceOverrides.model_validate(options)
     except pydantic.ValidationError as exc:
-        line = error_line(exc, "options", InferenceOverrides)
-        raise ValueError(line.replace("options: ", "options.", 1)) from None
-    changes = given.model_dump(exclude_none=True)
+        raise ValueError(error_line(exc, "", InferenceOverrides).removeprefix(": ")) from None
     try:
-        return dataclasses.replace(preset(settings.preset), **changes)
-    except ValueError as exc:
-        raise ValueError(f"options.{exc}") from None
+        return dataclasses.replace(preset(name), **given.model_dump(exclude_none=True))
+    except ValueError as exc:  # the option set's own range checks
+        raise ValueError(str(exc)) from None

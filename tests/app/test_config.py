@@ -67,3 +67,51 @@ def test_cli_prints_one_line_and_exits_2(tmp_path: Path) -> None:
     assert proc.stderr.strip().splitlines() == [
         f"home-emergency: error: {bad}: tree.tick_hz: expected > 0, got -1.0"
     ]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [
+        ({"perceptoin.x": 1}, "--set: perceptoin: unknown key (expected one of: alert,"),
+        ({"tree.leg_stepz": 3}, "--set: tree.leg_stepz: unknown key"),
+        ({"robot.robot_id": "a/b"}, "--set: robot.robot_id: expected text matching"),
+        ({"tree": "fast"}, "--set: tree: expected a mapping, got 'fast'"),
+        ({"tree.leg_steps": True}, "--set: tree.leg_steps: expected an integer, got True"),
+        ({"tree.tick_hz": float("nan")}, "--set: tree.tick_hz: expected a finite number"),
+        ({"navigation.seed": 2**63}, "--set: navigation.seed: expected 0–2147483647, got 92233"),
+        ({"perception.classifier.backend": "yamnet"}, "perception.classifier.backend: expected"),
+        ({"vlm.base_url": "localhost"}, "--set: vlm.base_url: expected text matching"),
+        ({"explore.llm.retries": 99}, "--set: explore.llm.retries: expected 0–10, got 99"),
+        ({"triggers.classes.flood": {}}, "--set: triggers.classes.flood: unknown key"),
+        ({"routine.timezone": "Mars/Olympus"}, "routine.timezone: unknown time zone"),
+        ({"inference.options.step_hit": 2.0}, "inference.options: step_hit: expected 0–1"),
+    ],
+)
+def test_every_section_is_typed_and_overrides_are_checked(
+    overrides: dict[str, object], expected: str
+) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=overrides)
+    assert expected in str(err.value)
+
+
+def test_the_file_is_named_before_an_override_is_blamed(tmp_path: Path) -> None:
+    bad = _write(tmp_path, "perceptoin: {}\n")
+    with pytest.raises(ConfigError, match=r"robot.yaml: perceptoin: unknown key"):
+        load_config(bad, {"tree.leg_steps": 3})
+
+
+def test_sections_reach_their_components() -> None:
+    cfg = load_config(
+        overrides={
+            "perception.direction.method": "gcc_phat",
+            "triggers.debounce_s": 2.0,
+            "triggers.classes.fires.threshold": 0.3,
+            "explore.min_pixels": 3,
+        }
+    )
+    assert cfg.perception.direction.method == "gcc_phat"
+    assert cfg.triggers is not None and cfg.triggers.debounce_s == 2.0
+    # A class given in part keeps its default labels.
+    assert cfg.triggers.classes.fires.labels == ("Smoke detector, smoke alarm", "Fire alarm")
+    assert cfg.explore.min_pixels == 3

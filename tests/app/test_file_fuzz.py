@@ -264,7 +264,7 @@ _SLOW = pytest.mark.slow  # one process each: the bomb and the override stay in 
     ("content", "needle"),
     [
         (BOMB.encode(), "expands to more than"),
-        pytest.param(b"[" * 50_000, "nested too deeply", marks=_SLOW),
+        pytest.param(b"[" * 50_000, "nested deeper than 64 levels", marks=_SLOW),
         pytest.param(b"robot:\n  robot_id: \xff\xfe\n", "not UTF-8", marks=_SLOW),
         pytest.param(b"robot:\n  robot_id: 'a/b'\n", "robot.robot_id", marks=_SLOW),
         pytest.param(b"tree: fast\n", "tree: expected a mapping", marks=_SLOW),
