@@ -101,26 +101,27 @@ def parse_yaml(text: str, source: str) -> Any:
         except RecursionError:
             raise DocumentError(f"{source}: nested too deeply") from None
         except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc)
-            raise DocumentError(f"{source}: not valid YAML{where}: {_cut(problem)}") from None
+            raise _yaml_error(exc, source) from None
         if node is None:
             return None
         _check_nodes(node, source)
         try:
             doc = loader.construct_document(node)
         except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc)
-            raise DocumentError(f"{source}: not valid YAML{where}: {_cut(problem)}") from None
+            raise _yaml_error(exc, source) from None
         except (ValueError, OverflowError) as exc:  # e.g. an integer over Python's digit limit
             raise DocumentError(f"{source}: a value is out of range ({_cut(str(exc))})") from None
     finally:
         loader.dispose()
     _check_tree(doc, source)
     return doc
+
+
+def _yaml_error(exc: yaml.YAMLError, source: str) -> DocumentError:
+    mark = getattr(exc, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+    problem = getattr(exc, "problem", None) or str(exc)
+    return DocumentError(f"{source}: not valid YAML{where}: {_cut(problem)}")
 
 
 def _cut(text: str, limit: int = 80) -> str:
