@@ -12,6 +12,7 @@
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency eval audio                        sound-event detection figures
+    home-emergency config check|reference|schemas    validate the config; document the formats
 
 User errors (a bad config, scene or episode file, an endpoint that does not
 answer) print one line, ``home-emergency: error: …``, naming the file and
@@ -26,19 +27,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robot_app.config import ConfigError, load_config
-
 
 def _config(args: argparse.Namespace) -> Any:
-    overrides = {}
-    for item in getattr(args, "set", None) or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. tree.leg_steps=8")
-        key, value = item.split("=", 1)
-        import yaml
+    # Imported here: the config pulls in every component's settings, which
+    # `home-emergency --help` does not need.
+    from robot_app.config import load_config, parse_overrides
 
-        overrides[key] = yaml.safe_load(value)
-    return load_config(args.config, overrides)
+    return load_config(args.config, parse_overrides(getattr(args, "set", None) or []))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -154,6 +149,20 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
+def cmd_config(args: argparse.Namespace) -> int:
+    from robot_app import reference
+
+    if args.what == "reference":
+        sys.stdout.write(reference.config_reference())
+    elif args.what == "schemas":
+        for path in reference.write_schemas(args.out):
+            print(path)
+    else:  # check: load and validate, print nothing else
+        _config(args)
+        print(f"{args.config or 'config/robot.yaml'}: ok")
+    return 0
+
+
 # name: (one-line help, takes --config/--set). Only the command being run has its
 # arguments added (and its module imported): `home-emergency --help` imports nothing heavy.
 COMMANDS: dict[str, tuple[str, bool]] = {
@@ -167,6 +176,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "record": ("record a robot's Zenoh traffic to an MCAP file", True),
     "replay": ("play an MCAP recording back onto Zenoh", False),
     "explore": ("build the P-DSG by exploring a home", True),
+    "config": ("check the config; print its reference; write the file formats' JSON Schemas", True),
     "routine": ("the person's learned routine", True),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
 }
@@ -274,7 +284,21 @@ def _add_certs(c: argparse.ArgumentParser) -> None:
     c.set_defaults(func=cmd_certs)
 
 
+def _add_config(c: argparse.ArgumentParser) -> None:
+    c.add_argument(
+        "what",
+        choices=["check", "reference", "schemas"],
+        help="check: validate --config/--set; reference: every key (Markdown); "
+        "schemas: JSON Schemas of the file formats",
+    )
+    c.add_argument(
+        "--out", type=Path, default=Path("docs/schemas"), help="schemas: the folder to write"
+    )
+    c.set_defaults(func=cmd_config)
+
+
 _BUILDERS = {
+    "config": _add_config,
     "certs": _add_certs,
     "demo": _add_demo,
     "tree": _add_tree,
@@ -344,14 +368,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(2, args.verbose)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from interfaces.validation import DocumentError
     from robot_app.errors import UserError
-    from sim_backend.episode import EpisodeError
-    from sim_backend.scene import SceneError
 
     try:
         code: int = args.func(args)
         return code
-    except (ConfigError, SceneError, EpisodeError, FileNotFoundError) as exc:
+    except (DocumentError, FileNotFoundError) as exc:
+        # Every document error (config, scene, episode, P-DSG, triggers, traits) is one line.
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     except UserError as exc:

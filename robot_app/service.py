@@ -33,7 +33,8 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.security import ROBOT_SKILLS
 from interfaces.session import ZenohSettings, undeclare
-from robot_app.config import AppConfig, ConfigError
+from interfaces.validation import validate
+from robot_app.config import AppConfig, ConfigError, RobotSettings
 from robot_app.launch import (
     COMPONENTS,
     Stack,
@@ -44,7 +45,7 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from sim_backend.episode import load_episodes
+from sim_backend.episode import check_in_scene, load_episodes
 from sim_backend.scene import load_scene
 
 log = logging.getLogger(__name__)
@@ -136,6 +137,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         raise ConfigError(
             f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
         )
+    if args.robot_id:  # the same rule as the config's robot.robot_id: one key chunk
+        validate(RobotSettings, {"robot_id": args.robot_id}, "--robot-id")
     robot_id = args.robot_id or cfg.robot.robot_id
     # A process that only connects is a client of the peer it connects to: Zenoh
     # peers do not forward between other peers without gossip, clients route via their peer.
@@ -161,6 +164,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
                 f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}"
             )
         episode = episodes[args.index]
+        if scene is not None:
+            check_in_scene(episode, scene, f"{args.episode}: {episode.id}")
 
     stop = threading.Event()
 

@@ -26,7 +26,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from sim_backend.episode import Episode, EpisodeError, load_episodes, save_episodes
+from interfaces.validation import validate
+from sim_backend.episode import (
+    Episode,
+    EpisodeError,
+    check_in_scene,
+    load_episodes,
+    save_episodes,
+)
 from sim_backend.metrics import (
     CLASSES,
     EpisodeResult,
@@ -172,7 +179,10 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
 def _with_preset(cfg: Any, name: str | None) -> Any:
     if name is None:
         return cfg
-    return replace(cfg, inference=replace(cfg.inference, preset=name))
+    inference = validate(
+        type(cfg.inference), {**cfg.inference.model_dump(), "preset": name}, "--inference"
+    )
+    return cfg.model_copy(update={"inference": inference})
 
 
 def _parse_agents(text: str) -> list[str]:
@@ -267,8 +277,10 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
             raise ValueError(f"{ep_file}: no episodes")
         base = Path(ep_file).resolve().parent
         scene_paths = {e.id: str(e.scene_path(base)) for e in episodes}
-        for p in sorted(set(scene_paths.values())):
-            load_scene(p)  # fail early, naming the bad file and field
+        # Fail early, naming the bad file and field: each scene, then each episode in it.
+        scenes = {p: load_scene(p) for p in sorted(set(scene_paths.values()))}
+        for ep in episodes:
+            check_in_scene(ep, scenes[scene_paths[ep.id]], f"{ep_file}: {ep.id}")
     except (ValueError, EpisodeError, SceneError, OSError) as exc:
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
