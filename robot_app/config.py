@@ -27,6 +27,7 @@ from perception.classifier import ClassifierSettings
 from perception.listen import DirectionSettings
 from perception.triggers import TriggerSettings, TriggersFile
 from perception.vlm import VlmSettings
+from robot_app.integrations import IntegrationsSettings
 from skills.explore import ExploreSettings
 from skills.settings import AlertSettings, NavigationSettings, VerifySettings
 from world_model.routine import RoutineSettings
@@ -108,6 +109,8 @@ class AppConfig(Document):
     """Exploration (``home-emergency explore``)."""
     routine: RoutineSettings = RoutineSettings()
     """The person's learned routine (``home-emergency routine``)."""
+    integrations: IntegrationsSettings = IntegrationsSettings()
+    """Alerts to MQTT (Home Assistant) and a webhook, from the alert outbox."""
 
 
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:

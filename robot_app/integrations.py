@@ -29,10 +29,12 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from pydantic import Field
+
 from interfaces.messages import Alert
+from interfaces.validation import Document, StrictBool, StrictFloat, StrictInt, StrictStr
 from skills.alert import ACKED, RAISED, Outbox
 
 log = logging.getLogger(__name__)
@@ -80,24 +82,23 @@ def alert_document(alert: Alert, with_image: bool) -> dict[str, Any]:
 # --- MQTT ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class MqttSettings:
-    host: str = "127.0.0.1"
-    port: int = 1883
-    username: str = ""
-    password: str = ""
-    tls: bool = False
-    # Topics: <base>/<robot_id>/…; Home Assistant reads discovery under <discovery>/.
-    base_topic: str = "homeemergency"
-    discovery_prefix: str = "homeassistant"
-    # Binary sensors announced at start; an alert of another class adds its own.
-    classes: tuple[str, ...] = ("fall", "fire")
-    publish_timeout_s: float = 5.0
-    keepalive_s: int = 30
-
-    def __post_init__(self) -> None:
-        if not 0 < self.port < 65536:
-            raise ValueError(f"port: expected 1–65535, got {self.port}")
+class MqttSettings(Document):
+    host: StrictStr = Field(default="127.0.0.1", min_length=1, max_length=253)
+    """The broker."""
+    port: StrictInt = Field(default=1883, ge=1, le=65535)
+    username: StrictStr = ""
+    password: StrictStr = ""
+    tls: StrictBool = False
+    """TLS to the broker, checked against the system's CA certificates."""
+    base_topic: StrictStr = Field(default="homeemergency", pattern=r"^[A-Za-z0-9_\-/]+$")
+    """Topics go under ``<base_topic>/<robot_id>/``."""
+    discovery_prefix: StrictStr = Field(default="homeassistant", pattern=r"^[A-Za-z0-9_\-/]+$")
+    """Home Assistant reads discovery documents under this prefix."""
+    classes: tuple[StrictStr, ...] = ("fall", "fire")
+    """Binary sensors announced at start; an alert of another class adds its own."""
+    publish_timeout_s: StrictFloat = Field(default=5.0, gt=0, le=60)
+    """How long the broker has to confirm a publish (QoS 1)."""
+    keepalive_s: StrictInt = Field(default=30, ge=5, le=3600)
 
 
 class MqttSink:
@@ -268,17 +269,25 @@ class MqttSink:
 # --- webhook ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class WebhookSettings:
-    url: str = ""
-    token: str = ""  # sent as "Authorization: Bearer <token>" when set
-    timeout_s: float = 5.0
-    include_image: bool = True
-    headers: dict[str, str] = field(default_factory=dict)
+class WebhookSettings(Document):
+    url: StrictStr = Field(default="", pattern=r"^https?://[^/\s]+")
+    """Where each alert and acknowledgement is POSTed."""
+    token: StrictStr = ""
+    """Sent as ``Authorization: Bearer <token>`` when set."""
+    timeout_s: StrictFloat = Field(default=5.0, gt=0, le=120)
+    include_image: StrictBool = True
+    """The alert's JPEG, base64, in the body."""
+    headers: dict[StrictStr, StrictStr] = {}
+    """Added to every request."""
 
-    def __post_init__(self) -> None:
-        if not re.match(r"^https?://", self.url):
-            raise ValueError(f"url: expected an http:// or https:// URL, got {self.url!r}")
+
+class IntegrationsSettings(Document):
+    """Alerts beyond Zenoh (``docs/monitoring.md``); both off unless given."""
+
+    mqtt: MqttSettings | None = None
+    """MQTT with Home Assistant discovery."""
+    webhook: WebhookSettings | None = None
+    """An HTTP POST per alert and acknowledgement."""
 
 
 class WebhookSink:
@@ -429,31 +438,19 @@ class AlertForwarder:
 
 
 def from_config(
-    sections: dict[str, Any], robot_id: str, outbox: Outbox, on_ack: AckCallback | None
+    settings: IntegrationsSettings, robot_id: str, outbox: Outbox, on_ack: AckCallback | None
 ) -> AlertForwarder | None:
-    """The forwarder for the config's ``integrations`` section (None when it has none)."""
-    from robot_app.config import ConfigError, build
-
-    doc = sections.get("integrations") or {}
-    if not isinstance(doc, dict):
-        raise ConfigError("config: integrations: expected a mapping with mqtt and/or webhook")
-    unknown = set(doc) - {"mqtt", "webhook"}
-    if unknown:
-        raise ConfigError(
-            f"config: integrations.{sorted(unknown)[0]}: unknown key (expected mqtt, webhook)"
-        )
+    """The forwarder for the config's ``integrations`` section (None when it names none)."""
     holder: list[AlertForwarder] = []
 
     def ack(alert_id: str, by: str) -> None:
         holder[0].acknowledge(alert_id, by)
 
     sinks: list[Sink] = []
-    if doc.get("mqtt") is not None:
-        mqtt = build(MqttSettings, doc["mqtt"], "config", prefix="integrations.mqtt.")
-        sinks.append(MqttSink(mqtt, robot_id, ack))
-    if doc.get("webhook") is not None:
-        hook = build(WebhookSettings, doc["webhook"], "config", prefix="integrations.webhook.")
-        sinks.append(WebhookSink(hook))
+    if settings.mqtt is not None:
+        sinks.append(MqttSink(settings.mqtt, robot_id, ack))
+    if settings.webhook is not None:
+        sinks.append(WebhookSink(settings.webhook))
     if not sinks:
         return None
     forwarder = AlertForwarder(outbox, sinks, on_ack)

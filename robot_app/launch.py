@@ -183,7 +183,7 @@ def start_skills(
     )
     stack.parts.append(outbox)
     stack.parts.append(alert)
-    if cfg.sections.get("integrations"):
+    if cfg.integrations.mqtt is not None or cfg.integrations.webhook is not None:
         from robot_app.integrations import from_config
 
         def publish_ack(alert_id: str, by: str) -> None:
@@ -191,7 +191,7 @@ def start_skills(
             # monitors show it, the alert skill stops resending.
             s.put(k.alert_ack, AlertAck(alert_id=alert_id, by=by).encode(), encoding=JSON)
 
-        forwarder = from_config(cfg.sections, k.robot_id, outbox, publish_ack)
+        forwarder = from_config(cfg.integrations, k.robot_id, outbox, publish_ack)
         if forwarder is not None:
             stack.parts.append(forwarder)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))

@@ -303,12 +303,9 @@ def test_a_demo_alert_reaches_the_webhook_named_in_the_config(tmp_path: Path) ->
 
 
 def test_a_bad_integrations_section_is_one_config_error() -> None:
-    from robot_app.config import ConfigError
-    from robot_app.integrations import from_config
+    from robot_app.config import ConfigError, load_config
 
-    with pytest.raises(ConfigError, match="integrations.webhook.url: expected an http"):
-        from_config(
-            {"integrations": {"webhook": {"url": "ftp://x"}}}, "robot", Outbox(":memory:"), None
-        )
-    with pytest.raises(ConfigError, match="integrations.slack: unknown key"):
-        from_config({"integrations": {"slack": {}}}, "robot", Outbox(":memory:"), None)
+    with pytest.raises(ConfigError, match=r"integrations\.webhook\.url"):
+        load_config(overrides={"integrations.webhook.url": "ftp://x"})
+    with pytest.raises(ConfigError, match=r"integrations\.slack"):
+        load_config(overrides={"integrations.slack.url": "http://x"})
