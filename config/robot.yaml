@@ -72,4 +72,4 @@ follower:                 # pure pursuit along the planned path (continuous base
 
 routine:                  # what the robot learns of the person's whereabouts
   min_sightings: 20       # the learned heatmap replaces the given one from this many sightings
-  retention_days: 90      # older observations are deleted (0 = keep); `home-emergency forget` deletes now
+  retention_days: 90.0    # older observations are deleted (0 = keep); `home-emergency forget` deletes now

@@ -13,7 +13,7 @@ import logging
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +23,13 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.backend import Backend, ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import BackendInfo, Health, Outcome
+from interfaces.messages import AlertAck, BackendInfo, Health, Outcome
 from interfaces.security import AlertSigner
-from interfaces.session import Security, ZenohSettings, open_session, security_of
-from perception.classifier import ClassifierSettings, load_classifier
-from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
+from interfaces.session import JSON, Security, ZenohSettings, open_session, security_of
+from perception.classifier import load_classifier
+from perception.listen import AudioPipeline, ListenSkill
 from perception.triggers import TriggerRules, TriggerSettings
-from robot_app.config import AppConfig, ConfigError, build, config_dir, read_yaml
+from robot_app.config import AppConfig, config_dir, triggers_of
 from robot_app.runner import TreeRunner
 from sim_backend.episode import Episode
 from sim_backend.scene import Scene
@@ -47,6 +47,7 @@ from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import GraphFileError, ObjectNode, SceneGraph
 from world_model.places import PlacesGraph
 from world_model.service import WorldModelService
+from world_model.settings import options_of
 from world_model.traits import TableTraitProvider, TraitProvider, object_traits
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,7 @@ def inference_options(cfg: AppConfig, name: str | None = None) -> InferenceOptio
     """The named preset (``inference.preset`` unless ``name``) with the config's overrides."""
     if name is not None:
         return preset(name)
-    return replace(preset(cfg.inference.preset), **cfg.inference.options)
+    return options_of(cfg.inference)
 
 
 def scene_objects(scene: Scene, traits: TraitProvider) -> list[ObjectNode]:
@@ -173,10 +174,9 @@ def start_skills(
         ActionServer(s, k, "scan", ScanSkill(backend, follower).execute, validate_scan)
     )
     if cfg.verify.backend == "vlm" or follower is not None:
-        from perception.vlm import VlmClient, VlmSettings
+        from perception.vlm import VlmClient
 
-        vlm_settings = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
-        verifier: Any = VlmVerifier(backend, VlmClient(vlm_settings))
+        verifier: Any = VlmVerifier(backend, VlmClient(cfg.vlm))
     else:
         verifier = SimVerifier(s, k, cfg.verify.timeout_s)
     stack.parts.append(
@@ -202,6 +202,17 @@ def start_skills(
     )
     stack.parts.append(outbox)
     stack.parts.append(alert)
+    if cfg.integrations.mqtt is not None or cfg.integrations.webhook is not None:
+        from robot_app.integrations import from_config
+
+        def publish_ack(alert_id: str, by: str) -> None:
+            # An acknowledgement made in Home Assistant or by a webhook receiver:
+            # monitors show it, the alert skill stops resending.
+            s.put(k.alert_ack, AlertAck(alert_id=alert_id, by=by).encode(), encoding=JSON)
+
+        forwarder = from_config(cfg.integrations, k.robot_id, outbox, publish_ack)
+        if forwarder is not None:
+            stack.parts.append(forwarder)
     stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
     from robot_app import explore as explore_cmd
     from skills.explore import ExploreSkill, validate_explore
@@ -217,33 +228,20 @@ def start_skills(
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
     """The ``triggers`` section of the robot config, else the shipped ``config/triggers.yaml``."""
-    if "triggers" in cfg.sections:
-        doc, source = cfg.sections["triggers"], "robot config"
-    else:
-        path = config_dir() / "triggers.yaml"
-        doc, source = read_yaml(path).get("triggers"), str(path)
-    try:
-        return TriggerSettings.from_dict(doc)
-    except ValueError as exc:
-        raise ConfigError(f"{source}: {exc}") from exc
+    return triggers_of(cfg)
 
 
 def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> ListenSkill:
     """The listen skill: ``step`` asks the backend for each window (the simulator),
     ``stream`` classifies the microphone's continuous stream (the robot)."""
     s, k = stack.session, stack.keys
-    section = cfg.sections.get("perception", {}) or {}
-    classifier = load_classifier(
-        build(ClassifierSettings, section.get("classifier", {}), "config", "perception.classifier.")
-    )
+    classifier = load_classifier(cfg.perception.classifier)
     triggers = trigger_settings(cfg)
-    direction = build(
-        DirectionSettings, section.get("direction", {}), "config", "perception.direction."
-    )
+    direction = cfg.perception.direction
     if mode == "stream" and direction.method == "privileged":
         # Only the simulator knows the pseudo-truth; a robot uses its microphone array.
         log.info("direction: no pseudo-truth on a robot; using the loudest microphone")
-        direction = replace(direction, method="loudest_mic")
+        direction = direction.model_copy(update={"method": "loudest_mic"})
     pipeline = AudioPipeline(classifier, TriggerRules(triggers), direction)
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
@@ -391,13 +389,12 @@ def publish_problems(stack: Stack, problems: list[Problem]) -> None:
 def start_microphone(stack: Stack, cfg: AppConfig) -> Problem | None:
     from perception.microphone import (
         MicrophoneBackend,
-        MicrophoneSettings,
         MicrophoneUnavailable,
         sounddevice_factory,
     )
     from perception.wav_source import PREFIX, WavInputStream
 
-    settings = build(MicrophoneSettings, cfg.sections.get("microphone"), "config", "microphone.")
+    settings = cfg.microphone
     try:
         if isinstance(settings.device, str) and settings.device.startswith(PREFIX):
             factory: Any = WavInputStream
@@ -428,10 +425,8 @@ class CameraStarter:
     """Opens the camera, and keeps trying every few seconds while it cannot."""
 
     def __init__(self, stack: Stack, cfg: AppConfig, pose: Any) -> None:
-        from perception.camera import CameraSettings
-
         self.stack = stack
-        self.settings = build(CameraSettings, cfg.sections.get("camera"), "config", "camera.")
+        self.settings = cfg.camera
         self.pose = pose
         self.camera: Any = None
         self.problem: Problem | None = None
@@ -474,9 +469,7 @@ def vlm_problem(cfg: AppConfig) -> Problem | None:
     import urllib.error
     import urllib.request
 
-    from perception.vlm import VlmSettings
-
-    vlm = build(VlmSettings, cfg.sections.get("vlm", {}), "config", prefix="vlm.")
+    vlm = cfg.vlm
     url = vlm.base_url.rstrip("/").removesuffix("/v1") + "/v1/models"
     try:
         with urllib.request.urlopen(url, timeout=min(3.0, vlm.timeout_s)):
@@ -506,12 +499,10 @@ def load_home(state: Path) -> tuple[BackendInfo, SceneGraph | None]:
 
 def start_robot_backend(stack: Stack, cfg: AppConfig, home: BackendInfo) -> RobotBackend:
     from interfaces.base_driver import BaseDriverClient
-    from skills.path_follower import FollowerSettings
 
     base = BaseDriverClient(stack.session, stack.keys)
     stack.parts.append(base)
-    follower = build(FollowerSettings, cfg.sections.get("follower"), "config", "follower.")
-    robot = RobotBackend(stack.session, stack.keys, home, base, follower)
+    robot = RobotBackend(stack.session, stack.keys, home, base, cfg.follower)
     stack.parts.append(robot)
     return robot
 
@@ -525,7 +516,7 @@ def start_robot_world_model(
     backend: RobotBackend,
 ) -> WorldModelService:
     """The world model from the stored map and P-DSG, learning the routine as it runs."""
-    from world_model.routine import RoutineModel, RoutineSettings
+    from world_model.routine import RoutineModel
     from world_model.routine_recorder import RoutineRecorder
 
     grid = grid_from_info(home)
@@ -539,7 +530,7 @@ def start_robot_world_model(
         state / "routine.sqlite",
         graph.room_ids,
         prior_heatmap=dict(graph.person().room_probs),
-        settings=build(RoutineSettings, cfg.sections.get("routine"), "config", "routine."),
+        settings=cfg.routine,
     )
     recorder = RoutineRecorder(stack.session, stack.keys, routine)
     stack.parts.append(recorder)

@@ -21,6 +21,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -32,7 +33,8 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.security import ROBOT_SKILLS
 from interfaces.session import ZenohSettings, undeclare
-from robot_app.config import AppConfig, ConfigError, state_dir
+from interfaces.validation import validate
+from robot_app.config import AppConfig, ConfigError, RobotSettings, state_dir
 from robot_app.launch import (
     COMPONENTS,
     Stack,
@@ -43,7 +45,7 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from sim_backend.episode import load_episodes
+from sim_backend.episode import check_in_scene, load_episodes
 from sim_backend.scene import load_scene
 
 log = logging.getLogger(__name__)
@@ -147,6 +149,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         raise ConfigError(
             f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
         )
+    if args.robot_id:  # the same rule as the config's robot.robot_id: one key chunk
+        validate(RobotSettings, {"robot_id": args.robot_id}, "--robot-id")
     robot_id = args.robot_id or cfg.robot.robot_id
     # A process that only connects is a client of the peer it connects to: Zenoh
     # peers do not forward between other peers without gossip, clients route via their peer.
@@ -172,6 +176,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
                 f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}"
             )
         episode = episodes[args.index]
+        if scene is not None:
+            check_in_scene(episode, scene, f"{args.episode}: {episode.id}")
 
     stop = threading.Event()
 
@@ -205,7 +211,13 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             runner = TreeRunner(context)
             runner.setup()
         notifier.notify("READY=1")
-        log.info("running: %s", ", ".join(parts))
+        # One line per process, whatever it runs, for people and scripts to wait on.
+        where = ", ".join(args.listen or args.connect) or "an embedded session"
+        print(
+            f"home-emergency: ready: {', '.join(parts)} for robot {robot_id!r} on {where}",
+            file=sys.stderr,
+            flush=True,
+        )
         if runner is not None and not args.service:
             outcome = runner.run(
                 until=lambda r: r.outcome is not None, max_wall_s=args.max_wall_s, stop=stop.is_set
@@ -496,11 +508,9 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
 
 def _apply_retention(state: Path, cfg: AppConfig) -> None:
     """Forget what is older than ``routine.retention_days`` (the routine keeps doing so hourly)."""
-    from robot_app.config import build
     from robot_app.forget_cli import forget
-    from world_model.routine import RoutineSettings
 
-    days = build(RoutineSettings, cfg.sections.get("routine"), "config", "routine.").retention_days
+    days = cfg.routine.retention_days
     if days > 0:
         observations, alerts = forget(state, time.time() - days * 86400.0)
         if observations or alerts:

@@ -17,13 +17,16 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Protocol
+
+from pydantic import Field
 
 from interfaces.action import SkillFailure
 from interfaces.angles import wrap
 from interfaces.base_driver import BaseDriverClient, BaseUnavailable, Odometry
 from interfaces.messages import ErrorCode
+from interfaces.validation import Document, StrictFloat
 from world_model.maps import GridMap
 
 Point = tuple[float, float]
@@ -35,23 +38,29 @@ class Cancellable(Protocol):
     def check(self) -> None: ...
 
 
-@dataclass(frozen=True)
-class FollowerSettings:
-    lookahead_m: float = 0.45
-    max_linear: float = 0.4  # m/s, also capped by the base's own limit
-    max_angular: float = 1.5  # rad/s
-    turn_in_place_rad: float = 0.9  # path this far off the heading: rotate first
-    goal_tolerance_m: float = 0.15
-    yaw_tolerance_rad: float = math.radians(2.0)
-    slow_radius_m: float = 0.6  # slow down within this distance of the goal
-    rate_hz: float = 20.0
-    odom_timeout_s: float = 1.0  # no odometry this long: the base is gone
-    stall_s: float = 6.0  # no progress this long: blocked
+class FollowerSettings(Document):
+    """Pure pursuit along the planned path (config section ``follower``)."""
 
-    def __post_init__(self) -> None:
-        for name in ("lookahead_m", "max_linear", "max_angular", "rate_hz", "odom_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+    lookahead_m: StrictFloat = Field(default=0.45, gt=0, le=5, json_schema_extra={"unit": "m"})
+    """Steer towards the path point this far ahead."""
+    max_linear: StrictFloat = Field(default=0.4, gt=0, le=5, json_schema_extra={"unit": "m/s"})
+    """Forward speed limit (the base's own limit also applies)."""
+    max_angular: StrictFloat = Field(default=1.5, gt=0, le=10, json_schema_extra={"unit": "rad/s"})
+    """Turn rate limit (the base's own limit also applies)."""
+    turn_in_place_rad: StrictFloat = Field(default=0.9, gt=0, le=3.2)
+    """The path this far off the heading: turn on the spot first."""
+    goal_tolerance_m: StrictFloat = Field(default=0.15, gt=0, le=2, json_schema_extra={"unit": "m"})
+    """Arrived within this distance of the path's end."""
+    yaw_tolerance_rad: StrictFloat = Field(default=0.035, gt=0, le=1)
+    """A turn is done within this angle (0.035 rad = 2°)."""
+    slow_radius_m: StrictFloat = Field(default=0.6, gt=0, le=10, json_schema_extra={"unit": "m"})
+    """Slow down within this distance of the goal."""
+    rate_hz: StrictFloat = Field(default=20.0, gt=0, le=200, json_schema_extra={"unit": "Hz"})
+    """Commands per second (well inside the driver's deadman)."""
+    odom_timeout_s: StrictFloat = Field(default=1.0, gt=0, le=60, json_schema_extra={"unit": "s"})
+    """No odometry this long: the base is gone."""
+    stall_s: StrictFloat = Field(default=6.0, gt=0, le=600, json_schema_extra={"unit": "s"})
+    """No progress this long: blocked."""
 
 
 def _nearest_on_path(p: Point, path: Sequence[Point]) -> tuple[int, float]:
@@ -125,10 +134,11 @@ class PathFollower:
     def _limits(self) -> FollowerSettings:
         s = self.settings
         info = self.base.info()
-        return replace(
-            s,
-            max_linear=min(s.max_linear, info.max_linear),
-            max_angular=min(s.max_angular, info.max_angular),
+        return s.model_copy(
+            update={
+                "max_linear": min(s.max_linear, info.max_linear),
+                "max_angular": min(s.max_angular, info.max_angular),
+            }
         )
 
     def _odom(self) -> Odometry:

@@ -19,13 +19,15 @@ import threading
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Annotated, Any, Literal, Protocol
 
-import yaml
+import pydantic
+from pydantic import Field
 
+from interfaces.documents import MiB, parse_json, read_text, read_yaml
 from interfaces.files import atomic_write_text
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr, validate
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +35,7 @@ TRAITS = ("fire", "trip", "child_danger")
 TRAITS_FORMAT = "homeemergency-traits"
 CACHE_FORMAT = "homeemergency-trait-cache"
 CACHE_VERSION = 1
+MAX_CACHE_BYTES = 16 * MiB
 _CONFIG = Path(__file__).resolve().parent.parent / "config"
 DEFAULT_TABLE = _CONFIG / "traits.yaml"
 DEFAULT_PROMPT = _CONFIG / "prompts" / "traits.txt"
@@ -95,25 +98,11 @@ class TableTraitProvider:
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_TABLE) -> TableTraitProvider:
-        """Load a trait table; errors name the file and field."""
-        path = Path(path)
-        try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read trait table: {exc}") from exc
-        if not isinstance(doc, dict):
-            raise ValueError(f"{path}: expected a mapping at the top level")
-        if doc.get("format") != TRAITS_FORMAT:
-            raise ValueError(
-                f"{path}: format: expected {TRAITS_FORMAT!r}, got {doc.get('format')!r}"
-            )
-        cats = doc.get("categories")
-        if not isinstance(cats, dict):
-            raise ValueError(f"{path}: categories: expected a mapping of category → traits")
-        try:
-            return cls(cats)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from exc
+        """Load a trait table (:class:`TraitsFile`); errors name the file and field."""
+        doc = validate(TraitsFile, read_yaml(path, what="trait table"), str(path))
+        return cls(
+            {name: row.model_dump(exclude_none=True) for name, row in doc.categories.items()}
+        )
 
     @property
     def categories(self) -> tuple[str, ...]:
@@ -141,6 +130,47 @@ def _check_row(row: Any, where: str, required: bool) -> dict[str, float]:
     if required and missing:
         raise ValueError(f"{where}: missing traits {', '.join(missing)}")
     return out
+
+
+# --- the table's file format -------------------------------------------------------
+
+TraitProbability = Annotated[
+    StrictFloat, Field(ge=0.0, le=1.0, json_schema_extra={"expected": "a probability 0–1"})
+]
+
+
+class TraitRow(Document):
+    """One category's traits; a trait left out comes from the ``default`` row."""
+
+    fire: TraitProbability | None = None
+    """How likely it is to cause a fire."""
+    trip: TraitProbability | None = None
+    """How likely it is to make a person trip and fall."""
+    child_danger: TraitProbability | None = None
+    """How likely it is to seriously hurt a young child."""
+
+
+class TraitsFile(Document):
+    """``config/traits.yaml`` (``homeemergency-traits``): trait probabilities per category."""
+
+    format: Literal["homeemergency-traits"]
+    version: StrictInt = Field(default=1, ge=1, le=1)
+    traits: tuple[Literal["fire", "trip", "child_danger"], ...] = ("fire", "trip", "child_danger")
+    categories: dict[Annotated[StrictStr, Field(min_length=1, max_length=200)], TraitRow] = Field(
+        max_length=100_000
+    )
+    """Category → traits; needs a complete ``default`` row for categories not listed."""
+
+    @pydantic.field_validator("categories")
+    @classmethod
+    def _complete_default(cls, value: dict[str, TraitRow]) -> dict[str, TraitRow]:
+        row = value.get("default")
+        if row is None:
+            raise ValueError("the trait table needs a default row")
+        missing = [t for t in TRAITS if getattr(row, t) is None]
+        if missing:
+            raise ValueError(f"default: missing traits {', '.join(missing)}")
+        return value
 
 
 # --- parsing an LLM's answer --------------------------------------------------------
@@ -192,25 +222,23 @@ def parse_probability(text: str) -> float | None:
 # --- the LLM provider ---------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LlmTraitSettings:
+class LlmTraitSettings(Document):
     """Where and how to ask an OpenAI-compatible chat endpoint for traits."""
 
-    base_url: str = "http://127.0.0.1:8000"
-    model: str = "llava-v1.6"
-    prompt_file: str = str(DEFAULT_PROMPT)
-    cache_path: str = "traits_cache.json"
-    timeout_s: float = 10.0
-    retries: int = 1
-    api_key_env: str = ""  # name of an environment variable holding a bearer token
-
-    def __post_init__(self) -> None:
-        if not self.base_url.startswith(("http://", "https://")):
-            raise ValueError(f"base_url: expected an http(s) URL, got {self.base_url!r}")
-        if not 0.1 <= self.timeout_s <= 300:
-            raise ValueError(f"timeout_s: expected 0.1–300 s, got {self.timeout_s}")
-        if not 0 <= self.retries <= 10:
-            raise ValueError(f"retries: expected 0–10, got {self.retries}")
+    base_url: StrictStr = Field(default="http://127.0.0.1:8000", pattern=r"^https?://")
+    """The server root."""
+    model: StrictStr = "llava-v1.6"
+    """The model name the endpoint serves."""
+    prompt_file: StrictStr = str(DEFAULT_PROMPT)
+    """The prompt, with ``{object}`` and ``{trait}`` placeholders."""
+    cache_path: StrictStr = "traits_cache.json"
+    """Answers are cached here."""
+    timeout_s: StrictFloat = Field(default=10.0, ge=0.1, le=300, json_schema_extra={"unit": "s"})
+    """One request."""
+    retries: StrictInt = Field(default=1, ge=0, le=10)
+    """Extra attempts after a failure."""
+    api_key_env: StrictStr = ""
+    """Name of an environment variable holding a bearer token."""
 
 
 class LlmError(RuntimeError):
@@ -231,7 +259,14 @@ class LlmTraitProvider:
         fallback: TraitProvider | None = None,
         api_key: str | None = None,
     ) -> None:
-        LlmTraitSettings(base_url, model, str(prompt_file), str(cache_path), timeout_s, retries)
+        LlmTraitSettings(
+            base_url=base_url,
+            model=model,
+            prompt_file=str(prompt_file),
+            cache_path=str(cache_path),
+            timeout_s=timeout_s,
+            retries=retries,
+        )
         self.base_url = base_url.rstrip("/")
         self.model = model
         self.prompt = Path(prompt_file).read_text(encoding="utf-8")
@@ -345,7 +380,7 @@ class LlmTraitProvider:
         if not self.cache_path.exists():
             return {}
         try:
-            doc = json.loads(self.cache_path.read_text(encoding="utf-8"))
+            doc = parse_json(read_text(self.cache_path, MAX_CACHE_BYTES), str(self.cache_path))
             if doc.get("format") != CACHE_FORMAT:
                 raise ValueError(f"format is {doc.get('format')!r}")
             entries = doc["models"].get(self.model, {})
@@ -361,7 +396,7 @@ class LlmTraitProvider:
     def _save_cache(self) -> None:
         models: dict[str, Any] = {}
         try:
-            doc = json.loads(self.cache_path.read_text(encoding="utf-8"))
+            doc = parse_json(read_text(self.cache_path, MAX_CACHE_BYTES), str(self.cache_path))
             if isinstance(doc, dict) and doc.get("format") == CACHE_FORMAT:
                 models = dict(doc.get("models", {}))
         except (OSError, ValueError):
