@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from interfaces.action import SkillFailure
 from interfaces.backend import ZenohBackend
 from interfaces.base_driver import BaseDriverClient
 from interfaces.keys import Keys
@@ -113,3 +114,26 @@ def test_the_base_stops_when_commands_stop(
     while backend.base.odom().linear > 0.0 and time.monotonic() < deadline:
         time.sleep(0.02)
     assert backend.base.odom().linear == 0.0
+
+
+def test_driving_into_a_wall_presses_the_bumper_and_forward_is_refused(
+    robot: tuple[SimWorld, KinematicBase, RobotBackend],
+) -> None:
+    world, base, backend = robot
+    client = backend.base
+    end = time.monotonic() + 30
+    while not (client.safety() and client.safety().bumper) and time.monotonic() < end:  # type: ignore[union-attr]
+        client.send(0.4, 0.0)  # straight ahead, whatever is there
+        time.sleep(0.05)
+    safety = client.safety()
+    assert safety is not None and safety.bumper and base.bumps == 1
+    assert world.grid.is_free(world.x, world.y, world.settings.robot_radius)  # never inside
+    x, y = world.x, world.y
+    for _ in range(10):
+        client.send(0.4, 0.0)
+        time.sleep(0.05)
+    assert math.dist((x, y), (world.x, world.y)) < 0.01  # pressed: no forward motion
+    # The follower turns a pressed bumper into COLLISION, for the tree to back off.
+    with pytest.raises(SkillFailure) as failure:
+        backend.follower.turn(math.pi / 2, _Ctx())
+    assert failure.value.code == "COLLISION"
