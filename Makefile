@@ -2,7 +2,7 @@
 VENV   ?= .venv
 PYTHON ?= python3
 BIN    := $(VENV)/bin
-APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz tmux
+APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz tmux systemd
 
 .PHONY: demo test test-fast bench lint typecheck clean system-deps
 
