@@ -21,6 +21,8 @@ from behaviours.state import (
     SENSORS_POSE,
     WORLD_POSTERIOR,
     Incident,
+    is_new_event,
+    take_event,
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
@@ -204,8 +206,24 @@ class VerifyView(SkillAction):
     def on_failure(self, result: SkillResult) -> Status:
         if result.code == "VERIFY_UNAVAILABLE":
             # Could not verify is not "no": count it and report it in the outcome.
-            self.incident.unverified += 1
-            self.incident.log("unverified", context=self.context_label, message=result.message)
+            inc = self.incident
+            inc.unverified += 1
+            inc.log("unverified", context=self.context_label, message=result.message)
+            view = {**result.data, "reasoning": result.message}
+            best = inc.unverified_view
+            # The best view to show a person: one looking into the room being searched,
+            # with an image; the latest such one.
+            if (
+                view.get("image_jpeg_b64")
+                and (
+                    best is None
+                    or not best.get("image_jpeg_b64")
+                    or view.get("view_room") == inc.target_room
+                    or best.get("view_room") != inc.target_room
+                )
+                or best is None
+            ):
+                inc.unverified_view = view
             if self.context_label == "confirm":
                 # A candidate that cannot be confirmed is dropped, never raised.
                 self.incident.candidate = None
@@ -234,6 +252,7 @@ class RaiseAlert(SkillAction):
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
             "trigger_label": str(trigger.get("label", "")),
+            "kind": str(found.get("kind", "emergency")),
         }
 
     def on_success(self, data: dict[str, Any]) -> Status:
@@ -428,6 +447,7 @@ class StartIncident(WorldQuery):
             trigger=event.to_dict(),
             emergency_class=event.emergency_class,
             last_event_seq=event.seq,
+            last_event_epoch=event.epoch,
         )
         inc.hear(event)
         self.bb.set(INCIDENT, inc)
@@ -451,9 +471,9 @@ class QueueNewAudio(IncidentBehaviour):
         except KeyError:
             return Status.FAILURE
         inc = self.incident
-        if event.seq <= inc.last_event_seq:
+        if not is_new_event(event, inc):
             return Status.FAILURE
-        inc.last_event_seq = event.seq
+        take_event(event, inc)
         inc.hear(event)
         return Status.SUCCESS
 
@@ -481,6 +501,11 @@ class ReportOutcome(IncidentBehaviour):
         message = ""
         if self.outcome == "failed" and inc.fatal:
             message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
+        elif inc.found is not None and inc.found.get("kind") == "could_not_verify":
+            message = (
+                f"{inc.found.get('reasoning', '')}: {inc.unverified} view(s) unverified "
+                f"({inc.found.get('why', '')})"
+            )
         elif inc.unverified:
             message = f"{inc.unverified} view(s) could not be verified"
         found = inc.found or {}

@@ -8,6 +8,7 @@
         ├── Respond               while an incident is open
         │   ├── Failed            a skill died or hung → report "failed"
         │   ├── Emergency found   confirmed → alert (retried) → report "alert"
+        │   ├── Could not verify  views unverifiable (VLM down) → "could not verify" alert
         │   ├── Out of steps      → report "budget_exhausted"
         │   ├── Confirm candidate turn, look again from a new viewpoint
         │   ├── All clear         every reachable room checked → report "all_clear"
@@ -48,7 +49,14 @@ from behaviours.actions import (
 from behaviours.base import Condition, IncidentStep
 from behaviours.gather import create_gather
 from behaviours.settings import TreeSettings
-from behaviours.state import INCIDENT, OUTCOME, SENSORS_AUDIO_EVENT, SENSORS_HEALTH, Incident
+from behaviours.state import (
+    INCIDENT,
+    OUTCOME,
+    SENSORS_AUDIO_EVENT,
+    SENSORS_HEALTH,
+    Incident,
+    is_new_event,
+)
 from interfaces.messages import AudioEvent, ErrorCode
 
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
@@ -160,6 +168,19 @@ def _far_from_candidate(i: Incident) -> bool:
     return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
 
 
+def _unverifiable(i: Incident, settings: TreeSettings) -> bool:
+    """Nothing found, and the views could not be verified: too many of them, or the search
+    is ending. A robot that heard trouble and cannot verify it must tell someone."""
+    if i.found is not None or i.unverified == 0:
+        return False
+    return i.unverified >= settings.unverified_alert_views or i.all_cleared or i.budget_exhausted
+
+
+def _raise_unverified(i: Incident) -> None:
+    i.found = i.could_not_verify()
+    i.log("could_not_verify", reasoning=i.found["reasoning"])
+
+
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     search = Sequence(
         "Search next room",
@@ -192,6 +213,14 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                         "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
                     ),
                     ReportOutcome("Report alert", "alert"),
+                ],
+            ),
+            Sequence(
+                "Could not verify",
+                memory=True,
+                children=[
+                    Condition("Unverifiable?", lambda i: _unverifiable(i, settings)),
+                    IncidentStep("Alert unverified", _raise_unverified),
                 ],
             ),
             Sequence(
@@ -261,7 +290,7 @@ class NewTrigger(py_trees.behaviour.Behaviour):
         except KeyError:
             return py_trees.common.Status.FAILURE
         incident: Incident = self.bb.get(INCIDENT)
-        if event is None or event.seq <= incident.last_event_seq:
+        if event is None or not is_new_event(event, incident):
             return py_trees.common.Status.FAILURE
         return py_trees.common.Status.SUCCESS
 
@@ -279,7 +308,12 @@ class Deaf(py_trees.behaviour.Behaviour):
             health = self.bb.get(SENSORS_HEALTH)
         except KeyError:
             return py_trees.common.Status.FAILURE
-        deaf = any(h.state in ("deaf", "dead") and h.component != "tree" for h in health.values())
+        # Only hearing counts: a dead camera or base is reported, but the robot still listens.
+        deaf = any(
+            h.state == "deaf" or (h.state == "dead" and h.component.startswith("microphone"))
+            for h in health.values()
+            if h.component != "tree"
+        )
         return py_trees.common.Status.SUCCESS if deaf else py_trees.common.Status.FAILURE
 
 

@@ -3,11 +3,11 @@
 A classifier turns one audio window (frames x channels, float32 in [-1, 1]) into
 AudioSet display names with scores in [0, 1], best first. Four backends:
 
-- ``learned``: the project's own sound-event model, trained by
-  ``home-emergency train audio`` on real recordings; its weights ship in
-  ``perception/models/`` (needs torch);
 - ``detectors`` (the default until the learned model hears the simulator's falls:
   see docs/audio.md): signal-processing detectors that need no weights;
+- ``learned``: the project's own sound-event model, trained by
+  ``home-emergency train audio`` on real recordings; its weights ship in
+  ``perception/models/`` and run in numpy;
 - ``cnn``: a small log-mel CNN in torch loading a checkpoint from a configured path;
 - ``whisper_at``: Whisper-AT (the research's classifier), used only when the
   ``whisper_at`` package and its weights are installed.
@@ -15,15 +15,17 @@ AudioSet display names with scores in [0, 1], best first. Four backends:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
+
+from interfaces.validation import Document, StrictInt, StrictStr
 
 LabelScores = list[tuple[str, float]]
 
-BACKENDS: tuple[str, ...] = ("learned", "detectors", "cnn", "whisper_at")
+BACKENDS: tuple[str, ...] = ("detectors", "learned", "cnn", "whisper_at")
 
 
 @runtime_checkable
@@ -37,38 +39,30 @@ class SoundClassifier(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class ClassifierSettings:
+class ClassifierSettings(Document):
     """Which backend to load and where its files are.
 
     ``checkpoint`` and ``labels`` are used by the ``cnn`` backend (a torch state
-    dict and a text file with one AudioSet display name per line); for ``learned``
-    an empty ``checkpoint`` means the shipped model, else a ``sed.pt`` written by
-    ``train audio --out`` with its ``sed.json`` beside it;
+    dict and a text file with one AudioSet display name per line);
     ``whisper_model`` names the Whisper-AT model size for ``whisper_at``.
     """
 
-    backend: str = "detectors"
-    checkpoint: str = ""
-    labels: str = ""
-    device: str = "cpu"
-    whisper_model: str = "tiny"
-    top_k: int = 10
-    # Spoken calls for help (pocketsphinx) on windows labelled speech; () is off.
-    keywords: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"classifier.backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.top_k < 1:
-            raise ValueError(f"classifier.top_k must be >= 1, got {self.top_k}")
-        if isinstance(self.keywords, str) or not all(isinstance(k, str) for k in self.keywords):
-            raise ValueError(
-                f"classifier.keywords must be a list of phrases, got {self.keywords!r}"
-            )
-        object.__setattr__(self, "keywords", tuple(self.keywords))
-        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise ValueError(f"classifier.device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+    backend: Literal["detectors", "learned", "cnn", "whisper_at"] = "detectors"
+    """detectors (no weights) | learned (the shipped model, numpy) | cnn | whisper_at."""
+    checkpoint: StrictStr = ""
+    """``cnn``: the torch state dict; ``learned``: a ``sed.npz`` (its ``sed.json`` beside
+    it) written by ``train audio --out``, empty for the shipped model."""
+    labels: StrictStr = ""
+    """``cnn``: one AudioSet display name per line."""
+    device: StrictStr = Field(default="cpu", pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")
+    """cpu or cuda[:N]."""
+    whisper_model: StrictStr = "tiny"
+    """``whisper_at``: the model size."""
+    top_k: StrictInt = Field(default=10, ge=1, le=1000)
+    """Labels kept per window."""
+    keywords: tuple[StrictStr, ...] = Field(default=(), max_length=100)
+    """Spoken calls for help spotted by pocketsphinx on speech windows ("help", "help me",
+    "call an ambulance"...); empty: off."""
 
 
 def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:
@@ -101,8 +95,8 @@ def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:
 def load_classifier(settings: ClassifierSettings) -> SoundClassifier:
     """Build the configured backend; missing files or packages raise a clear error.
 
-    With ``keywords`` set (the default) the backend is wrapped by the keyword
-    spotter for spoken calls for help, where pocketsphinx is installed."""
+    With ``keywords`` set the backend is wrapped by the keyword spotter for spoken
+    calls for help, where pocketsphinx is installed."""
     clf = _backend(settings)
     if settings.keywords:
         from perception.keywords import KeywordClassifier, spotter_or_none
@@ -121,9 +115,7 @@ def _backend(settings: ClassifierSettings) -> SoundClassifier:
 
         if settings.checkpoint:
             weights = Path(settings.checkpoint)
-            return sed.LearnedClassifier(
-                weights, weights.with_suffix(".json"), top_k=settings.top_k
-            )
+            return sed.LearnedClassifier(weights, weights.with_suffix(".json"), top_k=settings.top_k)
         return sed.LearnedClassifier(top_k=settings.top_k)
     if settings.backend == "detectors":
         from perception.detectors import DetectorBank

@@ -18,12 +18,12 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.angles import wrap
@@ -37,6 +37,7 @@ from interfaces.messages import (
     SkillGoal,
     decode,
     decode_audio,
+    new_epoch,
 )
 from interfaces.session import (
     JSON,
@@ -46,6 +47,7 @@ from interfaces.session import (
     safe_handler,
     undeclare,
 )
+from interfaces.validation import Document, StrictFloat, StrictInt
 from perception.audio_in import Windower, WindowSettings
 from perception.classifier import SoundClassifier
 from perception.triggers import TriggerRules
@@ -53,8 +55,7 @@ from perception.triggers import TriggerRules
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class DirectionSettings:
+class DirectionSettings(Document):
     """How the direction of a sound is estimated.
 
     ``privileged`` uses the simulator's pseudo-truth (the research protocol);
@@ -62,18 +63,14 @@ class DirectionSettings:
     ``srp_phat`` use the array geometry.
     """
 
-    method: str = "privileged"
-    # Spread assumed for the pseudo-truth direction (it is exact, doorways are not points).
-    privileged_sigma_deg: float = 15.0
-    mic_radius_m: float = 0.05
-    mic_count: int = 4
-
-    def __post_init__(self) -> None:
-        if self.method not in ("privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"):
-            raise ValueError(
-                "method: expected privileged, loudest_mic, gcc_phat, srp_phat or none, "
-                f"got {self.method!r}"
-            )
+    method: Literal["privileged", "loudest_mic", "gcc_phat", "srp_phat", "none"] = "privileged"
+    """privileged (sim pseudo-truth) | loudest_mic | gcc_phat | srp_phat | none."""
+    privileged_sigma_deg: StrictFloat = Field(default=15.0, gt=0, le=180)
+    """Spread assumed for the pseudo-truth direction (it is exact, doorways are not points)."""
+    mic_radius_m: StrictFloat = Field(default=0.05, gt=0, le=2, json_schema_extra={"unit": "m"})
+    """Radius of the microphone array."""
+    mic_count: StrictInt = Field(default=4, ge=1, le=64)
+    """Microphones on the array."""
 
 
 class AudioPipeline:
@@ -87,6 +84,7 @@ class AudioPipeline:
         self.direction = direction
         self.windows = 0
         self._seq = 0
+        self.epoch = new_epoch()
 
     def process(
         self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float
@@ -111,6 +109,8 @@ class AudioPipeline:
             robot_pose=header.robot_pose,
             labels=[(str(lbl), float(s)) for lbl, s in labels[:5]],
             seq=header.seq,
+            # A restart of perception or of the audio source starts a new epoch.
+            epoch=f"{self.epoch}-{header.epoch}"[:40],
         )
 
     def _direction(
@@ -196,10 +196,13 @@ class ListenSkill:
             return
         if self.mode == "step":
             with self._cond:
+                self._frames.pop(header.seq, None)
                 self._frames[header.seq] = (samples, header)
-                # Only the newest few matter; a listen waits for its own.
-                for old in [k for k in self._frames if k < header.seq - 8]:
-                    del self._frames[old]
+                # Only the newest few arrivals matter; a listen waits for its own. By
+                # arrival, not by seq: a restarted source counts from 0 again, and one
+                # frame with a huge seq must not push every later frame out.
+                while len(self._frames) > 8:
+                    del self._frames[next(iter(self._frames))]
                 self._cond.notify_all()
             return
         self._stream(samples, header)
@@ -218,6 +221,7 @@ class ListenSkill:
                 dtype="float32",
                 t_start=win.t_start,
                 seq=header.seq,
+                epoch=header.epoch,
                 source=header.source,
                 privileged_direction=header.privileged_direction,
                 robot_pose=header.robot_pose or self._pose,

@@ -22,11 +22,14 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
+import pydantic
 import zenoh
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.keys import Keys
-from interfaces.messages import AudioFrameHeader, Health, encode_audio
+from interfaces.messages import AudioFrameHeader, Health, encode_audio, new_epoch
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr
 from perception.audio_in import AudioCounters, StreamResampler, sanitize
 
 log = logging.getLogger(__name__)
@@ -38,49 +41,49 @@ class MicrophoneUnavailable(RuntimeError):
     """The audio stack needed to open a real microphone is missing."""
 
 
-@dataclass(frozen=True)
-class MicrophoneSettings:
-    # PortAudio device name (substring) or index; None for the default input.
-    device: str | int | None = None
-    rate: int = 16000  # the rate published
-    # The rate to open the device at when it cannot deliver ``rate`` itself (many
-    # USB arrays run only at 48 kHz); 0: open at ``rate``. Resampled seamlessly.
-    device_rate: int = 0
-    channels: int = 4
-    block_ms: int = 64
-    publish_dtype: Literal["float32", "int16"] = "float32"
-    # Reopen after a failure: first wait, doubled each failure up to the maximum.
-    reopen_backoff_s: float = 0.5
-    reopen_backoff_max_s: float = 10.0
-    # No callback for this long means the device is gone.
-    stall_timeout_s: float = 1.0
-    health_period_s: float = 2.0
-    # A problem (NaN, dead channel, drops) keeps health "degraded" this long.
-    degraded_hold_s: float = 2.0
-    # Every channel silent for this long means the microphone hears nothing.
-    silent_deaf_s: float = 2.0
-    clip_level: float = 0.999
-    queue_blocks: int = 64
-    component: str = "microphone"
+class MicrophoneSettings(Document):
+    """The robot's microphone (config section ``microphone``)."""
 
-    def __post_init__(self) -> None:
-        if not 1000 <= self.rate <= 192000:
-            raise ValueError(f"rate: expected 1000–192000 Hz, got {self.rate}")
-        if self.device_rate and not 1000 <= self.device_rate <= 192000:
+    device: StrictStr | StrictInt | None = None
+    """PortAudio device name (substring) or index; null: the default input;
+    ``wav:FILE`` plays a WAV file as the microphone (drills, tests)."""
+    rate: StrictInt = Field(default=16000, ge=1000, le=192000, json_schema_extra={"unit": "Hz"})
+    """The rate published."""
+    device_rate: StrictInt = Field(default=0, ge=0, le=192000, json_schema_extra={"unit": "Hz"})
+    """The rate to open the device at when it cannot deliver ``rate`` itself (many USB
+    arrays run only at 48 kHz); 0: open at ``rate``. Resampled seamlessly."""
+    channels: StrictInt = Field(default=4, ge=1, le=64)
+    """Channels to capture."""
+    block_ms: StrictInt = Field(default=64, ge=1, le=1000, json_schema_extra={"unit": "ms"})
+    """Block size of the stream."""
+    publish_dtype: Literal["float32", "int16"] = "float32"
+    """Sample format on ``sensor/audio``."""
+    reopen_backoff_s: StrictFloat = Field(default=0.5, gt=0, le=600)
+    """Reopen after a failure: the first wait, doubled each failure up to the maximum."""
+    reopen_backoff_max_s: StrictFloat = Field(default=10.0, gt=0, le=3600)
+    """The longest wait between reopen attempts."""
+    stall_timeout_s: StrictFloat = Field(default=1.0, gt=0, le=600)
+    """No callback for this long means the device is gone."""
+    health_period_s: StrictFloat = Field(default=2.0, gt=0, le=600)
+    """Health is published at least this often."""
+    degraded_hold_s: StrictFloat = Field(default=2.0, ge=0, le=600)
+    """A problem (NaN, dead channel, drops) keeps health "degraded" this long."""
+    silent_deaf_s: StrictFloat = Field(default=2.0, gt=0, le=3600)
+    """Every channel silent for this long means the microphone hears nothing."""
+    clip_level: StrictFloat = Field(default=0.999, gt=0, le=1)
+    """Samples at or above this magnitude count as clipped."""
+    queue_blocks: StrictInt = Field(default=64, ge=2, le=100_000)
+    """Blocks buffered between the audio thread and the publisher."""
+    component: StrictStr = Field(default="microphone", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    """Its name in ``health/<component>``."""
+
+    @pydantic.model_validator(mode="after")
+    def _consistent(self) -> MicrophoneSettings:
+        if self.device_rate and self.device_rate < 1000:
             raise ValueError(f"device_rate: expected 0 or 1000–192000 Hz, got {self.device_rate}")
-        if not 1 <= self.channels <= 64:
-            raise ValueError(f"channels: expected 1–64, got {self.channels}")
-        if not 1 <= self.block_ms <= 1000:
-            raise ValueError(f"block_ms: expected 1–1000 ms, got {self.block_ms}")
-        for name in ("reopen_backoff_s", "stall_timeout_s", "health_period_s"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
         if self.reopen_backoff_max_s < self.reopen_backoff_s:
             raise ValueError("reopen_backoff_max_s: expected >= reopen_backoff_s")
-        if self.queue_blocks < 2:
-            raise ValueError(f"queue_blocks: expected >= 2, got {self.queue_blocks}")
-        if not 0.0 < self.clip_level <= 1.0:
-            raise ValueError(f"clip_level: expected in (0, 1], got {self.clip_level}")
+        return self
 
     @property
     def open_rate(self) -> int:
@@ -153,6 +156,7 @@ class MicrophoneBackend:
         self._problem = ""
         self._silent_since: float | None = None
         self._seq = 0
+        self._epoch = new_epoch()
         self._next_t: float | None = None  # timestamp of the next published frame
         self._stream: InputStreamLike | None = None
         self._stream_rate = settings.open_rate
@@ -349,6 +353,7 @@ class MicrophoneBackend:
             dtype=s.publish_dtype,
             t_start=t_start,
             seq=self._seq,
+            epoch=self._epoch,
             source="mic",
         )
         self._seq += 1

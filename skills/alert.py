@@ -22,6 +22,7 @@ import zenoh
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.keys import Keys
 from interfaces.messages import Alert, AlertAck, ErrorCode, SkillGoal, decode
+from interfaces.security import AlertSigner
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 
 log = logging.getLogger(__name__)
@@ -33,9 +34,26 @@ CREATE TABLE IF NOT EXISTS alerts (
     created REAL NOT NULL,
     attempts INTEGER NOT NULL DEFAULT 0,
     acked_at REAL,
-    acked_by TEXT
+    acked_by TEXT,
+    acked_role TEXT
 )
 """
+# Each alert's delivery to every other channel (MQTT, a webhook …): its raising and
+# its acknowledgement are two events, each delivered once, retried until then.
+_DELIVERIES = """
+CREATE TABLE IF NOT EXISTS deliveries (
+    alert_id TEXT NOT NULL,
+    sink TEXT NOT NULL,
+    event TEXT NOT NULL,
+    delivered_at REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    next_try REAL NOT NULL DEFAULT 0,
+    last_error TEXT,
+    PRIMARY KEY (alert_id, sink, event)
+)
+"""
+RAISED = "raised"
+ACKED = "acked"
 
 
 class Outbox:
@@ -54,6 +72,10 @@ class Outbox:
                 else "PRAGMA journal_mode=MEMORY"
             )
             self._db.execute(_SCHEMA)
+            cols = {r[1] for r in self._db.execute("PRAGMA table_info(alerts)")}
+            if "acked_role" not in cols:  # an outbox written before roles were recorded
+                self._db.execute("ALTER TABLE alerts ADD COLUMN acked_role TEXT")
+            self._db.execute(_DELIVERIES)
         except sqlite3.DatabaseError as exc:
             raise RuntimeError(
                 f"alert outbox {self.path}: not a usable SQLite database ({exc})"
@@ -79,24 +101,113 @@ class Outbox:
                 "UPDATE alerts SET attempts = attempts + 1 WHERE alert_id = ?", (alert_id,)
             )
 
-    def ack(self, alert_id: str, by: str = "") -> bool:
+    def ack(self, alert_id: str, by: str = "", role: str = "") -> bool:
+        """Mark acknowledged: ``by`` is the name the monitor claims, ``role`` the
+        identity the transport authenticated (``""``: none, an open network)."""
         with self._lock:
             cur = self._db.execute(
-                "UPDATE alerts SET acked_at = ?, acked_by = ?"
+                "UPDATE alerts SET acked_at = ?, acked_by = ?, acked_role = ?"
                 " WHERE alert_id = ? AND acked_at IS NULL",
-                (time.time(), by, alert_id),
+                (time.time(), by, role or None, alert_id),
             )
             return cur.rowcount > 0
 
     def all(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute(
-                "SELECT alert_id, body, attempts, acked_at, acked_by FROM alerts ORDER BY created"
+                "SELECT alert_id, body, attempts, acked_at, acked_by, acked_role"
+                " FROM alerts ORDER BY created"
             ).fetchall()
         return [
-            {"alert_id": a, "alert": json.loads(b), "attempts": n, "acked_at": t, "acked_by": by}
-            for a, b, n, t, by in rows
+            {
+                "alert_id": a,
+                "alert": json.loads(b),
+                "attempts": n,
+                "acked_at": t,
+                "acked_by": by,
+                "acked_role": role,
+            }
+            for a, b, n, t, by, role in rows
         ]
+
+    # --- deliveries to other channels ---------------------------------------------
+
+    def due(self, sink: str, now: float, max_age_s: float) -> list[tuple[Alert, str, str]]:
+        """(alert, event, acked_by) that ``sink`` has yet to be told, whose retry is due.
+
+        Events are ``raised`` for every alert and ``acked`` once it is
+        acknowledged; alerts older than ``max_age_s`` are not offered to a sink
+        configured after the fact.
+        """
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT a.body, a.acked_at, a.acked_by, r.delivered_at, r.next_try,"
+                " k.delivered_at, k.next_try FROM alerts a"
+                " LEFT JOIN deliveries r ON r.alert_id = a.alert_id AND r.sink = ?"
+                "  AND r.event = 'raised'"
+                " LEFT JOIN deliveries k ON k.alert_id = a.alert_id AND k.sink = ?"
+                "  AND k.event = 'acked'"
+                " WHERE a.created >= ? ORDER BY a.created",
+                (sink, sink, now - max_age_s),
+            ).fetchall()
+        out: list[tuple[Alert, str, str]] = []
+        for body, acked_at, acked_by, r_done, r_next, k_done, k_next in rows:
+            alert = decode(Alert, body)
+            if r_done is None:
+                if (r_next or 0.0) <= now:
+                    out.append((alert, RAISED, ""))
+            elif acked_at is not None and k_done is None and (k_next or 0.0) <= now:
+                out.append((alert, ACKED, acked_by or ""))
+        return out
+
+    def delivered(self, alert_id: str, sink: str, event: str) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO deliveries (alert_id, sink, event, delivered_at, attempts)"
+                " VALUES (?, ?, ?, ?, 1) ON CONFLICT (alert_id, sink, event) DO UPDATE"
+                " SET delivered_at = excluded.delivered_at, attempts = attempts + 1",
+                (alert_id, sink, event, time.time()),
+            )
+
+    def failed(
+        self, alert_id: str, sink: str, event: str, error: str, base_s: float, max_s: float
+    ) -> tuple[int, float]:
+        """Record a failed attempt and when to try again: ``base_s`` doubling per
+        attempt, at most ``max_s``. Returns (attempts so far, delay)."""
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO deliveries (alert_id, sink, event, attempts, last_error)"
+                " VALUES (?, ?, ?, 1, ?) ON CONFLICT (alert_id, sink, event) DO UPDATE"
+                " SET attempts = attempts + 1, last_error = excluded.last_error",
+                (alert_id, sink, event, error),
+            )
+            row = self._db.execute(
+                "SELECT attempts FROM deliveries WHERE alert_id = ? AND sink = ? AND event = ?",
+                (alert_id, sink, event),
+            ).fetchone()
+            attempts = int(row[0]) if row else 1
+            delay = min(max_s, base_s * 2.0 ** (attempts - 1))
+            self._db.execute(
+                "UPDATE deliveries SET next_try = ? WHERE alert_id = ? AND sink = ? AND event = ?",
+                (time.time() + delay, alert_id, sink, event),
+            )
+        return attempts, delay
+
+    def deliveries(self, alert_id: str) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT sink, event, delivered_at, attempts, last_error FROM deliveries"
+                " WHERE alert_id = ? ORDER BY sink, event",
+                (alert_id,),
+            ).fetchall()
+        return [
+            {"sink": s, "event": e, "delivered_at": d, "attempts": n, "last_error": err}
+            for s, e, d, n, err in rows
+        ]
+
+    def active_classes(self) -> set[str]:
+        """Emergency classes with an alert not yet acknowledged."""
+        return {a.emergency_class for a in self.pending()}
 
     def close(self) -> None:
         with self._lock:
@@ -114,13 +225,29 @@ def validate_alert(goal: SkillGoal) -> str | None:
 
 
 class AlertSkill:
+    """Raises alerts (signed when ``signer`` is given) and takes acknowledgements.
+
+    ``ack_role``: the role the access control lets put on ``alert/ack``
+    (``"monitor"`` on a secured network), recorded with each acknowledgement
+    as the authenticated identity; ``""`` on an open network, where the name
+    a monitor gives is only a claim.
+    """
+
     def __init__(
-        self, session: zenoh.Session, keys: Keys, outbox: Outbox, resend_s: float = 5.0
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        outbox: Outbox,
+        resend_s: float = 5.0,
+        signer: AlertSigner | None = None,
+        ack_role: str = "",
     ) -> None:
         self.session = session
         self.keys = keys
         self.outbox = outbox
         self.resend_s = resend_s
+        self.signer = signer
+        self.ack_role = ack_role
         self.dropped = DropCounter()
         self._pub = session.declare_publisher(keys.alert, encoding=JSON)
         self._ack_sub = session.declare_subscriber(
@@ -134,11 +261,24 @@ class AlertSkill:
         self._thread.start()
 
     def _on_ack(self, ack: AlertAck) -> None:
-        if self.outbox.ack(ack.alert_id, ack.by):
-            log.info("alert %s acknowledged by %s", ack.alert_id, ack.by or "a monitor")
+        if self.outbox.ack(ack.alert_id, ack.by, self.ack_role):
+            # repr(): a claimed name is not trusted to be one printable line
+            log.info(
+                "alert %r acknowledged by %s (claims %r)",
+                ack.alert_id[:64],
+                self.ack_role or "an unauthenticated peer",
+                ack.by[:64],
+            )
+
+    def _put(self, alert: Alert) -> None:
+        payload = alert.encode()
+        if self.signer is None:
+            self._pub.put(payload)
+        else:
+            self._pub.put(payload, attachment=self.signer.attachment(payload))
 
     def _send(self, alert: Alert) -> None:
-        self._pub.put(alert.encode())
+        self._put(alert)
         self.outbox.mark_sent(alert.alert_id)
 
     def _resend_loop(self) -> None:
@@ -164,12 +304,13 @@ class AlertSkill:
             t=time.time(),
             image_jpeg_b64=str(p.get("image_jpeg_b64", "")),
             trigger_label=str(p.get("trigger_label", "")),
+            kind="could_not_verify" if p.get("kind") == "could_not_verify" else "emergency",
         )
         try:
             self.outbox.add(alert)
         except sqlite3.Error as exc:
             # Still tell whoever listens now; the failure is reported to the tree.
-            self._pub.put(alert.encode())
+            self._put(alert)
             raise SkillFailure(
                 ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}"
             ) from exc

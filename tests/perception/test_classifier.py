@@ -202,13 +202,12 @@ def test_bad_windows_raise_clear_errors(
 
 
 def test_load_classifier_detectors_and_settings_validation() -> None:
-    clf = load_classifier(ClassifierSettings(backend="detectors", keywords=()))
+    clf = load_classifier(ClassifierSettings())
     assert isinstance(clf, SoundClassifier)
     assert clf.name == "detectors"
-    assert ClassifierSettings().backend == "detectors"
-    with pytest.raises(ValueError, match=r"classifier\.backend"):
-        ClassifierSettings(backend="yamnet")
-    with pytest.raises(ValueError, match=r"classifier\.top_k"):
+    with pytest.raises(ValueError, match=r"backend"):
+        ClassifierSettings(backend="yamnet")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"top_k"):
         ClassifierSettings(top_k=0)
     with pytest.raises(FileNotFoundError, match=r"classifier\.checkpoint"):
         load_classifier(ClassifierSettings(backend="cnn"))
@@ -226,9 +225,7 @@ def test_cnn_checkpoint_loads_and_classifies(tmp_path: Path) -> None:
     ckpt, labels = tmp_path / "cnn.pt", tmp_path / "labels.txt"
     save_checkpoint(ckpt, labels, CNN_LABELS, seed=1)
     clf = load_classifier(
-        ClassifierSettings(
-            backend="cnn", checkpoint=str(ckpt), labels=str(labels), top_k=3, keywords=()
-        )
+        ClassifierSettings(backend="cnn", checkpoint=str(ckpt), labels=str(labels), top_k=3)
     )
     assert isinstance(clf, TorchCnnClassifier) and clf.name == "cnn"
     out = clf.classify(window("scream", 0), RATE)

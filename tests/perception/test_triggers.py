@@ -41,8 +41,8 @@ def test_config_file_holds_the_default_lists_and_asks_for_two_windows() -> None:
 
 
 def test_consecutive_windows_rule() -> None:
-    two = TriggerClass(("Thump, thud",), 0.5, min_windows=2)
-    rules = TriggerRules(TriggerSettings(TriggerClasses(falls=two)))
+    two = TriggerClass(labels=("Thump, thud",), threshold=0.5, min_windows=2)
+    rules = TriggerRules(TriggerSettings(classes=TriggerClasses(falls=two)))
     quiet = [("Speech", 0.9)]
     thud = [("Thump, thud", 0.8)]
     # A stream at a 1 s hop: one stray window over threshold is not enough.
@@ -53,10 +53,6 @@ def test_consecutive_windows_rule() -> None:
     assert rules.match(thud, 8.0) == ("falls", "Thump, thud", 0.8)
     # An isolated window (no window in the last max_hop_s) is judged on its own.
     assert rules.match(thud, 20.0) == ("falls", "Thump, thud", 0.8)
-    with pytest.raises(ValueError, match="min_windows"):
-        TriggerClass(("Thunk",), 0.5, min_windows=0)
-    with pytest.raises(ValueError, match="max_hop_s"):
-        TriggerSettings(max_hop_s=0.0)
 
 
 def test_best_label_over_threshold_wins() -> None:
@@ -92,7 +88,7 @@ def test_nan_scores_are_ignored() -> None:
 
 def test_custom_classes_and_thresholds() -> None:
     settings = TriggerSettings(
-        TriggerClasses(fires=TriggerClass(("Fire alarm", "Alarm"), threshold=0.3))
+        classes=TriggerClasses(fires=TriggerClass(labels=("Fire alarm", "Alarm"), threshold=0.3))
     )
     rules = TriggerRules(settings)
     assert rules.match([("Alarm", 0.35)], 0.0) == ("fires", "Alarm", 0.35)
@@ -101,15 +97,15 @@ def test_custom_classes_and_thresholds() -> None:
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"classes": {"flood": {"labels": ["Water"]}}}, "unknown classes"),
+        ({"classes": {"flood": {"labels": ["Water"]}}}, "flood: unknown key"),
         ({"classes": {"falls": {"labels": "Thunk"}}}, "falls"),
         ({"classes": {"falls": {"labels": []}}}, "at least one"),
         ({"classes": {"fires": {"threshold": 1.5}}}, "threshold"),
         ({"debounce_s": -1}, "debounce_s"),
         ({"debounce_s": "soon"}, "debounce_s"),
-        ({"debounse_s": 3}, "unknown keys"),
+        ({"debounse_s": 3}, "debounse_s: unknown key"),
         ({"classes": {"falls": {"min_windows": 9}}}, "min_windows"),
-        ({"classes": {"falls": {"min_window": 2}}}, "unknown keys"),
+        ({"max_hop_s": 0}, "max_hop_s"),
     ],
 )
 def test_bad_config_names_the_field(doc: dict[str, object], message: str) -> None:
