@@ -113,5 +113,9 @@ def test_sections_reach_their_components() -> None:
     assert cfg.perception.direction.method == "gcc_phat"
     assert cfg.triggers is not None and cfg.triggers.debounce_s == 2.0
     # A class given in part keeps its default labels.
-    assert cfg.triggers.classes.fires.labels == ("Smoke detector, smoke alarm", "Fire alarm")
+    assert cfg.triggers.classes.fires.labels == (
+        "Smoke detector, smoke alarm",
+        "Fire alarm",
+        "Carbon monoxide detector",
+    )
     assert cfg.explore.min_pixels == 3
