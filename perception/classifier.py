@@ -115,7 +115,9 @@ def _backend(settings: ClassifierSettings) -> SoundClassifier:
 
         if settings.checkpoint:
             weights = Path(settings.checkpoint)
-            return sed.LearnedClassifier(weights, weights.with_suffix(".json"), top_k=settings.top_k)
+            return sed.LearnedClassifier(
+                weights, weights.with_suffix(".json"), top_k=settings.top_k
+            )
         return sed.LearnedClassifier(top_k=settings.top_k)
     if settings.backend == "detectors":
         from perception.detectors import DetectorBank
