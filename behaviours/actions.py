@@ -1,32 +1,42 @@
-"""Leaves of the response: skill clients and world-model queries."""
+"""Leaves of the response: skill clients, world-model queries, and the outcome."""
 
 from __future__ import annotations
 
 import math
 import threading
 import time
+from dataclasses import replace
 from typing import Any
 
-import py_trees
 import zenoh
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
-from behaviours.base import IncidentBehaviour, SkillAction
-from behaviours.context import TreeContext
+from behaviours.base import RecordBehaviour, SkillAction
+from behaviours.context import Liveliness, TreeContext
 from behaviours.state import (
-    INCIDENT,
+    CANDIDATE,
+    HEARD_SEQ,
     OUTCOME,
+    REPORT,
+    SEARCH,
+    SENSORS_ALIVE,
     SENSORS_AUDIO_EVENT,
     SENSORS_HEALTH,
     SENSORS_POSE,
-    WORLD_POSTERIOR,
-    Incident,
-    is_new_event,
-    take_event,
+    TIMELINE,
+    TRIGGER,
+    VIEW,
+    Candidate,
+    Fault,
+    Report,
+    Search,
+    Timeline,
+    Trigger,
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
     AudioEvent,
+    ErrorCode,
     Health,
     Observation,
     Outcome,
@@ -41,18 +51,18 @@ from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 
 
 class Listen(SkillAction):
-    """Collect audio; a triggering event goes to ``/sensors/audio_event``."""
+    """Collect audio; a triggering event goes to ``/sensors/audio_event`` (its only route)."""
 
     skill = "listen"
 
     def __init__(self, name: str = "Listen") -> None:
-        super().__init__(name, keys={SENSORS_AUDIO_EVENT: Access.WRITE})
+        super().__init__(name, writes=(SENSORS_AUDIO_EVENT,))
 
     def on_success(self, data: dict[str, Any]) -> Status:
         event = data.get("event")
         if event is not None:
             try:
-                self.bb.set(SENSORS_AUDIO_EVENT, decode(AudioEvent, event))
+                self.set(SENSORS_AUDIO_EVENT, decode(AudioEvent, event))
             except SchemaError as exc:
                 self.feedback_message = f"bad event: {exc}"
                 return Status.FAILURE
@@ -60,12 +70,12 @@ class Listen(SkillAction):
 
 
 class NavigateLeg(SkillAction):
-    """Drive towards the incident's target for at most one leg of steps."""
+    """Drive towards the search's target for at most one leg of steps."""
 
     skill = "navigate"
 
     def __init__(self, name: str = "NavigateLeg") -> None:
-        super().__init__(name)
+        super().__init__(name, writes=(SEARCH,))
         self.leg_steps = 12
 
     def setup(self, **kwargs: Any) -> None:
@@ -73,42 +83,67 @@ class NavigateLeg(SkillAction):
         self.leg_steps = kwargs["context"].settings.leg_steps
 
     def goal(self) -> dict[str, Any]:
-        inc = self.incident
-        assert inc.target is not None, "NavigateLeg needs a target (InferRoom runs first)"
-        return {"target": list(inc.target), "room": inc.target_room, "max_steps": self.leg_steps}
+        search: Search = self.get(SEARCH)
+        assert search.target is not None, "NavigateLeg needs a target (Infer room runs first)"
+        return {
+            "target": list(search.target),
+            "room": search.target_room,
+            "max_steps": self.leg_steps,
+        }
 
     def on_success(self, data: dict[str, Any]) -> Status:
-        inc = self.incident
-        inc.legs += 1
-        inc.nav_failures = 0
-        if data.get("arrived"):
-            inc.arrived = True
-            inc.log("arrived", room=inc.target_room, pose=data.get("pose"))
+        search: Search = self.get(SEARCH)
+        arrived = bool(data.get("arrived"))
+        self.set(
+            SEARCH,
+            replace(
+                search, legs=search.legs + 1, nav_failures=0, arrived=search.arrived or arrived
+            ),
+        )
+        if arrived:
+            self.log("arrived", room=search.target_room, pose=data.get("pose"))
         return Status.SUCCESS
 
 
-class ApproachCandidate(NavigateLeg):
+def _candidate_points(cand: Candidate | None) -> tuple[dict[str, Any], list[float]]:
+    """Where the latest agreeing view was taken, and the point the clearest one looked at."""
+    view = cand.view if cand is not None else {}
+    pose = (cand.last_pose if cand is not None else None) or view.get("pose") or {}
+    point = view.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
+    return pose, [float(point[0]), float(point[1])]
+
+
+def far_from_candidate(cand: Candidate | None) -> bool:
+    """Whether there is room to step closer to what the candidate view looked at."""
+    if cand is None or not cand.view.get("view_point"):
+        return False
+    pose, point = _candidate_points(cand)
+    if not pose:
+        return False
+    return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
+
+
+class ApproachCandidate(SkillAction):
     """Drive a few steps towards what looked like an emergency: the next look is from a
     genuinely different viewpoint (and closer, so a real emergency is clearer)."""
 
+    skill = "navigate"
+
     def __init__(self, name: str = "Approach", steps: int = 4) -> None:
-        super().__init__(name)
+        super().__init__(name, reads=(CANDIDATE,))
         self.steps = steps
 
     def goal(self) -> dict[str, Any]:
         # Straight ahead, where the camera was looking, stopping a metre short of
         # what it looked at (a person on the floor is not an obstacle on the map).
-        cand = self.incident.candidate or {}
-        pose = cand.get("last_pose") or cand.get("pose") or {}
-        point = cand.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
+        pose, point = _candidate_points(self.get_or(CANDIDATE))
         x, y = float(pose.get("x", 0.0)), float(pose.get("y", 0.0))
         yaw = float(pose.get("yaw", 0.0))
         ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
-        target = [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)]
-        return {"target": target, "max_steps": self.steps}
-
-    def on_success(self, data: dict[str, Any]) -> Status:
-        return Status.SUCCESS
+        return {
+            "target": [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)],
+            "max_steps": self.steps,
+        }
 
 
 class Turn(SkillAction):
@@ -144,91 +179,39 @@ class Turn(SkillAction):
 
 
 class VerifyView(SkillAction):
-    """Ask the verifier about the current view; positives become a candidate, then a finding.
+    """Ask the verifier about the current view; the verdict goes to ``/incident/view``.
 
-    A first positive view is only a *candidate*; ``confirm_views`` positives
-    (the others from different viewpoints) make it a confirmed emergency, so
-    one mistaken look at a decoy does not call emergency services.
+    What the verdict means (a new candidate, a confirmation, a rejection) is
+    decided by the branches after it (see ``behaviours.tree``), not here.
     """
 
     skill = "verify"
 
     def __init__(self, name: str, context_label: str) -> None:
-        super().__init__(name, keys={SENSORS_POSE: Access.READ})
+        super().__init__(name, writes=(VIEW,))
         self.context_label = context_label
-        self.confirm_views = 2
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.confirm_views = kwargs["context"].settings.confirm_views
 
     def goal(self) -> dict[str, Any]:
         return {"context": self.context_label}
 
     def on_success(self, data: dict[str, Any]) -> Status:
-        inc = self.incident
-        inc.verify_calls += 1
-        positive = data.get("outcome") == "emergency"
-        inc.log(
+        report: Report = self.get(REPORT)
+        self.set(REPORT, replace(report, verify_calls=report.verify_calls + 1))
+        self.log(
             "verify",
             context=self.context_label,
             outcome=data.get("outcome"),
             reasoning=data.get("reasoning", ""),
             pose=data.get("pose"),
         )
-        if positive:
-            cand = inc.candidate
-            if cand is None or data.get("emergency_class") != cand.get("emergency_class"):
-                # A first sighting, or one that disagrees with the candidate (flames where
-                # a fallen person was seen): only agreeing views confirm each other.
-                if cand is not None:
-                    inc.log("candidate_replaced", reasoning=cand.get("reasoning", ""))
-                inc.candidate = data
-                inc.confirmations = 1
-            else:
-                inc.confirmations += 1
-                cand["last_pose"] = data.get("pose")
-                # Keep the clearest view for the alert.
-                if float(data.get("confidence", 0)) >= float(cand.get("confidence", 0)):
-                    inc.candidate = {
-                        **data,
-                        "image_jpeg_b64": data.get("image_jpeg_b64")
-                        or cand.get("image_jpeg_b64", ""),
-                    }
-            if inc.confirmations >= self.confirm_views:
-                inc.found = inc.candidate
-        elif self.context_label == "confirm" and inc.candidate is not None:
-            inc.log("candidate_rejected", reasoning=inc.candidate.get("reasoning", ""))
-            inc.candidate = None
-            inc.confirmations = 0
+        self.set(VIEW, data)
         return Status.SUCCESS
 
     def on_failure(self, result: SkillResult) -> Status:
-        if result.code == "VERIFY_UNAVAILABLE":
-            # Could not verify is not "no": count it and report it in the outcome.
-            inc = self.incident
-            inc.unverified += 1
-            inc.log("unverified", context=self.context_label, message=result.message)
-            view = {**result.data, "reasoning": result.message}
-            best = inc.unverified_view
-            # The best view to show a person: one looking into the room being searched,
-            # with an image; the latest such one.
-            if (
-                view.get("image_jpeg_b64")
-                and (
-                    best is None
-                    or not best.get("image_jpeg_b64")
-                    or view.get("view_room") == inc.target_room
-                    or best.get("view_room") != inc.target_room
-                )
-                or best is None
-            ):
-                inc.unverified_view = view
-            if self.context_label == "confirm":
-                # A candidate that cannot be confirmed is dropped, never raised.
-                self.incident.candidate = None
-                self.incident.confirmations = 0
-            return Status.SUCCESS
+        if result.code == ErrorCode.VERIFY_UNAVAILABLE:
+            # Not a skill fault: the "Unverified view" branch counts it.
+            self.feedback_message = f"{result.code}: {result.message}"
+            return Status.FAILURE
         return super().on_failure(result)
 
 
@@ -236,37 +219,43 @@ class RaiseAlert(SkillAction):
     skill = "alert"
 
     def __init__(self, name: str = "RaiseAlert") -> None:
-        super().__init__(name)
+        super().__init__(name, reads=(CANDIDATE, SEARCH, TRIGGER))
 
     def goal(self) -> dict[str, Any]:
-        inc = self.incident
-        found = inc.found or {}
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        found = cand.view if cand is not None else {}
+        search: Search = self.get(SEARCH)
+        trigger: Trigger | None = self.get_or(TRIGGER)
         pose = found.get("pose") or {}
-        trigger = inc.trigger or {}
         point = found.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
         return {
-            "emergency_class": found.get("emergency_class") or inc.emergency_class,
-            "room": found.get("view_room") or inc.target_room or "",
+            "emergency_class": found.get("emergency_class")
+            or (trigger.emergency_class if trigger else ""),
+            "room": found.get("view_room") or search.target_room or "",
             "position": [float(point[0]), float(point[1])],
             "confidence": float(found.get("confidence", 0.0)),
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
-            "trigger_label": str(trigger.get("label", "")),
-            "kind": str(found.get("kind", "emergency")),
+            "trigger_label": trigger.event.label if trigger else "",
         }
 
     def on_success(self, data: dict[str, Any]) -> Status:
-        self.incident.alert_id = str(data.get("alert_id", ""))
+        report: Report = self.get(REPORT)
+        self.set(REPORT, replace(report, alert_id=str(data.get("alert_id", ""))))
         return Status.SUCCESS
 
 
-class WorldQuery(IncidentBehaviour):
-    """A non-blocking query of the world model; subclasses build the request and use the reply."""
+class WorldQuery(RecordBehaviour):
+    """A non-blocking query of the world model; subclasses build the request and use the reply.
 
-    def __init__(self, name: str) -> None:
-        super().__init__(
-            name, write=True, keys={SENSORS_POSE: Access.READ, WORLD_POSTERIOR: Access.WRITE}
-        )
+    The world model's liveliness token is watched: a query to a world model that
+    is gone fails at once with ``SERVER_DIED`` instead of waiting out its timeout.
+    """
+
+    def __init__(
+        self, name: str, reads: tuple[str, ...] = (), writes: tuple[str, ...] = ()
+    ) -> None:
+        super().__init__(name, reads=(SENSORS_POSE, *reads), writes=(REPORT, *writes), logs=True)
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self.timeout_s = 5.0
@@ -274,6 +263,7 @@ class WorldQuery(IncidentBehaviour):
         self._reply: Posterior | str | None = None
         self._sent = 0.0
         self._wake: threading.Event | None = None
+        self._alive: Liveliness | None = None
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
@@ -281,18 +271,16 @@ class WorldQuery(IncidentBehaviour):
         self.keys = context.keys
         self._wake = context.wake
         self.timeout_s = context.settings.setup_timeout_s
-        if not context.wait_alive("world_model", context.settings.setup_timeout_s):
+        self._alive = context.watch("world_model")
+        if not self._alive.wait(context.settings.setup_timeout_s):
             raise RuntimeError(
                 f"{self.name}: the world model is not running "
                 f"(no liveliness token within {context.settings.setup_timeout_s} s)"
             )
 
-    def pose(self) -> Pose | None:
-        try:
-            value: Pose = self.bb.get(SENSORS_POSE)
-            return value
-        except KeyError:
-            return None
+    def robot(self) -> tuple[float, float] | None:
+        pose: Pose | None = self.get_or(SENSORS_POSE)
+        return (pose.x, pose.y) if pose is not None else None
 
     def request(self) -> WorldRequest:
         raise NotImplementedError
@@ -307,6 +295,8 @@ class WorldQuery(IncidentBehaviour):
         with self._lock:
             self._reply = None
         self._sent = time.monotonic()
+        if self._alive is not None and not self._alive.alive:
+            return  # update() reports it
 
         def on_reply(reply: zenoh.Reply) -> None:
             try:
@@ -329,160 +319,172 @@ class WorldQuery(IncidentBehaviour):
             timeout=self.timeout_s,
         )
 
+    def _fail(self, code: str, message: str) -> Status:
+        report: Report = self.get(REPORT)
+        if report.fault is None:
+            self.set(REPORT, replace(report, fault=Fault("world_model", code, message)))
+        self.feedback_message = f"{code}: {message}"
+        return Status.FAILURE
+
     def update(self) -> Status:
         with self._lock:
             reply = self._reply
         if reply is None:
+            if self._alive is not None and not self._alive.alive:
+                return self._fail(ErrorCode.SERVER_DIED, "the world model went away")
             if time.monotonic() - self._sent > self.timeout_s:
-                self.incident.fatal = {
-                    "skill": "world_model",
-                    "code": "TIMEOUT",
-                    "message": "the world model did not answer",
-                }
-                return Status.FAILURE
+                return self._fail(ErrorCode.TIMEOUT, "the world model did not answer")
             return Status.RUNNING
         if isinstance(reply, str):
             self.feedback_message = reply
-            self.incident.log("world_error", message=reply)
+            self.log("world_error", message=reply)
             return Status.FAILURE
-        self.bb.set(WORLD_POSTERIOR, reply)
         return self.use(reply)
 
 
 class InferRoom(WorldQuery):
-    """Give new sounds to the world model and pick the room to search."""
+    """Ask the world model which room to search, from here, given every sound heard.
 
-    def __init__(self, name: str = "InferRoom") -> None:
-        super().__init__(name)
-        self._sent_event: dict[str, Any] | None = None
+    The world model takes audio events straight from perception; the request
+    only names the newest one the answer must include. ``retarget_only``
+    (re-inference while driving): a choice that cannot be driven to leaves the
+    search as it is.
+    """
+
+    def __init__(self, name: str = "Infer room", retarget_only: bool = False) -> None:
+        super().__init__(name, reads=(HEARD_SEQ,), writes=(SEARCH,))
+        self.retarget_only = retarget_only
 
     def request(self) -> WorldRequest:
-        inc = self.incident
-        pose = self.pose()
-        robot = (pose.x, pose.y) if pose is not None else None
-        self._sent_event = inc.pending_audio[0] if inc.pending_audio else None
-        if self._sent_event is not None:
-            return WorldRequest(
-                "observe_audio", event=decode(AudioEvent, self._sent_event), robot=robot
-            )
-        return WorldRequest("posterior", robot=robot)
+        return WorldRequest("posterior", robot=self.robot(), audio_seq=self.get_or(HEARD_SEQ))
 
     def use(self, posterior: Posterior) -> Status:
-        inc = self.incident
-        if self._sent_event is not None:
-            inc.pending_audio.pop(0)
-            inc.log(
+        search: Search = self.get(SEARCH)
+        heard: int | None = self.get_or(HEARD_SEQ)
+        if heard is not None and heard > search.inferred_seq:
+            search = replace(search, inferred_seq=heard)
+            self.log(
                 "posterior",
                 rooms=posterior.rooms,
                 best=posterior.best,
                 grounding=posterior.grounding,
             )
-            if inc.pending_audio:
-                # More sounds queued: take them one by one before deciding.
-                return Status.RUNNING if self._resend() else Status.FAILURE
         if posterior.best is None:
-            # Only the world model's own account says the house is cleared.
-            done = set(posterior.checked) | set(posterior.unreachable)
-            inc.all_cleared = len(done) >= len(posterior.rooms)
-            return Status.FAILURE
-        if posterior.target is None:
+            if not self.retarget_only:
+                search = replace(search, all_cleared=True)
+        elif posterior.target is None:
             self.feedback_message = f"no way into {posterior.best} from here"
-            inc.log("world_error", message=self.feedback_message)
-            return Status.FAILURE
-        if posterior.best != inc.target_room:
-            inc.new_room(posterior.best, posterior.target)
-            inc.log("target", room=posterior.best, p=posterior.rooms.get(posterior.best, 0.0))
-        elif posterior.target is not None and not inc.arrived:
-            inc.target = posterior.target
+            self.log("world_error", message=self.feedback_message)
+            if not self.retarget_only:
+                search = replace(search.next_room(posterior.best, None), no_way_in=True)
+        elif posterior.best != search.target_room:
+            search = search.next_room(posterior.best, posterior.target)
+            self.log("target", room=posterior.best, p=posterior.rooms.get(posterior.best, 0.0))
+        elif not search.arrived:
+            search = replace(search, target=posterior.target)
+        self.set(SEARCH, search)
         return Status.SUCCESS
-
-    def _resend(self) -> bool:
-        self.initialise()
-        return True
 
 
 class ReportRoom(WorldQuery):
     """Tell the world model what became of the target room (checked, or unreachable)."""
 
     def __init__(self, name: str, kind: str) -> None:
-        super().__init__(name)
+        super().__init__(name, writes=(SEARCH,))
         self.kind = kind
 
     def request(self) -> WorldRequest:
-        inc = self.incident
-        assert inc.target_room is not None
-        coverage = min(1.0, inc.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
-        obs = Observation(self.kind, inc.target_room, time.time(), coverage)  # type: ignore[arg-type]
-        pose = self.pose()
-        return WorldRequest("observe", observation=obs, robot=(pose.x, pose.y) if pose else None)
+        search: Search = self.get(SEARCH)
+        assert search.target_room is not None
+        coverage = min(1.0, search.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
+        obs = Observation(self.kind, search.target_room, time.time(), coverage)  # type: ignore[arg-type]
+        return WorldRequest("observe", observation=obs, robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
-        inc = self.incident
-        room = inc.target_room
+        search: Search = self.get(SEARCH)
+        room = search.target_room
         assert room is not None
         if self.kind == "room_checked":
-            inc.rooms_checked.append(room)
-            inc.log("room_checked", room=room)
-            inc.new_room(None, None)
-            return Status.SUCCESS
-        inc.rooms_skipped.append(room)
-        inc.log("room_skipped", room=room)
-        inc.new_room(None, None)
-        # Fail the search step so that the next one starts from inference again.
-        return Status.FAILURE
-
-
-class StartIncident(WorldQuery):
-    """A triggering sound was heard while idle: open an incident, reset the search."""
-
-    def __init__(self, name: str = "StartIncident") -> None:
-        super().__init__(name)
-        self.bb.register_key(key=SENSORS_AUDIO_EVENT, access=Access.READ)
-        self.bb.register_key(key=OUTCOME, access=Access.WRITE)
-
-    def initialise(self) -> None:
-        event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        inc = Incident(
-            active=True,
-            trigger=event.to_dict(),
-            emergency_class=event.emergency_class,
-            last_event_seq=event.seq,
-            last_event_epoch=event.epoch,
-        )
-        inc.hear(event)
-        self.bb.set(INCIDENT, inc)
-        self.bb.set(OUTCOME, None)
-        super().initialise()
-
-    def request(self) -> WorldRequest:
-        pose = self.pose()
-        return WorldRequest("reset", robot=(pose.x, pose.y) if pose else None)
-
-
-class QueueNewAudio(IncidentBehaviour):
-    """During a search, a new triggering sound is queued for the world model (re-inference)."""
-
-    def __init__(self, name: str = "QueueNewAudio") -> None:
-        super().__init__(name, write=True, keys={SENSORS_AUDIO_EVENT: Access.READ})
-
-    def update(self) -> Status:
-        try:
-            event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        except KeyError:
-            return Status.FAILURE
-        inc = self.incident
-        if not is_new_event(event, inc):
-            return Status.FAILURE
-        take_event(event, inc)
-        inc.hear(event)
+            search = replace(search, rooms_checked=(*search.rooms_checked, room))
+            self.log("room_checked", room=room)
+        else:
+            search = replace(search, rooms_skipped=(*search.rooms_skipped, room))
+            self.log("room_skipped", room=room)
+        self.set(SEARCH, search.next_room(None, None))
         return Status.SUCCESS
 
 
-class ReportOutcome(IncidentBehaviour):
+class HearSound(RecordBehaviour):
+    """A new sound was heard: remember its seq (it is handled once) and log it."""
+
+    def __init__(self, name: str = "Note the sound") -> None:
+        super().__init__(name, reads=(SENSORS_AUDIO_EVENT,), writes=(HEARD_SEQ,), logs=True)
+
+    def update(self) -> Status:
+        event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
+        self.set(HEARD_SEQ, event.seq)
+        self.log(
+            "heard",
+            label=event.label,
+            score=event.score,
+            emergency_class=event.emergency_class,
+            direction=event.direction,
+        )
+        return Status.SUCCESS
+
+
+def new_sound(event: AudioEvent | None, heard: int | None) -> bool:
+    """Whether ``event`` is newer than the last sound the tree acted on."""
+    return event is not None and event.seq > (heard if heard is not None else -1)
+
+
+class StartIncident(WorldQuery):
+    """A triggering sound was heard while idle: open an incident, reset the world model.
+
+    The world model already has the sound (from perception); the reset keeps it
+    and every later one, and forgets what came before.
+    """
+
+    def __init__(self, name: str = "Open incident") -> None:
+        super().__init__(
+            name,
+            reads=(SENSORS_AUDIO_EVENT,),
+            writes=(TRIGGER, SEARCH, CANDIDATE, OUTCOME, TIMELINE, HEARD_SEQ, VIEW),
+        )
+
+    def initialise(self) -> None:
+        event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
+        self.set(TRIGGER, Trigger(event, event.emergency_class))
+        self.set(SEARCH, Search())
+        self.set(CANDIDATE, None)
+        self.set(VIEW, None)
+        self.set(REPORT, Report())
+        self.set(OUTCOME, None)
+        self.set(TIMELINE, Timeline())
+        self.set(HEARD_SEQ, event.seq)
+        self.log(
+            "heard",
+            label=event.label,
+            score=event.score,
+            emergency_class=event.emergency_class,
+            direction=event.direction,
+        )
+        super().initialise()
+
+    def request(self) -> WorldRequest:
+        return WorldRequest("reset", robot=self.robot(), audio_seq=self.get(HEARD_SEQ))
+
+
+class ReportOutcome(RecordBehaviour):
     """Close the incident and publish its outcome (alert, all clear, budget, failure)."""
 
     def __init__(self, name: str, outcome: str) -> None:
-        super().__init__(name, write=True, keys={OUTCOME: Access.WRITE, SENSORS_POSE: Access.READ})
+        super().__init__(
+            name,
+            reads=(SEARCH, CANDIDATE, SENSORS_POSE),
+            writes=(TRIGGER, REPORT, OUTCOME),
+            logs=True,
+        )
         self.outcome = outcome
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
@@ -493,55 +495,57 @@ class ReportOutcome(IncidentBehaviour):
         self.keys = context.keys
 
     def update(self) -> Status:
-        inc = self.incident
-        try:
-            pose: Pose | None = self.bb.get(SENSORS_POSE)
-        except KeyError:
-            pose = None
+        search: Search = self.get(SEARCH)
+        report: Report = self.get(REPORT)
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        pose: Pose | None = self.get_or(SENSORS_POSE)
         message = ""
-        if self.outcome == "failed" and inc.fatal:
-            message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
-        elif inc.found is not None and inc.found.get("kind") == "could_not_verify":
-            message = (
-                f"{inc.found.get('reasoning', '')}: {inc.unverified} view(s) unverified "
-                f"({inc.found.get('why', '')})"
-            )
-        elif inc.unverified:
-            message = f"{inc.unverified} view(s) could not be verified"
-        found = inc.found or {}
+        if self.outcome == "failed" and report.fault:
+            f = report.fault
+            message = f"{f.skill}: {f.code}: {f.message}"
+        elif report.unverified:
+            message = f"{report.unverified} view(s) could not be verified"
+        found = cand.view if cand is not None else {}
+        alert = self.outcome == "alert"
         msg = Outcome(
             outcome=self.outcome,  # type: ignore[arg-type]
-            rooms_checked=list(inc.rooms_checked),
+            rooms_checked=list(search.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=(str((inc.found or {}).get("view_room") or inc.target_room))
-            if self.outcome == "alert"
-            else None,
-            emergency_class=str(found.get("emergency_class", ""))
-            if self.outcome == "alert"
-            else "",
+            alert_room=str(found.get("view_room") or search.target_room) if alert else None,
+            emergency_class=str(found.get("emergency_class", "")) if alert else "",
             message=message,
         )
-        inc.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
-        inc.active = False
-        inc.reported = True
-        self.bb.set(OUTCOME, msg)
+        self.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
+        self.set(TRIGGER, None)
+        self.set(REPORT, replace(report, reported=True))
+        self.set(OUTCOME, msg)
         if self.session is not None and self.keys is not None:
             self.session.put(self.keys.outcome, msg.encode(), encoding=JSON)
         return Status.SUCCESS
 
 
-class ReportDeaf(py_trees.behaviour.Behaviour):
+def cannot_hear(health: dict[str, Health] | None, alive: dict[str, bool] | None) -> list[str]:
+    """Why the robot cannot hear: deaf or dead microphones, a perception that is gone."""
+    why = [
+        f"{c} {h.state} ({h.message})"
+        for c, h in sorted((health or {}).items())
+        if h.state in ("deaf", "dead") and c != "tree"
+    ]
+    if alive is not None and alive.get("listen") is False:
+        why.append("perception not running (no liveliness token)")
+    return why
+
+
+class ReportDeaf(RecordBehaviour):
     """The robot cannot hear: say so on ``health/tree`` (once per change) and hold.
 
-    While the microphone is deaf there is nothing to listen for; the tree keeps
-    this branch RUNNING, so an operator watching health sees why the robot is idle.
+    While it cannot hear there is nothing to listen for; the tree keeps this
+    branch RUNNING, so an operator watching health sees why the robot is idle.
     """
 
     def __init__(self, name: str = "Report deaf") -> None:
-        super().__init__(name)
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(key=SENSORS_HEALTH, access=Access.READ)
+        super().__init__(name, reads=(SENSORS_HEALTH, SENSORS_ALIVE))
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self._reported = ""
@@ -554,32 +558,44 @@ class ReportDeaf(py_trees.behaviour.Behaviour):
     def initialise(self) -> None:
         self._reported = ""
 
-    def update(self) -> Status:
-        health: dict[str, Health] = self.bb.get(SENSORS_HEALTH)
-        deaf = sorted(c for c, h in health.items() if h.state in ("deaf", "dead"))
-        message = "cannot hear: " + ", ".join(
-            f"{c} {health[c].state} ({health[c].message})" for c in deaf
-        )
-        if message != self._reported and self.session is not None and self.keys is not None:
+    def _put(self, state: str, message: str) -> None:
+        if self.session is not None and self.keys is not None:
             self.session.put(
                 self.keys.health("tree"),
-                Health("tree", "degraded", time.time(), message).encode(),
+                Health("tree", state, time.time(), message).encode(),  # type: ignore[arg-type]
                 encoding=JSON,
             )
+
+    def update(self) -> Status:
+        why = cannot_hear(self.get_or(SENSORS_HEALTH), self.get_or(SENSORS_ALIVE))
+        message = "cannot hear: " + ", ".join(why)
+        if message != self._reported:
+            self._put("degraded", message)
             self._reported = message
         self.feedback_message = message
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        if (
-            self._reported
-            and self.session is not None
-            and self.keys is not None
-            and new_status == Status.INVALID
-        ):
-            self.session.put(
-                self.keys.health("tree"),
-                Health("tree", "ok", time.time(), "hearing again").encode(),
-                encoding=JSON,
-            )
+        if self._reported and new_status == Status.INVALID:
+            self._put("ok", "hearing again")
         self._reported = ""
+
+
+__all__ = [
+    "ApproachCandidate",
+    "HearSound",
+    "InferRoom",
+    "Listen",
+    "NavigateLeg",
+    "RaiseAlert",
+    "ReportDeaf",
+    "ReportOutcome",
+    "ReportRoom",
+    "StartIncident",
+    "Turn",
+    "VerifyView",
+    "WorldQuery",
+    "cannot_hear",
+    "far_from_candidate",
+    "new_sound",
+]

@@ -1,16 +1,17 @@
-"""Building blocks: blackboard access, incident conditions, and the skill-client leaf."""
+"""Building blocks: record access, conditions and steps, and the skill-client leaf."""
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from dataclasses import replace
 from typing import Any
 
 import py_trees
 from py_trees.common import Access, Status
 
 from behaviours.context import TreeContext
-from behaviours.state import INCIDENT, Incident
+from behaviours.state import REPORT, TIMELINE, Fault, Report, Timeline, skill_code_key
 from interfaces.action import ActionClient, GoalHandle
 from interfaces.messages import ErrorCode, SkillResult
 
@@ -25,64 +26,118 @@ FATAL_CODES = (
 )
 
 
-class IncidentBehaviour(py_trees.behaviour.Behaviour):
-    """A behaviour that reads (and maybe writes) the incident record."""
+class RecordBehaviour(py_trees.behaviour.Behaviour):
+    """A behaviour that registers each blackboard record it reads or writes.
+
+    ``logs``: whether it appends to the incident's timeline.
+    """
 
     def __init__(
-        self, name: str, write: bool = False, keys: dict[str, Access] | None = None
+        self,
+        name: str,
+        reads: Iterable[str] = (),
+        writes: Iterable[str] = (),
+        logs: bool = False,
     ) -> None:
         super().__init__(name)
         self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(key=INCIDENT, access=Access.WRITE if write else Access.READ)
-        for key, access in (keys or {}).items():
-            self.bb.register_key(key=key, access=access)
+        for key in reads:
+            self.bb.register_key(key=key, access=Access.READ)
+        for key in writes:
+            self.bb.register_key(key=key, access=Access.WRITE)
+        if logs:
+            self.bb.register_key(key=TIMELINE, access=Access.WRITE)
 
-    @property
-    def incident(self) -> Incident:
-        value: Incident = self.bb.get(INCIDENT)
-        return value
+    def get(self, key: str) -> Any:
+        return self.bb.get(key)
+
+    def get_or(self, key: str, default: Any = None) -> Any:
+        try:
+            return self.bb.get(key)
+        except KeyError:
+            return default
+
+    def set(self, key: str, value: Any) -> None:
+        self.bb.set(key, value)
+
+    def log(self, kind: str, **data: Any) -> None:
+        timeline: Timeline = self.bb.get(TIMELINE)
+        timeline.log(kind, **data)
 
 
-class Condition(IncidentBehaviour):
-    """SUCCESS when ``predicate(incident)`` holds, else FAILURE."""
+class Condition(RecordBehaviour):
+    """SUCCESS when ``predicate(*records)`` holds, else FAILURE (reads only)."""
 
-    def __init__(self, name: str, predicate: Callable[[Incident], bool]) -> None:
-        super().__init__(name)
+    def __init__(self, name: str, predicate: Callable[..., bool], *keys: str) -> None:
+        super().__init__(name, reads=keys)
+        self.keys = keys
         self.predicate = predicate
 
     def update(self) -> Status:
-        return Status.SUCCESS if self.predicate(self.incident) else Status.FAILURE
+        values = [self.get_or(k) for k in self.keys]
+        return Status.SUCCESS if self.predicate(*values) else Status.FAILURE
 
 
-class IncidentStep(IncidentBehaviour):
-    """An instantaneous change to the incident record; SUCCESS unless ``fn`` returns False."""
+class Step(RecordBehaviour):
+    """An instantaneous change to one record: ``record = fn(record)``; always SUCCESS.
 
-    def __init__(self, name: str, fn: Callable[[Incident], bool | None]) -> None:
-        super().__init__(name, write=True)
+    ``note``: an optional timeline entry made from the record before the change
+    (and the records named in ``also``, read only).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        key: str,
+        fn: Callable[[Any], Any],
+        note: Callable[..., dict[str, Any] | None] | None = None,
+        also: tuple[str, ...] = (),
+    ) -> None:
+        super().__init__(name, reads=also, writes=(key,), logs=note is not None)
+        self.key = key
         self.fn = fn
+        self.note = note
+        self.also = also
 
     def update(self) -> Status:
-        return Status.FAILURE if self.fn(self.incident) is False else Status.SUCCESS
+        value = self.get_or(self.key)
+        if self.note is not None:
+            entry = self.note(value, *(self.get_or(k) for k in self.also))
+            if entry is not None:
+                self.log(**entry)
+        self.set(self.key, self.fn(value))
+        return Status.SUCCESS
 
 
-class SkillAction(IncidentBehaviour):
+class SkillAction(RecordBehaviour):
     """A thin client of one skill server (the Nav2 pattern).
 
     ``setup`` checks the server is alive (failing loudly if not),
     ``initialise`` sends the goal, ``update`` polls without blocking, and
-    ``terminate`` cancels the goal when the behaviour is pre-empted. Failures
-    are recorded in the incident with their typed code so that recovery
-    branches and the outcome can act on them.
+    ``terminate`` cancels the goal when the behaviour is pre-empted. Every
+    finished goal leaves its typed code on ``/skills/<skill>/code`` for the
+    recovery branches; a fatal code or an exhausted step budget goes into the
+    report, where the priority branches act on it.
     """
 
     skill = ""
 
-    def __init__(self, name: str, keys: dict[str, Access] | None = None) -> None:
-        super().__init__(name, write=True, keys=keys)
+    def __init__(
+        self,
+        name: str,
+        reads: Iterable[str] = (),
+        writes: Iterable[str] = (),
+        logs: bool = True,
+    ) -> None:
+        super().__init__(
+            name,
+            reads=reads,
+            writes=(*writes, REPORT, skill_code_key(self.skill)),
+            logs=logs,
+        )
         self.client: ActionClient | None = None
         self.handle: GoalHandle | None = None
         self.timeout_s = 30.0
-        self.last_result: SkillResult | None = None
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
@@ -99,7 +154,6 @@ class SkillAction(IncidentBehaviour):
 
     def initialise(self) -> None:
         assert self.client is not None, f"{self.name}: setup() was not called"
-        self.last_result = None
         self.handle = self.client.send(self.goal(), self.timeout_s)
 
     def update(self) -> Status:
@@ -108,7 +162,7 @@ class SkillAction(IncidentBehaviour):
         if result is None:
             return Status.RUNNING
         self.handle = None
-        self.last_result = result
+        self.set(skill_code_key(self.skill), result.code)
         if result.status == "succeeded":
             return self.on_success(result.data)
         return self.on_failure(result)
@@ -117,18 +171,23 @@ class SkillAction(IncidentBehaviour):
         return Status.SUCCESS
 
     def on_failure(self, result: SkillResult) -> Status:
-        inc = self.incident
-        inc.last_error_code = result.code
         self.feedback_message = f"{result.code}: {result.message}"
+        report: Report = self.get(REPORT)
         if result.code == ErrorCode.BUDGET_EXHAUSTED:
-            inc.budget_exhausted = True
-        elif result.code in FATAL_CODES:
-            inc.fatal = {"skill": self.skill, "code": result.code, "message": result.message}
-        inc.log("skill_failed", skill=self.skill, code=result.code, message=result.message)
+            self.set(REPORT, replace(report, budget_exhausted=True))
+        elif result.code in FATAL_CODES and report.fault is None:
+            self.set(REPORT, replace(report, fault=Fault(self.skill, result.code, result.message)))
+        self.log("skill_failed", skill=self.skill, code=result.code, message=result.message)
         log.info("%s failed: %s %s", self.name, result.code, result.message)
         return Status.FAILURE
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID and self.handle is not None and self.client is not None:
+            self.client.cancel(self.handle)
+        self.handle = None
+
+    def cancel(self) -> None:
+        """Cancel the goal in flight, if any (the tree is shutting down)."""
+        if self.handle is not None and self.client is not None:
             self.client.cancel(self.handle)
         self.handle = None

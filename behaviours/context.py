@@ -15,6 +15,7 @@ import zenoh
 from behaviours.settings import TreeSettings
 from interfaces.action import ActionClient
 from interfaces.keys import Keys
+from interfaces.session import on_zenoh_thread, undeclare
 
 
 @dataclass
@@ -26,27 +27,62 @@ class TreeContext:
     # wakes at once instead of sleeping out the tick period.
     wake: threading.Event = field(default_factory=threading.Event)
     _clients: dict[str, ActionClient] = field(default_factory=dict)
+    _watches: dict[str, Liveliness] = field(default_factory=dict)
 
     def client(self, skill: str) -> ActionClient:
         if skill not in self._clients:
             self._clients[skill] = ActionClient(self.session, self.keys, skill, wake=self.wake)
         return self._clients[skill]
 
+    def watch(self, component: str) -> Liveliness:
+        """One shared watch of ``component``'s liveliness token."""
+        if component not in self._watches:
+            self._watches[component] = Liveliness(self.session, self.keys, component, self.wake)
+        return self._watches[component]
+
     def wait_alive(self, component: str, timeout_s: float) -> bool:
         """Whether ``component``'s liveliness token shows up within ``timeout_s``."""
-        import time
-
-        key = self.keys.alive(component)
-        end = time.monotonic() + timeout_s
-        while True:
-            replies = self.session.liveliness().get(key, timeout=min(1.0, max(0.05, timeout_s)))
-            if any(r.ok is not None for r in replies):
-                return True
-            if time.monotonic() > end:
-                return False
-            time.sleep(0.05)
+        return self.watch(component).wait(timeout_s)
 
     def close(self) -> None:
         for c in self._clients.values():
             c.close()
         self._clients.clear()
+        for w in self._watches.values():
+            w.close()
+        self._watches.clear()
+
+
+class Liveliness:
+    """Whether a component's liveliness token is there, kept up to date by Zenoh.
+
+    A killed process's token goes within milliseconds, a hung one's when its
+    lease expires; either change wakes the tick loop at once.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, component: str, wake: threading.Event
+    ) -> None:
+        self.component = component
+        self._alive = threading.Event()
+        self._wake = wake
+        self._sub = session.liveliness().declare_subscriber(
+            keys.alive(component), on_zenoh_thread(self._on_sample), history=True
+        )
+
+    @property
+    def alive(self) -> bool:
+        return self._alive.is_set()
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._alive.wait(timeout_s)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._alive.set()
+        else:
+            self._alive.clear()
+        self._wake.set()
+
+    def close(self) -> None:
+        undeclare(self._sub)

@@ -1,4 +1,4 @@
-"""The gather branch: Zenoh → blackboard, and nothing else reads Zenoh.
+"""The gather branch: Zenoh → blackboard, the only copy of middleware data per tick.
 
 Each leaf subscribes in ``setup()``; its Zenoh callback only fills a
 lock-guarded cache (malformed messages are logged and dropped there), and
@@ -9,6 +9,7 @@ sees the same data.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -16,10 +17,10 @@ import py_trees
 import zenoh
 from py_trees.common import Access, Status
 
-from behaviours.context import TreeContext
-from behaviours.state import SENSORS_AUDIO_EVENT, SENSORS_HEALTH, SENSORS_POSE, WORLD_POSTERIOR
+from behaviours.context import Liveliness, TreeContext
+from behaviours.state import SENSORS_ALIVE, SENSORS_HEALTH, SENSORS_POSE
 from interfaces.keys import Keys
-from interfaces.messages import AudioEvent, Health, Message, Pose, Posterior, decode
+from interfaces.messages import Health, Message, Pose, decode
 from interfaces.session import (
     DropCounter,
     on_zenoh_thread,
@@ -94,7 +95,12 @@ class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
 
 
 class HealthToBlackboard(py_trees.behaviour.Behaviour):
-    """The newest Health message of every component, as ``{component: Health}``."""
+    """The newest Health message of every component, as ``{component: Health}``.
+
+    A state expires ``expiry_s`` after it arrived (components repeat theirs
+    every couple of seconds): one stray "deaf" cannot stop the robot listening
+    for good. Arrival is timed here, not by the message's own clock.
+    """
 
     def __init__(self, name: str = "Health2BB") -> None:
         super().__init__(name)
@@ -102,13 +108,15 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
         self.bb.register_key(key=SENSORS_HEALTH, access=Access.WRITE)
         self.dropped = DropCounter()
         self._lock = threading.Lock()
-        self._latest: dict[str, Health] = {}
+        self._latest: dict[str, tuple[float, Health]] = {}
         self._sub: zenoh.Subscriber[None] | None = None
         self._wake: threading.Event | None = None
+        self.expiry_s = 6.0
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
         self._wake = context.wake
+        self.expiry_s = context.settings.health_expiry_s
         self._sub = context.session.declare_subscriber(
             context.keys.health_all,
             on_zenoh_thread(
@@ -123,13 +131,16 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
 
     def _on_message(self, msg: Health) -> None:
         with self._lock:
-            self._latest[msg.component] = msg
+            self._latest[msg.component] = (time.monotonic(), msg)
         if self._wake is not None:
             self._wake.set()
 
     def update(self) -> Status:
+        now = time.monotonic()
         with self._lock:
-            snapshot = dict(self._latest)
+            for c in [c for c, (t, _) in self._latest.items() if now - t > self.expiry_s]:
+                del self._latest[c]
+            snapshot = {c: h for c, (_, h) in self._latest.items()}
         self.bb.set(SENSORS_HEALTH, snapshot)
         return Status.SUCCESS
 
@@ -139,14 +150,39 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
             self._sub = None
 
 
+class AliveToBlackboard(py_trees.behaviour.Behaviour):
+    """Whether each watched component holds its liveliness token: ``{component: bool}``.
+
+    ``listen`` is perception's token: while it is gone the robot cannot hear.
+    """
+
+    def __init__(
+        self, name: str = "Alive2BB", components: tuple[str, ...] = ("listen", "world_model")
+    ) -> None:
+        super().__init__(name)
+        self.components = components
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(key=SENSORS_ALIVE, access=Access.WRITE)
+        self._watches: list[Liveliness] = []
+
+    def setup(self, **kwargs: Any) -> None:
+        context: TreeContext = kwargs["context"]
+        self._watches = [context.watch(c) for c in self.components]
+
+    def update(self) -> Status:
+        self.bb.set(SENSORS_ALIVE, {w.component: w.alive for w in self._watches})
+        return Status.SUCCESS
+
+
 def create_gather() -> py_trees.behaviour.Behaviour:
+    """The audio event is not gathered here: it reaches the blackboard once, with the
+    listen result that carries it."""
     gather = py_trees.composites.Sequence("Gather", memory=False)
     gather.add_children(
         [
             ToBlackboard("Pose2BB", lambda k: k.pose, Pose, SENSORS_POSE, wakes=False),
-            ToBlackboard("AudioEvent2BB", lambda k: k.audio_event, AudioEvent, SENSORS_AUDIO_EVENT),
-            ToBlackboard("Posterior2BB", lambda k: k.world_posterior, Posterior, WORLD_POSTERIOR),
             HealthToBlackboard(),
+            AliveToBlackboard(),
         ]
     )
     return gather

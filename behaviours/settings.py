@@ -34,5 +34,5 @@ class TreeSettings(Document):
     """Back off and replan this often before skipping a room."""
     skill_retries: StrictInt = Field(default=1, ge=0, le=100)
     """Extra attempts of a failed alert."""
-    snapshot_every_ticks: StrictInt = Field(default=10, ge=0, le=1_000_000)
-    """Publish the tree's snapshot every this many ticks (while someone watches; 0 = never)."""
+    health_expiry_s: StrictFloat = Field(default=6.0, gt=0, le=3600)
+    """A component's health state is forgotten this long after it arrived (they repeat it)."""

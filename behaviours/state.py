@@ -1,9 +1,20 @@
-"""The blackboard: its namespaces, and the incident record behaviours share.
+"""The blackboard: its namespaces and the small typed records behaviours share.
 
-Three namespaces: ``/sensors`` (written only by the gather branch and the
-listen client), ``/world`` (the latest posterior) and ``/incident`` (the
-response under way). The incident is one typed record rather than a dozen
-loose keys so that every decision in a tick sees one consistent state.
+``/sensors`` holds what the middleware said (written by the gather branch and,
+for the audio event, by the listen client only); ``/skills`` the typed error
+code of each skill's last goal (the Nav2 way: recoveries branch on it);
+``/incident`` the response under way, split into records that each change for
+one reason:
+
+- ``/incident/trigger``: the sound that opened the incident (None when idle);
+- ``/incident/search``: the room being searched and the progress there;
+- ``/incident/candidate``: a positive view waiting for confirmation;
+- ``/incident/report``: what the outcome will say (counts, the fault, the alert id);
+- ``/incident/outcome`` and ``/incident/timeline``: what happened, for people.
+
+Records are frozen: a behaviour writes a new record with ``dataclasses.replace``,
+so the blackboard's activity stream shows who changed what, and a reader of
+``home-emergency tree`` sees which behaviour may write which record.
 """
 
 from __future__ import annotations
@@ -11,114 +22,126 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from interfaces.messages import AudioEvent
+from interfaces.messages import AudioEvent, Pose
 
+# /sensors: middleware data, copied once per tick
 SENSORS_POSE = "/sensors/pose"
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
-WORLD_POSTERIOR = "/world/posterior"
-INCIDENT = "/incident/state"
+SENSORS_ALIVE = "/sensors/alive"
+VIEW = "/incident/view"  # the latest verify verdict, weighed by the look's branches
+
+# /incident: the response under way
+TRIGGER = "/incident/trigger"
+SEARCH = "/incident/search"
+CANDIDATE = "/incident/candidate"
+REPORT = "/incident/report"
 OUTCOME = "/incident/outcome"
+TIMELINE = "/incident/timeline"
+# The last audio event seq the tree acted on: kept across incidents, so a sound
+# is never handled twice.
+HEARD_SEQ = "/incident/heard_seq"
 
 
-@dataclass
-class Incident:
-    """Everything the response subtree knows about the emergency it is handling."""
+def skill_code_key(skill: str) -> str:
+    """The typed error code of ``skill``'s last finished goal (``OK`` on success)."""
+    return f"/skills/{skill}/code"
 
-    active: bool = False
-    trigger: dict[str, Any] | None = None  # the AudioEvent that started it
-    emergency_class: str = ""
-    pending_audio: list[dict[str, Any]] = field(
-        default_factory=list
-    )  # events not yet given to the world model
-    last_event_seq: int = -1
-    last_event_epoch: str = ""
+
+@dataclass(frozen=True)
+class Trigger:
+    """The sound that opened the open incident."""
+
+    event: AudioEvent
+    emergency_class: str
+
+
+@dataclass(frozen=True)
+class Search:
+    """The search: the target room and how far its check has got."""
+
     target_room: str | None = None
     target: tuple[float, float] | None = None
+    # The world model's choice says the target room cannot be entered from here.
+    no_way_in: bool = False
+    # Every room is checked or unreachable (the world model has nothing left to search).
+    all_cleared: bool = False
     arrived: bool = False
-    skipped: bool = False
     scan_done_deg: float = 0.0
     legs: int = 0
     nav_failures: int = 0
-    last_error_code: str = ""
-    candidate: dict[str, Any] | None = None  # a positive verdict waiting for confirmation
-    confirmations: int = 0
-    found: dict[str, Any] | None = None  # a confirmed emergency
-    rooms_checked: list[str] = field(default_factory=list)
-    rooms_skipped: list[str] = field(default_factory=list)
-    all_cleared: bool = False
-    budget_exhausted: bool = False
-    fatal: dict[str, str] | None = (
-        None  # {skill, code, message} of an error the tree cannot recover from
-    )
-    unverified: int = 0
-    # The best view that could not be verified (with its image), for a "could not verify" alert.
-    unverified_view: dict[str, Any] | None = None
-    verify_calls: int = 0
-    alert_id: str = ""
-    reported: bool = False
-    timeline: list[dict[str, Any]] = field(default_factory=list)
+    # The newest audio event seq the last inference included (its posterior is logged once).
+    inferred_seq: int = -1
+    rooms_checked: tuple[str, ...] = ()
+    rooms_skipped: tuple[str, ...] = ()
 
-    def sound_room(self) -> str:
-        """The room the sound most likely came from: the most probable in the first
-        P(room | sound), else the room being searched."""
-        for entry in self.timeline:
-            rooms = entry.get("rooms") if entry.get("kind") == "posterior" else None
-            if rooms:
-                return str(max(rooms, key=lambda r: float(rooms[r])))
-        return self.target_room or ""
-
-    def could_not_verify(self) -> dict[str, Any]:
-        """The finding of an incident whose views could not be verified: an alert of its own."""
-        view = self.unverified_view or {}
-        label = str((self.trigger or {}).get("label", "a sound"))
-        room = self.sound_room() or str(view.get("view_room") or "")
-        return {
-            **view,
-            "outcome": "unverified",
-            "kind": "could_not_verify",
-            "emergency_class": self.emergency_class,
-            "view_room": room or "unknown",
-            "confidence": 0.0,
-            "reasoning": f"heard {label} from the {room or 'home'}, could not verify",
-            "why": str(view.get("reasoning") or "the verifier did not answer"),
-        }
-
-    def log(self, kind: str, **data: Any) -> None:
-        self.timeline.append({"kind": kind, **data})
-
-    def hear(self, event: Any) -> None:
-        """Queue a triggering sound (an ``AudioEvent``) for the world model and log it."""
-        self.pending_audio.append(event.to_dict())
-        self.log(
-            "heard",
-            label=event.label,
-            score=event.score,
-            emergency_class=event.emergency_class,
-            direction=event.direction,
-            direction_sigma=event.direction_sigma,
-            at=None if event.robot_pose is None else (event.robot_pose.x, event.robot_pose.y),
+    def next_room(self, room: str | None, target: tuple[float, float] | None) -> Search:
+        """The same search, aimed at a new room with nothing done there yet."""
+        return Search(
+            target_room=room,
+            target=target,
+            legs=self.legs,
+            inferred_seq=self.inferred_seq,
+            rooms_checked=self.rooms_checked,
+            rooms_skipped=self.rooms_skipped,
         )
 
-    def new_room(self, room: str | None, target: tuple[float, float] | None) -> None:
-        self.target_room = room
-        self.target = target
-        self.arrived = False
-        self.skipped = False
-        self.scan_done_deg = 0.0
-        self.nav_failures = 0
+
+@dataclass(frozen=True)
+class Candidate:
+    """A positive verdict waiting for confirmation from other viewpoints."""
+
+    view: dict[str, Any]  # the clearest positive verify result so far
+    confirmations: int = 1
+    last_pose: dict[str, Any] | None = None  # where the latest agreeing view was taken
+
+    @property
+    def emergency_class(self) -> str:
+        return str(self.view.get("emergency_class", ""))
 
 
-def is_new_event(event: AudioEvent, incident: Incident) -> bool:
-    """Whether ``event`` is not the one the incident last took in.
+@dataclass(frozen=True)
+class Fault:
+    """A skill error the response cannot go on from."""
 
-    Compared by identity (epoch, seq), not by order: a restarted publisher
-    counts from 0 in a new epoch, and one forged huge seq must not make every
-    later real event look old.
-    """
-    return (event.epoch, event.seq) != (incident.last_event_epoch, incident.last_event_seq)
+    skill: str
+    code: str
+    message: str
 
 
-def take_event(event: AudioEvent, incident: Incident) -> None:
-    incident.last_event_seq = event.seq
-    incident.last_event_epoch = event.epoch
+@dataclass(frozen=True)
+class Report:
+    """What the outcome will say."""
+
+    verify_calls: int = 0
+    unverified: int = 0
+    fault: Fault | None = None  # the first fatal skill error
+    budget_exhausted: bool = False
+    alert_id: str = ""
+    reported: bool = False
+
+
+@dataclass
+class Timeline:
+    """The incident's account for people (the demo prints it); append-only."""
+
+    entries: list[dict[str, Any]] = field(default_factory=list)
+
+    def log(self, kind: str, **data: Any) -> None:
+        self.entries.append({"kind": kind, **data})
+
+
+@dataclass(frozen=True)
+class IncidentView:
+    """Every incident record at once, for the runner, the demo and tests."""
+
+    trigger: Trigger | None
+    search: Search
+    candidate: Candidate | None
+    report: Report
+    timeline: list[dict[str, Any]]
+    pose: Pose | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.trigger is not None

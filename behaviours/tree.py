@@ -3,41 +3,48 @@
 ::
 
     HomeEmergency (parallel)
-    ├── Gather: Zenoh → blackboard (pose, audio events, posterior)
+    ├── Gather: Zenoh → blackboard (pose, health, liveliness of perception and world model)
     └── Tasks (priority)
-        ├── Respond               while an incident is open
-        │   ├── Failed            a skill died or hung → report "failed"
-        │   ├── Emergency found   confirmed → alert (retried) → report "alert"
-        │   ├── Could not verify  views unverifiable (VLM down) → "could not verify" alert
-        │   ├── Out of steps      → report "budget_exhausted"
-        │   ├── Confirm candidate turn, look again from a new viewpoint
-        │   ├── All clear         every reachable room checked → report "all_clear"
-        │   └── Search next room  infer room → go there in legs (drive, look, listen)
-        │                         → scan 360° → mark checked
+        ├── Respond                while an incident is open
+        │   ├── Failed             a skill or the world model died or hung → "failed"
+        │   ├── Emergency found    confirmed → alert (retried) → "alert"
+        │   ├── Out of steps       → "budget_exhausted"
+        │   ├── Confirm candidate  step closer or turn a little, look again
+        │   └── Search next room   infer room, then one of:
+        │       ├── All clear              nothing left to search → "all_clear"
+        │       ├── Check room             go there in legs (drive, look, listen;
+        │       │                          back off and replan; new audio re-infers)
+        │       │                          → scan 360° → mark checked
+        │       └── Skip unreachable room  no way in, or the drive gave up → mark it
         ├── Out of steps (idle)
-        ├── Deaf                  a microphone reports deaf → say so on health/tree, hold
-        ├── Listen for trouble    listen → a trigger? → open an incident
+        ├── Cannot hear            microphone deaf or perception gone → health/tree, hold
+        ├── Listen for trouble     listen → a new sound? → open an incident
         └── Idle
 
-Recoveries are branches you can see: back off and replan on a blocked or
-failed plan, skip a room that cannot be reached, retry the alert.
+Every decision is a branch here: a look's verdict is weighed by "Weigh the
+view" (agreeing view, new or replaced candidate, candidate rejected), a view
+that could not be verified by "Unverified view", a failed drive by "Back off
+and replan" (chosen by the navigate skill's error code), the alert by a Retry
+decorator. ``home-emergency tree`` prints it.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
 
 import py_trees
-from py_trees.common import Access
+from py_trees.common import Access, Status
 from py_trees.composites import Selector, Sequence
 from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, SuccessIsRunning
 
 from behaviours.actions import (
     ApproachCandidate,
+    HearSound,
     InferRoom,
     Listen,
     NavigateLeg,
-    QueueNewAudio,
     RaiseAlert,
     ReportDeaf,
     ReportOutcome,
@@ -45,60 +52,233 @@ from behaviours.actions import (
     StartIncident,
     Turn,
     VerifyView,
+    cannot_hear,
+    far_from_candidate,
+    new_sound,
 )
-from behaviours.base import Condition, IncidentStep
+from behaviours.base import Condition, RecordBehaviour, Step
 from behaviours.gather import create_gather
 from behaviours.settings import TreeSettings
 from behaviours.state import (
-    INCIDENT,
+    CANDIDATE,
+    HEARD_SEQ,
     OUTCOME,
+    REPORT,
+    SEARCH,
+    SENSORS_ALIVE,
     SENSORS_AUDIO_EVENT,
     SENSORS_HEALTH,
-    Incident,
-    is_new_event,
+    TIMELINE,
+    TRIGGER,
+    VIEW,
+    Candidate,
+    Report,
+    Search,
+    Timeline,
+    skill_code_key,
 )
-from interfaces.messages import AudioEvent, ErrorCode
+from interfaces.messages import ErrorCode
 
+# Navigation errors that backing off and planning again can cure.
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
 
 
-def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
-    def can_retry(i: Incident) -> bool:
-        return i.last_error_code in RECOVERABLE and i.nav_failures < settings.navigate_retries
+def _positive(view: dict[str, Any] | None) -> bool:
+    return view is not None and view.get("outcome") == "emergency"
 
-    def count_failure(i: Incident) -> None:
-        i.nav_failures += 1
-        i.log(
-            "recovery", action="back_off_and_replan", code=i.last_error_code, attempt=i.nav_failures
+
+def _agrees(view: dict[str, Any] | None, cand: Candidate | None) -> bool:
+    return (
+        _positive(view)
+        and cand is not None
+        and view is not None
+        and view.get("emergency_class") == cand.emergency_class
+    )
+
+
+def _confirm(cand: Candidate | None, view: dict[str, Any] | None) -> Candidate:
+    """One more agreeing view; the clearest one is kept for the alert."""
+    assert cand is not None and view is not None
+    clearer = float(view.get("confidence", 0)) >= float(cand.view.get("confidence", 0))
+    kept = (
+        {
+            **view,
+            "image_jpeg_b64": view.get("image_jpeg_b64") or cand.view.get("image_jpeg_b64", ""),
+        }
+        if clearer
+        else cand.view
+    )
+    return Candidate(kept, cand.confirmations + 1, view.get("pose"))
+
+
+class Weigh(RecordBehaviour):
+    """A change to the candidate made from the latest verdict: ``fn(candidate, view)``.
+
+    ``note``: an optional timeline entry made from the candidate before the change.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        fn: Callable[[Candidate | None, dict[str, Any] | None], Candidate | None],
+        note: Callable[[Candidate | None], dict[str, Any] | None] | None = None,
+    ) -> None:
+        super().__init__(name, reads=(VIEW,), writes=(CANDIDATE,), logs=note is not None)
+        self.fn = fn
+        self.note = note
+
+    def update(self) -> Status:
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        if self.note is not None:
+            entry = self.note(cand)
+            if entry is not None:
+                self.log(**entry)
+        self.set(CANDIDATE, self.fn(cand, self.get_or(VIEW)))
+        return Status.SUCCESS
+
+
+def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
+    """What a verdict means for the candidate: only agreeing views confirm each other."""
+    branches: list[py_trees.behaviour.Behaviour] = [
+        Sequence(
+            "Agreeing view",
+            memory=True,
+            children=[
+                Condition("Agrees with the candidate?", _agrees, VIEW, CANDIDATE),
+                Weigh("Count the confirmation", _confirm),
+            ],
+        ),
+        Sequence(
+            "New candidate",
+            memory=True,
+            children=[
+                Condition("Positive?", _positive, VIEW),
+                # A first sighting, or one that disagrees with the candidate (flames
+                # where a fallen person was seen): it replaces the candidate.
+                Weigh(
+                    "Take it as the candidate",
+                    lambda c, v: Candidate(v or {}),
+                    note=lambda c: (
+                        None
+                        if c is None
+                        else {
+                            "kind": "candidate_replaced",
+                            "reasoning": c.view.get("reasoning", ""),
+                        }
+                    ),
+                ),
+            ],
+        ),
+    ]
+    if context_label == "confirm":
+        branches.append(
+            Sequence(
+                "Candidate rejected",
+                memory=True,
+                children=[
+                    Condition("Candidate not seen again?", lambda c: c is not None, CANDIDATE),
+                    Weigh(
+                        "Drop the candidate",
+                        lambda c, v: None,
+                        note=lambda c: (
+                            None
+                            if c is None
+                            else {
+                                "kind": "candidate_rejected",
+                                "reasoning": c.view.get("reasoning", ""),
+                            }
+                        ),
+                    ),
+                ],
+            )
         )
+    branches.append(py_trees.behaviours.Success("Nothing to weigh"))
+    return Selector("Weigh the view", memory=False, children=branches)
 
+
+def _look(name: str, context_label: str) -> py_trees.behaviour.Behaviour:
+    """Verify the current view and weigh the verdict; a view that could not be verified
+    is counted (never taken as "no"), and a candidate that cannot be confirmed is dropped."""
+    unverified: list[py_trees.behaviour.Behaviour] = [
+        Condition(
+            "Could not verify?",
+            lambda code: code == ErrorCode.VERIFY_UNAVAILABLE,
+            skill_code_key("verify"),
+        ),
+        Step(
+            "Count it unverified",
+            REPORT,
+            lambda r: replace(r, unverified=r.unverified + 1),
+            note=lambda r: {"kind": "unverified", "context": context_label},
+        ),
+    ]
+    if context_label == "confirm":
+        unverified.append(Step("Drop the unconfirmable candidate", CANDIDATE, lambda c: None))
+    return Selector(
+        name,
+        memory=True,
+        children=[
+            Sequence(
+                "Verdict",
+                memory=True,
+                children=[
+                    VerifyView(f"Verify ({context_label})", context_label),
+                    _weigh_view(context_label),
+                ],
+            ),
+            Sequence("Unverified view", memory=True, children=unverified),
+        ],
+    )
+
+
+def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     back_off = Sequence(
         "Back off and replan",
         memory=True,
         children=[
-            Condition("Recoverable?", can_retry),
-            IncidentStep("Count failure", count_failure),
+            Condition(
+                "Would backing off help?",
+                lambda code, s: code in RECOVERABLE and s.nav_failures < settings.navigate_retries,
+                skill_code_key("navigate"),
+                SEARCH,
+            ),
+            Step(
+                "Count the failure",
+                SEARCH,
+                lambda s: replace(s, nav_failures=s.nav_failures + 1),
+                note=lambda s, code: {
+                    "kind": "recovery",
+                    "action": "back_off_and_replan",
+                    "code": code,
+                    "attempt": s.nav_failures + 1,
+                },
+                also=(skill_code_key("navigate"),),
+            ),
             Turn("Back off", degrees=90.0, counts_for_scan=False),
             NavigateLeg("Replan"),
         ],
     )
-    drive = Selector(
-        "Drive",
+    drive = Selector("Drive", memory=True, children=[NavigateLeg("Drive leg"), back_off])
+    new_audio = Sequence(
+        "New audio re-infers",
         memory=True,
         children=[
-            NavigateLeg("Drive leg"),
-            back_off,
-            ReportRoom("Skip unreachable room", "room_unreachable"),
+            Condition("Heard something new?", new_sound, SENSORS_AUDIO_EVENT, HEARD_SEQ),
+            HearSound(),
+            InferRoom("Re-infer room", retarget_only=True),
         ],
     )
     listen_due = Sequence(
         "Listen if due",
         memory=True,
         children=[
-            Condition("Due?", lambda i: not i.arrived and i.legs % settings.listen_every_legs == 0),
+            Condition(
+                "Due?",
+                lambda s: not s.arrived and s.legs % settings.listen_every_legs == 0,
+                SEARCH,
+            ),
             Listen("Listen while searching"),
-            QueueNewAudio(),
-            InferRoom("Re-infer room"),
+            new_audio,
         ],
     )
     leg = Sequence(
@@ -114,8 +294,8 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                     "Look unless arrived",
                     memory=True,
                     children=[
-                        Condition("Still driving?", lambda i: not i.arrived),
-                        VerifyView("Look while driving", "navigate"),
+                        Condition("Still driving?", lambda s: not s.arrived, SEARCH),
+                        _look("Look while driving", "navigate"),
                     ],
                 ),
             ),
@@ -126,7 +306,7 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         "Go to room",
         memory=False,
         children=[
-            Condition("Arrived?", lambda i: i.arrived),
+            Condition("Arrived?", lambda s: s.arrived, SEARCH),
             SuccessIsRunning("Keep driving", leg),
         ],
     )
@@ -134,10 +314,6 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
 
 def _scan_room() -> py_trees.behaviour.Behaviour:
     turn = Turn("Turn slice")
-
-    def count_slice(i: Incident) -> None:
-        i.scan_done_deg += turn.turn_deg
-
     # The slice counts once its look is done: counted at the turn, "Scanned 360°?"
     # would cut the last look short at a moment set by thread timing.
     slice_ = Sequence(
@@ -145,53 +321,72 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             turn,
-            FailureIsSuccess("Look (optional)", VerifyView("Look around", "scan")),
-            IncidentStep("Slice done", count_slice),
+            FailureIsSuccess("Look (optional)", _look("Look around", "scan")),
+            Step(
+                "Slice done",
+                SEARCH,
+                lambda s: replace(s, scan_done_deg=s.scan_done_deg + turn.turn_deg),
+            ),
         ],
     )
     return Selector(
         "Scan 360°",
         memory=False,
         children=[
-            Condition("Scanned 360°?", lambda i: i.scan_done_deg >= 360.0 - 1e-6),
+            Condition("Scanned 360°?", lambda s: s.scan_done_deg >= 360.0 - 1e-6, SEARCH),
             SuccessIsRunning("Keep scanning", slice_),
         ],
     )
 
 
-def _far_from_candidate(i: Incident) -> bool:
-    """Whether there is room to step closer to what the candidate view looked at."""
-    cand = i.candidate or {}
-    point, pose = cand.get("view_point"), cand.get("last_pose") or cand.get("pose")
-    if not point or not pose:
-        return False
-    return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
-
-
-def _unverifiable(i: Incident, settings: TreeSettings) -> bool:
-    """Nothing found, and the views could not be verified: too many of them, or the search
-    is ending. A robot that heard trouble and cannot verify it must tell someone."""
-    if i.found is not None or i.unverified == 0:
-        return False
-    return i.unverified >= settings.unverified_alert_views or i.all_cleared or i.budget_exhausted
-
-
-def _raise_unverified(i: Incident) -> None:
-    i.found = i.could_not_verify()
-    i.log("could_not_verify", reasoning=i.found["reasoning"])
-
-
-def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
-    search = Sequence(
-        "Search next room",
+def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+    check = Sequence(
+        "Check room",
         memory=True,
         children=[
-            InferRoom(),
+            Condition("Way in?", lambda s: s.target is not None and not s.no_way_in, SEARCH),
             _go_to_room(settings),
             _scan_room(),
             ReportRoom("Mark room checked", "room_checked"),
         ],
     )
+    skip = Sequence(
+        "Skip unreachable room",
+        memory=True,
+        children=[
+            # Not after a fault or an exhausted budget: those end the incident instead.
+            Condition(
+                "Nothing else wrong?",
+                lambda r: r.fault is None and not r.budget_exhausted,
+                REPORT,
+            ),
+            ReportRoom("Mark room unreachable", "room_unreachable"),
+        ],
+    )
+    all_clear = Sequence(
+        "All clear",
+        memory=True,
+        children=[
+            Condition("All rooms cleared?", lambda s: s.all_cleared, SEARCH),
+            ReportOutcome("Report all clear", "all_clear"),
+        ],
+    )
+    return Sequence(
+        "Search next room",
+        memory=True,
+        children=[
+            InferRoom(),
+            Selector("Act on the choice", memory=True, children=[all_clear, check, skip]),
+        ],
+    )
+
+
+def _confirmed(settings: TreeSettings) -> Any:
+    return lambda c: c is not None and c.confirmations >= settings.confirm_views
+
+
+def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+    confirmed = _confirmed(settings)
     branches = Selector(
         "Response",
         memory=False,
@@ -200,7 +395,7 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 "Failed",
                 memory=True,
                 children=[
-                    Condition("Fatal error?", lambda i: i.fatal is not None),
+                    Condition("Fatal error?", lambda r: r.fault is not None, REPORT),
                     ReportOutcome("Report failure", "failed"),
                 ],
             ),
@@ -208,7 +403,7 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 "Emergency found",
                 memory=True,
                 children=[
-                    Condition("Confirmed?", lambda i: i.found is not None),
+                    Condition("Confirmed?", confirmed, CANDIDATE),
                     Retry(
                         "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
                     ),
@@ -216,18 +411,10 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 ],
             ),
             Sequence(
-                "Could not verify",
-                memory=True,
-                children=[
-                    Condition("Unverifiable?", lambda i: _unverifiable(i, settings)),
-                    IncidentStep("Alert unverified", _raise_unverified),
-                ],
-            ),
-            Sequence(
                 "Out of steps",
                 memory=True,
                 children=[
-                    Condition("Budget exhausted?", lambda i: i.budget_exhausted),
+                    Condition("Budget exhausted?", lambda r: r.budget_exhausted, REPORT),
                     ReportOutcome("Report budget exhausted", "budget_exhausted"),
                 ],
             ),
@@ -235,7 +422,9 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 "Confirm candidate",
                 memory=True,
                 children=[
-                    Condition("Candidate?", lambda i: i.candidate is not None and i.found is None),
+                    Condition(
+                        "Candidate?", lambda c: c is not None and not confirmed(c), CANDIDATE
+                    ),
                     Selector(
                         "New viewpoint",
                         memory=True,
@@ -244,77 +433,27 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                                 "Closer",
                                 memory=True,
                                 children=[
-                                    Condition("Far from it?", _far_from_candidate),
+                                    Condition("Far from it?", far_from_candidate, CANDIDATE),
                                     ApproachCandidate(),
                                 ],
                             ),
                             Turn("Turn a little", counts_for_scan=False),
                         ],
                     ),
-                    VerifyView("Look again", "confirm"),
+                    _look("Look again", "confirm"),
                 ],
             ),
-            Sequence(
-                "All clear",
-                memory=True,
-                children=[
-                    Condition("All rooms cleared?", lambda i: i.all_cleared),
-                    ReportOutcome("Report all clear", "all_clear"),
-                ],
-            ),
-            search,
+            _search(settings),
         ],
     )
     return Sequence(
         "Respond",
         memory=False,
         children=[
-            Condition("Incident open?", lambda i: i.active),
+            Condition("Incident open?", lambda t: t is not None, TRIGGER),
             FailureIsRunning("Keep responding", branches),
         ],
     )
-
-
-class NewTrigger(py_trees.behaviour.Behaviour):
-    """SUCCESS when an audio event newer than the last one handled is on the blackboard."""
-
-    def __init__(self, name: str = "New trigger?") -> None:
-        super().__init__(name)
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(key=SENSORS_AUDIO_EVENT, access=Access.READ)
-        self.bb.register_key(key=INCIDENT, access=Access.READ)
-
-    def update(self) -> py_trees.common.Status:
-        try:
-            event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        except KeyError:
-            return py_trees.common.Status.FAILURE
-        incident: Incident = self.bb.get(INCIDENT)
-        if event is None or not is_new_event(event, incident):
-            return py_trees.common.Status.FAILURE
-        return py_trees.common.Status.SUCCESS
-
-
-class Deaf(py_trees.behaviour.Behaviour):
-    """SUCCESS while a microphone reports itself deaf (or dead)."""
-
-    def __init__(self, name: str = "Microphone deaf?") -> None:
-        super().__init__(name)
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(key=SENSORS_HEALTH, access=Access.READ)
-
-    def update(self) -> py_trees.common.Status:
-        try:
-            health = self.bb.get(SENSORS_HEALTH)
-        except KeyError:
-            return py_trees.common.Status.FAILURE
-        # Only hearing counts: a dead camera or base is reported, but the robot still listens.
-        deaf = any(
-            h.state == "deaf" or (h.state == "dead" and h.component.startswith("microphone"))
-            for h in health.values()
-            if h.component != "tree"
-        )
-        return py_trees.common.Status.SUCCESS if deaf else py_trees.common.Status.FAILURE
 
 
 def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Behaviour:
@@ -331,32 +470,58 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
                 children=[
                     Condition(
                         "Budget exhausted, unreported?",
-                        lambda i: i.budget_exhausted and not i.active and not i.reported,
+                        lambda r, t: r.budget_exhausted and t is None and not r.reported,
+                        REPORT,
+                        TRIGGER,
                     ),
                     ReportOutcome("Report budget exhausted (idle)", "budget_exhausted"),
                 ],
             ),
-            Sequence("Deaf", memory=False, children=[Deaf(), ReportDeaf()]),
+            Sequence(
+                "Cannot hear",
+                memory=False,
+                children=[
+                    Condition(
+                        "Deaf, or perception gone?",
+                        lambda h, a: bool(cannot_hear(h, a)),
+                        SENSORS_HEALTH,
+                        SENSORS_ALIVE,
+                    ),
+                    ReportDeaf(),
+                ],
+            ),
             Sequence(
                 "Listen for trouble",
                 memory=True,
-                children=[Listen("Listen"), NewTrigger(), StartIncident()],
+                children=[
+                    Listen("Listen"),
+                    Condition("New trigger?", new_sound, SENSORS_AUDIO_EVENT, HEARD_SEQ),
+                    StartIncident(),
+                ],
             ),
             py_trees.behaviours.Running("Idle"),
         ],
     )
-    root = py_trees.composites.Parallel(
+    return py_trees.composites.Parallel(
         "HomeEmergency",
         policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=False),
         children=[create_gather(), tasks],
     )
-    return root
 
 
 def init_blackboard() -> None:
-    """The blackboard a fresh tree starts from."""
+    """The blackboard a fresh tree starts from (no incident open)."""
     client = py_trees.blackboard.Client(name="init")
-    client.register_key(key=INCIDENT, access=Access.WRITE)
-    client.register_key(key=OUTCOME, access=Access.WRITE)
-    client.set(INCIDENT, Incident())
-    client.set(OUTCOME, None)
+    initial: dict[str, Any] = {
+        TRIGGER: None,
+        SEARCH: Search(),
+        CANDIDATE: None,
+        VIEW: None,
+        REPORT: Report(),
+        OUTCOME: None,
+        TIMELINE: Timeline(),
+        HEARD_SEQ: -1,
+    }
+    for key, value in initial.items():
+        client.register_key(key=key, access=Access.WRITE)
+        client.set(key, value)

@@ -20,7 +20,7 @@ tree:
   confirm_turn_deg: 15.0
   navigate_retries: 2     # back off and replan this often before skipping a room
   skill_retries: 1
-  snapshot_every_ticks: 10
+  health_expiry_s: 6.0    # a component's health state is forgotten this long after it arrived
 
 inference:
   preset: default         # default (= all, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all
@@ -30,8 +30,6 @@ navigation:
   planner: RRTConnect     # RRTConnect | RRTstar | PRM | KPIECE1
   plan_time_s: 0.5
   clearance_margin: 0.05  # m added to the robot radius when planning
-  simplify: true
-  waypoint_tolerance: 0.12
   seed: 1
 
 verify:

@@ -420,10 +420,11 @@ class WorldRequest(Message):
     """A query to the world model service."""
 
     SCHEMA: ClassVar[str] = "world_request/1"
-    op: typing.Literal["posterior", "observe_audio", "observe", "reset", "graph", "paths"]
-    event: AudioEvent | None = None
+    op: typing.Literal["posterior", "observe", "reset", "graph", "paths"]
     observation: Observation | None = None
     robot: tuple[float, float] | None = None
+    # reset: forget audio events older than this seq (the incident's trigger).
+    audio_seq: int | None = None
 
 
 @message

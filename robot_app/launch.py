@@ -277,19 +277,7 @@ def start_world_model(
     if objects is None:
         objects = scene_objects(scene, traits or default_traits())
     inference = build_world_model(stack.session, stack.keys, cfg, objects, room_types)
-    backend = ZenohBackend(stack.session, stack.keys)
-
-    def robot_position() -> tuple[float, float]:
-        pose = backend.pose()
-        return (pose.x, pose.y)
-
-    service = WorldModelService(
-        stack.session,
-        stack.keys,
-        inference,
-        mode=cfg.inference.preset,
-        robot_position=robot_position,
-    )
+    service = WorldModelService(stack.session, stack.keys, inference, mode=cfg.inference.preset)
     stack.parts.append(service)
     stack.world_model = service
     return service

@@ -1,9 +1,13 @@
-"""The tree runner: setup, the tick loop, snapshots, shutdown.
+"""The tree runner: setup, the tick loop, snapshots, liveliness, resuming, shutdown.
 
-py_trees' own ``tick_tock`` sleeps a fixed period; here the loop also wakes
-as soon as a skill result or a message the tree waits on arrives, so a
-simulated episode runs as fast as its skills do while a real robot still
-ticks at ``tick_hz`` at least.
+Each tick is py_trees' own ``BehaviourTree.tick``, so visitors and tick
+handlers run: a ``SnapshotVisitor`` notes when the ticked path or a status
+changed, and a post-tick handler then publishes ``tree/snapshot`` (only while
+someone subscribes: rendering costs more than a tick) and persists the open
+incident. py_trees' ``tick_tock`` sleeps a fixed period; here the loop also
+wakes as soon as a skill result or a message the tree waits on arrives, so a
+simulated episode runs as fast as its skills do while a real robot still ticks
+at ``tick_hz`` at least.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import py_trees
 import zenoh
@@ -18,7 +23,17 @@ import zenoh
 from behaviours.actions import ReportDeaf, WorldQuery
 from behaviours.base import SkillAction
 from behaviours.context import TreeContext
-from behaviours.state import INCIDENT, OUTCOME, Incident
+from behaviours.persist import IncidentStore
+from behaviours.state import (
+    CANDIDATE,
+    OUTCOME,
+    REPORT,
+    SEARCH,
+    SENSORS_POSE,
+    TIMELINE,
+    TRIGGER,
+    IncidentView,
+)
 from behaviours.tree import create_root, init_blackboard
 from interfaces.messages import Outcome, TreeSnapshot
 from interfaces.session import JSON, undeclare
@@ -27,27 +42,51 @@ log = logging.getLogger(__name__)
 
 
 class TreeRunner:
+    """Ticks one tree. ``state_dir``: where the open incident is kept, so a restarted
+    tree resumes it (None: not kept)."""
+
     def __init__(
-        self, context: TreeContext, root: py_trees.behaviour.Behaviour | None = None
+        self,
+        context: TreeContext,
+        root: py_trees.behaviour.Behaviour | None = None,
+        state_dir: Path | str | None = None,
     ) -> None:
         self.context = context
         py_trees.blackboard.Blackboard.clear()
         init_blackboard()
+        self.store = IncidentStore(Path(state_dir).expanduser()) if state_dir else None
+        if self.store is not None:
+            self.resumed = self.store.restore()
+        else:
+            self.resumed = False
         self.root = root if root is not None else create_root(context.settings)
         self.tree = py_trees.trees.BehaviourTree(self.root)
+        self.snapshot = py_trees.visitors.SnapshotVisitor()
+        self.tree.visitors.append(self.snapshot)
+        self.tree.add_post_tick_handler(self._after_tick)
         self.bb = py_trees.blackboard.Client(name="runner")
-        self.bb.register_key(key=OUTCOME, access=py_trees.common.Access.READ)
-        self.bb.register_key(key=INCIDENT, access=py_trees.common.Access.READ)
+        for key in (OUTCOME, TRIGGER, SEARCH, CANDIDATE, REPORT, TIMELINE, SENSORS_POSE):
+            self.bb.register_key(key=key, access=py_trees.common.Access.READ)
         self._snapshot_pub = context.session.declare_publisher(
             context.keys.tree_snapshot, encoding=JSON
         )
-        self.ticks = 0
+        self._token: zenoh.LivelinessToken | None = None
         # Tick periods slept out with nothing arriving, by the behaviour waited on.
         self.idle_waits: list[str] = []
 
+    @property
+    def ticks(self) -> int:
+        return self.tree.count
+
     def setup(self) -> None:
-        """Connect every behaviour; raises if a skill or service is not alive in time."""
+        """Connect every behaviour; raises if a skill or service is not alive in time.
+
+        Then the tree's own liveliness token: monitors (and skills' deadmen) see it go.
+        """
         self.tree.setup(timeout=self.context.settings.setup_timeout_s * 4, context=self.context)
+        self._token = self.context.session.liveliness().declare_token(
+            self.context.keys.alive("tree")
+        )
 
     @property
     def outcome(self) -> Outcome | None:
@@ -55,21 +94,26 @@ class TreeRunner:
         return value
 
     @property
-    def incident(self) -> Incident:
-        value: Incident = self.bb.get(INCIDENT)
-        return value
+    def incident(self) -> IncidentView:
+        """Every incident record at once (the demo's timeline, tests)."""
+        return IncidentView(
+            trigger=self.bb.get(TRIGGER),
+            search=self.bb.get(SEARCH),
+            candidate=self.bb.get(CANDIDATE),
+            report=self.bb.get(REPORT),
+            timeline=self.bb.get(TIMELINE).entries,
+            pose=self.bb.get(SENSORS_POSE) if self.bb.exists(SENSORS_POSE) else None,
+        )
 
     def tick(self) -> None:
         self.context.wake.clear()
-        # The root's own tick: BehaviourTree.tick also walks the whole tree for
-        # visitors after every tick, and this runner declares none.
-        for _ in self.root.tick():
-            pass
-        self.tree.count += 1
-        self.ticks += 1
-        every = self.context.settings.snapshot_every_ticks
-        if every > 0 and self.ticks % every == 0:
+        self.tree.tick()
+
+    def _after_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
+        if self.snapshot.changed:
             self.publish_snapshot()
+            if self.store is not None:
+                self.store.save()
 
     def publish_snapshot(self) -> None:
         # Rendering the tree costs more than a tick: only when someone watches.
@@ -79,7 +123,12 @@ class TreeRunner:
         snap = TreeSnapshot(
             self.ticks,
             time.time(),
-            py_trees.display.unicode_tree(self.root, show_status=True),
+            py_trees.display.unicode_tree(
+                self.root,
+                show_status=True,
+                visited=self.snapshot.visited,
+                previously_visited=self.snapshot.previously_visited,
+            ),
             statuses,
         )
         try:
@@ -129,6 +178,12 @@ class TreeRunner:
         return self.run(until=lambda r: r.outcome is not None, max_wall_s=max_wall_s)
 
     def shutdown(self) -> None:
+        """Stop: cancel every goal in flight (a navigate goal must not keep driving),
+        then undeclare. The open incident stays in the state directory."""
         self.tree.interrupt()
+        for node in self.root.iterate():
+            if isinstance(node, SkillAction):
+                node.cancel()
         self.tree.shutdown()
-        undeclare(self._snapshot_pub)
+        undeclare(*(e for e in (self._snapshot_pub, self._token) if e is not None))
+        self._token = None

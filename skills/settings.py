@@ -18,12 +18,6 @@ class NavigationSettings(Document):
     """Planning time per goal."""
     clearance_margin: StrictFloat = Field(default=0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
     """Plan on the map inflated by the robot radius plus this margin."""
-    simplify: StrictBool = True
-    """Simplify the planned path."""
-    waypoint_tolerance: StrictFloat = Field(
-        default=0.12, gt=0, le=5, json_schema_extra={"unit": "m"}
-    )
-    """Followed within this many metres of a waypoint before turning to the next."""
     seed: StrictInt = Field(default=1, ge=0, le=2**31 - 1)
     """The planner's random seed."""
 

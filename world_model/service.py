@@ -1,9 +1,16 @@
 """The world model as a Zenoh service: the P-DSG and the source-room inference.
 
 ``world/query`` answers :class:`WorldRequest` queries with a :class:`Posterior`
-(or the graph as JSON for ``op="graph"``); ``world/observation`` takes
-observations from any component; every change is published on
-``world/posterior`` for monitors.
+(or the graph as JSON for ``op="graph"``). Observations reach it straight
+from their source, each by one route: audio events from perception on
+``event/audio`` (with the pose the robot had when it heard them), the robot's
+pose from the backend on ``state/pose``, and observations (a room checked,
+unreachable) on ``world/observation`` or in an ``observe`` request. A change
+of the posterior is published on ``world/posterior`` while a monitor listens.
+
+Audio events are applied as they arrive, in order. ``reset`` (a new incident)
+starts again from the prior and re-applies the events since the incident's
+trigger (``audio_seq``), which came in before the tree could ask.
 """
 
 from __future__ import annotations
@@ -12,13 +19,16 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 import zenoh
 
 from interfaces.keys import Keys
 from interfaces.messages import (
+    AudioEvent,
     Observation,
+    Pose,
     Posterior,
     SchemaError,
     WorldRequest,
@@ -28,6 +38,7 @@ from interfaces.session import (
     JSON,
     DropCounter,
     declare_queryable,
+    on_zenoh_thread,
     payload_bytes,
     safe_handler,
     undeclare,
@@ -35,6 +46,9 @@ from interfaces.session import (
 from world_model.inference import AudioObservation, SourceInference
 
 log = logging.getLogger(__name__)
+
+# Audio events kept for a reset to re-apply (an incident's trigger and what followed).
+AUDIO_KEPT = 64
 
 
 class WorldModelService:
@@ -44,7 +58,6 @@ class WorldModelService:
         keys: Keys,
         inference: SourceInference,
         mode: str = "",
-        robot_position: Callable[[], tuple[float, float]] | None = None,
         person_prior: Callable[[], dict[str, float] | None] | None = None,
         on_observation: Callable[[Observation], None] | None = None,
     ) -> None:
@@ -55,24 +68,47 @@ class WorldModelService:
         self.dropped = DropCounter()
         self._lock = threading.Lock()
         self._robot: tuple[float, float] | None = None
-        # Where the robot is, asked of the backend at each request: a pose a
-        # client copied earlier may be a step old, and decisions must not depend
-        # on message timing (the same episode must give the same trajectory).
-        self._robot_position = robot_position
+        self._audio: deque[AudioEvent] = deque(maxlen=AUDIO_KEPT)
         # P(Ag | r) learned from the routine, taken afresh when an incident starts.
         self._person_prior = person_prior
         # Observations also go here (the routine database records checked rooms).
         self._on_observation_hook = on_observation
         self._pub = session.declare_publisher(keys.world_posterior, encoding=JSON)
+        # Direct handlers: in one process a put reaches the world model before the
+        # publisher's next step, so a query after it sees it (same episode, same answers).
         self._entities: list[object] = [
             declare_queryable(session, keys.world_query, self._on_query),
             session.declare_subscriber(
                 keys.world_observation,
-                safe_handler(
-                    lambda s: decode(Observation, payload_bytes(s)),
-                    self._on_observation,
-                    "world model",
-                    self.dropped,
+                on_zenoh_thread(
+                    safe_handler(
+                        lambda s: decode(Observation, payload_bytes(s)),
+                        self._on_observation,
+                        "world model",
+                        self.dropped,
+                    )
+                ),
+            ),
+            session.declare_subscriber(
+                keys.audio_event,
+                on_zenoh_thread(
+                    safe_handler(
+                        lambda s: decode(AudioEvent, payload_bytes(s)),
+                        self._on_audio,
+                        "world model",
+                        self.dropped,
+                    )
+                ),
+            ),
+            session.declare_subscriber(
+                keys.pose,
+                on_zenoh_thread(
+                    safe_handler(
+                        lambda s: decode(Pose, payload_bytes(s)),
+                        self._on_pose,
+                        "world model",
+                        self.dropped,
+                    )
                 ),
             ),
             session.liveliness().declare_token(keys.alive("world_model")),
@@ -99,44 +135,57 @@ class WorldModelService:
             target=target,
         )
 
+    def _on_pose(self, pose: Pose) -> None:
+        with self._lock:
+            self._robot = (pose.x, pose.y)
+
+    def _on_audio(self, event: AudioEvent) -> None:
+        with self._lock:
+            self._audio.append(event)
+            self._observe_audio(event)
+            msg = self.posterior_message() if self._watched() else None
+        self._publish(msg)
+
+    def _observe_audio(self, ev: AudioEvent) -> None:
+        # The direction was heard where the robot was when it listened.
+        xy = (ev.robot_pose.x, ev.robot_pose.y) if ev.robot_pose is not None else self._robot
+        direction = ev.direction
+        if xy is None and direction is not None:
+            log.warning("world model: %r has a direction but no pose: direction unused", ev.label)
+            direction = None
+        self.inference.observe_audio(
+            AudioObservation(ev.emergency_class, xy or (0.0, 0.0), direction, ev.direction_sigma)
+        )
+
     def handle(self, req: WorldRequest) -> Posterior:
         with self._lock:
-            if self._robot_position is not None:
-                try:
-                    self._robot = self._robot_position()
-                except Exception as exc:  # the backend is another process: fall back to the request
-                    log.warning("world model: robot position unavailable: %s", exc)
-                    if req.robot is not None:
-                        self._robot = (req.robot[0], req.robot[1])
-            elif req.robot is not None:
+            if self._robot is None and req.robot is not None:
+                # Before the first pose arrives (the backend started after us).
                 self._robot = (req.robot[0], req.robot[1])
+            changed = req.op != "posterior"
             if req.op == "reset":
                 self._refresh_prior()
                 self.inference.reset()
-            elif req.op == "observe_audio":
-                if req.event is None:
-                    raise SchemaError("world_request/1.event: required for observe_audio")
-                ev = req.event
-                # The direction was heard where the robot was when it listened.
-                xy = self._robot
-                if ev.robot_pose is not None:
-                    xy = (ev.robot_pose.x, ev.robot_pose.y)
-                if xy is None:
-                    raise SchemaError(
-                        "world_request/1.robot: the robot position is needed to use a direction"
-                    )
-                self.inference.observe_audio(
-                    AudioObservation(ev.emergency_class, xy, ev.direction, ev.direction_sigma)
-                )
+                since = req.audio_seq if req.audio_seq is not None else 0
+                kept = [e for e in self._audio if e.seq >= since]
+                self._audio = deque(kept, maxlen=AUDIO_KEPT)
+                for ev in kept:
+                    self._observe_audio(ev)
             elif req.op == "observe":
                 if req.observation is None:
                     raise SchemaError("world_request/1.observation: required for observe")
                 self._apply(req.observation)
             msg = self.posterior_message()
-        self._publish(msg)
+        if changed and self._watched():
+            self._publish(msg)
         return msg
 
-    def _publish(self, msg: Posterior) -> None:
+    def _watched(self) -> bool:
+        return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]
+
+    def _publish(self, msg: Posterior | None) -> None:
+        if msg is None:
+            return
         try:
             self._pub.put(msg.encode())
         except zenoh.ZError:
@@ -190,7 +239,7 @@ class WorldModelService:
         try:
             with self._lock:
                 self._apply(obs)
-                msg = self.posterior_message()
+                msg = self.posterior_message() if self._watched() else None
         except SchemaError as exc:
             self.dropped.add(str(exc))
             log.warning("world model: dropped observation: %s", exc)
