@@ -30,7 +30,7 @@ decorator. ``home-emergency tree`` prints it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -502,11 +502,34 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
             py_trees.behaviours.Running("Idle"),
         ],
     )
-    return py_trees.composites.Parallel(
+    return Root(
         "HomeEmergency",
         policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=False),
         children=[create_gather(), tasks],
     )
+
+
+class Root(py_trees.composites.Parallel):
+    """The root parallel; its walk of the whole tree is cached.
+
+    ``BehaviourTree.tick`` walks every node after each tick (for visitors that
+    want the full tree); recursing through ~150 nodes cost 0.3 ms a tick, as
+    much as a tick's own work. The tree's shape below the root's children is fixed once
+    ``create_root`` built it; a change of the root's own children redoes the walk.
+    """
+
+    _flat: list[py_trees.behaviour.Behaviour] = []
+    _flat_of: tuple[py_trees.behaviour.Behaviour, ...] | None = None
+
+    def iterate(self, direct_descendants: bool = False) -> Iterator[py_trees.behaviour.Behaviour]:
+        if direct_descendants:
+            yield from super().iterate(direct_descendants=True)
+            return
+        children = tuple(self.children)
+        if children != self._flat_of:
+            self._flat = list(super().iterate())
+            self._flat_of = children
+        yield from self._flat
 
 
 def init_blackboard() -> None:

@@ -335,7 +335,7 @@ def run_episode(
             outcome = runner.run(
                 until=lambda r: r.outcome is not None,
                 max_wall_s=max_wall_s,
-                stop=lambda: not runner.incident.active and world.nothing_more_to_hear(),
+                stop=lambda: not runner.active and world.nothing_more_to_hear(),
             )
             incident = runner.incident
             ticks = runner.ticks

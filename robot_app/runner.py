@@ -1,21 +1,25 @@
 """The tree runner: setup, the tick loop, snapshots, liveliness, resuming, shutdown.
 
 Each tick is py_trees' own ``BehaviourTree.tick``, so visitors and tick
-handlers run: a ``SnapshotVisitor`` notes when the ticked path or a status
-changed, and a post-tick handler then publishes ``tree/snapshot`` (only while
-someone subscribes: rendering costs more than a tick) and persists the open
-incident. py_trees' ``tick_tock`` sleeps a fixed period; here the loop also
-wakes as soon as a skill result or a message the tree waits on arrives, so a
-simulated episode runs as fast as its skills do while a real robot still ticks
+handlers run: while someone subscribes to ``tree/snapshot`` a
+``SnapshotVisitor`` rides along and, when the ticked path or a status changed,
+a post-tick handler publishes the tree with its statuses (nobody watching: no
+visitor, no rendering, which costs more than a tick). Another post-tick
+handler persists the open incident.
+
+py_trees' ``tick_tock`` sleeps a fixed period; here the loop also wakes as
+soon as a skill result or a message the tree waits on arrives, so a simulated episode runs as fast as its skills do while a real robot still ticks
 at ``tick_hz`` at least.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import py_trees
 import zenoh
@@ -36,7 +40,7 @@ from behaviours.state import (
 )
 from behaviours.tree import create_root, init_blackboard
 from interfaces.messages import Outcome, TreeSnapshot
-from interfaces.session import JSON, undeclare
+from interfaces.session import JSON, on_zenoh_thread, undeclare
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +66,7 @@ class TreeRunner:
         self.root = root if root is not None else create_root(context.settings)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.snapshot = py_trees.visitors.SnapshotVisitor()
-        self.tree.visitors.append(self.snapshot)
+        self.tree.add_pre_tick_handler(self._before_tick)
         self.tree.add_post_tick_handler(self._after_tick)
         self.bb = py_trees.blackboard.Client(name="runner")
         for key in (OUTCOME, TRIGGER, SEARCH, CANDIDATE, REPORT, TIMELINE, SENSORS_POSE):
@@ -70,6 +74,13 @@ class TreeRunner:
         self._snapshot_pub = context.session.declare_publisher(
             context.keys.tree_snapshot, encoding=JSON
         )
+        # Set by Zenoh when a subscriber of tree/snapshot comes or goes; applied between ticks.
+        self._watched = threading.Event()
+        self._matching = self._snapshot_pub.declare_matching_listener(
+            on_zenoh_thread(self._on_matching)
+        )
+        if self._snapshot_pub.matching_status.matching:  # type: ignore[attr-defined]
+            self._watched.set()
         self._token: zenoh.LivelinessToken | None = None
         # Tick periods slept out with nothing arriving, by the behaviour waited on.
         self.idle_waits: list[str] = []
@@ -105,20 +116,35 @@ class TreeRunner:
             pose=self.bb.get(SENSORS_POSE) if self.bb.exists(SENSORS_POSE) else None,
         )
 
+    @property
+    def active(self) -> bool:
+        """Whether an incident is open."""
+        return self.bb.get(TRIGGER) is not None
+
     def tick(self) -> None:
         self.context.wake.clear()
         self.tree.tick()
 
+    def _on_matching(self, status: Any) -> None:
+        if status.matching:
+            self._watched.set()
+        else:
+            self._watched.clear()
+
+    def _before_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
+        watching = self.snapshot in tree.visitors
+        if self._watched.is_set() and not watching:
+            tree.visitors.append(self.snapshot)
+        elif not self._watched.is_set() and watching:
+            tree.visitors.remove(self.snapshot)
+
     def _after_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
-        if self.snapshot.changed:
+        if self.snapshot in tree.visitors and self.snapshot.changed:
             self.publish_snapshot()
-            if self.store is not None:
-                self.store.save()
+        if self.store is not None:
+            self.store.save()
 
     def publish_snapshot(self) -> None:
-        # Rendering the tree costs more than a tick: only when someone watches.
-        if not self._snapshot_pub.matching_status.matching:  # type: ignore[attr-defined]
-            return
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
             self.ticks,
@@ -185,5 +211,5 @@ class TreeRunner:
             if isinstance(node, SkillAction):
                 node.cancel()
         self.tree.shutdown()
-        undeclare(*(e for e in (self._snapshot_pub, self._token) if e is not None))
+        undeclare(*(e for e in (self._matching, self._snapshot_pub, self._token) if e is not None))
         self._token = None
