@@ -8,8 +8,9 @@ visitor, no rendering, which costs more than a tick). Another post-tick
 handler persists the open incident.
 
 py_trees' ``tick_tock`` sleeps a fixed period; here the loop also wakes as
-soon as a skill result or a message the tree waits on arrives, so a simulated episode runs as fast as its skills do while a real robot still ticks
-at ``tick_hz`` at least.
+soon as a skill result or a message the tree waits on arrives, so a simulated
+episode runs as fast as its skills do while a real robot still ticks at
+``tick_hz`` at least.
 """
 
 from __future__ import annotations

@@ -1,0 +1,162 @@
+"""One test per decision of the tree, ticked against scripted skills over real Zenoh.
+
+Each opens an incident with a scripted sound, then asserts what the tree did
+(the goals it sent, the world-model observations, the outcome), tick by tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from interfaces.action import SkillFailure
+from interfaces.messages import ErrorCode
+from tests.app.fake_skills import NOTHING, Rig, seen, sound
+
+
+@pytest.fixture
+def rigs() -> Iterator[list[Rig]]:
+    made: list[Rig] = []
+    yield made
+    for rig in made:
+        rig.close()
+
+
+def rig_for(rigs: list[Rig], ranking: list[str], **kw: object) -> Rig:
+    rig = Rig(ranking, **kw)  # type: ignore[arg-type]
+    rigs.append(rig)
+    rig.skills.script["listen"] = [{"event": sound(1)}]
+    return rig
+
+
+def open_incident(rig: Rig) -> None:
+    rig.tick_until(lambda: rig.runner.active)
+    assert rig.kinds()[0] == "heard"
+    # The world model got the sound from "perception", not from the tree; the reset names it.
+    reset = [r for r in rig.world.requests if r.op == "reset"]
+    assert rig.world.heard == [1] and reset and reset[-1].audio_seq == 1
+
+
+def test_all_clear_after_every_room_is_checked(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["kitchen", "office"])
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear"
+    assert out.rooms_checked == ["kitchen", "office"]
+    assert rig.world.observations("room_checked") == ["kitchen", "office"]
+    navs = [g.params["room"] for g in rig.skills.goals("navigate")]
+    assert navs == ["kitchen", "office"]
+    # Two 180° slices per room, each followed by a look.
+    assert [g.params["degrees"] for g in rig.skills.goals("scan")] == [180.0] * 4
+
+
+def test_back_off_and_replan_after_a_blocked_leg(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["kitchen"])
+    rig.skills.script["navigate"] = [SkillFailure(ErrorCode.BLOCKED, "a chair")]
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen"]
+    order = [(g.skill, g.params.get("degrees")) for g in rig.skills.goals() if g.skill != "listen"]
+    # The blocked leg, the 90° back-off turn, the replanned leg, then the scan.
+    assert order[:3] == [("navigate", None), ("scan", 90.0), ("navigate", None)]
+    recovery = [e for e in rig.runner.incident.timeline if e["kind"] == "recovery"]
+    assert recovery == [
+        {"kind": "recovery", "action": "back_off_and_replan", "code": "BLOCKED", "attempt": 1}
+    ]
+
+
+def test_room_with_no_way_in_is_marked_unreachable_and_skipped(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["pantry", "kitchen"], targets={"pantry": None, "kitchen": (1.0, 0.0)})
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen"]
+    # Marked once, never driven to, never asked about again in a loop.
+    assert rig.world.observations("room_unreachable") == ["pantry"]
+    assert [g.params["room"] for g in rig.skills.goals("navigate")] == ["kitchen"]
+    assert sum(r.op == "posterior" for r in rig.world.requests) == 3  # pantry, kitchen, none left
+
+
+def test_room_the_drive_gives_up_on_is_skipped(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["pantry", "kitchen"])
+    failed = SkillFailure(ErrorCode.PLAN_FAILED, "no plan")
+    rig.skills.script["navigate"] = [failed, failed]  # the leg, and the replan after backing off
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen"]
+    assert rig.world.observations("room_unreachable") == ["pantry"]
+    assert [g.params["room"] for g in rig.skills.goals("navigate")] == [
+        "pantry",
+        "pantry",
+        "kitchen",
+    ]
+
+
+def test_a_disagreeing_view_replaces_the_candidate(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["office"])
+    # Driving: a fall; confirming: flames instead, then flames again (confirmed).
+    rig.skills.script["verify"] = [seen("fall"), seen("fire"), seen("fire")]
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "alert" and out.emergency_class == "fire"
+    kinds = rig.kinds()
+    assert kinds.count("candidate_replaced") == 1
+    assert rig.skills.goals("alert")[0].params["emergency_class"] == "fire"
+
+
+def test_a_candidate_not_seen_again_is_rejected_and_the_search_goes_on(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["office", "kitchen"])
+    rig.skills.script["verify"] = [seen("fall"), NOTHING]
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear"
+    assert "candidate_rejected" in rig.kinds()
+    assert rig.skills.goals("alert") == []
+    contexts = [g.params["context"] for g in rig.skills.goals("verify")]
+    assert contexts[:2] == ["scan", "confirm"]  # seen while scanning, then looked at again
+
+
+def test_an_unverified_view_is_counted_not_taken_as_no(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["office"])
+    rig.skills.script["verify"] = [
+        seen("fall"),
+        SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, "VLM endpoint down"),
+    ]
+    open_incident(rig)
+    out = rig.outcome()
+    # The candidate that could not be confirmed is dropped, never raised; the search ends.
+    assert out.outcome == "all_clear"
+    assert out.message == "1 view(s) could not be verified"
+    assert rig.runner.incident.report.unverified == 1
+    assert rig.runner.incident.report.fault is None
+    assert rig.skills.goals("alert") == []
+
+
+def test_a_failed_alert_is_retried(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["office"])
+    rig.skills.script["verify"] = [seen("fall"), seen("fall")]
+    rig.skills.script["alert"] = [SkillFailure(ErrorCode.DELIVERY_FAILED, "outbox full")]
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "alert" and out.alert_room == "office"
+    alerts = rig.skills.goals("alert")
+    assert len(alerts) == 2 and alerts[0].params == alerts[1].params
+    assert rig.runner.incident.report.alert_id == "alert-1"
+
+
+def test_new_audio_while_searching_re_infers_the_target(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["kitchen", "office"])
+    rig.world.after_audio = {7: ["office", "kitchen"]}
+    # The first leg does not arrive; the listen after it hears a new sound from the office.
+    rig.skills.script["navigate"] = [{"arrived": False, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}]
+    rig.skills.script["listen"].append({"event": sound(7, "Help!")})
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear"
+    navs = [g.params["room"] for g in rig.skills.goals("navigate")]
+    # Aimed at the kitchen, re-aimed at the office after the new sound, then the kitchen.
+    assert navs[:2] == ["kitchen", "office"]
+    assert out.rooms_checked == ["office", "kitchen"]
+    assert rig.world.heard == [1, 7]
+    heard = [e["label"] for e in rig.runner.incident.timeline if e["kind"] == "heard"]
+    assert heard == ["Thump, thud", "Help!"]
