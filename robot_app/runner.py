@@ -141,14 +141,15 @@ class TreeRunner:
 
     def _after_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
         if self.snapshot in tree.visitors and self.snapshot.changed:
-            self.publish_snapshot()
+            # py_trees counts the tick after its post-tick handlers.
+            self.publish_snapshot(tree.count + 1)
         if self.store is not None:
             self.store.save()
 
-    def publish_snapshot(self) -> None:
+    def publish_snapshot(self, tick: int) -> None:
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
-            self.ticks,
+            tick,
             time.time(),
             py_trees.display.unicode_tree(
                 self.root,

@@ -208,7 +208,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             start_world_model(stack, cfg, scene)
         if "tree" in parts:
             context = TreeContext(stack.session, stack.keys, cfg.tree)
-            runner = TreeRunner(context)
+            # As a service the open incident is kept, so a restarted tree resumes it.
+            runner = TreeRunner(context, state_dir=cfg.robot.state_dir if args.service else None)
             runner.setup()
         notifier.notify("READY=1")
         # One line per process, whatever it runs, for people and scripts to wait on.

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import py_trees
 import pytest
 
+from behaviours.tree import create_root
 from interfaces.action import SkillFailure
-from interfaces.messages import ErrorCode
+from interfaces.messages import ErrorCode, TreeSnapshot, decode
+from interfaces.session import payload_bytes
 from tests.app.fake_skills import NOTHING, Rig, seen, sound
 
 
@@ -160,3 +163,24 @@ def test_new_audio_while_searching_re_infers_the_target(rigs: list[Rig]) -> None
     assert rig.world.heard == [1, 7]
     heard = [e["label"] for e in rig.runner.incident.timeline if e["kind"] == "heard"]
     assert heard == ["Thump, thud", "Help!"]
+
+
+def test_snapshots_reach_a_watcher_from_the_standard_tick(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["kitchen"])
+    got: list[TreeSnapshot] = []
+    sub = rig.session.declare_subscriber(
+        rig.keys.tree_snapshot, lambda s: got.append(decode(TreeSnapshot, payload_bytes(s)))
+    )
+    try:
+        rig.tick_until(lambda: bool(got) and "Open incident" in got[-1].statuses, timeout_s=5.0)
+        assert "HomeEmergency" in got[-1].ascii
+        assert got[-1].tick == rig.runner.ticks
+    finally:
+        sub.undeclare()
+
+
+def test_the_cached_walk_is_the_tree() -> None:
+    root = create_root()
+    walked = [n.name for n in root.iterate()]
+    assert walked == [n.name for n in py_trees.composites.Parallel.iterate(root)]
+    assert len(walked) > 100 and walked[-1] == "HomeEmergency"

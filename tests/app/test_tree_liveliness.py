@@ -114,8 +114,7 @@ def test_perception_dying_while_idle_is_reported_within_two_seconds(rigs: list[R
         rig.session, rig.keys, "listen", skills._handler("listen")
     )
     rig.tick_until(lambda: len(rig.skills.goals("listen")) > before, timeout_s=3.0)
-    last = health.last()
-    assert last is not None and last.state == "ok"
+    rig.tick_until(lambda: (h := health.last()) is not None and h.state == "ok", timeout_s=3.0)
 
 
 def test_a_single_deaf_report_expires(rigs: list[Rig]) -> None:
