@@ -8,15 +8,23 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from behaviours.context import TreeContext
-from interfaces.session import ZenohSettings
+from interfaces.messages import Outcome, decode
+from interfaces.session import ZenohSettings, payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
-from robot_app.launch import new_stack, start_backend, start_perception, start_world_model
+from robot_app.launch import (
+    new_stack,
+    start_backend,
+    start_perception,
+    start_skills,
+    start_world_model,
+)
 from robot_app.runner import TreeRunner
 from sim_backend.episode import save_episodes
 from tests.conftest import EXAMPLE_HOME, free_port
@@ -130,4 +138,62 @@ def test_killed_skill_process_fails_the_tree_within_two_seconds(
         assert noticed < 2.0, f"took {noticed:.2f} s to notice"
     finally:
         _stop([skills])
+        stack.close()
+
+
+@pytest.mark.slow
+def test_tree_process_stop_cancels_its_goal_and_a_restart_resumes_the_incident(
+    example_scene, tmp_path: Path
+) -> None:
+    cfg = load_config()
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    stack = new_stack(ZenohSettings(listen=(hub,)))
+    s, k = stack.session, stack.keys
+    outcomes: list[Outcome] = []
+    sub = s.declare_subscriber(
+        k.outcome, lambda m: outcomes.append(decode(Outcome, payload_bytes(m)))
+    )
+    state = tmp_path / "state"
+    tree_args = ["--only", "tree", "--service", "--connect", hub]
+    tree_args += ["--set", f"robot.state_dir={state}", "--set", "tree.setup_timeout_s=60"]
+
+    def tree_alive() -> bool:
+        return any(r.ok is not None for r in s.liveliness().get(k.alive("tree"), timeout=1.0))
+
+    def wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while not cond():
+            assert time.monotonic() < end, f"{what} not within {timeout_s} s"
+            time.sleep(0.02)
+
+    tree = None
+    try:
+        world = start_backend(stack, example_scene, demo_episode(positive=True))
+        start_skills(stack, cfg)
+        start_perception(stack, cfg)
+        start_world_model(stack, cfg, example_scene)
+        tree = _spawn(tree_args, tmp_path / "tree1.log")
+        wait("the tree's liveliness token", tree_alive, 60)
+        wait("driving", lambda: world.path_length > 0.5, 60)
+        os.killpg(tree.pid, signal.SIGTERM)
+        tree.wait(timeout=20)
+        stopped_at = world.steps
+        wait("the token gone", lambda: not tree_alive(), 2)
+        time.sleep(0.5)  # a navigate goal still running would drive on meanwhile
+        assert world.steps - stopped_at <= 1, "the navigate goal kept driving"
+        assert (state / "incident.json").exists() and not outcomes
+
+        tree = _spawn(tree_args, tmp_path / "tree2.log")
+        wait("the resumed incident's outcome", lambda: bool(outcomes), 90)
+        assert outcomes[0].outcome == "alert" and outcomes[0].alert_room == "office"
+        assert "resuming the incident" in (tmp_path / "tree2.log").read_text()
+
+        os.killpg(tree.pid, signal.SIGKILL)  # no goodbye: its token still goes
+        t0 = time.monotonic()
+        wait("the killed tree's token gone", lambda: not tree_alive(), 2)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        if tree is not None:
+            _stop([tree])
+        sub.undeclare()
         stack.close()
