@@ -146,21 +146,6 @@ def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) ->
             conf = build_config(settings, quiet=True)
 
 
-def loopback_pair_settings(
-    port: int, robot_id: str = "robot"
-) -> tuple[ZenohSettings, ZenohSettings]:
-    """Settings for a hub peer listening on 127.0.0.1 and a client connecting to it.
-
-    Connecting processes are clients: with scouting off, Zenoh peers learn of
-    each other only through gossip, so peer-to-peer through a hub would not route.
-    """
-    ep = f"tcp/127.0.0.1:{port}"
-    return (
-        ZenohSettings(listen=(ep,), robot_id=robot_id),
-        ZenohSettings(mode="client", connect=(ep,), robot_id=robot_id),
-    )
-
-
 @dataclass
 class DropCounter:
     """Counts messages dropped because they did not decode; thread-safe."""
