@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -213,6 +214,62 @@ class VerifyView(SkillAction):
             self.feedback_message = f"{result.code}: {result.message}"
             return Status.FAILURE
         return super().on_failure(result)
+
+
+def positive(view: dict[str, Any] | None) -> bool:
+    """Whether a verdict says emergency."""
+    return view is not None and view.get("outcome") == "emergency"
+
+
+def agrees(view: dict[str, Any] | None, cand: Candidate | None) -> bool:
+    """Whether a positive verdict names the candidate's class (only those confirm it)."""
+    return (
+        positive(view)
+        and cand is not None
+        and view is not None
+        and view.get("emergency_class") == cand.emergency_class
+    )
+
+
+def confirm_candidate(cand: Candidate | None, view: dict[str, Any] | None) -> Candidate:
+    """One more agreeing view; the clearest one is kept for the alert."""
+    assert cand is not None and view is not None
+    clearer = float(view.get("confidence", 0)) >= float(cand.view.get("confidence", 0))
+    kept = (
+        {
+            **view,
+            "image_jpeg_b64": view.get("image_jpeg_b64") or cand.view.get("image_jpeg_b64", ""),
+        }
+        if clearer
+        else cand.view
+    )
+    return Candidate(kept, cand.confirmations + 1, view.get("pose"))
+
+
+class Weigh(RecordBehaviour):
+    """A change to the candidate made from the latest verdict: ``fn(candidate, view)``.
+
+    ``note``: an optional timeline entry made from the candidate before the change.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        fn: Callable[[Candidate | None, dict[str, Any] | None], Candidate | None],
+        note: Callable[[Candidate | None], dict[str, Any] | None] | None = None,
+    ) -> None:
+        super().__init__(name, reads=(VIEW,), writes=(CANDIDATE,), logs=note is not None)
+        self.fn = fn
+        self.note = note
+
+    def update(self) -> Status:
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        if self.note is not None:
+            entry = self.note(cand)
+            if entry is not None:
+                self.log(**entry)
+        self.set(CANDIDATE, self.fn(cand, self.get_or(VIEW)))
+        return Status.SUCCESS
 
 
 class RaiseAlert(SkillAction):
@@ -582,6 +639,10 @@ class ReportDeaf(RecordBehaviour):
 
 
 __all__ = [
+    "Weigh",
+    "agrees",
+    "confirm_candidate",
+    "positive",
     "ApproachCandidate",
     "HearSound",
     "InferRoom",

@@ -35,7 +35,7 @@ from dataclasses import replace
 from typing import Any
 
 import py_trees
-from py_trees.common import Access, Status
+from py_trees.common import Access
 from py_trees.composites import Selector, Sequence
 from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, SuccessIsRunning
 
@@ -52,11 +52,15 @@ from behaviours.actions import (
     StartIncident,
     Turn,
     VerifyView,
+    Weigh,
+    agrees,
     cannot_hear,
+    confirm_candidate,
     far_from_candidate,
     new_sound,
+    positive,
 )
-from behaviours.base import Condition, RecordBehaviour, Step
+from behaviours.base import Condition, Step
 from behaviours.gather import create_gather
 from behaviours.settings import TreeSettings
 from behaviours.state import (
@@ -83,60 +87,6 @@ from interfaces.messages import ErrorCode
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
 
 
-def _positive(view: dict[str, Any] | None) -> bool:
-    return view is not None and view.get("outcome") == "emergency"
-
-
-def _agrees(view: dict[str, Any] | None, cand: Candidate | None) -> bool:
-    return (
-        _positive(view)
-        and cand is not None
-        and view is not None
-        and view.get("emergency_class") == cand.emergency_class
-    )
-
-
-def _confirm(cand: Candidate | None, view: dict[str, Any] | None) -> Candidate:
-    """One more agreeing view; the clearest one is kept for the alert."""
-    assert cand is not None and view is not None
-    clearer = float(view.get("confidence", 0)) >= float(cand.view.get("confidence", 0))
-    kept = (
-        {
-            **view,
-            "image_jpeg_b64": view.get("image_jpeg_b64") or cand.view.get("image_jpeg_b64", ""),
-        }
-        if clearer
-        else cand.view
-    )
-    return Candidate(kept, cand.confirmations + 1, view.get("pose"))
-
-
-class Weigh(RecordBehaviour):
-    """A change to the candidate made from the latest verdict: ``fn(candidate, view)``.
-
-    ``note``: an optional timeline entry made from the candidate before the change.
-    """
-
-    def __init__(
-        self,
-        name: str,
-        fn: Callable[[Candidate | None, dict[str, Any] | None], Candidate | None],
-        note: Callable[[Candidate | None], dict[str, Any] | None] | None = None,
-    ) -> None:
-        super().__init__(name, reads=(VIEW,), writes=(CANDIDATE,), logs=note is not None)
-        self.fn = fn
-        self.note = note
-
-    def update(self) -> Status:
-        cand: Candidate | None = self.get_or(CANDIDATE)
-        if self.note is not None:
-            entry = self.note(cand)
-            if entry is not None:
-                self.log(**entry)
-        self.set(CANDIDATE, self.fn(cand, self.get_or(VIEW)))
-        return Status.SUCCESS
-
-
 def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
     """What a verdict means for the candidate: only agreeing views confirm each other."""
     branches: list[py_trees.behaviour.Behaviour] = [
@@ -144,15 +94,15 @@ def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
             "Agreeing view",
             memory=True,
             children=[
-                Condition("Agrees with the candidate?", _agrees, VIEW, CANDIDATE),
-                Weigh("Count the confirmation", _confirm),
+                Condition("Agrees with the candidate?", agrees, VIEW, CANDIDATE),
+                Weigh("Count the confirmation", confirm_candidate),
             ],
         ),
         Sequence(
             "New candidate",
             memory=True,
             children=[
-                Condition("Positive?", _positive, VIEW),
+                Condition("Positive?", positive, VIEW),
                 # A first sighting, or one that disagrees with the candidate (flames
                 # where a fallen person was seen): it replaces the candidate.
                 Weigh(
@@ -381,7 +331,7 @@ def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     )
 
 
-def _confirmed(settings: TreeSettings) -> Any:
+def _confirmed(settings: TreeSettings) -> Callable[[Candidate | None], bool]:
     return lambda c: c is not None and c.confirmations >= settings.confirm_views
 
 

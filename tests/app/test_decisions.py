@@ -176,7 +176,7 @@ def test_snapshots_reach_a_watcher_from_the_standard_tick(rigs: list[Rig]) -> No
         assert "HomeEmergency" in got[-1].ascii
         assert got[-1].tick == rig.runner.ticks
     finally:
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
 
 
 def test_the_cached_walk_is_the_tree() -> None:
