@@ -16,7 +16,7 @@ from behaviours.base import RecordBehaviour, SkillAction
 from behaviours.context import Liveliness, TreeContext
 from behaviours.state import (
     CANDIDATE,
-    HEARD_SEQ,
+    HEARD,
     OUTCOME,
     REPORT,
     SEARCH,
@@ -33,6 +33,7 @@ from behaviours.state import (
     Search,
     Timeline,
     Trigger,
+    event_id,
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
@@ -409,17 +410,17 @@ class InferRoom(WorldQuery):
     """
 
     def __init__(self, name: str = "Infer room", retarget_only: bool = False) -> None:
-        super().__init__(name, reads=(HEARD_SEQ,), writes=(SEARCH,))
+        super().__init__(name, reads=(HEARD,), writes=(SEARCH,))
         self.retarget_only = retarget_only
 
     def request(self) -> WorldRequest:
-        return WorldRequest("posterior", robot=self.robot(), audio_seq=self.get_or(HEARD_SEQ))
+        return WorldRequest("posterior", robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
         search: Search = self.get(SEARCH)
-        heard: int | None = self.get_or(HEARD_SEQ)
-        if heard is not None and heard > search.inferred_seq:
-            search = replace(search, inferred_seq=heard)
+        heard: tuple[str, int] | None = self.get_or(HEARD)
+        if heard is not None and heard != search.inferred:
+            search = replace(search, inferred=heard)
             self.log(
                 "posterior",
                 rooms=posterior.rooms,
@@ -472,14 +473,14 @@ class ReportRoom(WorldQuery):
 
 
 class HearSound(RecordBehaviour):
-    """A new sound was heard: remember its seq (it is handled once) and log it."""
+    """A new sound was heard: remember which (it is handled once) and log it."""
 
     def __init__(self, name: str = "Note the sound") -> None:
-        super().__init__(name, reads=(SENSORS_AUDIO_EVENT,), writes=(HEARD_SEQ,), logs=True)
+        super().__init__(name, reads=(SENSORS_AUDIO_EVENT,), writes=(HEARD,), logs=True)
 
     def update(self) -> Status:
         event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
-        self.set(HEARD_SEQ, event.seq)
+        self.set(HEARD, event_id(event))
         self.log(
             "heard",
             label=event.label,
@@ -490,9 +491,9 @@ class HearSound(RecordBehaviour):
         return Status.SUCCESS
 
 
-def new_sound(event: AudioEvent | None, heard: int | None) -> bool:
-    """Whether ``event`` is newer than the last sound the tree acted on."""
-    return event is not None and event.seq > (heard if heard is not None else -1)
+def new_sound(event: AudioEvent | None, heard: tuple[str, int] | None) -> bool:
+    """Whether ``event`` is not the last sound the tree acted on (by identity)."""
+    return event is not None and event_id(event) != heard
 
 
 class StartIncident(WorldQuery):
@@ -506,7 +507,7 @@ class StartIncident(WorldQuery):
         super().__init__(
             name,
             reads=(SENSORS_AUDIO_EVENT,),
-            writes=(TRIGGER, SEARCH, CANDIDATE, OUTCOME, TIMELINE, HEARD_SEQ, VIEW),
+            writes=(TRIGGER, SEARCH, CANDIDATE, OUTCOME, TIMELINE, HEARD, VIEW),
         )
 
     def initialise(self) -> None:
@@ -518,7 +519,7 @@ class StartIncident(WorldQuery):
         self.set(REPORT, Report())
         self.set(OUTCOME, None)
         self.set(TIMELINE, Timeline())
-        self.set(HEARD_SEQ, event.seq)
+        self.set(HEARD, event_id(event))
         self.log(
             "heard",
             label=event.label,
@@ -529,7 +530,8 @@ class StartIncident(WorldQuery):
         super().initialise()
 
     def request(self) -> WorldRequest:
-        return WorldRequest("reset", robot=self.robot(), audio_seq=self.get(HEARD_SEQ))
+        epoch, seq = self.get(HEARD)
+        return WorldRequest("reset", robot=self.robot(), audio_seq=seq, audio_epoch=epoch)
 
 
 class ReportOutcome(RecordBehaviour):

@@ -20,7 +20,7 @@ from py_trees.common import Access
 
 from behaviours.state import (
     CANDIDATE,
-    HEARD_SEQ,
+    HEARD,
     REPORT,
     SEARCH,
     TIMELINE,
@@ -38,11 +38,15 @@ from interfaces.messages import AudioEvent, SchemaError, decode
 log = logging.getLogger(__name__)
 
 FORMAT = "incident/1"
-KEYS = (TRIGGER, SEARCH, CANDIDATE, REPORT, TIMELINE, HEARD_SEQ)
+KEYS = (TRIGGER, SEARCH, CANDIDATE, REPORT, TIMELINE, HEARD)
 
 
 def _tuple2(v: Any) -> tuple[float, float] | None:
     return (float(v[0]), float(v[1])) if v is not None else None
+
+
+def _event_id(v: Any) -> tuple[str, int] | None:
+    return (str(v[0]), int(v[1])) if v is not None else None
 
 
 def to_json(records: dict[str, Any]) -> dict[str, Any]:
@@ -55,7 +59,7 @@ def to_json(records: dict[str, Any]) -> dict[str, Any]:
         "candidate": asdict(cand) if cand is not None else None,
         "report": asdict(records[REPORT]),
         "timeline": records[TIMELINE].entries,
-        "heard_seq": records[HEARD_SEQ],
+        "heard": list(records[HEARD]) if records[HEARD] is not None else None,
     }
 
 
@@ -73,7 +77,7 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
             target=_tuple2(s["target"]),
             no_way_in=bool(s["no_way_in"]),
             legs=int(s["legs"]),
-            inferred_seq=int(s["inferred_seq"]),
+            inferred=_event_id(s["inferred"]),
             rooms_checked=tuple(str(r) for r in s["rooms_checked"]),
             rooms_skipped=tuple(str(r) for r in s["rooms_skipped"]),
         )
@@ -93,7 +97,7 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
             alert_id=str(r["alert_id"]),
         )
         timeline = Timeline([dict(e) for e in doc["timeline"]])
-        heard = int(doc["heard_seq"])
+        heard = _event_id(doc["heard"])
     except (KeyError, TypeError, ValueError, SchemaError) as exc:
         raise ValueError(f"{type(exc).__name__}: {exc}") from exc
     return {
@@ -102,7 +106,7 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
         CANDIDATE: cand,
         REPORT: report,
         TIMELINE: timeline,
-        HEARD_SEQ: heard,
+        HEARD: heard,
     }
 
 

@@ -38,9 +38,18 @@ CANDIDATE = "/incident/candidate"
 REPORT = "/incident/report"
 OUTCOME = "/incident/outcome"
 TIMELINE = "/incident/timeline"
-# The last audio event seq the tree acted on: kept across incidents, so a sound
-# is never handled twice.
-HEARD_SEQ = "/incident/heard_seq"
+# The last audio event the tree acted on, as ``event_id``: kept across incidents,
+# so a sound is never handled twice.
+HEARD = "/incident/heard"
+
+EventId = tuple[str, int]
+
+
+def event_id(event: AudioEvent) -> EventId:
+    """What names an audio event: (epoch, seq). Compared by identity, not by order: a
+    restarted publisher counts from 0 in a new epoch, and one forged huge seq must not
+    make every later real event look old."""
+    return (event.epoch, event.seq)
 
 
 def skill_code_key(skill: str) -> str:
@@ -70,8 +79,8 @@ class Search:
     scan_done_deg: float = 0.0
     legs: int = 0
     nav_failures: int = 0
-    # The newest audio event seq the last inference included (its posterior is logged once).
-    inferred_seq: int = -1
+    # The newest audio event the last inference included (its posterior is logged once).
+    inferred: EventId | None = None
     rooms_checked: tuple[str, ...] = ()
     rooms_skipped: tuple[str, ...] = ()
 
@@ -81,7 +90,7 @@ class Search:
             target_room=room,
             target=target,
             legs=self.legs,
-            inferred_seq=self.inferred_seq,
+            inferred=self.inferred,
             rooms_checked=self.rooms_checked,
             rooms_skipped=self.rooms_skipped,
         )

@@ -65,7 +65,7 @@ from behaviours.gather import create_gather
 from behaviours.settings import TreeSettings
 from behaviours.state import (
     CANDIDATE,
-    HEARD_SEQ,
+    HEARD,
     OUTCOME,
     REPORT,
     SEARCH,
@@ -213,7 +213,7 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         "New audio re-infers",
         memory=True,
         children=[
-            Condition("Heard something new?", new_sound, SENSORS_AUDIO_EVENT, HEARD_SEQ),
+            Condition("Heard something new?", new_sound, SENSORS_AUDIO_EVENT, HEARD),
             HearSound(),
             InferRoom("Re-infer room", retarget_only=True),
         ],
@@ -445,7 +445,7 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
                 memory=True,
                 children=[
                     Listen("Listen"),
-                    Condition("New trigger?", new_sound, SENSORS_AUDIO_EVENT, HEARD_SEQ),
+                    Condition("New trigger?", new_sound, SENSORS_AUDIO_EVENT, HEARD),
                     StartIncident(),
                 ],
             ),
@@ -493,7 +493,7 @@ def init_blackboard() -> None:
         REPORT: Report(),
         OUTCOME: None,
         TIMELINE: Timeline(),
-        HEARD_SEQ: -1,
+        HEARD: None,
     }
     for key, value in initial.items():
         client.register_key(key=key, access=Access.WRITE)

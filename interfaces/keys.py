@@ -89,6 +89,10 @@ class Keys:
         return f"{self.root}/sim/privileged/verify"
 
     @property
+    def sim_episode(self) -> str:
+        return f"{self.root}/sim/privileged/episode"
+
+    @property
     def sim_semantic(self) -> str:
         """Ground-truth semantic + depth view (a real robot runs an object detector instead)."""
         return f"{self.root}/sim/privileged/semantic"
@@ -114,6 +118,10 @@ class Keys:
     @property
     def world_query(self) -> str:
         return f"{self.root}/world/query"
+
+    @property
+    def world_graph(self) -> str:
+        return f"{self.root}/world/graph"
 
     @property
     def world_observation(self) -> str:

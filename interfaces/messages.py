@@ -423,8 +423,9 @@ class WorldRequest(Message):
     op: typing.Literal["posterior", "observe", "reset", "graph", "paths"]
     observation: Observation | None = None
     robot: tuple[float, float] | None = None
-    # reset: forget audio events older than this seq (the incident's trigger).
+    # reset: the incident's trigger (epoch, seq); sounds heard before it are forgotten.
     audio_seq: int | None = None
+    audio_epoch: str = ""
 
 
 @message

@@ -209,7 +209,7 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         if "tree" in parts:
             context = TreeContext(stack.session, stack.keys, cfg.tree)
             # As a service the open incident is kept, so a restarted tree resumes it.
-            runner = TreeRunner(context, state_dir=cfg.robot.state_dir if args.service else None)
+            runner = TreeRunner(context, state_dir=service_state_dir(cfg) if args.service else None)
             runner.setup()
         notifier.notify("READY=1")
         # One line per process, whatever it runs, for people and scripts to wait on.

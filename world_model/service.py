@@ -9,8 +9,9 @@ unreachable) on ``world/observation`` or in an ``observe`` request. A change
 of the posterior is published on ``world/posterior`` while a monitor listens.
 
 Audio events are applied as they arrive, in order. ``reset`` (a new incident)
-starts again from the prior and re-applies the events since the incident's
-trigger (``audio_seq``), which came in before the tree could ask.
+starts again from the prior and re-applies the incident's trigger (named by
+``audio_epoch`` and ``audio_seq``) and what arrived after it: they came in
+before the tree could ask.
 """
 
 from __future__ import annotations
@@ -166,8 +167,10 @@ class WorldModelService:
             if req.op == "reset":
                 self._refresh_prior()
                 self.inference.reset()
-                since = req.audio_seq if req.audio_seq is not None else 0
-                kept = [e for e in self._audio if e.seq >= since]
+                # By arrival from the trigger on: seqs restart with a new epoch.
+                ids = [(e.epoch, e.seq) for e in self._audio]
+                trigger = (req.audio_epoch, req.audio_seq)
+                kept = list(self._audio)[ids.index(trigger) :] if trigger in ids else []
                 self._audio = deque(kept, maxlen=AUDIO_KEPT)
                 for ev in kept:
                     self._observe_audio(ev)

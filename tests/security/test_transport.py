@@ -16,7 +16,8 @@ from typing import Any
 import pytest
 import zenoh
 
-from behaviours.state import Incident, is_new_event, take_event
+from behaviours.actions import new_sound
+from behaviours.state import event_id
 from interfaces.action import ActionClient, ActionServer, GoalContext
 from interfaces.backend import BackendError
 from interfaces.keys import Keys
@@ -277,14 +278,13 @@ def _event(seq: int, epoch: str) -> AudioEvent:
 
 
 def test_a_restarted_or_forged_sequence_does_not_hide_later_sounds() -> None:
-    inc = Incident()
-    take_event(_event(41, "a"), inc)
-    assert not is_new_event(_event(41, "a"), inc)  # the same event seen again
+    heard = event_id(_event(41, "a"))
+    assert not new_sound(_event(41, "a"), heard)  # the same event seen again
     # Perception (or the microphone) restarted: seq from 1 again, in a new epoch.
-    assert is_new_event(_event(1, "b"), inc)
+    assert new_sound(_event(1, "b"), heard)
     # One forged event with seq 2**62 is taken once; the next real one is still new.
-    take_event(_event(2**62, "a"), inc)
-    assert is_new_event(_event(42, "a"), inc)
+    heard = event_id(_event(2**62, "a"))
+    assert new_sound(_event(42, "a"), heard)
 
 
 def test_the_watchdog_is_fed_only_while_every_component_is_alive() -> None:
