@@ -170,10 +170,11 @@ def roles(keys: Keys) -> dict[str, Role]:
         Role(
             "world_model",
             publish=(k.world_posterior, k.world_graph),
-            # verify results: the person's sightings for the routine database
-            subscribe=(k.world_observation, k.skill_result("verify")),
+            # Sounds from perception and the pose from the backend, each by one route;
+            # verify results: the person's sightings for the routine database.
+            subscribe=(k.world_observation, k.audio_event, k.pose, k.skill_result("verify")),
             serve=(k.world_query,),
-            query=(k.backend_info, k.backend_pose),
+            query=(k.backend_info,),
             tokens=(k.alive("world_model"),),
         ),
         Role(
@@ -188,9 +189,7 @@ def roles(keys: Keys) -> dict[str, Role]:
             subscribe=(
                 *(k.skill_feedback(s) for s in all_skills),
                 *(k.skill_result(s) for s in all_skills),
-                k.audio_event,
                 k.health_all,
-                k.world_posterior,
                 k.pose,
             ),
             query=(*(k.skill_goal(s) for s in all_skills), k.world_query),
