@@ -40,10 +40,6 @@ class TreeContext:
             self._watches[component] = Liveliness(self.session, self.keys, component, self.wake)
         return self._watches[component]
 
-    def wait_alive(self, component: str, timeout_s: float) -> bool:
-        """Whether ``component``'s liveliness token shows up within ``timeout_s``."""
-        return self.watch(component).wait(timeout_s)
-
     def close(self) -> None:
         for c in self._clients.values():
             c.close()
