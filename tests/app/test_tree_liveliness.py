@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import threading
 import time
@@ -118,7 +117,7 @@ def test_perception_dying_while_idle_is_reported_within_two_seconds(rigs: list[R
 
 
 def test_a_single_deaf_report_expires(rigs: list[Rig]) -> None:
-    rig = new_rig(rigs, ["kitchen"], settings=dataclasses.replace(SETTINGS, health_expiry_s=0.3))
+    rig = new_rig(rigs, ["kitchen"], settings=SETTINGS.model_copy(update={"health_expiry_s": 0.3}))
     health = HealthLog(rig)
     rig.session.put(
         rig.keys.health("microphone"),
