@@ -472,6 +472,19 @@ class ReportRoom(WorldQuery):
         return Status.SUCCESS
 
 
+def heard_entry(event: AudioEvent) -> dict[str, Any]:
+    """A sound in the timeline: what, how sure, which way, and from where it was heard."""
+    pose = event.robot_pose
+    return {
+        "label": event.label,
+        "score": event.score,
+        "emergency_class": event.emergency_class,
+        "direction": event.direction,
+        "direction_sigma": event.direction_sigma,
+        "at": None if pose is None else (pose.x, pose.y),
+    }
+
+
 class HearSound(RecordBehaviour):
     """A new sound was heard: remember which (it is handled once) and log it."""
 
@@ -481,13 +494,7 @@ class HearSound(RecordBehaviour):
     def update(self) -> Status:
         event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
         self.set(HEARD, event_id(event))
-        self.log(
-            "heard",
-            label=event.label,
-            score=event.score,
-            emergency_class=event.emergency_class,
-            direction=event.direction,
-        )
+        self.log("heard", **heard_entry(event))
         return Status.SUCCESS
 
 
@@ -520,13 +527,7 @@ class StartIncident(WorldQuery):
         self.set(OUTCOME, None)
         self.set(TIMELINE, Timeline())
         self.set(HEARD, event_id(event))
-        self.log(
-            "heard",
-            label=event.label,
-            score=event.score,
-            emergency_class=event.emergency_class,
-            direction=event.direction,
-        )
+        self.log("heard", **heard_entry(event))
         super().initialise()
 
     def request(self) -> WorldRequest:
