@@ -211,10 +211,93 @@ class VerifyView(SkillAction):
 
     def on_failure(self, result: SkillResult) -> Status:
         if result.code == ErrorCode.VERIFY_UNAVAILABLE:
-            # Not a skill fault: the "Unverified view" branch counts it.
+            # Not a skill fault: the "Unverified view" branch counts it (the view's
+            # image is kept for a "could not verify" alert).
             self.feedback_message = f"{result.code}: {result.message}"
+            self.set(VIEW, {**result.data, "outcome": "unverified", "reasoning": result.message})
             return Status.FAILURE
         return super().on_failure(result)
+
+
+class NoteUnverified(RecordBehaviour):
+    """Count a view that could not be verified (never a "no"), keeping the best one to
+    show a person: the latest with an image looking into the room being searched."""
+
+    def __init__(self, name: str, context_label: str) -> None:
+        super().__init__(name, reads=(VIEW, SEARCH), writes=(REPORT,), logs=True)
+        self.context_label = context_label
+
+    def update(self) -> Status:
+        report: Report = self.get(REPORT)
+        view: dict[str, Any] = self.get_or(VIEW) or {}
+        room = self.get(SEARCH).target_room
+        best = report.unverified_view
+        better = best is None or (
+            bool(view.get("image_jpeg_b64"))
+            and (
+                not best.get("image_jpeg_b64")
+                or view.get("view_room") == room
+                or best.get("view_room") != room
+            )
+        )
+        self.set(
+            REPORT,
+            replace(
+                report,
+                unverified=report.unverified + 1,
+                unverified_view=view if better else best,
+            ),
+        )
+        self.log("unverified", context=self.context_label, message=view.get("reasoning", ""))
+        return Status.SUCCESS
+
+
+def unverifiable(
+    report: Report, search: Search, cand: Candidate | None, confirm_views: int, limit: int
+) -> bool:
+    """Nothing confirmed, and views could not be verified: too many of them, or the search
+    is ending. A robot that heard trouble and cannot verify it must tell someone."""
+    if (cand is not None and cand.confirmations >= confirm_views) or report.unverified == 0:
+        return False
+    return report.unverified >= limit or search.all_cleared or report.budget_exhausted
+
+
+class FindUnverified(RecordBehaviour):
+    """Make the "could not verify" finding: the best unverified view, named by the room
+    the sound most likely came from (the first inference's likeliest room)."""
+
+    def __init__(self, name: str = "Could not verify it") -> None:
+        super().__init__(name, reads=(TRIGGER, SEARCH), writes=(REPORT,), logs=True)
+
+    def update(self) -> Status:
+        report: Report = self.get(REPORT)
+        trigger: Trigger | None = self.get_or(TRIGGER)
+        search: Search = self.get(SEARCH)
+        timeline: Timeline = self.get(TIMELINE)
+        room = next(
+            (
+                str(max(e["rooms"], key=lambda r: float(e["rooms"][r])))
+                for e in timeline.entries
+                if e.get("kind") == "posterior" and e.get("rooms")
+            ),
+            search.target_room or "",
+        )
+        view = report.unverified_view or {}
+        room = room or str(view.get("view_room") or "")
+        label = trigger.event.label if trigger is not None else "a sound"
+        finding = {
+            **view,
+            "outcome": "unverified",
+            "kind": "could_not_verify",
+            "emergency_class": trigger.emergency_class if trigger is not None else "",
+            "view_room": room or "unknown",
+            "confidence": 0.0,
+            "reasoning": f"heard {label} from the {room or 'home'}, could not verify",
+            "why": str(view.get("reasoning") or "the verifier did not answer"),
+        }
+        self.set(REPORT, replace(report, finding=finding))
+        self.log("could_not_verify", reasoning=finding["reasoning"])
+        return Status.SUCCESS
 
 
 def positive(view: dict[str, Any] | None) -> bool:
@@ -276,12 +359,14 @@ class Weigh(RecordBehaviour):
 class RaiseAlert(SkillAction):
     skill = "alert"
 
-    def __init__(self, name: str = "RaiseAlert") -> None:
+    def __init__(self, name: str = "RaiseAlert", unverified: bool = False) -> None:
         super().__init__(name, reads=(CANDIDATE, SEARCH, TRIGGER))
+        self.unverified = unverified
 
     def goal(self) -> dict[str, Any]:
         cand: Candidate | None = self.get_or(CANDIDATE)
-        found = cand.view if cand is not None else {}
+        report: Report = self.get(REPORT)
+        found = (report.finding or {}) if self.unverified else (cand.view if cand else {})
         search: Search = self.get(SEARCH)
         trigger: Trigger | None = self.get_or(TRIGGER)
         pose = found.get("pose") or {}
@@ -295,6 +380,7 @@ class RaiseAlert(SkillAction):
             "reasoning": str(found.get("reasoning", "")),
             "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
             "trigger_label": trigger.event.label if trigger else "",
+            "kind": str(found.get("kind", "emergency")),
         }
 
     def on_success(self, data: dict[str, Any]) -> Status:
@@ -538,7 +624,7 @@ class StartIncident(WorldQuery):
 class ReportOutcome(RecordBehaviour):
     """Close the incident and publish its outcome (alert, all clear, budget, failure)."""
 
-    def __init__(self, name: str, outcome: str) -> None:
+    def __init__(self, name: str, outcome: str, unverified: bool = False) -> None:
         super().__init__(
             name,
             reads=(SEARCH, CANDIDATE, SENSORS_POSE),
@@ -546,6 +632,7 @@ class ReportOutcome(RecordBehaviour):
             logs=True,
         )
         self.outcome = outcome
+        self.unverified = unverified
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
 
@@ -560,12 +647,17 @@ class ReportOutcome(RecordBehaviour):
         cand: Candidate | None = self.get_or(CANDIDATE)
         pose: Pose | None = self.get_or(SENSORS_POSE)
         message = ""
+        found = (report.finding or {}) if self.unverified else (cand.view if cand else {})
         if self.outcome == "failed" and report.fault:
             f = report.fault
             message = f"{f.skill}: {f.code}: {f.message}"
+        elif self.unverified:
+            message = (
+                f"{found.get('reasoning', '')}: {report.unverified} view(s) unverified "
+                f"({found.get('why', '')})"
+            )
         elif report.unverified:
             message = f"{report.unverified} view(s) could not be verified"
-        found = cand.view if cand is not None else {}
         alert = self.outcome == "alert"
         msg = Outcome(
             outcome=self.outcome,  # type: ignore[arg-type]
@@ -590,7 +682,8 @@ def cannot_hear(health: dict[str, Health] | None, alive: dict[str, bool] | None)
     why = [
         f"{c} {h.state} ({h.message})"
         for c, h in sorted((health or {}).items())
-        if h.state in ("deaf", "dead") and c != "tree"
+        # Only hearing counts: a dead camera or base is reported, but the robot still listens.
+        if c != "tree" and (h.state == "deaf" or (h.state == "dead" and c.startswith("microphone")))
     ]
     if alive is not None and alive.get("listen") is False:
         why.append("perception not running (no liveliness token)")
@@ -642,6 +735,9 @@ class ReportDeaf(RecordBehaviour):
 
 
 __all__ = [
+    "FindUnverified",
+    "NoteUnverified",
+    "unverifiable",
     "Weigh",
     "agrees",
     "confirm_candidate",

@@ -92,6 +92,8 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
         report = Report(
             verify_calls=int(r["verify_calls"]),
             unverified=int(r["unverified"]),
+            unverified_view=r.get("unverified_view"),
+            finding=r.get("finding"),
             fault=fault,
             budget_exhausted=bool(r["budget_exhausted"]),
             alert_id=str(r["alert_id"]),

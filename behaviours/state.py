@@ -124,6 +124,10 @@ class Report:
 
     verify_calls: int = 0
     unverified: int = 0
+    # The best view that could not be verified (with its image), for a "could not verify" alert.
+    unverified_view: dict[str, Any] | None = None
+    # A "could not verify" finding: the robot heard trouble and cannot verify it.
+    finding: dict[str, Any] | None = None
     fault: Fault | None = None  # the first fatal skill error
     budget_exhausted: bool = False
     alert_id: str = ""

@@ -8,6 +8,7 @@
         ├── Respond                while an incident is open
         │   ├── Failed             a skill or the world model died or hung → "failed"
         │   ├── Emergency found    confirmed → alert (retried) → "alert"
+        │   ├── Could not verify   views unverifiable (VLM down) → "could not verify" alert
         │   ├── Out of steps       → "budget_exhausted"
         │   ├── Confirm candidate  step closer or turn a little, look again
         │   └── Search next room   infer room, then one of:
@@ -41,10 +42,12 @@ from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, Succe
 
 from behaviours.actions import (
     ApproachCandidate,
+    FindUnverified,
     HearSound,
     InferRoom,
     Listen,
     NavigateLeg,
+    NoteUnverified,
     RaiseAlert,
     ReportDeaf,
     ReportOutcome,
@@ -59,6 +62,7 @@ from behaviours.actions import (
     far_from_candidate,
     new_sound,
     positive,
+    unverifiable,
 )
 from behaviours.base import Condition, Step
 from behaviours.gather import create_gather
@@ -155,12 +159,7 @@ def _look(name: str, context_label: str) -> py_trees.behaviour.Behaviour:
             lambda code: code == ErrorCode.VERIFY_UNAVAILABLE,
             skill_code_key("verify"),
         ),
-        Step(
-            "Count it unverified",
-            REPORT,
-            lambda r: replace(r, unverified=r.unverified + 1),
-            note=lambda r: {"kind": "unverified", "context": context_label},
-        ),
+        NoteUnverified("Count it unverified", context_label),
     ]
     if context_label == "confirm":
         unverified.append(Step("Drop the unconfirmable candidate", CANDIDATE, lambda c: None))
@@ -307,8 +306,11 @@ def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
             # Not after a fault or an exhausted budget: those end the incident instead.
             Condition(
                 "Nothing else wrong?",
-                lambda r: r.fault is None and not r.budget_exhausted,
+                lambda r, s: (
+                    r.fault is None and not r.budget_exhausted and s.target_room is not None
+                ),
                 REPORT,
+                SEARCH,
             ),
             ReportRoom("Mark room unreachable", "room_unreachable"),
         ],
@@ -318,6 +320,8 @@ def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             Condition("All rooms cleared?", lambda s: s.all_cleared, SEARCH),
+            # Views left unverified: "Could not verify" tells someone instead.
+            Condition("Every view verified?", lambda r: r.unverified == 0, REPORT),
             ReportOutcome("Report all clear", "all_clear"),
         ],
     )
@@ -358,6 +362,28 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                         "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
                     ),
                     ReportOutcome("Report alert", "alert"),
+                ],
+            ),
+            Sequence(
+                "Could not verify",
+                memory=True,
+                children=[
+                    Condition(
+                        "Unverifiable?",
+                        lambda r, s, c: unverifiable(
+                            r, s, c, settings.confirm_views, settings.unverified_alert_views
+                        ),
+                        REPORT,
+                        SEARCH,
+                        CANDIDATE,
+                    ),
+                    FindUnverified(),
+                    Retry(
+                        "Retry unverified alert",
+                        RaiseAlert("Raise could-not-verify alert", unverified=True),
+                        num_failures=max(1, settings.skill_retries + 1),
+                    ),
+                    ReportOutcome("Report unverified alert", "alert", unverified=True),
                 ],
             ),
             Sequence(

@@ -523,16 +523,11 @@ def start_robot_world_model(
     recorder = RoutineRecorder(stack.session, stack.keys, routine)
     stack.parts.append(recorder)
 
-    def robot_position() -> tuple[float, float]:
-        pose = backend.pose()
-        return (pose.x, pose.y)
-
     service = WorldModelService(
         stack.session,
         stack.keys,
         SourceInference(graph, places, inference_options(cfg)),
         mode=cfg.inference.preset,
-        robot_position=robot_position,
         person_prior=recorder.prior,
         on_observation=recorder.on_observation,
     )

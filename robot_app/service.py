@@ -362,9 +362,9 @@ def _describe(runner: TreeRunner | None, waiting: str) -> str:
     if runner is None:
         return waiting
     inc = runner.incident
-    if inc.active:
-        heard = (inc.trigger or {}).get("label", "a sound")
-        room = inc.target_room or "?"
+    if inc.trigger is not None:
+        heard = inc.trigger.event.label or "a sound"
+        room = inc.search.target_room or "?"
         return f"responding: heard {heard}; searching {room}"
     return "listening"
 

@@ -127,12 +127,27 @@ def test_an_unverified_view_is_counted_not_taken_as_no(rigs: list[Rig]) -> None:
     ]
     open_incident(rig)
     out = rig.outcome()
-    # The candidate that could not be confirmed is dropped, never raised; the search ends.
-    assert out.outcome == "all_clear"
-    assert out.message == "1 view(s) could not be verified"
+    # The candidate that could not be confirmed is dropped, never raised as an emergency;
+    # when the search ends with a view unverified, the robot says it could not verify.
+    assert "candidate_rejected" not in rig.kinds()
     assert rig.runner.incident.report.unverified == 1
     assert rig.runner.incident.report.fault is None
-    assert rig.skills.goals("alert") == []
+    assert out.outcome == "alert" and "could not verify" in out.message
+    alerts = rig.skills.goals("alert")
+    assert [a.params["kind"] for a in alerts] == ["could_not_verify"]
+    assert alerts[0].params["reasoning"] == "heard Thump, thud from the office, could not verify"
+
+
+def test_too_many_unverified_views_raise_a_could_not_verify_alert(rigs: list[Rig]) -> None:
+    down = SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, "VLM endpoint down")
+    rig = rig_for(rigs, ["office", "kitchen", "hallway"])
+    rig.skills.script["verify"] = [down] * 10
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "alert" and out.alert_room == "office"
+    # tree.unverified_alert_views (3) views, not a whole search of the house.
+    assert len(rig.skills.goals("verify")) == 3
+    assert "could_not_verify" in rig.kinds()
 
 
 def test_a_failed_alert_is_retried(rigs: list[Rig]) -> None:
