@@ -20,6 +20,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from interfaces.validation import excerpt
+
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
@@ -386,5 +388,6 @@ def preset(name: str) -> InferenceOptions:
         return PRESETS[name]
     except KeyError:
         raise ValueError(
-            f"inference preset {name!r} is unknown; expected one of {', '.join(sorted(PRESETS))}"
+            f"inference preset {excerpt(name)} is unknown; "
+            f"expected one of {', '.join(sorted(PRESETS))}"
         ) from None
