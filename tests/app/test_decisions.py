@@ -10,11 +10,12 @@ from collections.abc import Iterator
 
 import py_trees
 import pytest
+import zenoh
 
 from behaviours.tree import create_root
 from interfaces.action import SkillFailure
 from interfaces.messages import ErrorCode, TreeSnapshot, decode
-from interfaces.session import payload_bytes
+from interfaces.session import on_zenoh_thread, payload_bytes
 from tests.app.fake_skills import NOTHING, Rig, seen, sound
 
 
@@ -183,11 +184,17 @@ def test_new_audio_while_searching_re_infers_the_target(rigs: list[Rig]) -> None
 def test_snapshots_reach_a_watcher_from_the_standard_tick(rigs: list[Rig]) -> None:
     rig = rig_for(rigs, ["kitchen"])
     got: list[TreeSnapshot] = []
-    sub = rig.session.declare_subscriber(
-        rig.keys.tree_snapshot, lambda s: got.append(decode(TreeSnapshot, payload_bytes(s)))
-    )
+
+    # A direct handler: in one session the snapshot arrives within the tick that published it.
+    def on_snapshot(sample: zenoh.Sample) -> None:
+        got.append(decode(TreeSnapshot, payload_bytes(sample)))
+
+    sub = rig.session.declare_subscriber(rig.keys.tree_snapshot, on_zenoh_thread(on_snapshot))
     try:
-        rig.tick_until(lambda: bool(got) and "Open incident" in got[-1].statuses, timeout_s=5.0)
+        rig.tick_until(
+            lambda: bool(got) and got[-1].statuses.get("Open incident") in ("RUNNING", "SUCCESS"),
+            timeout_s=5.0,
+        )
         assert "HomeEmergency" in got[-1].ascii
         assert got[-1].tick == rig.runner.ticks
     finally:
