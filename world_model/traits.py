@@ -38,7 +38,16 @@ CACHE_VERSION = 1
 MAX_CACHE_BYTES = 16 * MiB
 _CONFIG = Path(__file__).resolve().parent.parent / "config"
 DEFAULT_TABLE = _CONFIG / "traits.yaml"
-DEFAULT_PROMPT = _CONFIG / "prompts" / "traits.txt"
+DEFAULT_PROMPT = "config/prompts/traits.txt"
+
+
+def _prompt_path(path: str | Path) -> Path:
+    """A prompt file as given, else relative to the working directory, else to the project."""
+    p = Path(path)
+    if p.is_absolute() or p.is_file():
+        return p
+    shipped = _CONFIG.parent / p
+    return shipped if shipped.is_file() else p
 
 # What each trait asks, completing "how likely is a {object} to ...".
 TRAIT_QUESTIONS: dict[str, str] = {
@@ -229,7 +238,7 @@ class LlmTraitSettings(Document):
     """The server root."""
     model: StrictStr = "llava-v1.6"
     """The model name the endpoint serves."""
-    prompt_file: StrictStr = str(DEFAULT_PROMPT)
+    prompt_file: StrictStr = DEFAULT_PROMPT
     """The prompt, with ``{object}`` and ``{trait}`` placeholders."""
     cache_path: StrictStr = "traits_cache.json"
     """Answers are cached here."""
@@ -269,7 +278,7 @@ class LlmTraitProvider:
         )
         self.base_url = base_url.rstrip("/")
         self.model = model
-        self.prompt = Path(prompt_file).read_text(encoding="utf-8")
+        self.prompt = _prompt_path(prompt_file).read_text(encoding="utf-8")
         if "{object}" not in self.prompt or "{trait}" not in self.prompt:
             raise ValueError(
                 f"{prompt_file}: the prompt needs {{object}} and {{trait}} placeholders"
