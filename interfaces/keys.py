@@ -170,7 +170,3 @@ class Keys:
     @property
     def alive_all(self) -> str:
         return f"{self.root}/alive/*"
-
-    @property
-    def everything(self) -> str:
-        return f"{self.root}/**"

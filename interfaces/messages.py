@@ -420,10 +420,12 @@ class WorldRequest(Message):
     """A query to the world model service."""
 
     SCHEMA: ClassVar[str] = "world_request/1"
-    op: typing.Literal["posterior", "observe_audio", "observe", "reset", "graph", "paths"]
-    event: AudioEvent | None = None
+    op: typing.Literal["posterior", "observe", "reset", "graph", "paths"]
     observation: Observation | None = None
     robot: tuple[float, float] | None = None
+    # reset: the incident's trigger (epoch, seq); sounds heard before it are forgotten.
+    audio_seq: int | None = None
+    audio_epoch: str = ""
 
 
 @message

@@ -277,19 +277,7 @@ def start_world_model(
     if objects is None:
         objects = scene_objects(scene, traits or default_traits())
     inference = build_world_model(stack.session, stack.keys, cfg, objects, room_types)
-    backend = ZenohBackend(stack.session, stack.keys)
-
-    def robot_position() -> tuple[float, float]:
-        pose = backend.pose()
-        return (pose.x, pose.y)
-
-    service = WorldModelService(
-        stack.session,
-        stack.keys,
-        inference,
-        mode=cfg.inference.preset,
-        robot_position=robot_position,
-    )
+    service = WorldModelService(stack.session, stack.keys, inference, mode=cfg.inference.preset)
     stack.parts.append(service)
     stack.world_model = service
     return service
@@ -347,7 +335,7 @@ def run_episode(
             outcome = runner.run(
                 until=lambda r: r.outcome is not None,
                 max_wall_s=max_wall_s,
-                stop=lambda: not runner.incident.active and world.nothing_more_to_hear(),
+                stop=lambda: not runner.active and world.nothing_more_to_hear(),
             )
             incident = runner.incident
             ticks = runner.ticks
@@ -535,16 +523,11 @@ def start_robot_world_model(
     recorder = RoutineRecorder(stack.session, stack.keys, routine)
     stack.parts.append(recorder)
 
-    def robot_position() -> tuple[float, float]:
-        pose = backend.pose()
-        return (pose.x, pose.y)
-
     service = WorldModelService(
         stack.session,
         stack.keys,
         SourceInference(graph, places, inference_options(cfg)),
         mode=cfg.inference.preset,
-        robot_position=robot_position,
         person_prior=recorder.prior,
         on_observation=recorder.on_observation,
     )
