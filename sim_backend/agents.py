@@ -1,18 +1,23 @@
 """Baseline agents for the HomeEmergency benchmark.
 
 Every agent acts only through ``world.step(action)`` (turn 15°, forward 0.15 m,
-listen) within the episode's step budget, and uses the same verification as the
-tree: ``world.verify()`` on the current view, a positive confirmed from a second
-viewpoint (a 15° turn) before it is reported. Moves are checked on the map
-before they are made, so the baselines never collide.
+listen) within the episode's step budget, and identifies emergencies through one
+harness shared with the tree: the world's verifier on the current view, and the
+same :class:`~world_model.confirmation.ConfirmationPolicy` (step closer to what
+was seen while far, else turn a little; four agreeing views) before it reports.
+Moves are checked on the map before they are made, so the baselines never
+collide; a refused move would still spend its step and be counted.
 
-- ``df``: the research's privileged Direction Following. It reads the
-  pseudo-truth direction from the audio header and follows it through the local
-  geometry; when the sound is gone it keeps the last heading, then explores the
-  nearest unvisited rooms. No map-level inference, no heatmap.
-- ``oracle``: drives the geodesic to the nearest pose that sees the source,
-  faces it and verifies (an upper bound on AG SR).
-- ``random``: no audio; visits the rooms in a random order (a lower bound).
+- ``df``: the research's privileged Direction Following: the pseudo-truth
+  direction and the occupancy map only (no room map, no heatmap). It follows the
+  direction through the local geometry, keeps the last heading when the sound
+  stops, and explores the nearest frontier of what it has seen when stuck.
+- ``sweep``: the map-aware yardstick that ignores the sound: drives to each room
+  of the room map in a random order and scans it (sets the benchmark's difficulty).
+- ``random``: a true random policy over the discrete actions (forward moves
+  checked so it never collides).
+- ``oracle``: drives the geodesic to the nearest good view of the source, faces it
+  and verifies (an upper bound on AG SR).
 """
 
 from __future__ import annotations
@@ -20,44 +25,50 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from interfaces.angles import wrap
-from sim_backend import camera
 from sim_backend.episode import Episode
 from sim_backend.metrics import EpisodeResult, nearest_view, result_from_world
 from sim_backend.scene import Scene
 from sim_backend.world import SimSettings, SimWorld
+from world_model.confirmation import ConfirmationPolicy, looking_at
 from world_model.maps import GridMap
 
-AGENTS = ("df", "oracle", "random")
+AGENTS = ("df", "sweep", "random", "oracle")
 
 
 @dataclass(frozen=True)
 class BaselineSettings:
     verify_every: int = 12  # steps between verifications while moving
     listen_every: int = 20  # steps between listens (df)
-    confirm_views: int = 4  # positives from different viewpoints before reporting (as the tree)
     scan_turns: int = 24  # a 360° scan in 15° turns ...
     scan_verify_every: int = 3  # ... verifying every 45°
     lookahead_steps: int = 3  # df: a heading is open if this many steps ahead are clear
     stuck_window: int = 30  # df: steps without 0.3 m of progress mean "stuck"
+    frontier_sight_m: float = 2.5  # df: floor within this of a look counts as seen
+    max_idle: int = 2000  # decisions without a step before an agent is declared stuck
+    policy: ConfirmationPolicy = field(default_factory=ConfirmationPolicy)
 
     def __post_init__(self) -> None:
         for name in (
             "verify_every",
             "listen_every",
-            "confirm_views",
             "scan_turns",
             "scan_verify_every",
             "lookahead_steps",
             "stuck_window",
+            "max_idle",
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+
+
+class AgentStuck(RuntimeError):
+    """An agent made many decisions without spending a step: a bug, reported as an error."""
 
 
 class _Done(Exception):
@@ -75,23 +86,39 @@ class _Body:
         self.step_m = world.settings.forward_m
         self.turn = math.radians(world.settings.turn_deg)
         self.n_headings = max(1, round(2 * math.pi / self.turn))
+        self.policy = settings.policy
         self.confirmed = False
         self.confirmed_room: str | None = None
+        self.confirmed_point: tuple[float, float] | None = None
         self.since_verify = 0
         self.visited: set[str] = set()
         self.on_step: Callable[[], None] | None = None
+        self._idle = 0
+        self._idle_at = -1
 
     # --- primitive actions ----------------------------------------------------------
 
     def act(self, action: str) -> None:
         if self.w.budget_left <= 0:
             raise _Done
-        reply = self.w.step(action)
-        if reply.collided:  # cannot happen: every forward is checked first
-            raise RuntimeError(f"baseline collided at step {self.w.steps}")
+        self.w.step(action)  # a refused move spends its step; the world counts it
         self.since_verify += 1
         if self.on_step is not None:
             self.on_step()
+        if self.w.budget_left <= 0:
+            raise _Done
+
+    def tick(self) -> None:
+        """Called once per decision: every loop must spend a step or end."""
+        if self.w.steps != self._idle_at:
+            self._idle_at, self._idle = self.w.steps, 0
+            return
+        self._idle += 1
+        if self._idle > self.s.max_idle:
+            raise AgentStuck(
+                f"{self._idle} decisions without a step at step {self.w.steps} "
+                f"({self.w.x:.2f}, {self.w.y:.2f})"
+            )
 
     def room(self) -> str | None:
         return self.grid.room_at(self.w.x, self.w.y)
@@ -125,20 +152,37 @@ class _Body:
     # --- verification ---------------------------------------------------------------
 
     def verify(self) -> bool:
-        """Verify this view; a positive is confirmed from further viewpoints before it counts."""
+        """Verify this view; a "yes" is a candidate the shared policy confirms or drops."""
         self.since_verify = 0
         v = self.w.verify()
         if not v.emergency:
             return False
-        for _ in range(self.s.confirm_views - 1):
-            self.act("turn_left")
+        _, seen = looking_at(self.grid, self.w.x, self.w.y, self.w.yaw)
+        agreeing = 1
+        while not self.policy.confirmed(agreeing):
+            here = (self.w.x, self.w.y)
+            if self.policy.should_approach(here, seen):
+                # Straight ahead, where the camera looked, stopping short of it.
+                n = int(self.policy.approach_distance(here, seen) / self.step_m + 1e-6)
+                moved = False
+                for _ in range(n):
+                    if not self.forward():
+                        break
+                    moved = True
+                if not moved:
+                    self.act("turn_left")
+            else:
+                for _ in range(max(1, round(self.policy.turn_deg / math.degrees(self.turn)))):
+                    self.act("turn_left")
             self.since_verify = 0
             again = self.w.verify()
-            # As the tree: only views that agree on what they saw confirm each other.
-            if not again.emergency or again.emergency_class != v.emergency_class:
+            if not again.emergency or not self.policy.agrees(v.emergency_class, again.emergency_class):
                 return False
+            agreeing += 1
         self.confirmed = True
-        self.confirmed_room = self.w.episode.source.room if v.source_visible else self.room()
+        self.confirmed_room, self.confirmed_point = looking_at(
+            self.grid, self.w.x, self.w.y, self.w.yaw
+        )
         raise _Done
 
     def maybe_verify(self) -> None:
@@ -181,6 +225,7 @@ class _Body:
     ) -> bool:
         """Descend the field to its source; True when within ``tolerance`` m of it."""
         while True:
+            self.tick()
             here = self.value(field, self.w.x, self.w.y)
             if here <= tolerance:
                 return True
@@ -225,6 +270,7 @@ class _Body:
         """Visit unvisited rooms in the given order, scanning each on entering it."""
         failed: set[str] = set()
         while True:
+            self.tick()
             if stop is not None and stop():
                 return
             todo = [r for r in order() if r not in self.visited and r not in failed]
@@ -243,10 +289,12 @@ class _Body:
             def halt(target: str = target) -> bool:
                 return bool(stop and stop()) or self._entered(target)
 
-            reached = self.drive(field, stop=halt)
+            self.drive(field, stop=halt)
             if self.room() == target and target not in self.visited:
                 self.scan()
-            elif not reached and target not in self.visited:
+            if target not in self.visited:
+                # Its goal reached (or not) without standing in it, as on a wide open
+                # boundary: never retry a target that did not take the robot there.
                 failed.add(target)
 
     def _entered(self, target: str) -> bool:
@@ -269,35 +317,71 @@ class _Body:
 # --- the agents --------------------------------------------------------------------------
 
 
+class _Seen:
+    """df's own memory: the free floor it has been near (occupancy map only)."""
+
+    def __init__(self, body: _Body) -> None:
+        self.body = body
+        g = body.grid
+        self.free = g.free_for(body.r)
+        self.seen = np.zeros(g.shape, dtype=bool)
+        rows, cols = np.indices(g.shape)
+        self._xs = g.origin[0] + (cols + 0.5) * g.resolution
+        self._ys = g.origin[1] + (rows + 0.5) * g.resolution
+
+    def mark(self) -> None:
+        r = self.body.s.frontier_sight_m
+        x, y = self.body.w.x, self.body.w.y
+        self.seen |= (self._xs - x) ** 2 + (self._ys - y) ** 2 <= r * r
+
+    def nearest_unseen(self) -> NDArray[np.float64] | None:
+        """The geodesic field to the nearest reachable free cell not yet seen."""
+        b = self.body
+        dist = b.field_to(b.w.x, b.w.y)
+        todo = self.free & ~self.seen & np.isfinite(dist)
+        if not todo.any():
+            return None
+        cell = np.unravel_index(int(np.argmin(np.where(todo, dist, np.inf))), dist.shape)
+        goal = b.grid.to_world((int(cell[0]), int(cell[1])))
+        return b.field_to(*goal)
+
+
 def _run_df(body: _Body, world: SimWorld) -> None:
     s = body.s
     state: dict[str, float | None] = {"dir": None}
-    fresh = {"heard": False, "since_listen": 0}
+    seen = _Seen(body)
 
     def listen() -> float | None:
         body.act("listen")
-        fresh["since_listen"] = 0
         _, header = world.listen()
         d = header.privileged_direction
         if d is not None:
             state["dir"] = float(d)
-            fresh["heard"] = True
         return None if d is None else float(d)
 
+    def look_around() -> None:
+        seen.mark()
+        body.verify()
+        for k in range(1, s.scan_turns + 1):
+            body.act("turn_left")
+            if k % s.scan_verify_every == 0 and k < s.scan_turns:
+                body.verify()
+
     listen()
-    body.scan()
-    # Follow the sound while it keeps telling where it comes from; once it falls
-    # silent, keep the last heading until it is blocked or leads into another room.
+    look_around()
+    # Follow the sound while it tells where it comes from; once silent, keep the last
+    # heading until the way is closed, then explore the nearest unseen floor.
     progress: list[tuple[float, float]] = []
-    silent_in: str | None = None
+    since_listen = 0
     silent = False
     while state["dir"] is not None:
-        fresh["since_listen"] += 1
-        if fresh["since_listen"] >= s.listen_every and not silent and listen() is None:
-            silent, silent_in = True, body.room()
+        body.tick()
+        since_listen += 1
+        if since_listen >= s.listen_every and not silent:
+            since_listen = 0
+            if listen() is None:
+                silent = True
         direction = float(state["dir"])
-        if silent and body.room() != silent_in:
-            break
         open_headings = [h for h in body.headings() if body.clear_ahead(h, s.lookahead_steps)]
         if not open_headings:
             open_headings = [h for h in body.headings() if body.clear_ahead(h, 1)]
@@ -310,49 +394,69 @@ def _run_df(body: _Body, world: SimWorld) -> None:
         body.face(best)
         if not body.forward():
             break
+        seen.mark()
         body.maybe_verify()
-        body.enter_check()
         progress.append((world.x, world.y))
         if len(progress) > s.stuck_window:
             x0, y0 = progress[-s.stuck_window]
             if math.hypot(world.x - x0, world.y - y0) < 0.3:
                 break
-    # Direction spent: the nearest rooms not yet seen.
-    body.explore(body.nearest_rooms)
+    # Direction spent or blocked: frontiers of the floor seen so far, nearest first.
+    look_around()
+    while True:
+        body.tick()
+        target = seen.nearest_unseen()
+        if target is None:
+            return
+        before = body.w.steps
+        body.drive(target, stop=lambda: bool(seen.mark()) or False)
+        seen.mark()
+        if body.w.steps == before:
+            # Could not move towards it: count it seen so the next frontier is tried.
+            seen.seen |= np.isfinite(target) & (target <= 0.3)
+        look_around()
 
 
 def _run_oracle(body: _Body, world: SimWorld) -> None:
+    s = world.settings
     goal = nearest_view(
         world.scene,
         world.grid,
         world.episode,
         body.r,
         world.camera,
-        world.settings.view_min_fraction,
-        world.settings.view_max_distance,
-        world.settings.turn_deg,
+        s.success_min_fraction,
+        s.success_max_distance,
+        s.turn_deg,
     )
     if goal is None:
         body.explore(body.nearest_rooms)
         return
     body.drive(body.field_to(goal.x, goal.y), tolerance=0.1)
     sx, sy = world.episode.source.position
-    item = world.source_item
-    # From the first view, close in so the verifier gets a good look (as a person would).
-    body.drive(
-        body.field_to(sx, sy), stop=lambda: camera.footprint_distance(item, world.x, world.y) <= 1.2
-    )
     for _ in range(4):
         body.face(math.atan2(sy - world.y, sx - world.x))
         body.verify()
         body.act("turn_left")
 
 
-def _run_random(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
+def _run_sweep(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
     rooms = list(world.grid.room_ids)
     order = [rooms[i] for i in rng.permutation(len(rooms))]
     body.scan()
     body.explore(lambda: order)
+
+
+def _run_random(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
+    """Uniform over the discrete actions; a forward into an obstacle is never chosen."""
+    s = body.s
+    while True:
+        body.tick()
+        options = ["turn_left", "turn_right", "listen"]
+        if body.clear_ahead(world.yaw):
+            options.append("forward")
+        body.act(options[int(rng.integers(len(options)))])
+        body.maybe_verify()
 
 
 def run_baseline(
@@ -375,6 +479,8 @@ def run_baseline(
             _run_df(body, world)
         elif name == "oracle":
             _run_oracle(body, world)
+        elif name == "sweep":
+            _run_sweep(body, world, rng)
         else:
             _run_random(body, world, rng)
     except _Done:
@@ -385,18 +491,25 @@ def run_baseline(
         outcome = "budget_exhausted"
     else:
         outcome = "all_clear"
-    shortest = nearest_view(
+    s = world.settings
+    goal = nearest_view(
         scene,
         world.grid,
         episode,
         body.r,
         world.camera,
-        world.settings.view_min_fraction,
-        world.settings.view_max_distance,
-        world.settings.turn_deg,
+        s.success_min_fraction,
+        s.success_max_distance,
+        s.turn_deg,
     )
-    length = shortest.length if shortest is not None else math.inf
     result = result_from_world(
-        world, name, outcome, body.confirmed, body.confirmed_room, time.perf_counter() - t0, length
+        world,
+        name,
+        outcome,
+        body.confirmed,
+        body.confirmed_room,
+        time.perf_counter() - t0,
+        goal,
+        body.confirmed_point,
     )
     return result, world

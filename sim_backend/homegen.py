@@ -34,7 +34,7 @@ MIN_FREE_AREA = 1.5  # m² of floor in each room where the robot's disc fits
 RESOLUTION = 0.05
 AREA_RANGE = (93.0, 140.0)
 ROOM_COUNT_RANGE = (5, 10)
-DOOR_WIDTH_RANGE = (0.8, 1.0)
+DOOR_WIDTH_RANGE = (0.7, 1.0)
 DOOR_CORNER_GAP = 0.3  # door ends stay this far from room corners
 _MAX_ATTEMPTS = 200
 
@@ -331,89 +331,325 @@ def _assemble(
     return Scene(name, rooms, doors, tuple(objects))
 
 
+# --- floor plan: layouts ------------------------------------------------------
+
+# Layout styles and their shares: one corridor, two corridors (an L), or an open plan.
+_STYLE_P = {"corridor": 0.45, "two_corridors": 0.25, "open_plan": 0.30}
+_WIDE_RANGE = (1.4, 3.2)  # m: openings between living, kitchen and dining areas
+_PUBLIC = ("living_room", "kitchen", "dining_room")
+# Cost of a door between two room types (lower = more usual). The doors that make
+# a home's tree are the cheapest spanning set plus noise, so most rooms open onto a
+# corridor or the living room while some are reached only through another room.
+_PAIR_COST = {
+    frozenset(("hallway",)): 0.8,
+    frozenset(("living_room", "kitchen")): 1.0,
+    frozenset(("living_room", "dining_room")): 0.9,
+    frozenset(("kitchen", "dining_room")): 0.8,
+    frozenset(("bedroom", "bathroom")): 1.6,
+    frozenset(("living_room", "office")): 1.8,
+    frozenset(("living_room", "bedroom")): 2.6,
+    frozenset(("bedroom", "office")): 2.6,
+    frozenset(("bedroom",)): 3.5,
+    frozenset(("dining_room", "office")): 2.8,
+}
+_OTHER_COST = 5.0
+# A second door (a loop in the room graph) between types, with its probability.
+_LOOP_P = {
+    frozenset(("kitchen", "dining_room")): 0.6,
+    frozenset(("living_room", "dining_room")): 0.5,
+    frozenset(("living_room", "kitchen")): 0.4,
+    frozenset(("bedroom", "bathroom")): 0.25,
+    frozenset(("hallway", "living_room")): 0.4,
+    frozenset(("hallway", "kitchen")): 0.3,
+}
+
+
+def _pair_cost(ta: str, tb: str) -> float:
+    if "hallway" in (ta, tb):
+        other = tb if ta == "hallway" else ta
+        return 0.6 if other != "hallway" else 1.0
+    return _PAIR_COST.get(frozenset((ta, tb)), _OTHER_COST)
+
+
+def _types_for(rng: np.random.Generator, n_rooms: int) -> list[str]:
+    extras = rng.choice(len(_EXTRA_TYPES), size=n_rooms - 4, replace=False, p=_EXTRA_P)
+    return ["kitchen", "living_room", "bedroom", "bathroom"] + [
+        _EXTRA_TYPES[int(i)] for i in extras
+    ]
+
+
+def _area(rng: np.random.Generator, rtype: str) -> float:
+    lo, hi = _TYPE_AREA[rtype]
+    return float(rng.uniform(lo, hi))
+
+
+Box = tuple[str, float, float, float, float]  # type, x0, y0, x1, y1
+
+
+def _column_rooms(
+    rng: np.random.Generator, rooms: list[str], x0: float, y_near: float, y_far: float
+) -> tuple[list[Box], float]:
+    """Rooms in a strip along x between y_near (the corridor side) and y_far: one per
+    column, or a room behind another (reached through it) when the strip is deep."""
+    depth = abs(y_far - y_near)
+    sign = 1.0 if y_far > y_near else -1.0
+    boxes: list[Box] = []
+    x = x0
+    todo = list(rooms)
+    while todo:
+        front = todo.pop(0)
+        back = None
+        if todo and depth >= 4.4 and todo[0] in ("bathroom", "office", "bedroom", "dining_room"):
+            if rng.random() < 0.55:
+                back = todo.pop(0)
+        if back is None:
+            w = max(_area(rng, front) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
+            ya, yb = sorted((y_near, y_far))
+            boxes.append((front, x, ya, x + w, yb))
+        else:
+            af, ab = _area(rng, front), _area(rng, back)
+            split = depth * af / (af + ab)
+            split = min(max(split, 2.2), depth - 2.0)
+            w = max((af + ab) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
+            ym = y_near + sign * split
+            ya, yb = sorted((y_near, ym))
+            boxes.append((front, x, ya, x + w, yb))
+            ya, yb = sorted((ym, y_far))
+            boxes.append((back, x, ya, x + w, yb))
+        x += w
+    return boxes, x
+
+
+def _stack(
+    rng: np.random.Generator, rooms: list[str], x0: float, width: float | None, y0: float, y1: float
+) -> tuple[list[Box], float]:
+    """Rooms stacked along y in a block [x0, x0+width] × [y0, y1] (width from their area)."""
+    depth = y1 - y0
+    areas = [_area(rng, t) for t in rooms]
+    w = width if width is not None else max(sum(areas) / depth, 2.8)
+    boxes: list[Box] = []
+    y = y0
+    for i, (t, a) in enumerate(zip(rooms, areas, strict=True)):
+        h = depth * a / sum(areas) if i < len(rooms) - 1 else y1 - y
+        boxes.append((t, x0, y, x0 + w, y + h))
+        y += h
+    return boxes, x0 + w
+
+
+def _layout(rng: np.random.Generator, n_rooms: int) -> tuple[str, list[Box]]:
+    """Room rectangles (raw sizes, before scaling to the target area) and the style."""
+    style = str(rng.choice(list(_STYLE_P), p=list(_STYLE_P.values())))
+    if style == "open_plan":
+        types = _types_for(rng, min(n_rooms, 9))
+        public = [t for t in types if t in _PUBLIC]
+        private = [t for t in types if t not in _PUBLIC]
+        order = [private[int(i)] for i in rng.permutation(len(private))]
+        depth = float(rng.uniform(7.0, 9.5))
+        # Public rooms side by side along y (open to each other), private rooms in a
+        # strip along x beside them, some behind others.
+        pub_order = [public[int(i)] for i in rng.permutation(len(public))]
+        boxes, x = _stack(rng, pub_order, 0.0, None, 0.0, depth)
+        priv_depth = depth
+        # Private rooms in two rows beside the public zone, maybe with a short
+        # corridor between them (without it, rooms open onto each other).
+        half = (len(order) + 1) // 2
+        rows = (order[:half], order[half:])
+        hall = float(rng.uniform(1.1, 1.4)) if rng.random() < 0.5 and rows[1] else 0.0
+        y_split = float(rng.uniform(0.42, 0.58)) * (depth - hall)
+        row_a, xa = _column_rooms(rng, rows[0], x, y_split, 0.0)
+        row_b, xb = _column_rooms(rng, rows[1], x, y_split + hall, depth) if rows[1] else ([], x)
+        end = max(xa, xb)
+        for row, xe in ((row_a, xa), (row_b, xb)):
+            for i, bx in enumerate(row):
+                if abs(bx[3] - xe) < 1e-9 and xe < end:
+                    row[i] = (bx[0], bx[1], bx[2], end, bx[4])
+        if not row_b:
+            row_a = [(bx[0], bx[1], bx[2], bx[3], depth) if bx[4] == y_split else bx for bx in row_a]
+        boxes += row_a + row_b
+        if hall:
+            boxes.append(("hallway", x, y_split, end, y_split + hall))
+        return style, boxes
+    n_halls = 2 if style == "two_corridors" else 1
+    types = _types_for(rng, max(4, min(n_rooms - n_halls, 9)))
+    hall_w = float(rng.uniform(1.2, 1.6))
+    depth_b = float(rng.uniform(3.2, 5.6))
+    depth_t = float(rng.uniform(3.2, 5.6))
+    total = depth_b + hall_w + depth_t
+    order = [types[int(i)] for i in rng.permutation(len(types))]
+    wing: list[str] = []
+    if style == "two_corridors":
+        private = [t for t in order if t not in _PUBLIC]
+        wing = private[: int(rng.integers(1, min(3, len(private)) + 1))]
+        for t in wing:
+            order.remove(t)
+    # A living room (or kitchen) may close one end of the corridor at full depth.
+    end_rooms: list[str] = []
+    if rng.random() < 0.6:
+        big = [t for t in order if t in _PUBLIC]
+        end_rooms = big[: int(rng.integers(1, min(2, len(big)) + 1))]
+        for t in end_rooms:
+            order.remove(t)
+    boxes: list[Box] = []
+    x_start = 0.0
+    if end_rooms:
+        end, x_start = _stack(rng, end_rooms, 0.0, None, 0.0, total)
+        boxes += end
+    half = (len(order) + 1) // 2
+    bottom, xb = _column_rooms(rng, order[:half], x_start, depth_b, 0.0)
+    top, xt = _column_rooms(rng, order[half:], x_start, depth_b + hall_w, total)
+    hall_end = max(xb, xt, x_start + 2.5)
+    # The shorter strip's last column grows to the corridor's end.
+    for strip, xe in ((bottom, xb), (top, xt)):
+        for i, b in enumerate(strip):
+            if abs(b[3] - xe) < 1e-9 and xe < hall_end:
+                strip[i] = (b[0], b[1], b[2], hall_end, b[4])
+    if not top or not bottom:
+        raise _PlanError("a corridor with rooms on one side only")
+    boxes += bottom + top
+    boxes.append(("hallway", x_start, depth_b, hall_end, depth_b + hall_w))
+    if wing:
+        # A second corridor across the far end, with rooms beyond it: an L or T plan.
+        w2 = float(rng.uniform(1.2, 1.5))
+        boxes.append(("hallway", hall_end, 0.0, hall_end + w2, total))
+        wing_boxes, _ = _stack(rng, wing, hall_end + w2, None, 0.0, total)
+        boxes += wing_boxes
+    return style, boxes
+
+
+Seg = tuple[tuple[float, float], tuple[float, float]]
+
+
+def _shared_wall(a: _Rect, b: _Rect) -> Seg | None:
+    """The segment two rectangles share (None if they only touch at a corner or not at all)."""
+    eps = 1e-6
+    for xa, xb in ((a.x1, b.x0), (a.x0, b.x1)):
+        if abs(xa - xb) < eps:
+            lo, hi = max(a.y0, b.y0), min(a.y1, b.y1)
+            if hi - lo > eps:
+                return ((xa, lo), (xa, hi))
+    for ya, yb in ((a.y1, b.y0), (a.y0, b.y1)):
+        if abs(ya - yb) < eps:
+            lo, hi = max(a.x0, b.x0), min(a.x1, b.x1)
+            if hi - lo > eps:
+                return ((lo, ya), (hi, ya))
+    return None
+
+
+def _outer_walls(r: _Rect, rects: list[_Rect]) -> list[Seg]:
+    """Parts of a room's edges on the home's outline (no room on the other side)."""
+    out = []
+    for a, b in (((r.x0, r.y0), (r.x1, r.y0)), ((r.x1, r.y0), (r.x1, r.y1)),
+                 ((r.x0, r.y1), (r.x1, r.y1)), ((r.x0, r.y0), (r.x0, r.y1))):
+        probe_in = 0.05
+        mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+        # Sample the edge: outer where the point just outside lies in no room.
+        horizontal = abs(a[1] - b[1]) < 1e-9
+        n = (0.0, -1.0) if horizontal and a[1] == r.y0 else (0.0, 1.0) if horizontal else (
+            (-1.0, 0.0) if a[0] == r.x0 else (1.0, 0.0))
+        length = math.hypot(b[0] - a[0], b[1] - a[1])
+        ts = np.linspace(0.0, 1.0, max(2, int(length / 0.1) + 1))
+        outer = []
+        for t in ts:
+            px = a[0] + (b[0] - a[0]) * t + n[0] * probe_in
+            py = a[1] + (b[1] - a[1]) * t + n[1] * probe_in
+            outer.append(not any(o.x0 < px < o.x1 and o.y0 < py < o.y1 for o in rects))
+        # The longest run of outer samples.
+        best, start = (0, 0), None
+        for i, v in enumerate(outer + [False]):
+            if v and start is None:
+                start = i
+            elif not v and start is not None:
+                if i - start > best[1] - best[0]:
+                    best = (start, i)
+                start = None
+        if best[1] - best[0] >= 2:
+            t0, t1 = ts[best[0]], ts[best[1] - 1]
+            out.append(((_cm(a[0] + (b[0] - a[0]) * t0), _cm(a[1] + (b[1] - a[1]) * t0)),
+                        (_cm(a[0] + (b[0] - a[0]) * t1), _cm(a[1] + (b[1] - a[1]) * t1))))
+        del mx, my
+    return out
+
+
 def _floor_plan(rng: np.random.Generator, n_rooms: int) -> _Plan:
-    extras = rng.choice(len(_EXTRA_TYPES), size=n_rooms - 5, replace=False, p=_EXTRA_P)
-    types = ["kitchen", "living_room", "bedroom", "bathroom"]
-    types += [_EXTRA_TYPES[int(i)] for i in extras]
-    end_room = bool(rng.random() < 0.5)
-    # 1.45 m or more: an end door of 0.8 m keeps 0.3 m from the hallway's corners.
-    hall_w = float(rng.uniform(1.45, 1.75))
-    depth_b = float(rng.uniform(3.2, 4.6))
-    depth_t = float(rng.uniform(3.2, 4.6))
-    total_depth = depth_b + hall_w + depth_t
+    style, raw = _layout(rng, n_rooms)
+    area = sum((b[3] - b[1]) * (b[4] - b[2]) for b in raw)
+    target = float(rng.uniform(AREA_RANGE[0] + 4.0, AREA_RANGE[1] - 4.0))
+    k = math.sqrt(target / area)
+    boxes = [(t, _cm(x0 * k), _cm(y0 * k), _cm(x1 * k), _cm(y1 * k)) for t, x0, y0, x1, y1 in raw]
+    ids = _room_ids([b[0] for b in boxes])
+    rooms = [(rid, t, _Rect(x0, y0, x1, y1)) for rid, (t, x0, y0, x1, y1) in zip(ids, boxes, strict=True)]
+    for rid, t, r in rooms:
+        short = min(r.x1 - r.x0, r.y1 - r.y0)
+        need = 1.05 if t == "hallway" else _MIN_WIDTH.get(t, _DEFAULT_MIN_WIDTH) - 0.3
+        if short < need:
+            raise _PlanError(f"{rid} is {short:.2f} m wide")
+    total = sum(r.area for _, _, r in rooms)
+    if not AREA_RANGE[0] <= total <= AREA_RANGE[1]:
+        raise _PlanError(f"floor area {total:.1f} m² out of range")
+    # Candidate doors: walls two rooms share, long enough for a door clear of corners.
+    n = len(rooms)
+    walls: dict[tuple[int, int], Seg] = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            seg = _shared_wall(rooms[i][2], rooms[j][2])
+            if seg is not None and math.dist(*seg) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP:
+                walls[(i, j)] = seg
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 
-    strip_types = [t for t in types if not (end_room and t == "living_room")]
-    order = [strip_types[int(i)] for i in rng.permutation(len(strip_types))]
-    n_bottom = (len(order) + 1) // 2
-    strips = (order[:n_bottom], order[n_bottom:])
-    depths = (depth_b, depth_t)
-
-    # Raw widths from type areas; then one scale t of room widths and depths (the
-    # hallway keeps its width) brings the floor area to target: a t² + b t = A.
-    widths = [[_raw_width(rng, t, d) for t in s] for s, d in zip(strips, depths, strict=True)]
-    end_w = _raw_width(rng, "living_room", total_depth) if end_room else 0.0
-    hall_len = max(sum(widths[0]), sum(widths[1]))
-    a = sum(sum(w) * d for w, d in zip(widths, depths, strict=True)) + end_w * (depth_b + depth_t)
-    b = (hall_len + end_w) * hall_w
-    target = float(rng.uniform(AREA_RANGE[0] + 5.0, AREA_RANGE[1] - 5.0))
-    scale = (-b + math.sqrt(b * b + 4.0 * a * target)) / (2.0 * a)
-    depth_b, depth_t = depth_b * scale, depth_t * scale
-    if not (2.8 <= depth_b <= 6.0 and 2.8 <= depth_t <= 6.0):
-        raise _PlanError(f"strip depths {depth_b:.2f}, {depth_t:.2f} m out of range")
-    total_depth = depth_b + hall_w + depth_t
-    name_iter = iter(_room_ids(order))
-    rooms: list[tuple[str, str, _Rect]] = []
-    doors: list[tuple[str, str, tuple[tuple[float, float], tuple[float, float]]]] = []
-    ys = ((0.0, depth_b), (depth_b + hall_w, total_depth))
-    strip_rooms: list[list[tuple[str, str, _Rect]]] = [[], []]
-    for side in (0, 1):
-        x = 0.0
-        for t, w in zip(strips[side], widths[side], strict=True):
-            # Narrow rooms keep their minimum width; the area check below still holds.
-            x1 = _cm(x + max(w * scale, _MIN_WIDTH.get(t, _DEFAULT_MIN_WIDTH)))
-            rect = _Rect(x, _cm(ys[side][0]), x1, _cm(ys[side][1]))
-            strip_rooms[side].append((next(name_iter), t, rect))
-            x = x1
-    hall_y0, hall_y1 = _cm(depth_b), _cm(depth_b + hall_w)
-    hall_x1 = max(r[2].x1 for s in strip_rooms for r in s if s)
-    hall = ("hallway", "hallway", _Rect(0.0, hall_y0, hall_x1, hall_y1))
-    rooms.append(hall)
-    for side in (0, 1):
-        rooms.extend(strip_rooms[side])
-        wall_y = hall_y0 if side == 0 else hall_y1
-        for rid, _t, rect in strip_rooms[side]:
-            doors.append((rid, "hallway", _door_on(rng, (rect.x0, wall_y), (rect.x1, wall_y))))
-        row = strip_rooms[side]
-        for (ra, ta, left), (rb, tb, _right) in zip(row, row[1:], strict=False):
-            if rng.random() < _PAIR_DOOR_P.get(frozenset((ta, tb)), 0.0):
-                doors.append((ra, rb, _door_on(rng, (left.x1, left.y0), (left.x1, left.y1))))
-    living = next(r for r in rooms if r[1] == "living_room") if not end_room else None
-    if end_room:
-        ew = _cm(max(end_w * scale, 3.2))
-        living = ("living_room", "living_room", _Rect(-ew, 0.0, 0.0, _cm(total_depth)))
-        rooms.append(living)
-        doors.append(("living_room", "hallway", _door_on(rng, (0.0, hall_y0), (0.0, hall_y1))))
-        for side in (0, 1):
-            rid, t, rect = strip_rooms[side][0]
-            if rng.random() < (0.7 if t in ("kitchen", "dining_room") else 0.15):
-                doors.append((rid, "living_room", _door_on(rng, (0.0, rect.y0), (0.0, rect.y1))))
-    assert living is not None
-    area = sum(r.area for _, _, r in rooms)
-    if not AREA_RANGE[0] <= area <= AREA_RANGE[1]:
-        raise _PlanError(f"floor area {area:.1f} m² out of range")
-    # Front door: the living room's outer wall or the far end of the hallway.
-    lr = living[2]
-    front_room = "living_room"
-    if end_room:
-        front = _door_on(rng, (lr.x0, lr.y0), (lr.x0, lr.y1))
-    elif rng.random() < 0.5:
-        y = lr.y0 if lr.y0 == 0.0 else lr.y1
-        front = _door_on(rng, (lr.x0, y), (lr.x1, y))
+    cost = np.zeros((n, n))
+    for (i, j) in walls:
+        cost[i, j] = _pair_cost(rooms[i][1], rooms[j][1]) + float(rng.uniform(0.0, 1.5))
+    tree = minimum_spanning_tree(csr_matrix(cost)).toarray()
+    ncomp, _ = connected_components(csr_matrix(cost + cost.T), directed=False)
+    if ncomp != 1:
+        raise _PlanError("rooms do not connect")
+    pairs = [(i, j) for (i, j) in walls if tree[i, j] > 0 or tree[j, i] > 0]
+    for (i, j) in walls:
+        if (i, j) in pairs:
+            continue
+        p = _LOOP_P.get(frozenset((rooms[i][1], rooms[j][1])), 0.05)
+        if rng.random() < p:
+            pairs.append((i, j))
+    wide_p = 0.8 if style == "open_plan" else 0.35
+    doors: list[tuple[str, str, Seg]] = []
+    for i, j in sorted(pairs):
+        ta, tb = rooms[i][1], rooms[j][1]
+        seg = walls[(i, j)]
+        both_public = ta in _PUBLIC and tb in _PUBLIC
+        hall_public = {ta, tb} & {"hallway"} and {ta, tb} & set(_PUBLIC)
+        if (both_public and rng.random() < wide_p) or (hall_public and rng.random() < 0.2):
+            doors.append((rooms[i][0], rooms[j][0], _opening_on(rng, *seg)))
+        else:
+            doors.append((rooms[i][0], rooms[j][0], _door_on(rng, *seg)))
+    # The entrance: an outer wall of the hallway or the living room (or the kitchen).
+    rects = [r for _, _, r in rooms]
+    choices = [k for k, (_, t, _) in enumerate(rooms) if t in ("hallway", "living_room")]
+    choices += [k for k, (_, t, _) in enumerate(rooms) if t == "kitchen"]
+    for k in [choices[int(i)] for i in rng.permutation(len(choices))]:
+        outer = [s for s in _outer_walls(rooms[k][2], rects)
+                 if math.dist(*s) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP]
+        if outer:
+            seg = outer[int(rng.integers(len(outer)))]
+            doors.append((rooms[k][0], OUTSIDE, _door_on(rng, *seg)))
+            break
     else:
-        front_room = "hallway"
-        front = _door_on(rng, (hall_x1, hall_y0), (hall_x1, hall_y1))
-    doors.append((front_room, OUTSIDE, front))
+        raise _PlanError("no outer wall for the entrance")
     return _Plan(rooms, doors)
+
+
+def _opening_on(rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float]) -> Seg:
+    """A wide opening on the wall a→b (up to the whole wall but its corners)."""
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    room = length - 2 * 0.1
+    lo, hi = _WIDE_RANGE
+    if room < lo:
+        return _door_on(rng, a, b)
+    width = math.floor(min(float(rng.uniform(lo, hi)) if rng.random() < 0.6 else room, room) * 100) / 100
+    start = 0.1 + float(rng.uniform(0.0, max(0.0, room - width)))
+    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+    s = round(start, 2)
+    return ((_cm(a[0] + ux * s), _cm(a[1] + uy * s)), (_cm(a[0] + ux * (s + width)), _cm(a[1] + uy * (s + width))))
 
 
 def _raw_width(rng: np.random.Generator, rtype: str, depth: float) -> float:

@@ -1,10 +1,14 @@
 """Benchmark measures: per-episode records and the research's aggregate metrics.
 
-AG SR: the source was seen (≥ 1 % of a frame, ≤ 5 m, line of sight) at some
-step, oracle stopping. AG SPL: success × shortest / max(shortest, taken), where
-*taken* is the path driven until the source was first seen and *shortest* the
-geodesic from the start to the nearest pose that sees it. EDFNR: positives not
-reported; EDFPR: negatives reported. Falls and fires are reported separately.
+AG SR: the agent reached, by its own moves after the sound, a pose from which the
+source fills a good view (≥ 4 % of the frame, ≤ 3 m, in line of sight), oracle
+stopping. AG SPL: success × shortest / max(shortest, taken), where *taken* is the
+path driven until that view and *shortest* the geodesic from the start to the
+nearest such pose, searched over every candidate pose; the step SPL does the same
+in actions (turns count). EDFNR: positives with no alert at the source (its room,
+or within 1.5 m of it); an alert elsewhere is a miss and a false positive. EDFPR:
+negatives reported. Falls and fires are reported separately, and positives and
+negatives separately as well as together.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from sim_backend.scene import Scene
 from world_model.maps import GridMap
 
 CLASSES = ("falls", "fires", "all")
+ALERT_RADIUS = 1.5  # m: an alert within this of the source counts even from another room
 Z95 = 1.959963984540054
 
 
@@ -36,12 +41,16 @@ class EpisodeResult:
     agent: str
     success: bool
     spl: float
+    step_spl: float
     reported: bool
     reported_correct_room: bool
+    detected: bool  # an alert at the source (its room, or within ALERT_RADIUS of it)
+    false_alert: bool  # an alert anywhere else (a negative's, or a positive's elsewhere)
     steps: int
     collisions: int
     path_length: float
     shortest_path: float
+    shortest_steps: int
     seen_step: int | None
     outcome: str
     verify_calls: int
@@ -63,8 +72,8 @@ def spl(success: bool, shortest: float, taken: float) -> float:
     """Success weighted by path length: success × shortest / max(shortest, taken)."""
     if not success:
         return 0.0
-    if not math.isfinite(shortest):
-        return 0.0
+    if not math.isfinite(shortest) or shortest < 0:
+        return 0.0  # no good view exists from the start: nothing to weigh against
     denom = max(shortest, taken)
     return 1.0 if denom <= 0.0 else shortest / denom
 
@@ -74,12 +83,13 @@ def spl(success: bool, shortest: float, taken: float) -> float:
 
 @dataclass(frozen=True)
 class ViewGoal:
-    """The nearest pose (from the start) that sees the source, and its geodesic length."""
+    """The nearest good-view pose (from the start), its geodesic length and action count."""
 
     x: float
     y: float
     yaw: float
     length: float
+    steps: int
 
 
 _VIEW_CACHE: dict[tuple[str, int, float], ViewGoal | None] = {}
@@ -90,60 +100,101 @@ def _quantised_yaw(start_yaw: float, bearing: float, turn: float) -> float:
     return math.atan2(math.sin(start_yaw + k * turn), math.cos(start_yaw + k * turn))
 
 
+def _turns(a: float, b: float, turn: float) -> int:
+    d = math.atan2(math.sin(b - a), math.cos(b - a))
+    return int(round(abs(d) / turn))
+
+
+def path_actions(
+    grid: GridMap,
+    path: Sequence[tuple[float, float]],
+    start_yaw: float,
+    end_yaw: float,
+    radius: float,
+    forward_m: float = 0.15,
+    turn: float = math.radians(15.0),
+) -> int:
+    """Discrete actions to follow a grid path: forward steps plus the turns between its
+    straight legs (the path is cut into legs the robot can drive in a straight line)."""
+    if len(path) < 2:
+        return _turns(start_yaw, end_yaw, turn)
+    legs = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not grid.segment_clear(path[i], path[j], radius):
+            j = (i + j) // 2 if j - i > 8 else j - 1
+        legs.append(path[j])
+        i = j
+    yaw = start_yaw
+    steps = 0
+    for p, q in zip(legs, legs[1:], strict=False):
+        heading = math.atan2(q[1] - p[1], q[0] - p[0])
+        steps += _turns(yaw, heading, turn) + int(math.ceil(math.dist(p, q) / forward_m - 1e-9))
+        yaw = heading
+    return steps + _turns(yaw, end_yaw, turn)
+
+
 def nearest_view(
     scene: Scene,
     grid: GridMap,
     episode: Episode,
     radius: float = 0.25,
     cam: camera.CameraModel | None = None,
-    min_fraction: float = 0.01,
-    max_distance: float = 5.0,
+    min_fraction: float = 0.04,
+    max_distance: float = 3.0,
     turn_deg: float = 15.0,
-    max_checks: int = 24,
+    spacing: float = 0.15,
 ) -> ViewGoal | None:
-    """The free pose nearest the start (geodesically) from which the source is visible.
+    """The reachable pose nearest the start (geodesically) with a good view of the source.
 
-    Candidates are free cells within ``max_distance`` of the source's footprint
-    with a wall-free line to it, taken in order of geodesic distance and spread
-    out (one per 0.3 m); each is checked with the real camera test facing the
-    source at a heading the robot can reach (start yaw plus whole turns).
-    Cached per episode.
+    Candidates are every reachable free cell within ``max_distance`` of the source's
+    footprint with a wall-free line to it, taken in order of geodesic distance (one
+    per ``spacing`` m); each is checked with the real camera test at the three
+    headings the robot can reach (start yaw plus whole turns) nearest the source's
+    bearing. None only when no candidate pose has a good view. Cached per episode.
     """
     key = (episode.id, episode.seed, round(radius, 4))
     if key in _VIEW_CACHE:
         return _VIEW_CACHE[key]
     cam = cam or camera.CameraModel()
     item = camera.Item.from_source(episode.source, scene)
-    dist, _ = grid.distance_field(episode.start[0], episode.start[1], radius)
+    dist, pred = grid.distance_field(episode.start[0], episode.start[1], radius)
     sx, sy = item.position
     rows, cols = np.nonzero(np.isfinite(dist))
     xs = grid.origin[0] + (cols + 0.5) * grid.resolution
     ys = grid.origin[1] + (rows + 0.5) * grid.resolution
-    # Footprint distance ≤ centre distance; a generous centre bound keeps the set small.
     reach = max_distance + 0.5 * math.hypot(*item.size)
     near = (xs - sx) ** 2 + (ys - sy) ** 2 <= reach**2
     order = np.argsort(dist[rows[near], cols[near]], kind="stable")
     cand_x, cand_y = xs[near][order], ys[near][order]
-    cand_d = dist[rows[near], cols[near]][order]
+    cand_r, cand_c = rows[near][order], cols[near][order]
     walls = camera.CameraScene.prepare(scene).walls
     clear = camera.wall_crossings(walls, np.stack([cand_x, cand_y], axis=-1), (sx, sy)) == 0
-    cand_x, cand_y, cand_d = cand_x[clear], cand_y[clear], cand_d[clear]
+    cand_x, cand_y, cand_r, cand_c = cand_x[clear], cand_y[clear], cand_r[clear], cand_c[clear]
     coarse = camera.coarse_model(cam)
     turn = math.radians(turn_deg)
-    tested: list[tuple[float, float]] = []
+    taken: set[tuple[int, int]] = set()
+    cell = max(1, int(round(spacing / grid.resolution)))
     found: ViewGoal | None = None
-    for x, y, d in zip(cand_x.tolist(), cand_y.tolist(), cand_d.tolist(), strict=True):
-        if len(tested) >= max_checks:
-            break
-        if any((x - tx) ** 2 + (y - ty) ** 2 < 0.09 for tx, ty in tested):
+    for x, y, r, c in zip(cand_x.tolist(), cand_y.tolist(), cand_r.tolist(), cand_c.tolist(), strict=True):
+        bucket = (r // cell, c // cell)
+        if bucket in taken:
             continue
+        taken.add(bucket)
         if camera.footprint_distance(item, x, y) > max_distance:
             continue
-        tested.append((x, y))
-        yaw = _quantised_yaw(episode.start[2], math.atan2(sy - y, sx - x), turn)
-        pose = (x, y, yaw)
-        if camera.item_visible(scene, pose, item, cam, min_fraction, max_distance, coarse=coarse):
-            found = ViewGoal(x, y, yaw, float(d))
+        base = _quantised_yaw(episode.start[2], math.atan2(sy - y, sx - x), turn)
+        for k in (0, -1, 1):
+            yaw = base + k * turn
+            if camera.item_visible(
+                scene, (x, y, yaw), item, cam, min_fraction, max_distance, coarse=coarse
+            ):
+                path = grid.path_from_field(pred, radius, (int(r), int(c)))
+                steps = path_actions(grid, path, episode.start[2], yaw, radius)
+                found = ViewGoal(x, y, yaw, float(dist[r, c]), steps)
+                break
+        if found is not None:
             break
     _VIEW_CACHE[key] = found
     if len(_VIEW_CACHE) > 4096:
@@ -154,7 +205,7 @@ def nearest_view(
 def shortest_view_path(
     scene: Scene, grid: GridMap, episode: Episode, radius: float = 0.25
 ) -> float:
-    """Geodesic length (m) from the start to the nearest pose that sees the source (inf if none)."""
+    """Geodesic length (m) from the start to the nearest good-view pose (inf if none)."""
     goal = nearest_view(scene, grid, episode, radius)
     return goal.length if goal is not None else math.inf
 
@@ -189,33 +240,50 @@ def _rate(k: int, n: int) -> float:
     return k / n if n else math.nan
 
 
-def aggregate_one(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+def _part(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     n = len(results)
     succ = sum(r.success for r in results)
     spls = [r.spl for r in results]
-    pos = [r for r in results if r.positive]
-    neg = [r for r in results if not r.positive]
-    fn = sum(not r.reported for r in pos)
-    alerted = [r.steps for r in pos if r.reported]
-    fp = sum(r.reported for r in neg)
+    step_spls = [r.step_spl for r in results]
     return {
         "n": n,
-        "n_positive": len(pos),
-        "n_negative": len(neg),
         "sr": _rate(succ, n),
         "sr_ci": list(wilson(succ, n)),
         "spl": float(np.mean(spls)) if n else math.nan,
         "spl_ci": list(mean_ci(spls)),
+        "step_spl": float(np.mean(step_spls)) if n else math.nan,
+        "step_spl_ci": list(mean_ci(step_spls)),
+    }
+
+
+def aggregate_one(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    n = len(results)
+    pos = [r for r in results if r.positive]
+    neg = [r for r in results if not r.positive]
+    fn = sum(not r.detected for r in pos)
+    alerted = [r.steps for r in pos if r.detected]
+    fp = sum(r.reported for r in neg)
+    whole = _part(results)
+    out: dict[str, Any] = {
+        **whole,
+        "n_positive": len(pos),
+        "n_negative": len(neg),
+        "positive": _part(pos),
+        "negative": _part(neg),
         "edfnr": _rate(fn, len(pos)),
         "edfnr_ci": list(wilson(fn, len(pos))),
         "edfpr": _rate(fp, len(neg)),
         "edfpr_ci": list(wilson(fp, len(neg))),
+        # Positives whose alert named the wrong place: misses and false positives both.
+        "misplaced_alerts": sum(r.reported and not r.detected for r in pos),
         "correct_room_rate": _rate(sum(r.reported_correct_room for r in pos), len(pos)),
         "collisions": sum(r.collisions for r in results),
+        "collisions_per_episode": _rate(sum(r.collisions for r in results), n),
         "mean_steps": float(np.mean([r.steps for r in results])) if n else math.nan,
-        # An episode ends at its alert: steps of the reported positives.
+        # An episode ends at its alert: steps of the detected positives.
         "mean_steps_to_alert": float(np.mean(alerted)) if alerted else math.nan,
     }
+    return out
 
 
 def aggregate(results: Iterable[EpisodeResult]) -> dict[str, dict[str, Any]]:
@@ -235,17 +303,33 @@ def result_from_world(
     reported: bool,
     reported_room: str | None,
     wall_s: float,
-    shortest: float,
+    goal: ViewGoal | None,
+    reported_position: tuple[float, float] | None = None,
 ) -> EpisodeResult:
-    """An :class:`EpisodeResult` from a finished :class:`~sim_backend.world.SimWorld`."""
+    """An :class:`EpisodeResult` from a finished :class:`~sim_backend.world.SimWorld`.
+
+    ``goal`` is the nearest good view (:func:`nearest_view`); an alert is a detection
+    only in the source's room or within :data:`ALERT_RADIUS` of the source.
+    """
     ep: Episode = world.episode
     success = world.seen_step is not None
     seen_len = world.seen_path_length
     taken = float(seen_len) if seen_len is not None else float(world.path_length)
-    if success and not shortest <= taken:
-        # The driven path itself reaches a view, so the true shortest is at most its length
-        # (the grid geodesic overestimates by up to 8 %, and the candidate search is sampled).
+    shortest = goal.length if goal is not None else math.inf
+    shortest_steps = goal.steps if goal is not None else -1
+    taken_steps = int(world.seen_step) if world.seen_step is not None else int(world.steps)
+    if success and goal is not None and shortest > taken:
+        # The driven path reached a good view, so it bounds the shortest (the grid
+        # geodesic overestimates a straight drive by up to 8 %).
         shortest = taken
+    if success and goal is not None and shortest_steps > taken_steps:
+        shortest_steps = taken_steps
+    at_source = False
+    if reported and ep.positive:
+        near = reported_position is not None and math.dist(
+            reported_position, ep.source.position
+        ) <= ALERT_RADIUS
+        at_source = reported_room == ep.source.room or near
     return EpisodeResult(
         episode_id=ep.id,
         scene=ep.scene,
@@ -254,12 +338,18 @@ def result_from_world(
         agent=agent,
         success=success,
         spl=spl(success, shortest, taken),
+        step_spl=spl(success, float(shortest_steps), float(taken_steps))
+        if shortest_steps >= 0
+        else 0.0,
         reported=reported,
         reported_correct_room=bool(reported and ep.positive and reported_room == ep.source.room),
+        detected=at_source,
+        false_alert=bool(reported and not at_source),
         steps=int(world.steps),
         collisions=int(world.collisions),
         path_length=round(float(world.path_length), 4),
         shortest_path=round(shortest, 4) if math.isfinite(shortest) else -1.0,
+        shortest_steps=int(shortest_steps),
         seen_step=world.seen_step,
         outcome=outcome,
         verify_calls=int(world.verify_calls),

@@ -33,30 +33,40 @@ DECOYS: dict[str, str] = {
     "fireplace": "fire",
 }
 ALARM_SOUNDS = ("smoke_alarm_t3", "co_alarm_t4", "low_freq_alarm_520")
+DIRECTION_MODES = ("exact", "noisy", "estimated")
+# Concentration of the von Mises error on the pseudo-truth direction: fitted to the
+# SRP-PHAT error on rendered audio in the benchmark's homes (docs/benchmark.md).
+DIRECTION_KAPPA = 4.0
 
 
 @dataclass(frozen=True)
 class VerifierModel:
-    """Error model of the simulated VLM; fixed for the benchmark."""
+    """Error model of the simulated VLM; fixed for the benchmark.
 
-    # Miss rate when the emergency is near and well in view ...
-    p_miss_base: float = 0.05
-    # ... rising as it fills less of the frame than this ...
+    A real emergency in a good view (at least ``good_fraction`` of the frame,
+    within ``good_distance``, unoccluded) is missed with ``p_miss_base``; the miss
+    rate rises as the view gets smaller, farther or more hidden. A decoy's "yes"
+    is a property of the object seen from a side: views within ``same_side_rad``
+    of bearing and ``same_range_m`` of distance from one already judged get the same
+    verdict; a clearly different side or a much closer view is a fresh draw
+    (``p_decoy`` the first time, ``p_decoy_fresh`` after that). With nothing
+    there, ``p_false_other`` a call.
+    """
+
+    p_miss_base: float = 0.04
     good_fraction: float = 0.04
-    # ... and with distance beyond this (per metre) ...
     good_distance: float = 3.0
-    p_miss_per_m: float = 0.08
-    # ... and with the hidden part of it.
+    p_miss_per_m: float = 0.10
     p_miss_occluded: float = 0.5
-    p_false_decoy: float = 0.20
+    p_decoy: float = 0.12
+    p_decoy_fresh: float = 0.08
+    same_side_rad: float = math.pi / 4
+    same_range_m: float = 1.0
     p_false_other: float = 0.002
-    # Viewpoints closer than this (m, rad) draw the same decoy verdict.
-    viewpoint_cell_m: float = 0.75
-    viewpoint_yaw_rad: float = math.pi / 12
 
     def p_miss(self, fraction: float, distance: float, occluded: float) -> float:
         p = self.p_miss_base
-        p += (1.0 - self.p_miss_base) * 0.7 * max(0.0, 1.0 - fraction / self.good_fraction)
+        p += (1.0 - self.p_miss_base) * 0.8 * max(0.0, 1.0 - fraction / self.good_fraction)
         p += self.p_miss_per_m * max(0.0, distance - self.good_distance)
         p += self.p_miss_occluded * occluded
         return float(min(0.95, max(self.p_miss_base, p)))
@@ -74,11 +84,25 @@ class SimSettings:
     hfov_deg: float = 90.0
     image_width: int = 160
     image_height: int = 120
+    # What the verifier can see at all (a glimpse) ...
     view_max_distance: float = 5.0
     view_min_fraction: float = 0.01
+    # ... and the good view that AudioGoal success requires.
+    success_max_distance: float = 3.0
+    success_min_fraction: float = 0.04
     verifier: VerifierModel = field(default_factory=VerifierModel)
+    # The direction the audio header carries: "exact" (the pseudo-truth), "noisy"
+    # (the pseudo-truth plus a von Mises error of concentration direction_kappa, as
+    # the rendered audio's SRP-PHAT error), or "estimated" (SRP-PHAT on the window).
+    direction: str = "noisy"
+    direction_kappa: float = DIRECTION_KAPPA
 
     def __post_init__(self) -> None:
+        if self.direction not in DIRECTION_MODES:
+            modes = ", ".join(DIRECTION_MODES)
+            raise ValueError(f"direction: expected one of {modes}, got {self.direction!r}")
+        if not self.direction_kappa > 0:
+            raise ValueError(f"direction_kappa: expected > 0, got {self.direction_kappa}")
         if self.step_dt <= 0:
             raise ValueError(f"step_dt: expected > 0 s, got {self.step_dt}")
         if not 1.0 <= self.turn_deg <= 90.0:
@@ -145,6 +169,8 @@ class SimWorld:
             for o in scene.objects
             if o.category in DECOYS
         ]
+        # Decoy verdicts already drawn: decoy id -> [(bearing, distance, yes)].
+        self._decoy_draws: dict[str, list[tuple[float, float, bool]]] = {}
         self._audio_events = self._schedule_audio()
         self._emergency_end: float | None = None
         self._signals: dict[tuple[str, int], NDArray[np.float32]] = {}
@@ -309,6 +335,11 @@ class SimWorld:
             direction = acoustics.pseudo_truth_direction(
                 self.grid, nearest, (self.x, self.y), s.robot_radius
             )
+            if s.direction == "noisy":
+                noise = np.random.default_rng([self.episode.seed, self.steps, 11])
+                direction = wrap(direction + float(noise.vonmises(0.0, s.direction_kappa)))
+            elif s.direction == "estimated":
+                direction = self._estimated_direction(pcm)
         header = AudioFrameHeader(
             rate=s.audio_rate,
             channels=int(pcm.shape[1]),
@@ -321,6 +352,15 @@ class SimWorld:
             robot_pose=self.pose(),
         )
         return pcm, header
+
+    def _estimated_direction(self, pcm: NDArray[np.float32]) -> float | None:
+        """SRP-PHAT on the rendered window, as a robot's array would estimate it."""
+        from perception import doa
+
+        mics = acoustics.AcousticModel().mic_positions
+        geometry = doa.MicArrayGeometry(positions=mics)
+        est = doa.estimate("srp_phat", pcm, self.settings.audio_rate, geometry)
+        return None if est is None else wrap(self.yaw + est.angle)
 
     # --- camera and verification ------------------------------------------------------
 
@@ -405,8 +445,28 @@ class SimWorld:
     def source_visible(self) -> bool:
         return self.is_visible(self.source_item)
 
+    def good_view(self) -> bool:
+        """Whether the source fills the good-view share of the frame, near, in line of sight."""
+        s = self.settings
+        item = self.source_item
+        if camera.footprint_distance(item, self.x, self.y) > s.success_max_distance:
+            return False
+        if not self._maybe_visible(item):
+            return False
+        return camera.item_visible(
+            self.scene,
+            (self.x, self.y, self.yaw),
+            item,
+            self.camera,
+            s.success_min_fraction,
+            s.success_max_distance,
+            coarse=self._coarse_camera,
+        )
+
     def _check_seen(self) -> None:
-        if self.seen_step is None and self.source_visible():
+        # AudioGoal success: a good view reached by the robot's own moves (the start
+        # pose does not count: the sound came first, the agent must get there).
+        if self.seen_step is None and self.steps > 0 and self.good_view():
             self.seen_step = self.steps
             self.seen_path_length = self.path_length
 
@@ -448,12 +508,7 @@ class SimWorld:
         for decoy in self._decoys:
             if not self.is_visible(decoy):
                 continue
-            vp = (
-                round(self.x / m.viewpoint_cell_m),
-                round(self.y / m.viewpoint_cell_m),
-                round(self.yaw / m.viewpoint_yaw_rad) % round(2 * math.pi / m.viewpoint_yaw_rad),
-            )
-            if _unit(self.episode.seed, "decoy", decoy.id, vp) < m.p_false_decoy:
+            if self._decoy_says_yes(decoy):
                 cls = DECOYS[decoy.category]
                 text = {
                     "clothes_pile": "Yes. Something that may be a person is lying on the floor.",
@@ -473,6 +528,21 @@ class SimWorld:
             "No. The room looks normal; nobody is on the floor and nothing is burning.",
             src_visible,
         )
+
+    def _decoy_says_yes(self, decoy: camera.Item) -> bool:
+        """The verdict on a decoy from here: the one already drawn from about this side
+        and distance, or a fresh draw from a clearly different side or much closer."""
+        m = self.settings.verifier
+        dx, dy = self.x - decoy.position[0], self.y - decoy.position[1]
+        bearing, dist = math.atan2(dy, dx), math.hypot(dx, dy)
+        draws = self._decoy_draws.setdefault(decoy.id, [])
+        for b, d, yes in draws:
+            if abs(wrap(bearing - b)) <= m.same_side_rad and abs(dist - d) <= m.same_range_m:
+                return yes
+        p = m.p_decoy if not draws else m.p_decoy_fresh
+        yes = _unit(self.episode.seed, "decoy", decoy.id, len(draws)) < p
+        draws.append((bearing, dist, yes))
+        return yes
 
     def _report(self, v: ViewVerdict) -> ViewVerdict:
         self.reported.append((self.steps, v.emergency_class))

@@ -19,8 +19,11 @@ import io
 import json
 import math
 import multiprocessing as mp
+import signal
 import sys
+import threading
 import time
+import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -41,9 +44,14 @@ from sim_backend.metrics import (
     nearest_view,
     result_from_world,
 )
+from sim_backend.agents import BaselineSettings
 from sim_backend.scene import Scene, SceneError, load_scene
+from sim_backend.world import DIRECTION_MODES, SimSettings
+from world_model.confirmation import ConfirmationPolicy
 
-ALL_AGENTS = ("ours", "df", "oracle", "random")
+ALL_AGENTS = ("ours", "df", "sweep", "random", "oracle")
+# A pair that runs longer than this is stopped and recorded as an error with its stack.
+PAIR_LIMIT_S = 300.0
 RESULTS_FILE = "episodes.jsonl"
 GENERATED_FILE = "benchmark_episodes.jsonl"
 
@@ -68,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed for --generate (default 0)")
     parser.add_argument(
         "--agents",
-        default="ours,df,oracle,random",
+        default="ours,df,sweep,random,oracle",
         help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
     )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
@@ -77,6 +85,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
     )
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes")
+    parser.add_argument(
+        "--confirm-views",
+        type=int,
+        default=ConfirmationPolicy().views,
+        help="agreeing views before an alert, for every agent (1 = the first 'yes'; default 4)",
+    )
+    parser.add_argument(
+        "--direction",
+        choices=DIRECTION_MODES,
+        default="noisy",
+        help="direction in the audio header: exact pseudo-truth, noisy (von Mises, "
+        "default) or estimated (SRP-PHAT on the rendered microphone signals)",
+    )
     parser.add_argument(
         "--trajectory",
         default=None,
@@ -90,17 +111,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # How ``ours`` runs: the full composition (tree, skills, world model) is built by the
 # application on top of this package, which hands in its episode runner; the benchmark
 # never imports the application.
-OursRunner = Callable[[Scene, Episode, Any], Any]
+OursRunner = Callable[..., Any]  # (scene, episode, cfg, sim settings) -> the episode's run
 
 _CFG: Any = None
 _OURS: OursRunner | None = None
+_SIM: SimSettings | None = None
+_BASELINE: BaselineSettings | None = None
 _SCENES: dict[str, Scene] = {}
 
 
-def _init_worker(cfg: Any, ours: OursRunner | None) -> None:
-    global _CFG, _OURS
+class PairTimeout(Exception):
+    """A pair ran past the per-pair limit (raised inside it, so its stack shows where)."""
+
+
+def _on_alarm(signum: int, frame: Any) -> None:
+    raise PairTimeout(f"pair ran past {PAIR_LIMIT_S:.0f} s")
+
+
+def _init_worker(
+    cfg: Any,
+    ours: OursRunner | None,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
+) -> None:
+    global _CFG, _OURS, _SIM, _BASELINE
     _CFG = cfg
     _OURS = ours
+    _SIM = sim
+    _BASELINE = baseline
     import logging
 
     logging.getLogger().setLevel(logging.ERROR)
@@ -113,7 +151,13 @@ def _scene(path: str) -> Scene:
 
 
 def run_pair(
-    agent: str, scene: Scene, episode: Episode, cfg: Any, ours: OursRunner | None = None
+    agent: str,
+    scene: Scene,
+    episode: Episode,
+    cfg: Any,
+    ours: OursRunner | None = None,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
 ) -> tuple[EpisodeResult, Any]:
     """Run one agent on one episode; returns the result and the finished SimWorld.
 
@@ -123,24 +167,26 @@ def run_pair(
     if agent != "ours":
         from sim_backend.agents import run_baseline
 
-        return run_baseline(agent, scene, episode)
+        return run_baseline(agent, scene, episode, sim=sim, settings=baseline)
     if ours is None:
         raise ValueError("the 'ours' agent needs the application's episode runner")
-    run = ours(scene, episode, cfg)
+    run = ours(scene, episode, cfg, sim)
     w = run.world
     out = run.outcome
+    ws = w.settings
     goal = nearest_view(
         scene,
         w.grid,
         episode,
-        w.settings.robot_radius,
+        ws.robot_radius,
         w.camera,
-        w.settings.view_min_fraction,
-        w.settings.view_max_distance,
-        w.settings.turn_deg,
+        ws.success_min_fraction,
+        ws.success_max_distance,
+        ws.turn_deg,
     )
-    shortest = goal.length if goal is not None else math.inf
     outcome = out.outcome if out is not None else "failed"
+    found = run.incident.found or {} if run.incident is not None else {}
+    point = found.get("view_point")
     result = result_from_world(
         w,
         "ours",
@@ -148,7 +194,8 @@ def run_pair(
         outcome == "alert",
         out.alert_room if out is not None else None,
         run.wall_s,
-        shortest,
+        goal,
+        (float(point[0]), float(point[1])) if point else None,
     )
     return result, w
 
@@ -159,17 +206,27 @@ def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
     agent, doc, scene_path = job
     episode = parse_episode(doc)
     t0 = time.perf_counter()
+    # A stuck pair is stopped where it is, recorded with its stack, and the run goes on.
+    use_alarm = threading.current_thread() is threading.main_thread()
+    if use_alarm:
+        old = signal.signal(signal.SIGALRM, _on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, PAIR_LIMIT_S)
     try:
-        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS)
+        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS, _SIM, _BASELINE)
         # The pair's whole cost, metrics included, is what throughput should count.
         result = replace(result, wall_s=round(time.perf_counter() - t0, 4))
     except Exception as exc:  # one broken episode must not stop the benchmark
         return {
             "error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
+            "stack": traceback.format_exc(limit=30),
             "agent": agent,
             "episode_id": episode.id,
             "wall_s": time.perf_counter() - t0,
         }
+    finally:
+        if use_alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, old)
     return result.to_json()
 
 
@@ -285,6 +342,12 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
+    policy = ConfirmationPolicy(views=args.confirm_views)
+    if hasattr(cfg, "tree"):
+        # The tree confirms as the baselines do: one policy for every agent.
+        cfg = replace(cfg, tree=replace(cfg.tree, confirm_views=policy.views))
+    sim = SimSettings(direction=args.direction)
+    baseline = BaselineSettings(policy=policy)
     results_path = out / RESULTS_FILE
     done = {(r.agent, r.episode_id) for r in read_results(results_path)}
     # Grouped by scene so each worker mostly reuses the scenes it has loaded.
@@ -295,7 +358,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         if (a, e.id) not in done
     ]
     t0 = time.perf_counter()
-    errors = _run_jobs(jobs, cfg, ours, args.workers, results_path)
+    errors = _run_jobs(jobs, cfg, ours, args.workers, results_path, sim, baseline)
     run_s = time.perf_counter() - t0
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
@@ -308,6 +371,8 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         "run_s": round(run_s, 2),
         "errors": errors,
         "inference": args.inference or cfg.inference.preset,
+        "confirm_views": policy.views,
+        "direction": sim.direction,
     }
     write_outputs(out, summary, results, agents)
     if args.trajectory:
@@ -332,6 +397,8 @@ def _run_jobs(
     ours: OursRunner | None,
     workers: int,
     results_path: Path,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
 ) -> list[str]:
     from tqdm import tqdm
 
@@ -349,12 +416,12 @@ def _run_jobs(
             bar.update(1)
 
         if workers == 1 or len(jobs) <= 1:
-            _init_worker(cfg, ours)
+            _init_worker(cfg, ours, sim, baseline)
             for job in jobs:
                 record(_task(job))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, ours)) as pool:
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, ours, sim, baseline)) as pool:
                 for doc in pool.imap_unordered(_task, jobs, chunksize=1):
                     record(doc)
     return errors
