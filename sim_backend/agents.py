@@ -434,6 +434,27 @@ def _run_oracle(body: _Body, world: SimWorld) -> None:
         return
     body.drive(body.field_to(goal.x, goal.y), tolerance=0.1)
     sx, sy = world.episode.source.position
+    # The lattice of 15° turns and 0.15 m steps rarely lands on the view pose itself:
+    # face the source and close in until the view is good.
+    toward = body.field_to(sx, sy)
+    for _ in range(40):
+        body.tick()
+        body.face(math.atan2(sy - world.y, sx - world.x))
+        if world.seen_step is not None:
+            break
+        best = None
+        here = body.value(toward, world.x, world.y)
+        for yaw in body.headings():
+            if body.clear_ahead(yaw):
+                nx = world.x + body.step_m * math.cos(yaw)
+                ny = world.y + body.step_m * math.sin(yaw)
+                gain = here - body.value(toward, nx, ny)
+                if gain > 0.0 and (best is None or gain > best[0]):
+                    best = (gain, yaw)
+        if best is None:
+            break
+        body.face(best[1])
+        body.forward()
     for _ in range(4):
         body.face(math.atan2(sy - world.y, sx - world.x))
         body.verify()

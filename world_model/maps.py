@@ -87,6 +87,19 @@ class GridMap:
         """Whether the straight segment a→b stays in cells with clearance > radius."""
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         n = max(2, int(math.ceil(length / (self.resolution * 0.5))) + 1)
+        if n <= 24:
+            # A robot's step: the same samples without numpy's per-call overhead.
+            clear = self.clearance()
+            rows_n, cols_n = self.shape
+            sx, sy = (b[0] - a[0]) / (n - 1), (b[1] - a[1]) / (n - 1)
+            for i in range(n):
+                x = a[0] + i * sx if i < n - 1 else b[0]
+                y = a[1] + i * sy if i < n - 1 else b[1]
+                c = math.floor((x - self.origin[0]) / self.resolution)
+                r = math.floor((y - self.origin[1]) / self.resolution)
+                if r < 0 or c < 0 or r >= rows_n or c >= cols_n or not clear[r, c] > radius:
+                    return False
+            return True
         xs = np.linspace(a[0], b[0], n)
         ys = np.linspace(a[1], b[1], n)
         cols = np.floor((xs - self.origin[0]) / self.resolution).astype(np.int64)

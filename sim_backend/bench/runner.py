@@ -144,6 +144,22 @@ def _init_worker(
     logging.getLogger().setLevel(logging.ERROR)
 
 
+_GRIDS: dict[str, tuple[Scene, Any]] = {}
+
+
+def _grid(scene: Scene) -> Any:
+    """The scene's map, rasterised once per worker (its geodesic graphs are cached on it)."""
+    from sim_backend.raster import rasterize
+
+    hit = _GRIDS.get(scene.name)
+    if hit is None or hit[0] is not scene:
+        if len(_GRIDS) > 8:
+            _GRIDS.clear()
+        hit = (scene, rasterize(scene, SimSettings().map_resolution))
+        _GRIDS[scene.name] = hit
+    return hit[1]
+
+
 def _scene(path: str) -> Scene:
     if path not in _SCENES:
         _SCENES[path] = load_scene(path)
@@ -167,7 +183,7 @@ def run_pair(
     if agent != "ours":
         from sim_backend.agents import run_baseline
 
-        return run_baseline(agent, scene, episode, sim=sim, settings=baseline)
+        return run_baseline(agent, scene, episode, sim=sim, grid=_grid(scene), settings=baseline)
     if ours is None:
         raise ValueError("the 'ours' agent needs the application's episode runner")
     run = ours(scene, episode, cfg, sim)
@@ -200,10 +216,16 @@ def run_pair(
     return result, w
 
 
-def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
+def _task(job: tuple[tuple[str, ...], dict[str, Any], str]) -> list[dict[str, Any]]:
+    """Every agent on one episode, in one worker: the episode's nearest good view and
+    map are computed once and shared (the agents' own work is timed per pair)."""
+    agents, doc, scene_path = job
+    return [_pair(agent, doc, scene_path) for agent in agents]
+
+
+def _pair(agent: str, doc: dict[str, Any], scene_path: str) -> dict[str, Any]:
     from sim_backend.episode import parse_episode
 
-    agent, doc, scene_path = job
     episode = parse_episode(doc)
     t0 = time.perf_counter()
     # A stuck pair is stopped where it is, recorded with its stack, and the run goes on.
@@ -351,11 +373,13 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     results_path = out / RESULTS_FILE
     done = {(r.agent, r.episode_id) for r in read_results(results_path)}
     # Grouped by scene so each worker mostly reuses the scenes it has loaded.
+    # One job an episode (its agents together), grouped by scene so each worker mostly
+    # reuses the scenes it has loaded; "ours" last, so the shared metric work is not its.
+    order = sorted(agents, key=lambda a: a == "ours")
     jobs = [
-        (a, json.loads(json.dumps(e.to_json())), scene_paths[e.id])
+        (todo, json.loads(json.dumps(e.to_json())), scene_paths[e.id])
         for e in sorted(episodes, key=lambda e: scene_paths[e.id])
-        for a in agents
-        if (a, e.id) not in done
+        if (todo := tuple(a for a in order if (a, e.id) not in done))
     ]
     t0 = time.perf_counter()
     errors = _run_jobs(jobs, cfg, ours, args.workers, results_path, sim, baseline)
@@ -367,7 +391,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         "episodes_file": str(ep_file),
         "episodes": len(episodes),
         "workers": args.workers,
-        "pairs_run": len(jobs),
+        "pairs_run": sum(len(j[0]) for j in jobs),
         "run_s": round(run_s, 2),
         "errors": errors,
         "inference": args.inference or cfg.inference.preset,
@@ -392,7 +416,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
 
 
 def _run_jobs(
-    jobs: list[tuple[str, dict[str, Any], str]],
+    jobs: list[tuple[tuple[str, ...], dict[str, Any], str]],
     cfg: Any,
     ours: OursRunner | None,
     workers: int,
@@ -405,15 +429,16 @@ def _run_jobs(
     errors: list[str] = []
     with (
         results_path.open("a", encoding="utf-8") as fh,
-        tqdm(total=len(jobs), desc="bench", unit="ep", disable=not jobs) as bar,
+        tqdm(total=sum(len(j[0]) for j in jobs), desc="bench", unit="pair", disable=not jobs) as bar,
     ):
 
-        def record(doc: dict[str, Any]) -> None:
-            if "error" in doc:
-                errors.append(str(doc["error"]))
-            fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
+        def record(docs: list[dict[str, Any]]) -> None:
+            for doc in docs:
+                if "error" in doc:
+                    errors.append(str(doc["error"]))
+                fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
             fh.flush()
-            bar.update(1)
+            bar.update(len(docs))
 
         if workers == 1 or len(jobs) <= 1:
             _init_worker(cfg, ours, sim, baseline)
