@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import Field
 
 from interfaces.validation import Document, StrictFloat, StrictInt
+from world_model.confirmation import ConfirmationPolicy
 
 
 class TreeSettings(Document):
@@ -36,3 +37,8 @@ class TreeSettings(Document):
     """Extra attempts of a failed alert."""
     health_expiry_s: StrictFloat = Field(default=6.0, gt=0, le=3600)
     """A component's health state is forgotten this long after it arrived (they repeat it)."""
+
+    @property
+    def confirmation(self) -> ConfirmationPolicy:
+        """The confirmation policy's parameters as the tree uses them (the baselines share them)."""
+        return ConfirmationPolicy(views=self.confirm_views, turn_deg=self.confirm_turn_deg)

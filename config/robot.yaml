@@ -28,7 +28,7 @@ inference:
 
 navigation:
   planner: RRTConnect     # RRTConnect | RRTstar | PRM | KPIECE1
-  plan_time_s: 0.5
+  plan_iterations: 20000  # per plan: bounded by iterations, never wall time (deterministic)
   clearance_margin: 0.05  # m added to the robot radius when planning
   seed: 1
 

@@ -163,7 +163,7 @@ def start_skills(
     navigate = NavigateSkill(
         backend,
         nav_cfg.planner,
-        nav_cfg.plan_time_s,
+        nav_cfg.plan_iterations,
         nav_cfg.clearance_margin,
         seed=nav_cfg.seed,
         follower=follower,

@@ -95,6 +95,7 @@ class _Body:
         self.on_step: Callable[[], None] | None = None
         self._idle = 0
         self._idle_at = -1
+        self.verify_while_moving = True
 
     # --- primitive actions ----------------------------------------------------------
 
@@ -176,7 +177,9 @@ class _Body:
                     self.act("turn_left")
             self.since_verify = 0
             again = self.w.verify()
-            if not again.emergency or not self.policy.agrees(v.emergency_class, again.emergency_class):
+            if not again.emergency or not self.policy.agrees(
+                v.emergency_class, again.emergency_class
+            ):
                 return False
             agreeing += 1
         self.confirmed = True
@@ -186,7 +189,7 @@ class _Body:
         raise _Done
 
     def maybe_verify(self) -> None:
-        if self.since_verify >= self.s.verify_every:
+        if self.verify_while_moving and self.since_verify >= self.s.verify_every:
             self.verify()
 
     def scan(self) -> None:
@@ -334,6 +337,11 @@ class _Seen:
         x, y = self.body.w.x, self.body.w.y
         self.seen |= (self._xs - x) ** 2 + (self._ys - y) ** 2 <= r * r
 
+    def mark_and_go_on(self) -> bool:
+        """A drive's stop test that only marks: the drive ends at its target or blocked."""
+        self.mark()
+        return False
+
     def nearest_unseen(self) -> NDArray[np.float64] | None:
         """The geodesic field to the nearest reachable free cell not yet seen."""
         b = self.body
@@ -409,7 +417,7 @@ def _run_df(body: _Body, world: SimWorld) -> None:
         if target is None:
             return
         before = body.w.steps
-        body.drive(target, stop=lambda: bool(seen.mark()) or False)
+        body.drive(target, stop=seen.mark_and_go_on)
         seen.mark()
         if body.w.steps == before:
             # Could not move towards it: count it seen so the next frontier is tried.
@@ -432,7 +440,21 @@ def _run_oracle(body: _Body, world: SimWorld) -> None:
     if goal is None:
         body.explore(body.nearest_rooms)
         return
+    # It knows where to look: it verifies only once there.
+    body.verify_while_moving = False
     body.drive(body.field_to(goal.x, goal.y), tolerance=0.1)
+    # Onto the view pose itself: head for it in 0.15 m steps while that gets closer.
+    for _ in range(12):
+        body.tick()
+        d = math.hypot(goal.x - world.x, goal.y - world.y)
+        if d < 0.08:
+            break
+        body.face(math.atan2(goal.y - world.y, goal.x - world.x))
+        nx = world.x + body.step_m * math.cos(world.yaw)
+        ny = world.y + body.step_m * math.sin(world.yaw)
+        if math.hypot(goal.x - nx, goal.y - ny) >= d or not body.forward():
+            break
+    body.face(goal.yaw)
     sx, sy = world.episode.source.position
     # The lattice of 15° turns and 0.15 m steps rarely lands on the view pose itself:
     # face the source and close in until the view is good.
@@ -470,7 +492,6 @@ def _run_sweep(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
 
 def _run_random(body: _Body, world: SimWorld, rng: np.random.Generator) -> None:
     """Uniform over the discrete actions; a forward into an obstacle is never chosen."""
-    s = body.s
     while True:
         body.tick()
         options = ["turn_left", "turn_right", "listen"]

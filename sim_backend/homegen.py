@@ -383,7 +383,9 @@ def _area(rng: np.random.Generator, rtype: str) -> float:
     return float(rng.uniform(lo, hi))
 
 
-Box = tuple[str, float, float, float, float]  # type, x0, y0, x1, y1
+Box = tuple[str, float, float, float, float]
+# Rooms that may lie behind another, reached only through it.
+_BACK_TYPES = ("bathroom", "office", "bedroom", "dining_room")  # type, x0, y0, x1, y1
 
 
 def _column_rooms(
@@ -399,9 +401,9 @@ def _column_rooms(
     while todo:
         front = todo.pop(0)
         back = None
-        if todo and depth >= 4.4 and todo[0] in ("bathroom", "office", "bedroom", "dining_room"):
-            if rng.random() < 0.55:
-                back = todo.pop(0)
+        deep = depth >= 4.4 and bool(todo) and todo[0] in _BACK_TYPES
+        if deep and rng.random() < 0.55:
+            back = todo.pop(0)
         if back is None:
             w = max(_area(rng, front) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
             ya, yb = sorted((y_near, y_far))
@@ -449,7 +451,6 @@ def _layout(rng: np.random.Generator, n_rooms: int) -> tuple[str, list[Box]]:
         # strip along x beside them, some behind others.
         pub_order = [public[int(i)] for i in rng.permutation(len(public))]
         boxes, x = _stack(rng, pub_order, 0.0, None, 0.0, depth)
-        priv_depth = depth
         # Private rooms in two rows beside the public zone, maybe with a short
         # corridor between them (without it, rooms open onto each other).
         half = (len(order) + 1) // 2
@@ -464,7 +465,9 @@ def _layout(rng: np.random.Generator, n_rooms: int) -> tuple[str, list[Box]]:
                 if abs(bx[3] - xe) < 1e-9 and xe < end:
                     row[i] = (bx[0], bx[1], bx[2], end, bx[4])
         if not row_b:
-            row_a = [(bx[0], bx[1], bx[2], bx[3], depth) if bx[4] == y_split else bx for bx in row_a]
+            row_a = [
+                (bx[0], bx[1], bx[2], bx[3], depth) if bx[4] == y_split else bx for bx in row_a
+            ]
         boxes += row_a + row_b
         if hall:
             boxes.append(("hallway", x, y_split, end, y_split + hall))
@@ -489,11 +492,11 @@ def _layout(rng: np.random.Generator, n_rooms: int) -> tuple[str, list[Box]]:
         end_rooms = big[: int(rng.integers(1, min(2, len(big)) + 1))]
         for t in end_rooms:
             order.remove(t)
-    boxes: list[Box] = []
+    boxes = []
     x_start = 0.0
     if end_rooms:
-        end, x_start = _stack(rng, end_rooms, 0.0, None, 0.0, total)
-        boxes += end
+        end_boxes, x_start = _stack(rng, end_rooms, 0.0, None, 0.0, total)
+        boxes += end_boxes
     half = (len(order) + 1) // 2
     bottom, xb = _column_rooms(rng, order[:half], x_start, depth_b, 0.0)
     top, xt = _column_rooms(rng, order[half:], x_start, depth_b + hall_w, total)
@@ -538,14 +541,23 @@ def _shared_wall(a: _Rect, b: _Rect) -> Seg | None:
 def _outer_walls(r: _Rect, rects: list[_Rect]) -> list[Seg]:
     """Parts of a room's edges on the home's outline (no room on the other side)."""
     out = []
-    for a, b in (((r.x0, r.y0), (r.x1, r.y0)), ((r.x1, r.y0), (r.x1, r.y1)),
-                 ((r.x0, r.y1), (r.x1, r.y1)), ((r.x0, r.y0), (r.x0, r.y1))):
+    for a, b in (
+        ((r.x0, r.y0), (r.x1, r.y0)),
+        ((r.x1, r.y0), (r.x1, r.y1)),
+        ((r.x0, r.y1), (r.x1, r.y1)),
+        ((r.x0, r.y0), (r.x0, r.y1)),
+    ):
         probe_in = 0.05
         mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
         # Sample the edge: outer where the point just outside lies in no room.
         horizontal = abs(a[1] - b[1]) < 1e-9
-        n = (0.0, -1.0) if horizontal and a[1] == r.y0 else (0.0, 1.0) if horizontal else (
-            (-1.0, 0.0) if a[0] == r.x0 else (1.0, 0.0))
+        n = (
+            (0.0, -1.0)
+            if horizontal and a[1] == r.y0
+            else (0.0, 1.0)
+            if horizontal
+            else ((-1.0, 0.0) if a[0] == r.x0 else (1.0, 0.0))
+        )
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         ts = np.linspace(0.0, 1.0, max(2, int(length / 0.1) + 1))
         outer = []
@@ -564,8 +576,12 @@ def _outer_walls(r: _Rect, rects: list[_Rect]) -> list[Seg]:
                 start = None
         if best[1] - best[0] >= 2:
             t0, t1 = ts[best[0]], ts[best[1] - 1]
-            out.append(((_cm(a[0] + (b[0] - a[0]) * t0), _cm(a[1] + (b[1] - a[1]) * t0)),
-                        (_cm(a[0] + (b[0] - a[0]) * t1), _cm(a[1] + (b[1] - a[1]) * t1))))
+            out.append(
+                (
+                    (_cm(a[0] + (b[0] - a[0]) * t0), _cm(a[1] + (b[1] - a[1]) * t0)),
+                    (_cm(a[0] + (b[0] - a[0]) * t1), _cm(a[1] + (b[1] - a[1]) * t1)),
+                )
+            )
         del mx, my
     return out
 
@@ -577,7 +593,9 @@ def _floor_plan(rng: np.random.Generator, n_rooms: int) -> _Plan:
     k = math.sqrt(target / area)
     boxes = [(t, _cm(x0 * k), _cm(y0 * k), _cm(x1 * k), _cm(y1 * k)) for t, x0, y0, x1, y1 in raw]
     ids = _room_ids([b[0] for b in boxes])
-    rooms = [(rid, t, _Rect(x0, y0, x1, y1)) for rid, (t, x0, y0, x1, y1) in zip(ids, boxes, strict=True)]
+    rooms = [
+        (rid, t, _Rect(x0, y0, x1, y1)) for rid, (t, x0, y0, x1, y1) in zip(ids, boxes, strict=True)
+    ]
     for rid, t, r in rooms:
         short = min(r.x1 - r.x0, r.y1 - r.y0)
         need = 1.05 if t == "hallway" else _MIN_WIDTH.get(t, _DEFAULT_MIN_WIDTH) - 0.3
@@ -598,14 +616,14 @@ def _floor_plan(rng: np.random.Generator, n_rooms: int) -> _Plan:
     from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 
     cost = np.zeros((n, n))
-    for (i, j) in walls:
+    for i, j in walls:
         cost[i, j] = _pair_cost(rooms[i][1], rooms[j][1]) + float(rng.uniform(0.0, 1.5))
     tree = minimum_spanning_tree(csr_matrix(cost)).toarray()
     ncomp, _ = connected_components(csr_matrix(cost + cost.T), directed=False)
     if ncomp != 1:
         raise _PlanError("rooms do not connect")
     pairs = [(i, j) for (i, j) in walls if tree[i, j] > 0 or tree[j, i] > 0]
-    for (i, j) in walls:
+    for i, j in walls:
         if (i, j) in pairs:
             continue
         p = _LOOP_P.get(frozenset((rooms[i][1], rooms[j][1])), 0.05)
@@ -627,8 +645,11 @@ def _floor_plan(rng: np.random.Generator, n_rooms: int) -> _Plan:
     choices = [k for k, (_, t, _) in enumerate(rooms) if t in ("hallway", "living_room")]
     choices += [k for k, (_, t, _) in enumerate(rooms) if t == "kitchen"]
     for k in [choices[int(i)] for i in rng.permutation(len(choices))]:
-        outer = [s for s in _outer_walls(rooms[k][2], rects)
-                 if math.dist(*s) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP]
+        outer = [
+            s
+            for s in _outer_walls(rooms[k][2], rects)
+            if math.dist(*s) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP
+        ]
         if outer:
             seg = outer[int(rng.integers(len(outer)))]
             doors.append((rooms[k][0], OUTSIDE, _door_on(rng, *seg)))
@@ -645,11 +666,17 @@ def _opening_on(rng: np.random.Generator, a: tuple[float, float], b: tuple[float
     lo, hi = _WIDE_RANGE
     if room < lo:
         return _door_on(rng, a, b)
-    width = math.floor(min(float(rng.uniform(lo, hi)) if rng.random() < 0.6 else room, room) * 100) / 100
+    width = (
+        math.floor(min(float(rng.uniform(lo, hi)) if rng.random() < 0.6 else room, room) * 100)
+        / 100
+    )
     start = 0.1 + float(rng.uniform(0.0, max(0.0, room - width)))
     ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
     s = round(start, 2)
-    return ((_cm(a[0] + ux * s), _cm(a[1] + uy * s)), (_cm(a[0] + ux * (s + width)), _cm(a[1] + uy * (s + width))))
+    return (
+        (_cm(a[0] + ux * s), _cm(a[1] + uy * s)),
+        (_cm(a[0] + ux * (s + width)), _cm(a[1] + uy * (s + width))),
+    )
 
 
 def _raw_width(rng: np.random.Generator, rtype: str, depth: float) -> float:

@@ -177,7 +177,9 @@ def nearest_view(
     taken: set[tuple[int, int]] = set()
     cell = max(1, int(round(spacing / grid.resolution)))
     found: ViewGoal | None = None
-    for x, y, r, c in zip(cand_x.tolist(), cand_y.tolist(), cand_r.tolist(), cand_c.tolist(), strict=True):
+    for x, y, r, c in zip(
+        cand_x.tolist(), cand_y.tolist(), cand_r.tolist(), cand_c.tolist(), strict=True
+    ):
         bucket = (r // cell, c // cell)
         if bucket in taken:
             continue
@@ -326,9 +328,10 @@ def result_from_world(
         shortest_steps = taken_steps
     at_source = False
     if reported and ep.positive:
-        near = reported_position is not None and math.dist(
-            reported_position, ep.source.position
-        ) <= ALERT_RADIUS
+        near = (
+            reported_position is not None
+            and math.dist(reported_position, ep.source.position) <= ALERT_RADIUS
+        )
         at_source = reported_room == ep.source.room or near
     return EpisodeResult(
         episode_id=ep.id,

@@ -58,8 +58,8 @@ class VerifierModel:
     good_distance: float = 3.0
     p_miss_per_m: float = 0.10
     p_miss_occluded: float = 0.5
-    p_decoy: float = 0.12
-    p_decoy_fresh: float = 0.08
+    p_decoy: float = 0.03
+    p_decoy_fresh: float = 0.02
     same_side_rad: float = math.pi / 4
     same_range_m: float = 1.0
     p_false_other: float = 0.002

@@ -56,7 +56,7 @@ class NavigateSkill:
         self,
         backend: Backend,
         planner_name: str = "RRTConnect",
-        plan_time_s: float = 0.5,
+        plan_iterations: int = 20000,
         clearance_margin: float = 0.05,
         tolerance: float = 0.3,
         seed: int = 1,
@@ -66,7 +66,7 @@ class NavigateSkill:
         # A continuous base: follow the path with pure pursuit instead of discrete steps.
         self.follower = follower
         self.planner_name = planner_name
-        self.plan_time_s = plan_time_s
+        self.plan_iterations = plan_iterations
         self.margin = clearance_margin
         self.tolerance = tolerance
         self.seed = seed
@@ -78,7 +78,7 @@ class NavigateSkill:
         if self._cache is None or self._cache.episode != info.episode_id:
             grid = grid_from_info(info)
             planner = OmplPlanner(
-                grid, info.robot_radius + self.margin, self.planner_name, self.plan_time_s
+                grid, info.robot_radius + self.margin, self.planner_name, self.plan_iterations
             )
             self._cache = _Cache(planner, info.episode_id)
         return self._cache.planner

@@ -30,6 +30,18 @@ _PLANNERS = {
 }
 
 
+class _Iterations:
+    """A planner termination condition: true after ``limit`` checks (one per iteration)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.count = 0
+
+    def __call__(self) -> bool:
+        self.count += 1
+        return self.count > self.limit
+
+
 class PlanningError(RuntimeError):
     """No path: the start or goal is blocked, or the planner found none in time."""
 
@@ -54,7 +66,7 @@ class OmplPlanner:
         grid: GridMap,
         radius: float,
         planner: str = "RRTConnect",
-        plan_time_s: float = 0.5,
+        plan_iterations: int = 20000,
         simplify: bool = True,
     ) -> None:
         if planner not in _PLANNERS:
@@ -62,7 +74,9 @@ class OmplPlanner:
         self.grid = grid
         self.radius = radius
         self.planner_name = planner
-        self.plan_time_s = plan_time_s
+        if plan_iterations < 1:
+            raise ValueError(f"plan_iterations: expected >= 1, got {plan_iterations}")
+        self.plan_iterations = plan_iterations
         self.simplify = simplify
         self._free: NDArray[np.bool_] = grid.free_for(radius)
         rows, cols = grid.shape
@@ -143,11 +157,16 @@ class OmplPlanner:
         g[0], g[1] = goal
         ss.setStartAndGoalStates(s, g)
         t0 = time.perf_counter()
-        solved = ss.solve(self.plan_time_s)
+        # Bounded by iterations, not seconds: under any load the same plan comes out.
+        budget = _Iterations(self.plan_iterations)
+        ptc = ob.PlannerTerminationCondition(budget)
+        solved = ss.solve(ptc)
+        del ptc
         t1 = time.perf_counter()
         if not solved or not ss.haveExactSolutionPath():
             raise PlanningError(
-                "PLAN_FAILED", f"no path from {start} to {goal} in {self.plan_time_s} s"
+                "PLAN_FAILED",
+                f"no path from {start} to {goal} in {self.plan_iterations} iterations",
             )
         if self.simplify:
             ss.simplifySolution()

@@ -14,8 +14,9 @@ PlannerName = typing.Literal["RRTConnect", "RRTstar", "PRM", "KPIECE1"]
 class NavigationSettings(Document):
     planner: PlannerName = "RRTConnect"
     """The OMPL planner."""
-    plan_time_s: StrictFloat = Field(default=0.5, gt=0, le=60)
-    """Planning time per goal."""
+    plan_iterations: StrictInt = Field(default=20000, ge=1, le=10_000_000)
+    """Planner iterations per plan: a bound that does not depend on the machine's load, so
+    the same episode plans the same path on any machine."""
     clearance_margin: StrictFloat = Field(default=0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
     """Plan on the map inflated by the robot radius plus this margin."""
     seed: StrictInt = Field(default=1, ge=0, le=2**31 - 1)

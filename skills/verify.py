@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import logging
-import math
 from typing import Any, Protocol
 
 import zenoh
@@ -22,6 +21,7 @@ from interfaces.backend import Backend
 from interfaces.keys import Keys
 from interfaces.messages import ErrorCode, SimVerdict, SkillGoal, decode
 from interfaces.session import payload_bytes
+from world_model.confirmation import LOOK_REACH_M, looking_at
 from world_model.maps import GridMap, grid_from_info
 
 log = logging.getLogger(__name__)
@@ -78,7 +78,11 @@ class VlmVerifier:
 
 class VerifySkill:
     def __init__(
-        self, backend: Backend, verifier: Verifier, attach_image: bool = True, reach_m: float = 2.5
+        self,
+        backend: Backend,
+        verifier: Verifier,
+        attach_image: bool = True,
+        reach_m: float = LOOK_REACH_M,
     ) -> None:
         self.backend = backend
         self.verifier = verifier
@@ -96,20 +100,7 @@ class VerifySkill:
         info = self.backend.info()
         if self._grid is None or self._grid[0] != info.episode_id:
             self._grid = (info.episode_id, grid_from_info(info))
-        grid = self._grid[1]
-        step = grid.resolution
-        last = (x, y)
-        d = step
-        while d <= self.reach_m:
-            px, py = x + d * math.cos(yaw), y + d * math.sin(yaw)
-            cell = grid.to_cell(px, py)
-            if not grid.in_bounds(cell) or grid.room_index[cell] < 0:
-                break
-            if grid.occupied[cell] and grid.room_at(px, py) != grid.room_at(*last):
-                break  # a wall between rooms
-            last = (px, py)
-            d += step
-        return grid.room_at(*last), last
+        return looking_at(self._grid[1], x, y, yaw, self.reach_m)
 
     def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
         ctx.check()

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 from world_model.maps import GridMap
 
+# How far along the heading an alert's place is looked for: the verifier's range.
+LOOK_REACH_M = 5.0
+
 
 @dataclass(frozen=True)
 class ConfirmationPolicy:
@@ -50,7 +53,7 @@ FIRST_YES = ConfirmationPolicy(views=1)
 
 
 def looking_at(
-    grid: GridMap, x: float, y: float, yaw: float, reach_m: float = 2.5
+    grid: GridMap, x: float, y: float, yaw: float, reach_m: float = LOOK_REACH_M
 ) -> tuple[str | None, tuple[float, float]]:
     """The room and point the camera looks at: along the heading to a wall or ``reach_m``.
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from interfaces.validation import validate
+from sim_backend.agents import BaselineSettings
 from sim_backend.episode import (
     Episode,
     EpisodeError,
@@ -44,7 +45,6 @@ from sim_backend.metrics import (
     nearest_view,
     result_from_world,
 )
-from sim_backend.agents import BaselineSettings
 from sim_backend.scene import Scene, SceneError, load_scene
 from sim_backend.world import DIRECTION_MODES, SimSettings
 from world_model.confirmation import ConfirmationPolicy
@@ -429,7 +429,9 @@ def _run_jobs(
     errors: list[str] = []
     with (
         results_path.open("a", encoding="utf-8") as fh,
-        tqdm(total=sum(len(j[0]) for j in jobs), desc="bench", unit="pair", disable=not jobs) as bar,
+        tqdm(
+            total=sum(len(j[0]) for j in jobs), desc="bench", unit="pair", disable=not jobs
+        ) as bar,
     ):
 
         def record(docs: list[dict[str, Any]]) -> None:
@@ -446,7 +448,9 @@ def _run_jobs(
                 record(_task(job))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, ours, sim, baseline)) as pool:
+            with ctx.Pool(
+                workers, initializer=_init_worker, initargs=(cfg, ours, sim, baseline)
+            ) as pool:
                 for doc in pool.imap_unordered(_task, jobs, chunksize=1):
                     record(doc)
     return errors
