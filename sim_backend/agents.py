@@ -96,6 +96,7 @@ class _Body:
         self._idle = 0
         self._idle_at = -1
         self.verify_while_moving = True
+        self._reachable: NDArray[np.bool_] | None = None
 
     # --- primitive actions ----------------------------------------------------------
 
@@ -260,7 +261,10 @@ class _Body:
 
     def room_goal(self, room_id: str) -> tuple[float, float] | None:
         """The most open free cell of a room (a good place to scan from)."""
-        mask = self.grid.room_mask(room_id) & self.grid.free_for(self.r)
+        if self._reachable is None:
+            self._reachable = np.isfinite(self.field_to(self.w.x, self.w.y))
+        # Reachable cells only: a pocket walled in by furniture is no place to scan from.
+        mask = self.grid.room_mask(room_id) & self.grid.free_for(self.r) & self._reachable
         if not mask.any():
             return None
         clearance = np.where(mask, self.grid.clearance(), -1.0)

@@ -56,6 +56,7 @@ class EpisodeSettings:
     source_clearance: float = 0.2  # m from a person, box or alarm to any obstacle
     min_start_distance: float = 1.5  # m between the robot's start and the source
     distractor_p: float = 0.15
+    fall_by_furniture_p: float = 0.7  # a fallen person lies within 0.6 m of an obstacle
     low_freq_alarm_p: float = 0.25  # share of alarms that are 520 Hz rather than T3
 
     def __post_init__(self) -> None:
@@ -67,7 +68,7 @@ class EpisodeSettings:
             value = getattr(self, name)
             if not 0.0 <= value <= 5.0:
                 raise ValueError(f"{name}: expected 0–5 m, got {value}")
-        for name in ("distractor_p", "low_freq_alarm_p"):
+        for name in ("distractor_p", "low_freq_alarm_p", "fall_by_furniture_p"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {value}")
@@ -282,6 +283,11 @@ def _fallen_person(home: _Home, rng: np.random.Generator, minute: int) -> tuple[
         if room is not None:
             mask = home.grid.room_mask(room)
             cells = home.source_cells[mask[home.source_cells[:, 0], home.source_cells[:, 1]]]
+            if rng.random() < home.settings.fall_by_furniture_p:
+                # Most falls happen beside something (a bed, a bath, a sofa, a wall).
+                near = home.grid.clearance()[cells[:, 0], cells[:, 1]] <= 0.6
+                if near.any():
+                    cells = cells[near]
             for _ in range(100):
                 if len(cells) == 0:
                     break
@@ -356,6 +362,11 @@ def add_generate_parser(subparsers: argparse._SubParsersAction[argparse.Argument
     sc.add_argument("--seed", type=int, default=0)
     sc.add_argument("--out", type=Path, required=True, help="output directory")
     sc.add_argument("--pictures", action="store_true", help="also write home_XXX.png")
+    sc.add_argument(
+        "--stats",
+        action="store_true",
+        help="also print a table of each home's room graph, size and sweep cost",
+    )
     ep = sub.add_parser("episodes", help="write benchmark episodes (JSON Lines)")
     ep.add_argument("--scenes", type=Path, required=True, help="directory of scene .json files")
     ep.add_argument("--count", type=int, default=1152, help="number of episodes (default 1152)")
@@ -379,6 +390,10 @@ def run_generate(args: argparse.Namespace) -> int:
                 raise ValueError(f"--count: expected at least 1, got {args.count}")
             paths = generate_homes(args.count, args.seed, args.out, pictures=args.pictures)
             print(f"wrote {len(paths)} homes to {args.out} in {time.perf_counter() - t0:.1f} s")
+            if args.stats:
+                from sim_backend.homegen import stats_table
+
+                print(stats_table([load_scene(p) for p in paths]))
             return 0
         if args.count < 1:
             raise ValueError(f"--count: expected at least 1, got {args.count}")

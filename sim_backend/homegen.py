@@ -25,7 +25,7 @@ import numpy as np
 import scipy.ndimage as ndi
 
 from sim_backend.raster import MIN_BLOCKING_HEIGHT, rasterize
-from sim_backend.scene import OUTSIDE, Door, Room, Scene, SceneObject, save_scene
+from sim_backend.scene import OUTSIDE, Door, Room, Scene, SceneObject, Wall, save_scene
 
 ROBOT_RADIUS = 0.25
 # Homes are checked at the radius the planner keeps clear (robot plus its 5 cm margin).
@@ -123,6 +123,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("coffee_maker", (0.25, 0.3), 0.35, "on", "counter", p=0.5),
         _Item("microwave", (0.5, 0.4), 0.3, "on", "counter", p=0.6),
         _Item("shelf", (0.8, 0.35), 1.8, p=0.4),
+        _Item("kitchen_island", (1.2, 0.8), 0.9, "center", p=0.3),
+        _Item("trash_bin", (0.4, 0.35), 0.65, p=0.6),
     ),
     "dining_room": (
         _Item("dining_table", (1.6, 0.9), 0.75, "center", required=True),
@@ -130,6 +132,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("candle", (0.08, 0.08), 0.25, "on", "dining_table", p=0.5),
         _Item("shelf", (1.2, 0.45), 0.9, p=0.5),
         _Item("lamp", (0.35, 0.35), 1.6, p=0.4),
+        _Item("sideboard", (1.5, 0.45), 0.9, p=0.5),
+        _Item("plant", (0.4, 0.4), 1.2, p=0.5),
     ),
     "living_room": (
         _Item("sofa", (2.0, 0.9), 0.85, required=True),
@@ -141,6 +145,9 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("bookshelf", (0.9, 0.35), 1.9, p=0.6),
         _Item("fireplace", (1.5, 0.5), 1.0, p=0.35),
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.25),
+        _Item("armchair", (0.85, 0.85), 0.9, p=0.8, count=(1, 2)),
+        _Item("side_table", (0.5, 0.5), 0.55, p=0.6),
+        _Item("plant", (0.45, 0.45), 1.3, p=0.5),
     ),
     "bedroom": (
         _Item("bed", (1.5, 2.0), 0.6, required=True),
@@ -153,6 +160,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.2),
         _Item("desk", (1.1, 0.55), 0.75, p=0.25),
         _Item("candle", (0.08, 0.08), 0.15, "on", "nightstand", p=0.15),
+        _Item("dresser", (1.0, 0.5), 1.0, p=0.7),
+        _Item("chair", (0.45, 0.45), 0.9, p=0.3),
     ),
     "bathroom": (
         _Item("toilet", (0.4, 0.7), 0.75, required=True),
@@ -161,6 +170,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("hair_dryer", (0.25, 0.12), 0.12, "on", "sink", p=0.4),
         _Item("shelf", (0.6, 0.3), 1.5, p=0.4),
         _Item("clothes_pile", (0.5, 0.4), 0.2, "floor", p=0.2),
+        _Item("laundry_basket", (0.45, 0.4), 0.6, p=0.5),
+        _Item("cabinet", (0.6, 0.35), 0.9, p=0.4),
     ),
     "office": (
         _Item("desk", (1.4, 0.7), 0.75, required=True),
@@ -170,12 +181,16 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("lamp", (0.35, 0.35), 1.6, p=0.4),
         _Item("box", (0.5, 0.4), 0.4, p=0.4),
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.2),
+        _Item("filing_cabinet", (0.5, 0.6), 1.3, p=0.5),
+        _Item("armchair", (0.8, 0.8), 0.9, p=0.3),
     ),
     "hallway": (
         _Item("coat_stand", (0.45, 0.45), 1.8, p=0.7),
         _Item("shelf", (0.8, 0.3), 0.9, p=0.5),
         _Item("rug", (1.2, 0.7), 0.01, "center", p=0.4),
         _Item("box", (0.5, 0.4), 0.4, p=0.2),
+        _Item("shoe_rack", (0.9, 0.35), 0.5, p=0.5),
+        _Item("plant", (0.4, 0.4), 1.1, p=0.3),
     ),
 }
 # A kitchen in a home without a dining room gets a small table.
@@ -269,6 +284,54 @@ class _Plan:
 
 
 _REFURNISH_TRIES = 8
+_STUB_P = 0.5  # a large room gets a partial wall (an alcove, an L-shaped room)
+_STUB_MIN_AREA = 11.0
+
+
+def _wall_stubs(rng: np.random.Generator, plan: _Plan) -> list[tuple[str, Wall, _Rect]]:
+    """Partial walls jutting into large rooms, clear of doors: L-shaped rooms and
+    alcoves a look from the middle does not see into. (room, wall, furniture keep-out)."""
+    out = []
+    door_pts = [p for _, _, seg in plan.doors for p in (seg[0], seg[1], _mid(seg))]
+    for rid, rtype, r in plan.rooms:
+        if rtype == "hallway" or r.area < _STUB_MIN_AREA or rng.random() >= _STUB_P:
+            continue
+        w, h = r.x1 - r.x0, r.y1 - r.y0
+        for _ in range(6):
+            side = int(rng.integers(4))
+            t = float(rng.uniform(0.35, 0.65))
+            frac = float(rng.uniform(0.4, 0.6))
+            if side in (0, 2):  # from the bottom or top wall, pointing in along y
+                x = _cm(r.x0 + t * w)
+                y0 = r.y0 if side == 0 else r.y1
+                y1 = _cm(y0 + (frac * h if side == 0 else -frac * h))
+                seg = ((x, y0), (x, y1))
+            else:  # from the right or left wall, along x
+                y = _cm(r.y0 + t * h)
+                x0 = r.x1 if side == 1 else r.x0
+                x1 = _cm(x0 + (-frac * w if side == 1 else frac * w))
+                seg = ((x0, y), (x1, y))
+            if min(_point_segment(p, seg) for p in door_pts) < 1.2:
+                continue
+            (ax, ay), (bx, by) = seg
+            box = _Rect(min(ax, bx) - 0.25, min(ay, by) - 0.25, max(ax, bx) + 0.25, max(ay, by) + 0.25)
+            out.append((rid, Wall(seg, 0.1), box))
+            break
+    return out
+
+
+def _mid(seg: tuple[tuple[float, float], tuple[float, float]]) -> tuple[float, float]:
+    return ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
+
+
+def _point_segment(
+    p: tuple[float, float], seg: tuple[tuple[float, float], tuple[float, float]]
+) -> float:
+    (ax, ay), (bx, by) = seg
+    dx, dy = bx - ax, by - ay
+    n = dx * dx + dy * dy
+    t = 0.0 if n == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / n))
+    return math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy)
 
 
 def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None:
@@ -280,6 +343,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
     doors = tuple(Door(f"d{i}", (a, b), seg) for i, (a, b, seg) in enumerate(plan.doors))
     has_dining = any(t == "dining_room" for _, t, _ in plan.rooms)
     rects = {rid: (rtype, rect) for rid, rtype, rect in plan.rooms}
+    stubs = _wall_stubs(rng, plan)
 
     def furnish(rid: str, tries: int) -> list[SceneObject] | None:
         rtype, rect = rects[rid]
@@ -290,6 +354,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
             # Later tries keep only what the room must have.
             items = tuple(i for i in items if i.required or (i.parent and i.mode == "on"))
         keepouts = [_door_keepout(d.segment, rect) for d in doors if rid in d.rooms]
+        keepouts += [box for r, _, box in stubs if r == rid]
         return _furnish(rng, rid, rect, items, keepouts)
 
     furniture: dict[str, list[SceneObject]] = {}
@@ -300,7 +365,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
         furniture[rid] = placed
     # Rooms left without enough reachable floor are furnished again, then sparser.
     for tries in range(1, _REFURNISH_TRIES + 1):
-        scene = _assemble(name, rooms, doors, furniture)
+        scene = _assemble(name, rooms, doors, furniture, tuple(w for _, w, _ in stubs))
         bad = _room_problems(scene, CHECK_RADIUS)
         if not bad:
             return scene
@@ -319,6 +384,7 @@ def _assemble(
     rooms: tuple[Room, ...],
     doors: tuple[Door, ...],
     furniture: dict[str, list[SceneObject]],
+    walls: tuple[Wall, ...] = (),
 ) -> Scene:
     """The scene with object ids numbered per category in room order (``stove_0``…)."""
     counters: dict[str, int] = {}
@@ -328,7 +394,7 @@ def _assemble(
             n = counters.get(obj.category, 0)
             counters[obj.category] = n + 1
             objects.append(replace(obj, id=f"{obj.category}_{n}"))
-    return Scene(name, rooms, doors, tuple(objects))
+    return Scene(name, rooms, doors, tuple(objects), walls)
 
 
 # --- floor plan: layouts ------------------------------------------------------
@@ -707,7 +773,7 @@ def _door_on(
     width = min(round(float(rng.uniform(*DOOR_WIDTH_RANGE)), 2), math.floor(room * 100) / 100)
     if width < DOOR_WIDTH_RANGE[0]:
         raise _PlanError("wall too short for a door")
-    start = DOOR_CORNER_GAP + float(rng.uniform(0.0, room - width))
+    start = DOOR_CORNER_GAP + float(rng.uniform(0.0, max(0.0, room - width)))
     ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
     s = round(start, 2)
     p0 = (_cm(a[0] + ux * s), _cm(a[1] + uy * s))
@@ -753,7 +819,7 @@ def _corners(r: _Rect) -> tuple[tuple[float, float], ...]:
 
 _WALL_GAP = 0.08  # back of furniture to the room edge (half a wall plus a cell)
 _GAP = 0.05  # between pieces of furniture
-_DOOR_KEEPOUT = 1.0  # clear floor in front of each door
+_DOOR_KEEPOUT = 0.5  # clear floor in front of each door: enough to pass, as in furnished homes
 
 
 def _door_keepout(seg: tuple[tuple[float, float], tuple[float, float]], room: _Rect) -> _Rect:
@@ -930,3 +996,98 @@ def _find_pose(
         if check(box, blocks):
             return (x, y, yaw, wall)
     return None
+
+
+# --- statistics ---------------------------------------------------------------
+
+SCAN_STEPS = 24  # a 360° scan in 15° turns
+FORWARD_M = 0.15
+
+
+def _room_graph(scene: Scene) -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {r.id: set() for r in scene.rooms}
+    for d in scene.doors:
+        a, b = d.rooms
+        if OUTSIDE not in (a, b):
+            graph[a].add(b)
+            graph[b].add(a)
+    return graph
+
+
+def home_stats(scene: Scene, seed: int = 0) -> dict[str, float | int | str]:
+    """What makes a home hard to search, without any agent.
+
+    ``depth``: doors from the entrance room to the farthest room; ``rooms_behind``:
+    rooms two or more doors from the entrance room; ``dead_ends``: rooms with one
+    door; ``start_to_room``: median forward steps from random free spots to the
+    rooms' most open spots; ``sweep_cost``: steps of a room sweep from the entrance
+    (nearest unvisited room next, a 24-step scan in each).
+    """
+    graph = _room_graph(scene)
+    entrance = next((d.rooms[0] if d.rooms[1] == OUTSIDE else d.rooms[1])
+                    for d in scene.doors if OUTSIDE in d.rooms)
+    depth = {entrance: 0}
+    frontier = [entrance]
+    while frontier:
+        nxt = []
+        for r in frontier:
+            for n in sorted(graph[r]):
+                if n not in depth:
+                    depth[n] = depth[r] + 1
+                    nxt.append(n)
+        frontier = nxt
+    doors = [len(graph[r.id]) for r in scene.rooms]
+    grid = rasterize(scene, RESOLUTION)
+    free = grid.free_for(ROBOT_RADIUS)
+    clearance = grid.clearance()
+    goals = {}
+    labels, _ = ndi.label(free)
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    free = labels == int(np.argmax(sizes))  # the floor the robot can reach
+    for i, rid in enumerate(grid.room_ids):
+        mask = (grid.room_index == i) & free
+        if mask.any():
+            cell = np.unravel_index(int(np.argmax(np.where(mask, clearance, -1.0))), mask.shape)
+            goals[rid] = grid.to_world((int(cell[0]), int(cell[1])))
+    fields = {rid: grid.distance_field(*xy, ROBOT_RADIUS)[0] for rid, xy in goals.items()}
+    rng = np.random.default_rng(seed)
+    cells = np.argwhere(free & np.isfinite(fields[entrance]))
+    starts = cells[rng.integers(len(cells), size=20)]
+    to_room = [float(fields[rid][tuple(c)]) for c in starts for rid in fields]
+    to_room = [d for d in to_room if math.isfinite(d)]
+    # Sweep: from the entrance room's spot, always to the nearest room not yet scanned.
+    here, todo, length = entrance, set(goals) - {entrance}, 0.0
+    while todo:
+        x, y = goals[here]
+        best = min(todo, key=lambda r: float(fields[r][grid.to_cell(x, y)]))
+        length += float(fields[best][grid.to_cell(x, y)])
+        here = best
+        todo.discard(best)
+    n_halls = sum(r.type == "hallway" for r in scene.rooms)
+    return {
+        "name": scene.name,
+        "rooms": len(scene.rooms),
+        "corridors": n_halls,
+        "depth": max(depth.values()),
+        "rooms_behind": sum(1 for d in depth.values() if d >= 2),
+        "dead_ends": sum(1 for n in doors if n == 1),
+        "two_door_rooms": sum(1 for n in doors if n >= 2),
+        "doors_per_room": round(float(np.mean(doors)), 2),
+        "openings": sum(1 for d in scene.doors if d.width > 1.0 + 1e-6),
+        "area_m2": round(scene.floor_area(), 1),
+        "start_to_room": int(round(float(np.median(to_room)) / FORWARD_M)) if to_room else -1,
+        "sweep_cost": int(round(length / FORWARD_M)) + SCAN_STEPS * len(goals),
+    }
+
+
+def stats_table(scenes: Sequence[Scene]) -> str:
+    """A Markdown table of :func:`home_stats`, one row a home and a mean row."""
+    rows = [home_stats(s) for s in scenes]
+    keys = [k for k in rows[0] if k != "name"]
+    lines = ["| home | " + " | ".join(keys) + " |", "|" + "---|" * (len(keys) + 1)]
+    for r in rows:
+        lines.append(f"| {r['name']} | " + " | ".join(str(r[k]) for k in keys) + " |")
+    means = [float(np.mean([float(r[k]) for r in rows])) for k in keys]
+    lines.append("| **mean** | " + " | ".join(f"{m:.1f}" for m in means) + " |")
+    return "\n".join(lines)

@@ -36,7 +36,7 @@ ALARM_SOUNDS = ("smoke_alarm_t3", "co_alarm_t4", "low_freq_alarm_520")
 DIRECTION_MODES = ("exact", "noisy", "estimated")
 # Concentration of the von Mises error on the pseudo-truth direction: fitted to the
 # SRP-PHAT error on rendered audio in the benchmark's homes (docs/benchmark.md).
-DIRECTION_KAPPA = 4.0
+DIRECTION_KAPPA = 0.74
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,12 @@ def test_oracle_sees_the_source(home: tuple[Scene, GridMap], index: int) -> None
 
 def test_baselines_are_deterministic_and_collision_free(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
-    cases = (("df", _episodes()[0]), ("oracle", _episodes()[1]), ("random", _episodes()[0]))
+    cases = (
+        ("df", _episodes()[0]),
+        ("oracle", _episodes()[1]),
+        ("sweep", _episodes()[0]),
+        ("random", _episodes()[0]),
+    )
     for name, ep in cases:
         r1, w1 = run_baseline(name, scene, ep, grid=grid)
         r2, w2 = run_baseline(name, scene, ep, grid=grid)
@@ -67,20 +72,30 @@ def test_df_moves_toward_the_sound(home: tuple[Scene, GridMap]) -> None:
     assert world.collisions == 0
 
 
-def test_random_agent_does_not_listen(home: tuple[Scene, GridMap]) -> None:
+def test_sweep_does_not_listen(home: tuple[Scene, GridMap]) -> None:
+    scene, grid = home
+    _, world = run_baseline("sweep", scene, demo_episode(True, 7), grid=grid)
+    assert "listen" not in world.actions
+
+
+def test_random_is_a_random_policy_over_the_actions(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
     _, world = run_baseline("random", scene, demo_episode(True, 7), grid=grid)
-    assert "listen" not in world.actions
+    counts = {a: world.actions.count(a) for a in ("turn_left", "turn_right", "forward", "listen")}
+    # Every action is used, about evenly, and it never drives into anything.
+    assert all(n > 40 for n in counts.values()), counts
+    assert world.collisions == 0
+    assert len(world.actions) == world.steps
 
 
 def test_reports_only_confirmed_verdicts(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
     for ep in _episodes():
         r, w = run_baseline("df", scene, ep, grid=grid)
-        # A report needs confirm_views positive verdicts in a row.
+        # A report needs the policy's agreeing verdicts (four by default).
         assert r.reported == (r.outcome == "alert")
         if r.reported:
-            assert len(w.reported) >= 2
+            assert len(w.reported) >= 4
 
 
 def test_unknown_agent_is_refused(home: tuple[Scene, GridMap]) -> None:
@@ -104,3 +119,62 @@ def test_body_never_drives_into_a_wall(home: tuple[Scene, GridMap]) -> None:
             break
     assert world.collisions == 0
     assert not body.clear_ahead(world.yaw)
+
+
+def test_first_yes_policy_reports_on_one_verdict(home: tuple[Scene, GridMap]) -> None:
+    from world_model.confirmation import FIRST_YES
+
+    scene, grid = home
+    ep = demo_episode(True, 7)
+    r, w = run_baseline("oracle", scene, ep, grid=grid, settings=BaselineSettings(policy=FIRST_YES))
+    assert r.reported and len(w.reported) == 1
+
+
+def test_a_refused_move_spends_its_step_and_is_counted(home: tuple[Scene, GridMap]) -> None:
+    scene, grid = home
+    world = SimWorld(scene, demo_episode(True, 7), grid=grid)
+    for _ in range(200):
+        if world.step("forward").collided:
+            break
+    steps = world.steps
+    assert world.collisions == 1
+    world.step("forward")
+    assert world.steps == steps + 1 and world.collisions == 2
+
+
+def test_an_agent_that_decides_without_acting_is_stopped(home: tuple[Scene, GridMap]) -> None:
+    from sim_backend.agents import AgentStuck
+
+    scene, grid = home
+    world = SimWorld(scene, demo_episode(True, 7), grid=grid)
+    body = _Body(world, BaselineSettings(max_idle=50))
+    with pytest.raises(AgentStuck, match="without a step"):
+        while True:
+            body.tick()
+
+
+def _open_boundary_home() -> tuple[Scene, list[Episode]]:
+    """A generated home with a wide opening (≥ 2.5 m) between two rooms, and episodes."""
+    from sim_backend.episodegen import EpisodeSettings, generate_episodes
+    from sim_backend.homegen import generate_home
+
+    for seed in range(300, 400):
+        home = generate_home(seed)
+        if any(d.width >= 2.5 for d in home.doors):
+            eps = generate_episodes(
+                [("h.json", home)], 4, seed, settings=EpisodeSettings(step_budget=200)
+            )
+            return home, eps
+    raise AssertionError("no home with a wide open boundary in 100 seeds")
+
+
+@pytest.mark.parametrize("name", ["df", "sweep", "random", "oracle"])
+def test_every_agent_ends_on_homes_with_wide_open_boundaries(name: str) -> None:
+    scene, eps = _open_boundary_home()
+    grid = rasterize(scene, 0.05)
+    for ep in eps:
+        # The agent must spend its steps or end: a decision loop without steps raises.
+        r, w = run_baseline(name, scene, ep, grid=grid, settings=BaselineSettings(max_idle=500))
+        assert r.steps <= ep.step_budget
+        assert r.outcome in ("alert", "all_clear", "budget_exhausted")
+        assert w.collisions == 0

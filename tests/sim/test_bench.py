@@ -35,7 +35,7 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
         _args(
             out,
             generate=4,
-            agents="df,oracle,random",
+            agents="df,sweep,random,oracle",
             workers=2,
             trajectory="home_000-falls-pos-0000",
         ),
@@ -54,7 +54,7 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
     ):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "results.json").read_text())
-    for agent in ("df", "oracle", "random"):
+    for agent in ("df", "sweep", "random", "oracle"):
         for cls in ("falls", "fires", "all"):
             block = summary[agent][cls]
             for key in ("sr", "spl", "edfnr", "edfpr", "n", "collisions", "mean_steps", "sr_ci"):
@@ -64,20 +64,23 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
         assert summary[agent]["episodes_per_minute"] > 0
     assert "| oracle |" in (out / "results.md").read_text()
     first = bench.read_results(out / "episodes.jsonl")
-    assert len(first) == 12
+    assert len(first) == 16
 
     # A rerun skips every pair already done.
     assert (
         bench.main(
             _args(
-                out, episodes=out / "benchmark_episodes.jsonl", agents="df,oracle,random", workers=1
+                out,
+                episodes=out / "benchmark_episodes.jsonl",
+                agents="df,sweep,random,oracle",
+                workers=1,
             ),
             cfg,
         )
         == 0
     )
     assert json.loads((out / "results.json").read_text())["_run"]["pairs_run"] == 0
-    assert len(bench.read_results(out / "episodes.jsonl")) == 12
+    assert len(bench.read_results(out / "episodes.jsonl")) == 16
 
     # The same episodes in a fresh directory give the same results.
     again = tmp_path / "again"
@@ -86,7 +89,7 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
             _args(
                 again,
                 episodes=out / "benchmark_episodes.jsonl",
-                agents="df,oracle,random",
+                agents="df,sweep,random,oracle",
                 workers=1,
             ),
             cfg,
@@ -94,6 +97,31 @@ def test_baselines_bench_writes_every_output_and_resumes(tmp_path: Path) -> None
         == 0
     )
     assert _stable(bench.read_results(again / "episodes.jsonl")) == _stable(first)
+
+
+def test_a_stuck_pair_is_recorded_with_its_stack_and_the_run_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sim_backend.agents as agents
+
+    real = agents.run_baseline
+
+    def stuck_df(name: str, *a: object, **kw: object) -> object:
+        if name == "df":
+            while True:  # a loop that never spends a step
+                pass
+        return real(name, *a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(agents, "run_baseline", stuck_df)
+    monkeypatch.setattr(bench, "PAIR_LIMIT_S", 1.0)
+    out = tmp_path / "stuck"
+    rc = bench.main(_args(out, generate=1, agents="df,oracle", workers=1), load_config(None))
+    assert rc == 1  # errors are reported in the exit status
+    docs = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    errors = [d for d in docs if "error" in d]
+    assert len(errors) == 1 and errors[0]["agent"] == "df"
+    assert "PairTimeout" in errors[0]["error"] and "stuck_df" in errors[0]["stack"]
+    assert [d["agent"] for d in docs if "error" not in d] == ["oracle"]
 
 
 def test_bad_episode_file_names_the_line_and_field(

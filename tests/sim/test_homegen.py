@@ -38,7 +38,7 @@ def test_room_counts_areas_and_required_types(homes: list[Scene]) -> None:
         assert 5 <= len(home.rooms) <= 10, home.name
         assert AREA_RANGE[0] <= home.floor_area() <= AREA_RANGE[1], home.name
         types = {r.type for r in home.rooms}
-        assert {"kitchen", "living_room", "bedroom", "bathroom", "hallway"} <= types
+        assert {"kitchen", "living_room", "bedroom", "bathroom"} <= types
 
 
 def test_mean_room_count_is_about_seven() -> None:
@@ -51,7 +51,7 @@ def test_every_room_reachable_with_free_floor(homes: list[Scene]) -> None:
     for home in homes:
         assert check_home(home) == []
         grid = rasterize(home, 0.05)
-        field, _ = grid.distance_field(*home.room("hallway").centroid(), radius=0.25)
+        field, _ = grid.distance_field(*home.room("living_room").centroid(), radius=0.25)
         for i, rid in enumerate(grid.room_ids):
             reached = np.isfinite(field) & (grid.room_index == i)
             assert reached.sum() * 0.05**2 >= 1.5, (home.name, rid)
@@ -62,7 +62,11 @@ def test_doors_fit_their_walls_and_one_leads_outside(homes: list[Scene]) -> None
         outside = [d for d in home.doors if OUTSIDE in d.rooms]
         assert len(outside) == 1
         for door in home.doors:
-            assert 0.8 - 1e-6 <= door.width <= 1.0 + 1e-6, door
+            assert door.width >= 0.7 - 1e-6, door
+            if door.width > 1.0 + 1e-6:
+                # Wider openings join living, kitchen and dining areas (or a corridor to them).
+                assert set(door.rooms) & {"living_room", "kitchen", "dining_room"}, door
+                continue
             for rid in door.rooms:
                 if rid == OUTSIDE:
                     continue
@@ -70,6 +74,35 @@ def test_doors_fit_their_walls_and_one_leads_outside(homes: list[Scene]) -> None
                 for end in door.segment:
                     gap = min(math.dist(end, c) for c in corners)
                     assert gap >= DOOR_CORNER_GAP - 1e-6, (home.name, door.id, rid)
+
+
+def _graph_stats(home: Scene) -> dict[str, object]:
+    from sim_backend.homegen import home_stats
+
+    return home_stats(home)
+
+
+def test_room_graphs_are_like_real_floor_plans() -> None:
+    """Over many homes: rooms reached only through other rooms, dead ends, rooms with
+    two doors, wide openings, open plans and homes with two corridors, doors 0.7–1.0 m."""
+    homes = [generate_home(s) for s in range(200, 224)]
+    stats = [_graph_stats(h) for h in homes]
+    assert max(int(s["depth"]) for s in stats) >= 3  # type: ignore[call-overload]
+    assert all(int(s["dead_ends"]) >= 1 for s in stats)  # type: ignore[call-overload]
+    assert sum(int(s["two_door_rooms"]) >= 1 for s in stats) >= len(homes) // 2  # type: ignore[call-overload]
+    halls = [sum(r.type == "hallway" for r in h.rooms) for h in homes]
+    assert 0 in halls and 2 in halls and 1 in halls
+    doors = [d for h in homes for d in h.doors]
+    assert any(d.width > 1.3 for d in doors)  # open boundaries
+    narrow = [d.width for d in doors if d.width <= 1.0]
+    assert min(narrow) < 0.8 and max(narrow) > 0.9
+    # Some rooms are not reached from the corridor or the entrance room directly.
+    behind = 0
+    for h, s in zip(homes, stats, strict=True):
+        behind += int(s["rooms_behind"])  # type: ignore[call-overload]
+    assert behind >= len(homes) // 2
+    mean_rooms = float(np.mean([len(h.rooms) for h in homes]))
+    assert 6.0 <= mean_rooms <= 8.0
 
 
 def test_objects_inside_their_rooms_and_not_overlapping(homes: list[Scene]) -> None:

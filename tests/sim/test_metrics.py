@@ -29,7 +29,9 @@ def _result(
     s: float = 0.0,
     steps: int = 100,
     collisions: int = 0,
+    detected: bool | None = None,
 ) -> EpisodeResult:
+    at_source = (reported and positive) if detected is None else detected
     return EpisodeResult(
         episode_id=f"e{id(object())}",
         scene="s.json",
@@ -38,12 +40,16 @@ def _result(
         agent="a",
         success=success,
         spl=s,
+        step_spl=s,
         reported=reported,
         reported_correct_room=reported and positive,
+        detected=at_source,
+        false_alert=reported and not at_source,
         steps=steps,
         collisions=collisions,
         path_length=1.0,
         shortest_path=1.0,
+        shortest_steps=10,
         seen_step=1 if success else None,
         outcome="alert" if reported else "all_clear",
         verify_calls=3,
@@ -56,6 +62,8 @@ def test_spl_is_success_times_shortest_over_the_longer_path() -> None:
     assert spl(True, 4.0, 3.0) == pytest.approx(1.0)  # never above 1
     assert spl(False, 4.0, 4.0) == 0.0
     assert spl(True, 0.0, 0.0) == 1.0  # seen from the start
+    # No good view exists (or none was found): never 1 by default.
+    assert spl(True, math.inf, 3.0) == 0.0
 
 
 def test_wilson_interval_matches_a_hand_computed_case() -> None:
@@ -92,6 +100,22 @@ def test_aggregate_rates_per_class() -> None:
     assert agg["all"]["edfnr"] == pytest.approx(1 / 3)
 
 
+def test_an_alert_elsewhere_is_a_miss_and_positives_and_negatives_are_split() -> None:
+    rs = [
+        _result("falls", True, True, True, 0.8),
+        # Reported, but in another room and far from the source: missed.
+        _result("falls", True, True, True, 0.6, detected=False),
+        _result("falls", False, False, False, 0.0),
+        _result("falls", False, True, False, 0.4),
+    ]
+    f = aggregate(rs)["falls"]
+    assert f["edfnr"] == pytest.approx(0.5)
+    assert f["misplaced_alerts"] == 1
+    assert f["positive"]["sr"] == 1.0 and f["negative"]["sr"] == pytest.approx(0.5)
+    assert f["positive"]["spl"] == pytest.approx(0.7)
+    assert f["negative"]["step_spl"] == pytest.approx(0.2)
+
+
 def test_aggregate_of_nothing_is_nan_not_an_error() -> None:
     agg = aggregate([])
     assert agg["all"]["n"] == 0 and math.isnan(agg["all"]["sr"])
@@ -112,22 +136,39 @@ def home():  # type: ignore[no-untyped-def]
     return scene, rasterize(scene, 0.05)
 
 
-def test_shortest_view_path_is_zero_when_seen_from_the_start(home) -> None:  # type: ignore[no-untyped-def]
-    scene, grid = home
-    ep = demo_episode(positive=True)
+def _good_view_start(scene, grid, ep):  # type: ignore[no-untyped-def]
+    """A start about 1.3 m from the person, facing it, with a good view of it."""
     sx, sy = ep.source.position
-    # A start about 1.5 m from the person, facing it, from which it is in view.
-    near = None
-    for k in range(8):
-        a = k * math.pi / 4
-        x, y = sx + 1.5 * math.cos(a), sy + 1.5 * math.sin(a)
+    for k in range(16):
+        a = k * math.pi / 8
+        x, y = sx + 1.3 * math.cos(a), sy + 1.3 * math.sin(a)
         if grid.is_free(x, y, 0.25):
             cand = replace(ep, id=f"near-{k}", start=(x, y, a + math.pi))
-            if SimWorld(scene, cand, grid=grid).seen_step == 0:
-                near = cand
-                break
+            if SimWorld(scene, cand, grid=grid).good_view():
+                return cand
+    return None
+
+
+def test_shortest_view_path_is_zero_when_seen_from_the_start(home) -> None:  # type: ignore[no-untyped-def]
+    scene, grid = home
+    near = _good_view_start(scene, grid, demo_episode(positive=True))
     assert near is not None
     assert shortest_view_path(scene, grid, near) == pytest.approx(0.0, abs=1e-6)
+    # The start pose does not count as success: the agent must get there by its moves.
+    assert SimWorld(scene, near, grid=grid).seen_step is None
+
+
+def test_nearest_view_is_a_good_view_within_three_metres(home) -> None:  # type: ignore[no-untyped-def]
+    from sim_backend import camera
+    from sim_backend.metrics import nearest_view
+
+    scene, grid = home
+    ep = demo_episode(positive=True)
+    goal = nearest_view(scene, grid, ep)
+    assert goal is not None and goal.steps >= goal.length / 0.15
+    w = SimWorld(scene, replace(ep, start=(goal.x, goal.y, goal.yaw)), grid=grid)
+    assert w.good_view()
+    assert camera.footprint_distance(w.source_item, goal.x, goal.y) <= 3.0
 
 
 def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(home) -> None:  # type: ignore[no-untyped-def]
@@ -137,17 +178,29 @@ def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(home) -> None:
     sx, sy = ep.source.position
     straight = math.dist(ep.start[:2], (sx, sy))
     assert math.isfinite(d)
-    assert straight - 5.0 - 1.0 <= d <= 3 * straight
+    assert straight - 3.0 - 1.0 <= d <= 3 * straight
 
 
 def test_spl_from_a_world_uses_the_path_until_first_seen(home) -> None:  # type: ignore[no-untyped-def]
+    from sim_backend.metrics import ViewGoal
+
     scene, grid = home
     ep = demo_episode(positive=True)
     w = SimWorld(scene, ep, grid=grid)
-    w.seen_step, w.seen_path_length, w.path_length = 40, 6.0, 9.0
-    r = result_from_world(w, "x", "alert", True, "office", 0.1, 3.0)
-    assert r.success and r.spl == pytest.approx(0.5)
-    assert r.reported_correct_room
+    w.seen_step, w.seen_path_length, w.path_length = 80, 6.0, 9.0
+    goal = ViewGoal(0.0, 0.0, 0.0, 3.0, 40)
+    r = result_from_world(w, "x", "alert", True, "office", 0.1, goal)
+    assert r.success and r.spl == pytest.approx(0.5) and r.step_spl == pytest.approx(0.5)
+    assert r.reported_correct_room and r.detected
     # An estimate longer than the driven path is clamped: that path reached a view.
-    r2 = result_from_world(w, "x", "alert", True, "kitchen", 0.1, 7.5)
+    r2 = result_from_world(w, "x", "alert", True, "kitchen", 0.1, ViewGoal(0, 0, 0, 7.5, 90))
     assert r2.spl == pytest.approx(1.0) and not r2.reported_correct_room
+    # An alert in another room counts when it is within 1.5 m of the source ...
+    near = (ep.source.position[0] + 1.0, ep.source.position[1])
+    r3 = result_from_world(w, "x", "alert", True, "kitchen", 0.1, goal, near)
+    assert r3.detected and not r3.false_alert
+    # ... and is a miss and a false positive when it is not.
+    assert not r2.detected and r2.false_alert
+    # No good view at all: no SPL of 1 by default.
+    r4 = result_from_world(w, "x", "alert", True, "office", 0.1, None)
+    assert r4.spl == 0.0 and r4.step_spl == 0.0
