@@ -284,7 +284,7 @@ class _Plan:
 
 
 _REFURNISH_TRIES = 8
-_STUB_P = 0.5  # a large room gets a partial wall (an alcove, an L-shaped room)
+_STUB_P = 0.7  # a large room gets a partial wall (an alcove, an L-shaped room)
 _STUB_MIN_AREA = 11.0
 
 

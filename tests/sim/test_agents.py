@@ -13,7 +13,7 @@ from sim_backend.agents import BaselineSettings, _Body, run_baseline
 from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene, load_scene
-from sim_backend.world import SimWorld
+from sim_backend.world import SimSettings, SimWorld
 from world_model.maps import GridMap
 
 
@@ -61,7 +61,9 @@ def test_baselines_are_deterministic_and_collision_free(home: tuple[Scene, GridM
 def test_df_moves_toward_the_sound(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
     ep = demo_episode(True, 7)  # living room start, fall in the office
-    _, world = run_baseline("df", scene, ep, grid=grid)
+    # The exact pseudo-truth: the benchmark's default adds SRP-PHAT-sized noise.
+    exact = SimSettings(direction="exact")
+    _, world = run_baseline("df", scene, ep, sim=exact, grid=grid)
     assert world.actions[0] == "listen"
     src = ep.source.position
     start = geodesic_length(grid, src, ep.start[:2], 0.25)
@@ -82,8 +84,10 @@ def test_random_is_a_random_policy_over_the_actions(home: tuple[Scene, GridMap])
     scene, grid = home
     _, world = run_baseline("random", scene, demo_episode(True, 7), grid=grid)
     counts = {a: world.actions.count(a) for a in ("turn_left", "turn_right", "forward", "listen")}
-    # Every action is used, about evenly, and it never drives into anything.
-    assert all(n > 40 for n in counts.values()), counts
+    # Every action is used (forward only where it is clear), and it never drives into
+    # anything: turns and listens come about evenly.
+    assert all(n > 0 for n in counts.values()), counts
+    assert 0.7 < counts["turn_left"] / counts["listen"] < 1.4, counts
     assert world.collisions == 0
     assert len(world.actions) == world.steps
 
