@@ -285,7 +285,7 @@ class _Plan:
 
 _REFURNISH_TRIES = 8
 _STUB_P = 0.7  # a large room gets a partial wall (an alcove, an L-shaped room)
-_STUB_MIN_AREA = 11.0
+_STUB_MIN_AREA = 9.0
 
 
 def _wall_stubs(rng: np.random.Generator, plan: _Plan) -> list[tuple[str, Wall, _Rect]]:
@@ -314,7 +314,8 @@ def _wall_stubs(rng: np.random.Generator, plan: _Plan) -> list[tuple[str, Wall, 
             if min(_point_segment(p, seg) for p in door_pts) < 1.2:
                 continue
             (ax, ay), (bx, by) = seg
-            box = _Rect(min(ax, bx) - 0.25, min(ay, by) - 0.25, max(ax, bx) + 0.25, max(ay, by) + 0.25)
+            pad = 0.25  # no furniture right against the stub
+            box = _Rect(min(ax, bx) - pad, min(ay, by) - pad, max(ax, bx) + pad, max(ay, by) + pad)
             out.append((rid, Wall(seg, 0.1), box))
             break
     return out
@@ -449,9 +450,10 @@ def _area(rng: np.random.Generator, rtype: str) -> float:
     return float(rng.uniform(lo, hi))
 
 
-Box = tuple[str, float, float, float, float]
-# Rooms that may lie behind another, reached only through it.
-_BACK_TYPES = ("bathroom", "office", "bedroom", "dining_room")  # type, x0, y0, x1, y1
+Box = tuple[str, float, float, float, float]  # type, x0, y0, x1, y1
+# Rooms that may lie behind another, reached only through it (where the strip is deep).
+_BACK_TYPES = ("bathroom", "office", "bedroom", "dining_room")
+_BACK_P = 0.8
 
 
 def _column_rooms(
@@ -468,7 +470,7 @@ def _column_rooms(
         front = todo.pop(0)
         back = None
         deep = depth >= 4.4 and bool(todo) and todo[0] in _BACK_TYPES
-        if deep and rng.random() < 0.55:
+        if deep and rng.random() < _BACK_P:
             back = todo.pop(0)
         if back is None:
             w = max(_area(rng, front) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
@@ -1024,8 +1026,11 @@ def home_stats(scene: Scene, seed: int = 0) -> dict[str, float | int | str]:
     (nearest unvisited room next, a 24-step scan in each).
     """
     graph = _room_graph(scene)
-    entrance = next((d.rooms[0] if d.rooms[1] == OUTSIDE else d.rooms[1])
-                    for d in scene.doors if OUTSIDE in d.rooms)
+    entrance = next(
+        (d.rooms[0] if d.rooms[1] == OUTSIDE else d.rooms[1])
+        for d in scene.doors
+        if OUTSIDE in d.rooms
+    )
     depth = {entrance: 0}
     frontier = [entrance]
     while frontier:

@@ -499,6 +499,48 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+def _ci(block: dict[str, Any], key: str) -> str:
+    v = block.get(key)
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    lo, hi = block[f"{key}_ci"]
+    return f"{v:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def research_tables(summary: dict[str, Any], agents: Sequence[str]) -> str:
+    """The research's tables: per class AG SR, AG SPL, step SPL, EDFNR, EDFPR with
+    95 % intervals, and AG SR / SPL on positives and negatives separately."""
+    out: list[str] = []
+    for cls in ("falls", "fires"):
+        out += [
+            f"**{cls.capitalize()}**",
+            "",
+            "| Agent | AG SR | AG SPL | step SPL | EDFNR | EDFPR | AG SR + | AG SR − "
+            "| AG SPL + | AG SPL − | collisions/ep | n |",
+            "|" + "---|" * 12,
+        ]
+        for a in agents:
+            b = summary[a][cls]
+            pos, neg = b.get("positive", {}), b.get("negative", {})
+            cells = [
+                a,
+                _ci(b, "sr"),
+                _ci(b, "spl"),
+                _ci(b, "step_spl"),
+                _ci(b, "edfnr"),
+                _ci(b, "edfpr"),
+                _f(pos.get("sr")),
+                _f(neg.get("sr")),
+                _f(pos.get("spl")),
+                _f(neg.get("spl")),
+                _f(b.get("collisions_per_episode")),
+                str(b["n"]),
+            ]
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def write_outputs(
     out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult], agents: Sequence[str]
 ) -> None:
@@ -540,8 +582,11 @@ def write_outputs(
         "",
         markdown_table(summary, agents),
         "",
-        "AG SR / AG SPL: source seen (oracle stopping); EDFNR: positives not reported; "
-        "EDFPR: negatives reported.",
+        research_tables(summary, agents),
+        "",
+        "AG SR / AG SPL: navigated to a good view of the source (≥ 4 % of the frame, ≤ 3 m, "
+        "line of sight), oracle stopping; EDFNR: positives with no alert at the source; "
+        "EDFPR: negatives reported. Brackets: 95 % intervals.",
         "",
     ]
     atomic_write_text(out / "results.md", "\n".join(md))

@@ -97,9 +97,7 @@ def test_room_graphs_are_like_real_floor_plans() -> None:
     narrow = [d.width for d in doors if d.width <= 1.0]
     assert min(narrow) < 0.8 and max(narrow) > 0.9
     # Some rooms are not reached from the corridor or the entrance room directly.
-    behind = 0
-    for h, s in zip(homes, stats, strict=True):
-        behind += int(s["rooms_behind"])  # type: ignore[call-overload]
+    behind = sum(int(s["rooms_behind"]) for s in stats)  # type: ignore[call-overload]
     assert behind >= len(homes) // 2
     mean_rooms = float(np.mean([len(h.rooms) for h in homes]))
     assert 6.0 <= mean_rooms <= 8.0
