@@ -75,6 +75,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --generate (default 0)")
     parser.add_argument(
+        "--sigma",
+        type=float,
+        default=0.05,
+        help="--generate: heatmap noise std (default 0.05; the research's table adds 0.15, 1.0)",
+    )
+    parser.add_argument(
+        "--periodic-falls",
+        action="store_true",
+        help="--generate: falls call for help periodically (the research's ablation row)",
+    )
+    parser.add_argument(
         "--agents",
         default="ours,df,sweep,random,oracle",
         help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
@@ -272,7 +283,9 @@ def _parse_agents(text: str) -> list[str]:
     return list(dict.fromkeys(agents))
 
 
-def _generate(n: int, seed: int, out: Path) -> Path:
+def _generate(
+    n: int, seed: int, out: Path, sigma: float = 0.05, periodic_falls: bool = False
+) -> Path:
     from sim_backend.episodegen import generate_episodes
     from sim_backend.homegen import generate_homes
 
@@ -280,7 +293,7 @@ def _generate(n: int, seed: int, out: Path) -> Path:
         raise ValueError(f"--generate: expected at least 1 episode, got {n}")
     paths = generate_homes(max(1, n // 32), seed, out / "homes")
     scenes = [(p.relative_to(out).as_posix(), load_scene(p)) for p in paths]
-    episodes = generate_episodes(scenes, n, seed)
+    episodes = generate_episodes(scenes, n, seed, sigma=sigma, periodic_falls=periodic_falls)
     target = out / GENERATED_FILE
     save_episodes(episodes, target)
     return target
@@ -348,7 +361,13 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         out: Path = args.out
         out.mkdir(parents=True, exist_ok=True)
         generated = args.generate is not None
-        ep_file = _generate(args.generate, args.seed, out) if generated else args.episodes
+        if args.sigma < 0:
+            raise ValueError(f"--sigma: expected a value >= 0, got {args.sigma}")
+        ep_file = (
+            _generate(args.generate, args.seed, out, args.sigma, args.periodic_falls)
+            if generated
+            else args.episodes
+        )
         episodes = load_episodes(ep_file)
         if args.limit is not None:
             episodes = episodes[: args.limit]

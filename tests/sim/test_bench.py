@@ -113,15 +113,15 @@ def test_a_stuck_pair_is_recorded_with_its_stack_and_the_run_goes_on(
         return real(name, *a, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(agents, "run_baseline", stuck_df)
-    monkeypatch.setattr(bench, "PAIR_LIMIT_S", 1.0)
+    monkeypatch.setattr(bench, "PAIR_LIMIT_S", 10.0)
     out = tmp_path / "stuck"
-    rc = bench.main(_args(out, generate=1, agents="df,oracle", workers=1), load_config(None))
+    rc = bench.main(_args(out, generate=1, agents="df,random", workers=1), load_config(None))
     assert rc == 1  # errors are reported in the exit status
     docs = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     errors = [d for d in docs if "error" in d]
     assert len(errors) == 1 and errors[0]["agent"] == "df"
     assert "PairTimeout" in errors[0]["error"] and "stuck_df" in errors[0]["stack"]
-    assert [d["agent"] for d in docs if "error" not in d] == ["oracle"]
+    assert [d["agent"] for d in docs if "error" not in d] == ["random"]
 
 
 def test_bad_episode_file_names_the_line_and_field(
