@@ -285,7 +285,7 @@ class _Plan:
 
 _REFURNISH_TRIES = 8
 _STUB_P = 0.7  # a large room gets a partial wall (an alcove, an L-shaped room)
-_STUB_MIN_AREA = 9.0
+_STUB_MIN_AREA = 11.0
 
 
 def _wall_stubs(rng: np.random.Generator, plan: _Plan) -> list[tuple[str, Wall, _Rect]]:
@@ -453,7 +453,7 @@ def _area(rng: np.random.Generator, rtype: str) -> float:
 Box = tuple[str, float, float, float, float]  # type, x0, y0, x1, y1
 # Rooms that may lie behind another, reached only through it (where the strip is deep).
 _BACK_TYPES = ("bathroom", "office", "bedroom", "dining_room")
-_BACK_P = 0.8
+_BACK_P = 0.55
 
 
 def _column_rooms(
