@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 from world_model.maps import GridMap
 
-# How far along the heading an alert's place is looked for: the verifier's range.
-LOOK_REACH_M = 5.0
+# How far along the heading the place of what was seen is taken: a look's reach.
+LOOK_REACH_M = 2.5
 
 
 @dataclass(frozen=True)

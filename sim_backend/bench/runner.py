@@ -212,7 +212,8 @@ def run_pair(
         ws.turn_deg,
     )
     outcome = out.outcome if out is not None else "failed"
-    found = run.incident.found or {} if run.incident is not None else {}
+    incident = getattr(run, "runner_incident", None)
+    found = (incident.found or {}) if incident is not None else {}
     point = found.get("view_point")
     result = result_from_world(
         w,
