@@ -387,7 +387,12 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     policy = ConfirmationPolicy(views=args.confirm_views)
     if hasattr(cfg, "tree"):
         # The tree confirms as the baselines do: one policy for every agent.
-        cfg = replace(cfg, tree=replace(cfg.tree, confirm_views=policy.views))
+        tree = validate(
+            type(cfg.tree),
+            {**cfg.tree.model_dump(), "confirm_views": policy.views},
+            "--confirm-views",
+        )
+        cfg = cfg.model_copy(update={"tree": tree})
     sim = SimSettings(direction=args.direction)
     baseline = BaselineSettings(policy=policy)
     results_path = out / RESULTS_FILE
@@ -519,7 +524,7 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _ci(block: dict[str, Any], key: str) -> str:
+def _with_ci(block: dict[str, Any], key: str) -> str:
     v = block.get(key)
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
@@ -544,11 +549,11 @@ def research_tables(summary: dict[str, Any], agents: Sequence[str]) -> str:
             pos, neg = b.get("positive", {}), b.get("negative", {})
             cells = [
                 a,
-                _ci(b, "sr"),
-                _ci(b, "spl"),
-                _ci(b, "step_spl"),
-                _ci(b, "edfnr"),
-                _ci(b, "edfpr"),
+                _with_ci(b, "sr"),
+                _with_ci(b, "spl"),
+                _with_ci(b, "step_spl"),
+                _with_ci(b, "edfnr"),
+                _with_ci(b, "edfpr"),
                 _f(pos.get("sr")),
                 _f(neg.get("sr")),
                 _f(pos.get("spl")),
