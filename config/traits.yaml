@@ -48,6 +48,16 @@ categories:
   wardrobe:       {fire: 0.01, trip: 0.01, child_danger: 0.15}
   counter:        {fire: 0.01, trip: 0.01, child_danger: 0.05}
   coat_stand:     {fire: 0.01, trip: 0.10, child_danger: 0.15}
+  armchair:       {fire: 0.03, trip: 0.04, child_danger: 0.03}
+  side_table:     {fire: 0.01, trip: 0.08, child_danger: 0.10}
+  sideboard:      {fire: 0.01, trip: 0.02, child_danger: 0.05}
+  dresser:        {fire: 0.01, trip: 0.02, child_danger: 0.15}
+  cabinet:        {fire: 0.01, trip: 0.02, child_danger: 0.10}
+  filing_cabinet: {fire: 0.01, trip: 0.02, child_danger: 0.15}
+  kitchen_island: {fire: 0.02, trip: 0.03, child_danger: 0.10}
+  trash_bin:      {fire: 0.03, trip: 0.10, child_danger: 0.10}
+  laundry_basket: {fire: 0.01, trip: 0.20, child_danger: 0.05}
+  plant:          {fire: 0.01, trip: 0.08, child_danger: 0.10}
   safe:           {fire: 0.01, trip: 0.02, child_danger: 0.05}
   shoe_rack:      {fire: 0.01, trip: 0.25, child_danger: 0.03}
   # on the floor
