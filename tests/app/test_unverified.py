@@ -14,6 +14,7 @@ from interfaces.session import payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
 from robot_app.launch import run_episode
+from sim_backend.world import SimSettings
 from tests.perception.vlm_server import Behaviour, ScriptedVlmServer, unused_port
 
 
@@ -34,7 +35,9 @@ def _run_with_vlm(
         overrides={"verify.backend": "vlm", "vlm.base_url": base_url, "vlm.timeout_s": 2.0}
     )
     t0 = time.monotonic()  # the demo episode's sound plays as it starts
-    run = run_episode(example_scene, demo_episode(positive=True), cfg, session=session)
+    # The exact pseudo-truth direction: the reasoning names the room it points to.
+    exact = SimSettings(direction="exact")
+    run = run_episode(example_scene, demo_episode(positive=True), cfg, exact, session=session)
     got.wait(5.0)
     sub.undeclare()
     return alerts, (t_alert[0] - t0) if t_alert else float("inf"), run
