@@ -49,6 +49,7 @@ def _prompt_path(path: str | Path) -> Path:
     shipped = _CONFIG.parent / p
     return shipped if shipped.is_file() else p
 
+
 # What each trait asks, completing "how likely is a {object} to ...".
 TRAIT_QUESTIONS: dict[str, str] = {
     "fire": "cause a fire",
