@@ -212,8 +212,12 @@ def run_pair(
         ws.turn_deg,
     )
     outcome = out.outcome if out is not None else "failed"
+    # The confirmed view, where the tree's record keeps it (room-only detection without).
     incident = getattr(run, "runner_incident", None)
-    found = (incident.found or {}) if incident is not None else {}
+    found = getattr(incident, "found", None)
+    if found is None:
+        found = getattr(getattr(incident, "report", None), "finding", None)
+    found = found if isinstance(found, dict) else {}
     point = found.get("view_point")
     result = result_from_world(
         w,
