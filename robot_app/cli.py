@@ -14,6 +14,9 @@
     home-emergency forget [--older-than-days N]      delete the routine and acknowledged alerts
     home-emergency eval audio                        the listening path on held-out recordings
     home-emergency train audio                       rebuild the audio corpus and the learned model
+    home-emergency sweep FILE.yaml                   a grid of benchmark runs, one table
+    home-emergency train ppo|ffo --out DIR           train a learned baseline
+    home-emergency eval audio                        sound-event detection figures
     home-emergency config check|reference|schemas    validate the config; document the formats
 
 User errors (a bad config, scene or episode file, an endpoint that does not
@@ -133,6 +136,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench.main(args, _config(args), ours=ours)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from robot_app.launch import run_episode
+    from sim_backend.bench import sweep
+
+    return sweep.main(args, _config(args), ours=run_episode)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from sim_backend.learned.cli import run_train
+
+    return run_train(args)
+
+
 def cmd_explore(args: argparse.Namespace) -> int:
     from robot_app import explore
 
@@ -193,6 +209,8 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "config": ("check the config; print its reference; write the file formats' JSON Schemas", True),
     "routine": ("the person's learned routine", True),
     "forget": ("delete the learned routine and acknowledged alerts (with images)", True),
+    "sweep": ("a grid of benchmark runs (agents, presets, noise, seeds) into one table", True),
+    "train": ("train the learned baselines: `train ppo` or `train ffo`", False),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
     "train": ("`train audio`: rebuild the sound corpus and the learned model", False),
 }
@@ -326,7 +344,22 @@ def _add_config(c: argparse.ArgumentParser) -> None:
     c.set_defaults(func=cmd_config)
 
 
+def _add_sweep(sw: argparse.ArgumentParser) -> None:
+    sw.add_argument("file", type=Path, help="sweep file (YAML)")
+    sw.add_argument("--out", type=Path, default=None, help="results folder (overrides the file's)")
+    sw.set_defaults(func=cmd_sweep)
+
+
+def _add_train(tr: argparse.ArgumentParser) -> None:
+    from sim_backend.learned.cli import add_train_parsers
+
+    add_train_parsers(tr.add_subparsers(dest="train_what", required=True))
+    tr.set_defaults(func=cmd_train)
+
+
 _BUILDERS = {
+    "sweep": _add_sweep,
+    "train": _add_train,
     "config": _add_config,
     "certs": _add_certs,
     "demo": _add_demo,

@@ -18,7 +18,6 @@ import csv
 import io
 import json
 import math
-import multiprocessing as mp
 import signal
 import sys
 import threading
@@ -31,6 +30,7 @@ from typing import Any
 
 from interfaces.validation import validate
 from sim_backend.agents import BaselineSettings
+from sim_backend.bench.executor import Executor, make_executor
 from sim_backend.episode import (
     Episode,
     EpisodeError,
@@ -91,6 +91,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
     )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument(
+        "--executor",
+        default="local",
+        help="where pairs run: local (process pool, default), dask-local (a Dask cluster "
+        "on 127.0.0.1 with --workers processes) or a Dask scheduler address tcp://HOST:PORT",
+    )
     parser.add_argument("--out", type=Path, help="output directory (required to run)")
     parser.add_argument(
         "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
@@ -363,6 +369,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
             raise ValueError(f"--limit: expected at least 1, got {args.limit}")
         if args.out is None:
             raise ValueError("--out: required (the directory for the results)")
+        executor = make_executor(getattr(args, "executor", "local"), args.workers)
         out: Path = args.out
         out.mkdir(parents=True, exist_ok=True)
         generated = args.generate is not None
@@ -411,7 +418,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         if (todo := tuple(a for a in order if (a, e.id) not in done))
     ]
     t0 = time.perf_counter()
-    errors = _run_jobs(jobs, cfg, ours, args.workers, results_path, sim, baseline)
+    errors = _run_jobs(jobs, cfg, ours, executor, results_path, sim, baseline)
     run_s = time.perf_counter() - t0
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
@@ -448,7 +455,7 @@ def _run_jobs(
     jobs: list[tuple[tuple[str, ...], dict[str, Any], str]],
     cfg: Any,
     ours: OursRunner | None,
-    workers: int,
+    executor: Executor,
     results_path: Path,
     sim: SimSettings | None = None,
     baseline: BaselineSettings | None = None,
@@ -462,26 +469,14 @@ def _run_jobs(
             total=sum(len(j[0]) for j in jobs), desc="bench", unit="pair", disable=not jobs
         ) as bar,
     ):
-
-        def record(docs: list[dict[str, Any]]) -> None:
+        init_args = (cfg, ours, sim, baseline)
+        for docs in executor.map_unordered(_task, jobs, _init_worker, init_args):
             for doc in docs:
                 if "error" in doc:
                     errors.append(str(doc["error"]))
                 fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
             fh.flush()
             bar.update(len(docs))
-
-        if workers == 1 or len(jobs) <= 1:
-            _init_worker(cfg, ours, sim, baseline)
-            for job in jobs:
-                record(_task(job))
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(
-                workers, initializer=_init_worker, initargs=(cfg, ours, sim, baseline)
-            ) as pool:
-                for doc in pool.imap_unordered(_task, jobs, chunksize=1):
-                    record(doc)
     return errors
 
 
