@@ -46,6 +46,7 @@ from sim_backend.world import SimSettings, SimWorld
 
 ENV_ID = "HomeEmergency-v0"
 ACTIONS = ("turn_left", "turn_right", "forward", "listen")
+CHANNELS = 4  # the simulated robot's microphones
 
 # Reward terms of the research's PPO baseline.
 REWARD_CLOSER = 1.0
@@ -95,6 +96,70 @@ def _spectrogram(pcm: NDArray[np.float32], bands: int, frames: int) -> NDArray[n
     return np.clip(out, -10.0, 10.0)
 
 
+class Observer:
+    """Builds the environment's observations from a running world (also used by the agents)."""
+
+    def __init__(
+        self,
+        world: SimWorld,
+        image_size: int = 64,
+        map_cells: int = 64,
+        map_resolution: float = 0.1,
+        bands: int = 32,
+        frames: int = 32,
+    ) -> None:
+        self.world = world
+        self._cells, self._map_res = map_cells, map_resolution
+        self._bands, self._frames = bands, frames
+        self._camera = CameraModel(width=image_size, height=image_size, hfov_deg=90.0)
+        self._heat_grid = self._heat(world, world.episode)
+        self._spec = np.zeros((CHANNELS, bands, frames), np.float32)
+
+    def hear(self) -> None:
+        """Take in the window the robot just collected."""
+        pcm, _ = self.world.listen()
+        self._spec = _spectrogram(pcm, self._bands, self._frames)
+
+    @staticmethod
+    def _heat(w: SimWorld, episode: Episode) -> NDArray[np.float32]:
+        lut = np.zeros(len(w.grid.room_ids) + 1, dtype=np.float32)
+        for i, room in enumerate(w.grid.room_ids):
+            lut[i] = float(np.clip(episode.heatmap.get(room, 0.0), 0.0, 1.0))
+        idx = np.where(w.grid.room_index >= 0, w.grid.room_index, len(w.grid.room_ids))
+        heat: NDArray[np.float32] = lut[idx]
+        return heat
+
+    def _crop(self, values: NDArray[Any], fill: float) -> NDArray[Any]:
+        """An egocentric crop of a map layer: robot at the centre, its heading up."""
+        w = self.world
+        n, res = self._cells, self._map_res
+        k = (np.arange(n) - (n - 1) / 2.0) * res
+        fwd, side = np.meshgrid(k[::-1], k, indexing="ij")  # row 0 is farthest ahead
+        c, s = math.cos(w.yaw), math.sin(w.yaw)
+        xs = w.x + fwd * c + side * s
+        ys = w.y + fwd * s - side * c
+        g = w.grid
+        cols = np.floor((xs - g.origin[0]) / g.resolution).astype(int)
+        rows = np.floor((ys - g.origin[1]) / g.resolution).astype(int)
+        inside = (rows >= 0) & (rows < g.shape[0]) & (cols >= 0) & (cols < g.shape[1])
+        out = np.full((n, n), fill, dtype=values.dtype)
+        out[inside] = values[rows[inside], cols[inside]]
+        return out
+
+    def observe(self) -> dict[str, NDArray[Any]]:
+        w = self.world
+        frame = render(w.scene, w.grid, (w.x, w.y, w.yaw), [w.source_item], self._camera)
+        depth = np.clip(np.nan_to_num(frame.depth, nan=10.0, posinf=10.0), 0.0, 10.0)
+        return {
+            "rgb": np.ascontiguousarray(frame.rgb, dtype=np.uint8),
+            "depth": np.asarray(depth, dtype=np.float32)[:, :, None],
+            "spectrogram": self._spec.copy(),
+            "pose": np.array([w.x, w.y, math.sin(w.yaw), math.cos(w.yaw)], dtype=np.float32),
+            "occupancy": self._crop(w.grid.occupied.astype(np.uint8), 1),
+            "room_heat": self._crop(self._heat_grid, 0.0).astype(np.float32),
+        }
+
+
 class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
     """The AudioGoal task over episode files (see the module docstring)."""
 
@@ -135,9 +200,9 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         self._bands, self._frames = spectrogram_bands, spectrogram_frames
         self._found_fraction, self._found_distance = found_fraction, found_distance
         self._budget = step_budget
-        self._camera = CameraModel(width=image_size, height=image_size, hfov_deg=90.0)
+        self._image_size = image_size
         self._scenes: dict[str, Scene] = {}
-        channels = 4
+        channels = CHANNELS
         self.action_space: spaces.Discrete = spaces.Discrete(len(ACTIONS))
         self.observation_space = spaces.Dict(  # type: ignore[assignment]
             {
@@ -152,9 +217,8 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
             }
         )
         self.world: SimWorld | None = None
+        self._observer: Observer | None = None
         self._dist: NDArray[np.float64] | None = None
-        self._spec = np.zeros((channels, spectrogram_bands, spectrogram_frames), np.float32)
-        self._heat_grid: NDArray[np.float32] | None = None
         self._last_d = math.inf
 
     # --- the Gymnasium contract --------------------------------------------------------
@@ -173,18 +237,19 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         self.world = w
         src = episode.source.position
         self._dist, _ = w.grid.distance_field(src[0], src[1], w.settings.robot_radius)
-        self._heat_grid = self._heat(w, episode)
+        self._observer = Observer(
+            w, self._image_size, self._cells, self._map_res, self._bands, self._frames
+        )
         # The sound has just happened: the first observation carries it.
-        pcm, _ = w.listen()
-        self._spec = _spectrogram(pcm, self._bands, self._frames)
+        self._observer.hear()
         self._last_d = self._geodesic()
-        return self._obs(), self._info(found=False)
+        return self._observer.observe(), self._info(found=False)
 
     def step(
         self, action: np.int64 | int
     ) -> tuple[dict[str, NDArray[Any]], SupportsFloat, bool, bool, dict[str, Any]]:
-        w = self.world
-        if w is None:
+        w, observer = self.world, self._observer
+        if w is None or observer is None:
             raise RuntimeError("step() before reset()")
         a = int(action)
         if not 0 <= a < len(ACTIONS):
@@ -192,8 +257,7 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         reply = w.step(ACTIONS[a])
         reward = REWARD_STEP
         if ACTIONS[a] == "listen":
-            pcm, _ = w.listen()
-            self._spec = _spectrogram(pcm, self._bands, self._frames)
+            observer.hear()
         d = self._geodesic()
         if math.isfinite(d) and math.isfinite(self._last_d):
             if d < self._last_d - _MOVE_EPS:
@@ -207,7 +271,7 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         truncated = not found and w.budget_left <= 0
         info = self._info(found=found)
         info["collided"] = bool(reply.collided)
-        return self._obs(), reward, found, truncated, info
+        return observer.observe(), reward, found, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array" or self.world is None:
@@ -242,47 +306,6 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         if not w.grid.in_bounds((r, c)):
             return math.inf
         return float(dist[r, c])
-
-    @staticmethod
-    def _heat(w: SimWorld, episode: Episode) -> NDArray[np.float32]:
-        lut = np.zeros(len(w.grid.room_ids) + 1, dtype=np.float32)
-        for i, room in enumerate(w.grid.room_ids):
-            lut[i] = float(np.clip(episode.heatmap.get(room, 0.0), 0.0, 1.0))
-        idx = np.where(w.grid.room_index >= 0, w.grid.room_index, len(w.grid.room_ids))
-        heat: NDArray[np.float32] = lut[idx]
-        return heat
-
-    def _crop(self, values: NDArray[Any], fill: float) -> NDArray[Any]:
-        """An egocentric crop of a map layer: robot at the centre, its heading up."""
-        w = self.world
-        assert w is not None
-        n, res = self._cells, self._map_res
-        k = (np.arange(n) - (n - 1) / 2.0) * res
-        fwd, side = np.meshgrid(k[::-1], k, indexing="ij")  # row 0 is farthest ahead
-        c, s = math.cos(w.yaw), math.sin(w.yaw)
-        xs = w.x + fwd * c + side * s
-        ys = w.y + fwd * s - side * c
-        g = w.grid
-        cols = np.floor((xs - g.origin[0]) / g.resolution).astype(int)
-        rows = np.floor((ys - g.origin[1]) / g.resolution).astype(int)
-        inside = (rows >= 0) & (rows < g.shape[0]) & (cols >= 0) & (cols < g.shape[1])
-        out = np.full((n, n), fill, dtype=values.dtype)
-        out[inside] = values[rows[inside], cols[inside]]
-        return out
-
-    def _obs(self) -> dict[str, NDArray[Any]]:
-        w = self.world
-        assert w is not None and self._heat_grid is not None
-        frame = render(w.scene, w.grid, (w.x, w.y, w.yaw), [w.source_item], self._camera)
-        depth = np.clip(np.nan_to_num(frame.depth, nan=10.0, posinf=10.0), 0.0, 10.0)
-        return {
-            "rgb": np.ascontiguousarray(frame.rgb, dtype=np.uint8),
-            "depth": np.asarray(depth, dtype=np.float32)[:, :, None],
-            "spectrogram": self._spec.copy(),
-            "pose": np.array([w.x, w.y, math.sin(w.yaw), math.cos(w.yaw)], dtype=np.float32),
-            "occupancy": self._crop(w.grid.occupied.astype(np.uint8), 1),
-            "room_heat": self._crop(self._heat_grid, 0.0).astype(np.float32),
-        }
 
     def _info(self, found: bool) -> dict[str, Any]:
         w = self.world

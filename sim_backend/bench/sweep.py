@@ -57,7 +57,11 @@ class SweepFile(Document):
     executor: str = "local"
     workers: int = pydantic.Field(default=2, ge=1)
     episodes: EpisodeSource
-    grid: Grid = Grid()
+    # One grid (every combination), or a list of grids whose runs are joined.
+    grid: Grid | list[Grid] = Grid()
+
+    def grids(self) -> list[Grid]:
+        return self.grid if isinstance(self.grid, list) else [self.grid]
 
 
 def read_sweep(path: Path) -> SweepFile:
@@ -70,14 +74,15 @@ def read_sweep(path: Path) -> SweepFile:
     except yaml.YAMLError as exc:
         raise DocumentError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     sweep = validate(SweepFile, doc, str(path))
-    bad = [a for a in sweep.grid.agents if a not in runner.ALL_AGENTS]
-    if bad:
-        raise DocumentError(f"{path}: grid.agents: unknown agent(s) {', '.join(bad)}")
     from world_model.inference_options import PRESETS
 
-    bad = [p for p in sweep.grid.inference if p not in PRESETS]
-    if bad:
-        raise DocumentError(f"{path}: grid.inference: unknown preset(s) {', '.join(bad)}")
+    for g in sweep.grids():
+        bad = [a for a in g.agents if a not in runner.ALL_AGENTS]
+        if bad:
+            raise DocumentError(f"{path}: grid.agents: unknown agent(s) {', '.join(bad)}")
+        bad = [p for p in g.inference if p not in PRESETS]
+        if bad:
+            raise DocumentError(f"{path}: grid.inference: unknown preset(s) {', '.join(bad)}")
     return sweep
 
 
@@ -115,8 +120,19 @@ def _bench_args(**kw: Any) -> argparse.Namespace:
 
 
 def cells(sweep: SweepFile) -> list[dict[str, Any]]:
-    """Every run of the sweep: its name, episode set, agents and preset."""
-    g = sweep.grid
+    """Every run of the sweep (each once): its name, episode set, agents and preset."""
+    seen: dict[str, dict[str, Any]] = {}
+    for g in sweep.grids():
+        for cell in _grid_cells(sweep, g):
+            if cell["name"] in seen:
+                merged = seen[cell["name"]]["agents"]
+                merged.extend(a for a in cell["agents"] if a not in merged)
+            else:
+                seen[cell["name"]] = cell
+    return list(seen.values())
+
+
+def _grid_cells(sweep: SweepFile, g: Grid) -> list[dict[str, Any]]:
     gen = sweep.episodes.generate is not None
     sets = (
         list(itertools.product(g.seeds, g.heatmap_sigma, g.periodic_falls))

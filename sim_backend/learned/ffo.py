@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import pickle
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -213,7 +214,7 @@ def load_locator(path: Path) -> tuple[LocatorNet, dict[str, Any]]:
         net.load_state_dict(ckpt["state_dict"])
     except FileNotFoundError as exc:
         raise ValueError(f"{path}: no FFO checkpoint (run `home-emergency train ffo`)") from exc
-    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+    except (KeyError, RuntimeError, TypeError, ValueError, pickle.UnpicklingError) as exc:
         raise ValueError(f"{path}: not an FFO checkpoint of this project ({exc})") from exc
     net.eval()
     return net, dict(ckpt.get("meta", {}))

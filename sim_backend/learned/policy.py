@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from typing import Any
 
 import numpy as np
@@ -123,7 +124,7 @@ def load_policy(path: Any) -> tuple[RecurrentPolicy, dict[str, Any]]:
         policy.load_state_dict(ckpt["state_dict"])
     except FileNotFoundError as exc:
         raise ValueError(f"{path}: no PPO checkpoint (run `home-emergency train ppo`)") from exc
-    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+    except (KeyError, RuntimeError, TypeError, ValueError, pickle.UnpicklingError) as exc:
         raise ValueError(f"{path}: not a PPO checkpoint of this project ({exc})") from exc
     policy.eval()
     return policy, dict(ckpt.get("meta", {}))
