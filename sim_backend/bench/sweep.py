@@ -58,10 +58,15 @@ class SweepFile(Document):
     workers: int = pydantic.Field(default=2, ge=1)
     episodes: EpisodeSource
     # One grid (every combination), or a list of grids whose runs are joined.
-    grid: Grid | list[Grid] = Grid()
+    grid: list[Grid] = [Grid()]
+
+    @pydantic.field_validator("grid", mode="before")
+    @classmethod
+    def _as_list(cls, v: Any) -> Any:
+        return [v] if isinstance(v, dict) else v
 
     def grids(self) -> list[Grid]:
-        return self.grid if isinstance(self.grid, list) else [self.grid]
+        return self.grid
 
 
 def read_sweep(path: Path) -> SweepFile:
@@ -159,7 +164,7 @@ def _grid_cells(sweep: SweepFile, g: Grid) -> list[dict[str, Any]]:
                 )
         if others:
             out.append(
-                {"name": f"{tag}-baselines", "set": (seed, sigma, periodic), "agents": others}
+                {"name": f"{tag}-baselines", "set": (seed, sigma, periodic), "agents": list(others)}
             )
     return out
 
