@@ -15,9 +15,10 @@ $(VENV)/.core: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e .
 	touch $@
 
-# Everything the tests exercise: torch (CNN classifier), sounddevice, pyroomacoustics, pytest.
+# Everything the tests exercise: torch (CNN classifier, learned baselines), sounddevice,
+# pyroomacoustics, gymnasium, Dask distributed, pytest.
 $(VENV)/.dev: pyproject.toml $(VENV)/.core
-	$(BIN)/pip install -q -e ".[dev,torch,audio,acoustics]"
+	$(BIN)/pip install -q -e ".[dev,torch,audio,acoustics,learned,distributed]"
 	touch $@
 
 # PortAudio for sounddevice, espeak-ng for spoken test audio, mosquitto (the MQTT
