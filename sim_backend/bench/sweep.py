@@ -70,15 +70,9 @@ class SweepFile(Document):
 
 
 def read_sweep(path: Path) -> SweepFile:
-    import yaml
+    from interfaces.documents import read_yaml
 
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DocumentError(f"{path}: cannot read ({exc})") from None
-    except yaml.YAMLError as exc:
-        raise DocumentError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    sweep = validate(SweepFile, doc, str(path))
+    sweep = validate(SweepFile, read_yaml(path, what="sweep file"), str(path))
     from world_model.inference_options import PRESETS
 
     for g in sweep.grids():

@@ -59,7 +59,7 @@ def test_bad_sweep_file_is_one_line_and_exit_2(
     f = _write(tmp_path / "s.yaml", "episodes: {generate: 2}\ngrid: {agnets: [df]}\n")
     assert cli_main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "grid.0.agnets: unknown key" in err[0]
+    assert len(err) == 1 and "grid[0].agnets: unknown key" in err[0]
     f = _write(tmp_path / "t.yaml", "episodes: {generate: 2}\ngrid: {agents: [ppo2]}\n")
     assert cli_main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
     assert "unknown agent(s) ppo2" in capsys.readouterr().err
@@ -90,3 +90,14 @@ def test_dask_cluster_on_loopback_gives_the_local_results(tmp_path: Path) -> Non
     a = _stable(runner.read_results(local / runner.RESULTS_FILE))
     b = _stable(runner.read_results(dask / runner.RESULTS_FILE))
     assert a == b and len(a) == 6
+
+
+def test_unreadable_sweep_file_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = tmp_path / "s.yaml"
+    f.write_bytes(b"episodes: {generate: \xff}\n")
+    assert cli_main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert cli_main(["sweep", str(tmp_path / "missing.yaml"), "--out", str(tmp_path)]) == 2
+    assert "missing.yaml" in capsys.readouterr().err
