@@ -13,7 +13,7 @@
     home-emergency routine show                      the learned routine heatmap
     home-emergency forget [--older-than-days N]      delete the routine and acknowledged alerts
     home-emergency eval audio                        the listening path on held-out recordings
-    home-emergency train audio                       rebuild the audio corpus and the learned model
+    home-emergency train audio                       rebuild the audio corpus and the sound model
     home-emergency sweep FILE.yaml                   a grid of benchmark runs, one table
     home-emergency train ppo|ffo --out DIR           train a learned baseline
     home-emergency eval audio                        sound-event detection figures
@@ -173,12 +173,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from sim_backend.bench import train_audio
-
-    return train_audio.main(args.rest)
-
-
 def cmd_config(args: argparse.Namespace) -> int:
     from robot_app import reference
 
@@ -210,9 +204,8 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "routine": ("the person's learned routine", True),
     "forget": ("delete the learned routine and acknowledged alerts (with images)", True),
     "sweep": ("a grid of benchmark runs (agents, presets, noise, seeds) into one table", True),
-    "train": ("train the learned baselines: `train ppo` or `train ffo`", False),
+    "train": ("train: `train audio` (sound model), `train ppo`, `train ffo` (baselines)", False),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
-    "train": ("`train audio`: rebuild the sound corpus and the learned model", False),
 }
 
 
@@ -318,12 +311,6 @@ def _add_eval(ev: argparse.ArgumentParser) -> None:
     ev.set_defaults(func=cmd_eval)
 
 
-def _add_train(tr: argparse.ArgumentParser) -> None:
-    tr.add_argument("what", choices=["audio"])
-    tr.add_argument("rest", nargs=argparse.REMAINDER)
-    tr.set_defaults(func=cmd_train)
-
-
 def _add_certs(c: argparse.ArgumentParser) -> None:
     from robot_app import certs as certs_mod
 
@@ -351,9 +338,9 @@ def _add_sweep(sw: argparse.ArgumentParser) -> None:
 
 
 def _add_train(tr: argparse.ArgumentParser) -> None:
-    from sim_backend.learned.cli import add_train_parsers
+    from sim_backend.learned.cli import add_train_arguments
 
-    add_train_parsers(tr.add_subparsers(dest="train_what", required=True))
+    add_train_arguments(tr)
     tr.set_defaults(func=cmd_train)
 
 
@@ -373,7 +360,6 @@ _BUILDERS = {
     "routine": _add_routine,
     "forget": _add_forget,
     "eval": _add_eval,
-    "train": _add_train,
 }
 
 

@@ -26,6 +26,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +39,7 @@ from sim_backend.world import SimSettings, SimWorld
 from world_model.confirmation import ConfirmationPolicy, looking_at
 from world_model.maps import GridMap
 
-AGENTS = ("df", "sweep", "random", "oracle")
+AGENTS = ("df", "sweep", "random", "oracle", "ppo", "ffo")
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ class BaselineSettings:
     stuck_window: int = 30  # df: steps without 0.3 m of progress mean "stuck"
     frontier_sight_m: float = 2.5  # df: floor within this of a look counts as seen
     max_idle: int = 2000  # decisions without a step before an agent is declared stuck
+    learned_weights: str = ""  # ppo/ffo: folder with ppo.pt / ffo.pt ("" = the shipped ones)
     policy: ConfirmationPolicy = field(default_factory=ConfirmationPolicy)
 
     def __post_init__(self) -> None:
@@ -527,6 +529,14 @@ def run_baseline(
             _run_oracle(body, world)
         elif name == "sweep":
             _run_sweep(body, world, rng)
+        elif name in ("ppo", "ffo"):
+            from sim_backend.learned import agents as learned
+
+            folder = Path(body.s.learned_weights) if body.s.learned_weights else None
+            if name == "ppo":
+                learned.run_ppo(body, world, rng, learned.weights_path("ppo", folder))
+            else:
+                learned.run_ffo(body, world, learned.weights_path("ffo", folder))
         else:
             _run_random(body, world, rng)
     except _Done:

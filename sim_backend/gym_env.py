@@ -175,8 +175,8 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         map_resolution: float = 0.1,
         spectrogram_bands: int = 32,
         spectrogram_frames: int = 32,
-        found_fraction: float = 0.04,
-        found_distance: float = 3.0,
+        found_fraction: float | None = None,
+        found_distance: float | None = None,
         step_budget: int | None = None,
         render_mode: str | None = None,
         settings: SimSettings | None = None,
@@ -198,7 +198,13 @@ class HomeEmergencyEnv(gymnasium.Env[dict[str, NDArray[Any]], np.int64]):
         self._cells = map_cells
         self._map_res = map_resolution
         self._bands, self._frames = spectrogram_bands, spectrogram_frames
-        self._found_fraction, self._found_distance = found_fraction, found_distance
+        # The benchmark's success test unless told otherwise.
+        self._found_fraction = (
+            found_fraction if found_fraction is not None else self._settings.success_min_fraction
+        )
+        self._found_distance = (
+            found_distance if found_distance is not None else self._settings.success_max_distance
+        )
         self._budget = step_budget
         self._image_size = image_size
         self._scenes: dict[str, Scene] = {}

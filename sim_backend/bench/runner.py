@@ -49,7 +49,7 @@ from sim_backend.scene import Scene, SceneError, load_scene
 from sim_backend.world import DIRECTION_MODES, SimSettings
 from world_model.confirmation import ConfirmationPolicy
 
-ALL_AGENTS = ("ours", "df", "sweep", "random", "oracle")
+ALL_AGENTS = ("ours", "df", "sweep", "random", "oracle", "ppo", "ffo")
 # A pair that runs longer than this is stopped and recorded as an error with its stack.
 PAIR_LIMIT_S = 300.0
 RESULTS_FILE = "episodes.jsonl"
@@ -102,6 +102,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
     )
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes")
+    parser.add_argument(
+        "--learned-weights",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="ppo/ffo: the folder with ppo.pt and ffo.pt from `train` (default: the shipped ones)",
+    )
     parser.add_argument(
         "--confirm-views",
         type=int,
@@ -405,7 +412,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         )
         cfg = cfg.model_copy(update={"tree": tree})
     sim = SimSettings(direction=args.direction)
-    baseline = BaselineSettings(policy=policy)
+    baseline = BaselineSettings(policy=policy, learned_weights=str(args.learned_weights or ""))
     results_path = out / RESULTS_FILE
     done = {(r.agent, r.episode_id) for r in read_results(results_path)}
     # Grouped by scene so each worker mostly reuses the scenes it has loaded.

@@ -93,7 +93,7 @@ def run_ffo(body: Body, world: SimWorld, weights: Path, rounds: int = 4) -> None
 
     net = _locator(str(weights))
     r = world.settings.robot_radius
-    planner = OmplPlanner(world.grid, r, plan_time_s=10.0)
+    planner = OmplPlanner(world.grid, r)  # bounded by iterations: the same plan under any load
     for k in range(rounds):
         body.tick()
         body.act("listen")
