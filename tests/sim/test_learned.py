@@ -144,3 +144,39 @@ def test_ffo_learns_from_held_out_homes_and_predicts_a_map_position(tmp_path: Pa
     x, y = predict(net, rng.normal(0, 0.01, (16000, 4)).astype(np.float32), (1.0, 2.0, 0.5))
     assert math.isfinite(x) and math.isfinite(y)
     assert (tmp_path / "ffo_curves.png").stat().st_size > 0
+
+
+def test_bench_runs_ppo_and_ffo_from_trained_checkpoints(tmp_path: Path) -> None:
+    import argparse
+    import json
+
+    from robot_app.config import load_config
+    from sim_backend.bench import runner
+    from sim_backend.learned.ffo import FFOSettings
+    from sim_backend.learned.ffo import train as train_ffo
+    from sim_backend.learned.ppo import PPOSettings
+    from sim_backend.learned.ppo import train as train_ppo
+
+    weights = tmp_path / "weights"
+    train_ppo(
+        weights,
+        PPOSettings(steps=64, envs=2, rollout=32, minibatches=1, homes=1, episodes=2),
+        progress=False,
+    )
+    train_ffo(weights, FFOSettings(homes=1, episodes=2, poses_per_episode=2, epochs=1), False)
+    p = argparse.ArgumentParser()
+    runner.add_arguments(p)
+    out = tmp_path / "bench"
+    argv = ["--generate", "2", "--out", str(out), "--agents", "ppo,ffo", "--workers", "1"]
+    args = p.parse_args([*argv, "--learned-weights", str(weights)])
+    assert runner.main(args, load_config(None)) == 0
+    summary = json.loads((out / "results.json").read_text())
+    assert summary["ppo"]["all"]["n"] == 2 and summary["ffo"]["all"]["n"] == 2
+    assert not summary["_run"]["errors"]
+    # A folder without checkpoints is an error row naming the training command, not a crash.
+    args = p.parse_args(
+        [*argv[:3], str(tmp_path / "b2"), *argv[4:], "--learned-weights", str(tmp_path)]
+    )
+    assert runner.main(args, load_config(None)) == 1
+    errors = json.loads((tmp_path / "b2" / "results.json").read_text())["_run"]["errors"]
+    assert errors and "train ppo" in " ".join(errors)
