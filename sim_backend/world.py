@@ -94,7 +94,9 @@ class SimSettings:
     # The direction the audio header carries: "exact" (the pseudo-truth), "noisy"
     # (the pseudo-truth plus a von Mises error of concentration direction_kappa, as
     # the rendered audio's SRP-PHAT error), or "estimated" (SRP-PHAT on the window).
-    direction: str = "noisy"
+    # The demo and `run` give the research's pseudo-truth; `bench` adds the noise
+    # by default (its --direction).
+    direction: str = "exact"
     direction_kappa: float = DIRECTION_KAPPA
 
     def __post_init__(self) -> None:

@@ -105,7 +105,7 @@ def test_reports_only_confirmed_verdicts(home: tuple[Scene, GridMap]) -> None:
 def test_unknown_agent_is_refused(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
     with pytest.raises(ValueError, match="agent"):
-        run_baseline("ppo", scene, demo_episode(True, 7), grid=grid)
+        run_baseline("a2c", scene, demo_episode(True, 7), grid=grid)
 
 
 def test_settings_are_validated() -> None:

@@ -140,7 +140,7 @@ def test_bad_episode_file_names_the_line_and_field(
 
 
 def test_unknown_agent_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rc = bench.main(_args(tmp_path / "o", generate=1, agents="df,ppo"), load_config(None))
+    rc = bench.main(_args(tmp_path / "o", generate=1, agents="df,a2c"), load_config(None))
     assert rc == 2 and "--agents" in capsys.readouterr().err
 
 
