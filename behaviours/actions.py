@@ -24,43 +24,59 @@ from behaviours.state import (
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
+    ALERT,
+    LISTEN,
+    NAVIGATE,
+    SCAN,
+    VERIFY,
+    AlertGoal,
+    AlertResult,
     AudioEvent,
+    EmergencyClass,
+    ErrorCode,
     Health,
+    ListenGoal,
+    ListenResult,
+    NavigateGoal,
+    NavigateResult,
     Observation,
     Outcome,
     Pose,
     Posterior,
+    ScanGoal,
+    ScanResult,
     SchemaError,
     SkillResult,
+    VerifyGoal,
+    VerifyOutcome,
+    VerifyResult,
     WorldRequest,
     decode,
 )
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 
 
-class Listen(SkillAction):
+class Listen(SkillAction[ListenGoal, ListenResult]):
     """Collect audio; a triggering event goes to ``/sensors/audio_event``."""
 
-    skill = "listen"
+    skill = LISTEN
 
     def __init__(self, name: str = "Listen") -> None:
         super().__init__(name, keys={SENSORS_AUDIO_EVENT: Access.WRITE})
 
-    def on_success(self, data: dict[str, Any]) -> Status:
-        event = data.get("event")
-        if event is not None:
-            try:
-                self.bb.set(SENSORS_AUDIO_EVENT, decode(AudioEvent, event))
-            except SchemaError as exc:
-                self.feedback_message = f"bad event: {exc}"
-                return Status.FAILURE
+    def goal(self) -> ListenGoal:
+        return ListenGoal()
+
+    def on_success(self, data: ListenResult) -> Status:
+        if data.event is not None:
+            self.bb.set(SENSORS_AUDIO_EVENT, data.event)
         return Status.SUCCESS
 
 
-class NavigateLeg(SkillAction):
+class NavigateLeg(SkillAction[NavigateGoal, NavigateResult]):
     """Drive towards the incident's target for at most one leg of steps."""
 
-    skill = "navigate"
+    skill = NAVIGATE
 
     def __init__(self, name: str = "NavigateLeg") -> None:
         super().__init__(name)
@@ -70,18 +86,18 @@ class NavigateLeg(SkillAction):
         super().setup(**kwargs)
         self.leg_steps = kwargs["context"].settings.leg_steps
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> NavigateGoal:
         inc = self.incident
         assert inc.target is not None, "NavigateLeg needs a target (InferRoom runs first)"
-        return {"target": list(inc.target), "room": inc.target_room, "max_steps": self.leg_steps}
+        return NavigateGoal(target=inc.target, room=inc.target_room, max_steps=self.leg_steps)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: NavigateResult) -> Status:
         inc = self.incident
         inc.legs += 1
         inc.nav_failures = 0
-        if data.get("arrived"):
+        if data.arrived:
             inc.arrived = True
-            inc.log("arrived", room=inc.target_room, pose=data.get("pose"))
+            inc.log("arrived", room=inc.target_room, pose=data.pose.to_dict())
         return Status.SUCCESS
 
 
@@ -93,26 +109,26 @@ class ApproachCandidate(NavigateLeg):
         super().__init__(name)
         self.steps = steps
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> NavigateGoal:
         # Straight ahead, where the camera was looking, stopping a metre short of
         # what it looked at (a person on the floor is not an obstacle on the map).
-        cand = self.incident.candidate or {}
-        pose = cand.get("last_pose") or cand.get("pose") or {}
-        point = cand.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
-        x, y = float(pose.get("x", 0.0)), float(pose.get("y", 0.0))
-        yaw = float(pose.get("yaw", 0.0))
+        inc = self.incident
+        assert inc.candidate is not None, "Approach needs a candidate (VerifyView runs first)"
+        pose = inc.candidate_pose or inc.candidate.pose
+        point = inc.candidate.view_point
+        x, y, yaw = pose.x, pose.y, pose.yaw
         ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
-        target = [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)]
-        return {"target": target, "max_steps": self.steps}
+        target = (x + ahead * math.cos(yaw), y + ahead * math.sin(yaw))
+        return NavigateGoal(target=target, max_steps=self.steps)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: NavigateResult) -> Status:
         return Status.SUCCESS
 
 
-class Turn(SkillAction):
+class Turn(SkillAction[ScanGoal, ScanResult]):
     """Turn on the spot (the scan skill): a slice of a 360° scan, or a confirming look."""
 
-    skill = "scan"
+    skill = SCAN
 
     def __init__(
         self,
@@ -133,15 +149,15 @@ class Turn(SkillAction):
         if self.degrees is None:
             self._deg = settings.scan_leg_deg if self.counts_for_scan else settings.confirm_turn_deg
 
-    def goal(self) -> dict[str, Any]:
-        return {"degrees": self._deg, "direction": self.direction}
+    def goal(self) -> ScanGoal:
+        return ScanGoal(degrees=self._deg, direction=self.direction)  # type: ignore[arg-type]
 
     @property
     def turn_deg(self) -> float:
         return self._deg
 
 
-class VerifyView(SkillAction):
+class VerifyView(SkillAction[VerifyGoal, VerifyResult]):
     """Ask the verifier about the current view; positives become a candidate, then a finding.
 
     A first positive view is only a *candidate*; ``confirm_views`` positives
@@ -149,7 +165,7 @@ class VerifyView(SkillAction):
     one mistaken look at a decoy does not call emergency services.
     """
 
-    skill = "verify"
+    skill = VERIFY
 
     def __init__(self, name: str, context_label: str) -> None:
         super().__init__(name, keys={SENSORS_POSE: Access.READ})
@@ -160,84 +176,84 @@ class VerifyView(SkillAction):
         super().setup(**kwargs)
         self.confirm_views = kwargs["context"].settings.confirm_views
 
-    def goal(self) -> dict[str, Any]:
-        return {"context": self.context_label}
+    def goal(self) -> VerifyGoal:
+        return VerifyGoal(context=self.context_label)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: VerifyResult) -> Status:
         inc = self.incident
         inc.verify_calls += 1
-        positive = data.get("outcome") == "emergency"
+        positive = data.outcome == VerifyOutcome.EMERGENCY
         inc.log(
             "verify",
             context=self.context_label,
-            outcome=data.get("outcome"),
-            reasoning=data.get("reasoning", ""),
-            pose=data.get("pose"),
+            outcome=data.outcome,
+            reasoning=data.reasoning,
+            pose=data.pose.to_dict(),
         )
         if positive:
             cand = inc.candidate
-            if cand is None or data.get("emergency_class") != cand.get("emergency_class"):
+            if cand is None or data.emergency_class != cand.emergency_class:
                 # A first sighting, or one that disagrees with the candidate (flames where
                 # a fallen person was seen): only agreeing views confirm each other.
                 if cand is not None:
-                    inc.log("candidate_replaced", reasoning=cand.get("reasoning", ""))
+                    inc.log("candidate_replaced", reasoning=cand.reasoning)
                 inc.candidate = data
+                inc.candidate_pose = None
                 inc.confirmations = 1
             else:
                 inc.confirmations += 1
-                cand["last_pose"] = data.get("pose")
+                inc.candidate_pose = data.pose
                 # Keep the clearest view for the alert.
-                if float(data.get("confidence", 0)) >= float(cand.get("confidence", 0)):
-                    inc.candidate = {
-                        **data,
-                        "image_jpeg_b64": data.get("image_jpeg_b64")
-                        or cand.get("image_jpeg_b64", ""),
-                    }
+                if data.confidence >= cand.confidence:
+                    image = data.image_jpeg_b64 or cand.image_jpeg_b64
+                    inc.candidate = data.model_copy(update={"image_jpeg_b64": image})
+                    # The newest view is the candidate now: where it was seen from is its pose.
+                    inc.candidate_pose = None
             if inc.confirmations >= self.confirm_views:
                 inc.found = inc.candidate
         elif self.context_label == "confirm" and inc.candidate is not None:
-            inc.log("candidate_rejected", reasoning=inc.candidate.get("reasoning", ""))
+            inc.log("candidate_rejected", reasoning=inc.candidate.reasoning)
             inc.candidate = None
+            inc.candidate_pose = None
             inc.confirmations = 0
         return Status.SUCCESS
 
-    def on_failure(self, result: SkillResult) -> Status:
-        if result.code == "VERIFY_UNAVAILABLE":
+    def on_failure(self, result: SkillResult[VerifyResult]) -> Status:
+        if result.code == ErrorCode.VERIFY_UNAVAILABLE:
             # Could not verify is not "no": count it and report it in the outcome.
             self.incident.unverified += 1
             self.incident.log("unverified", context=self.context_label, message=result.message)
             if self.context_label == "confirm":
                 # A candidate that cannot be confirmed is dropped, never raised.
                 self.incident.candidate = None
+                self.incident.candidate_pose = None
                 self.incident.confirmations = 0
             return Status.SUCCESS
         return super().on_failure(result)
 
 
-class RaiseAlert(SkillAction):
-    skill = "alert"
+class RaiseAlert(SkillAction[AlertGoal, AlertResult]):
+    skill = ALERT
 
     def __init__(self, name: str = "RaiseAlert") -> None:
         super().__init__(name)
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> AlertGoal:
         inc = self.incident
-        found = inc.found or {}
-        pose = found.get("pose") or {}
-        trigger = inc.trigger or {}
-        point = found.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
-        return {
-            "emergency_class": found.get("emergency_class") or inc.emergency_class,
-            "room": found.get("view_room") or inc.target_room or "",
-            "position": [float(point[0]), float(point[1])],
-            "confidence": float(found.get("confidence", 0.0)),
-            "reasoning": str(found.get("reasoning", "")),
-            "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
-            "trigger_label": str(trigger.get("label", "")),
-        }
+        found = inc.found
+        assert found is not None, "RaiseAlert needs a confirmed emergency"
+        return AlertGoal(
+            emergency_class=found.emergency_class or inc.emergency_class or EmergencyClass.OTHER,
+            room=found.view_room or inc.target_room or "unknown",
+            position=found.view_point,
+            confidence=found.confidence,
+            reasoning=found.reasoning,
+            image_jpeg_b64=found.image_jpeg_b64,
+            trigger_label=inc.trigger.label if inc.trigger is not None else "",
+        )
 
-    def on_success(self, data: dict[str, Any]) -> Status:
-        self.incident.alert_id = str(data.get("alert_id", ""))
+    def on_success(self, data: AlertResult) -> Status:
+        self.incident.alert_id = data.alert_id
         return Status.SUCCESS
 
 
@@ -335,7 +351,7 @@ class InferRoom(WorldQuery):
 
     def __init__(self, name: str = "InferRoom") -> None:
         super().__init__(name)
-        self._sent_event: dict[str, Any] | None = None
+        self._sent_event: AudioEvent | None = None
 
     def request(self) -> WorldRequest:
         inc = self.incident
@@ -343,10 +359,8 @@ class InferRoom(WorldQuery):
         robot = (pose.x, pose.y) if pose is not None else None
         self._sent_event = inc.pending_audio[0] if inc.pending_audio else None
         if self._sent_event is not None:
-            return WorldRequest(
-                "observe_audio", event=decode(AudioEvent, self._sent_event), robot=robot
-            )
-        return WorldRequest("posterior", robot=robot)
+            return WorldRequest(op="observe_audio", event=self._sent_event, robot=robot)
+        return WorldRequest(op="posterior", robot=robot)
 
     def use(self, posterior: Posterior) -> Status:
         inc = self.incident
@@ -393,9 +407,14 @@ class ReportRoom(WorldQuery):
         inc = self.incident
         assert inc.target_room is not None
         coverage = min(1.0, inc.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
-        obs = Observation(self.kind, inc.target_room, time.time(), coverage)  # type: ignore[arg-type]
+        obs = Observation(
+            kind=self.kind,  # type: ignore[arg-type]
+            room=inc.target_room,
+            t=time.time(),
+            coverage=coverage,
+        )
         pose = self.pose()
-        return WorldRequest("observe", observation=obs, robot=(pose.x, pose.y) if pose else None)
+        return WorldRequest(op="observe", observation=obs, robot=(pose.x, pose.y) if pose else None)
 
     def use(self, posterior: Posterior) -> Status:
         inc = self.incident
@@ -425,7 +444,7 @@ class StartIncident(WorldQuery):
         event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
         inc = Incident(
             active=True,
-            trigger=event.to_dict(),
+            trigger=event,
             emergency_class=event.emergency_class,
             last_event_seq=event.seq,
         )
@@ -436,7 +455,7 @@ class StartIncident(WorldQuery):
 
     def request(self) -> WorldRequest:
         pose = self.pose()
-        return WorldRequest("reset", robot=(pose.x, pose.y) if pose else None)
+        return WorldRequest(op="reset", robot=(pose.x, pose.y) if pose else None)
 
 
 class QueueNewAudio(IncidentBehaviour):
@@ -483,18 +502,14 @@ class ReportOutcome(IncidentBehaviour):
             message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
         elif inc.unverified:
             message = f"{inc.unverified} view(s) could not be verified"
-        found = inc.found or {}
+        found = inc.found if self.outcome == "alert" else None
         msg = Outcome(
             outcome=self.outcome,  # type: ignore[arg-type]
             rooms_checked=list(inc.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=(str((inc.found or {}).get("view_room") or inc.target_room))
-            if self.outcome == "alert"
-            else None,
-            emergency_class=str(found.get("emergency_class", ""))
-            if self.outcome == "alert"
-            else "",
+            alert_room=str(found.view_room or inc.target_room) if found is not None else None,
+            emergency_class=found.emergency_class if found is not None else None,
             message=message,
         )
         inc.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
@@ -538,7 +553,7 @@ class ReportDeaf(py_trees.behaviour.Behaviour):
         if message != self._reported and self.session is not None and self.keys is not None:
             self.session.put(
                 self.keys.health("tree"),
-                Health("tree", "degraded", time.time(), message).encode(),
+                Health(component="tree", state="degraded", t=time.time(), message=message).encode(),
                 encoding=JSON,
             )
             self._reported = message
@@ -554,7 +569,9 @@ class ReportDeaf(py_trees.behaviour.Behaviour):
         ):
             self.session.put(
                 self.keys.health("tree"),
-                Health("tree", "ok", time.time(), "hearing again").encode(),
+                Health(
+                    component="tree", state="ok", t=time.time(), message="hearing again"
+                ).encode(),
                 encoding=JSON,
             )
         self._reported = ""

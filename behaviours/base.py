@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar, Generic, TypeVar
 
 import py_trees
 from py_trees.common import Access, Status
@@ -12,9 +12,12 @@ from py_trees.common import Access, Status
 from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, Incident
 from interfaces.action import ActionClient, GoalHandle
-from interfaces.messages import ErrorCode, SkillResult
+from interfaces.messages import ErrorCode, Message, SkillResult, SkillSpec
 
 log = logging.getLogger(__name__)
+
+G = TypeVar("G", bound=Message)
+R = TypeVar("R", bound=Message)
 
 # Errors after which the response cannot go on: a skill is gone or hung.
 FATAL_CODES = (
@@ -65,7 +68,7 @@ class IncidentStep(IncidentBehaviour):
         return Status.FAILURE if self.fn(self.incident) is False else Status.SUCCESS
 
 
-class SkillAction(IncidentBehaviour):
+class SkillAction(IncidentBehaviour, Generic[G, R]):
     """A thin client of one skill server (the Nav2 pattern).
 
     ``setup`` checks the server is alive (failing loudly if not),
@@ -75,14 +78,13 @@ class SkillAction(IncidentBehaviour):
     branches and the outcome can act on them.
     """
 
-    skill = ""
+    skill: ClassVar[SkillSpec[Any, Any]]
 
     def __init__(self, name: str, keys: dict[str, Access] | None = None) -> None:
         super().__init__(name, write=True, keys=keys)
-        self.client: ActionClient | None = None
-        self.handle: GoalHandle | None = None
+        self.client: ActionClient[G, R] | None = None
+        self.handle: GoalHandle[G, R] | None = None
         self.timeout_s = 30.0
-        self.last_result: SkillResult | None = None
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
@@ -90,16 +92,15 @@ class SkillAction(IncidentBehaviour):
         self.timeout_s = context.settings.skill_timeout_s
         if not self.client.wait_for_server(context.settings.setup_timeout_s):
             raise RuntimeError(
-                f"{self.name}: skill {self.skill!r} is not running "
+                f"{self.name}: skill {self.skill.name!r} is not running "
                 f"(no liveliness token within {context.settings.setup_timeout_s} s)"
             )
 
-    def goal(self) -> dict[str, Any]:
-        return {}
+    def goal(self) -> G:
+        raise NotImplementedError
 
     def initialise(self) -> None:
         assert self.client is not None, f"{self.name}: setup() was not called"
-        self.last_result = None
         self.handle = self.client.send(self.goal(), self.timeout_s)
 
     def update(self) -> Status:
@@ -108,23 +109,22 @@ class SkillAction(IncidentBehaviour):
         if result is None:
             return Status.RUNNING
         self.handle = None
-        self.last_result = result
-        if result.status == "succeeded":
+        if result.status == "succeeded" and result.data is not None:
             return self.on_success(result.data)
         return self.on_failure(result)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: R) -> Status:
         return Status.SUCCESS
 
-    def on_failure(self, result: SkillResult) -> Status:
+    def on_failure(self, result: SkillResult[R]) -> Status:
         inc = self.incident
         inc.last_error_code = result.code
         self.feedback_message = f"{result.code}: {result.message}"
         if result.code == ErrorCode.BUDGET_EXHAUSTED:
             inc.budget_exhausted = True
         elif result.code in FATAL_CODES:
-            inc.fatal = {"skill": self.skill, "code": result.code, "message": result.message}
-        inc.log("skill_failed", skill=self.skill, code=result.code, message=result.message)
+            inc.fatal = {"skill": self.skill.name, "code": result.code, "message": result.message}
+        inc.log("skill_failed", skill=self.skill.name, code=result.code, message=result.message)
         log.info("%s failed: %s %s", self.name, result.code, result.message)
         return Status.FAILURE
 

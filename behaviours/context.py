@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import zenoh
 
 from behaviours.settings import TreeSettings
 from interfaces.action import ActionClient
 from interfaces.keys import Keys
+from interfaces.messages import Message, SkillSpec
+
+G = TypeVar("G", bound=Message)
+R = TypeVar("R", bound=Message)
 
 
 @dataclass
@@ -25,12 +30,14 @@ class TreeContext:
     # Set by Zenoh callbacks when something the tree waits on arrives: the runner
     # wakes at once instead of sleeping out the tick period.
     wake: threading.Event = field(default_factory=threading.Event)
-    _clients: dict[str, ActionClient] = field(default_factory=dict)
+    _clients: dict[str, ActionClient[Any, Any]] = field(default_factory=dict)
 
-    def client(self, skill: str) -> ActionClient:
-        if skill not in self._clients:
-            self._clients[skill] = ActionClient(self.session, self.keys, skill, wake=self.wake)
-        return self._clients[skill]
+    def client(self, skill: SkillSpec[G, R]) -> ActionClient[G, R]:
+        """The one client of ``skill`` that every behaviour using it shares."""
+        if skill.name not in self._clients:
+            self._clients[skill.name] = ActionClient(self.session, self.keys, skill, wake=self.wake)
+        client: ActionClient[G, R] = self._clients[skill.name]
+        return client
 
     def wait_alive(self, component: str, timeout_s: float) -> bool:
         """Whether ``component``'s liveliness token shows up within ``timeout_s``."""

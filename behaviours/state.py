@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from interfaces.messages import AudioEvent, EmergencyClass, Pose, VerifyResult
+
 SENSORS_POSE = "/sensors/pose"
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
@@ -24,9 +26,9 @@ class Incident:
     """Everything the response subtree knows about the emergency it is handling."""
 
     active: bool = False
-    trigger: dict[str, Any] | None = None  # the AudioEvent that started it
-    emergency_class: str = ""
-    pending_audio: list[dict[str, Any]] = field(
+    trigger: AudioEvent | None = None  # the event that started it
+    emergency_class: EmergencyClass | None = None
+    pending_audio: list[AudioEvent] = field(
         default_factory=list
     )  # events not yet given to the world model
     last_event_seq: int = -1
@@ -38,9 +40,10 @@ class Incident:
     legs: int = 0
     nav_failures: int = 0
     last_error_code: str = ""
-    candidate: dict[str, Any] | None = None  # a positive verdict waiting for confirmation
+    candidate: VerifyResult | None = None  # a positive verdict waiting for confirmation
+    candidate_pose: Pose | None = None  # where the candidate was last seen from
     confirmations: int = 0
-    found: dict[str, Any] | None = None  # a confirmed emergency
+    found: VerifyResult | None = None  # a confirmed emergency
     rooms_checked: list[str] = field(default_factory=list)
     rooms_skipped: list[str] = field(default_factory=list)
     all_cleared: bool = False
@@ -57,9 +60,9 @@ class Incident:
     def log(self, kind: str, **data: Any) -> None:
         self.timeline.append({"kind": kind, **data})
 
-    def hear(self, event: Any) -> None:
-        """Queue a triggering sound (an ``AudioEvent``) for the world model and log it."""
-        self.pending_audio.append(event.to_dict())
+    def hear(self, event: AudioEvent) -> None:
+        """Queue a triggering sound for the world model and log it."""
+        self.pending_audio.append(event)
         self.log(
             "heard",
             label=event.label,

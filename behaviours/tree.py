@@ -153,11 +153,10 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
 
 def _far_from_candidate(i: Incident) -> bool:
     """Whether there is room to step closer to what the candidate view looked at."""
-    cand = i.candidate or {}
-    point, pose = cand.get("view_point"), cand.get("last_pose") or cand.get("pose")
-    if not point or not pose:
+    if i.candidate is None:
         return False
-    return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
+    pose = i.candidate_pose or i.candidate.pose
+    return math.dist((pose.x, pose.y), i.candidate.view_point) > 1.5
 
 
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:

@@ -3,10 +3,10 @@
 # for debounce_s seconds (one fall is heard in several overlapping 4 s windows).
 triggers:
   classes:
-    falls:
+    fall:
       labels: ["Thump, thud", "Thunk"]
       threshold: 0.5
-    fires:
+    fire:
       labels: ["Smoke detector, smoke alarm", "Fire alarm"]
       threshold: 0.5
     distress:

@@ -21,117 +21,150 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Generic, Literal, TypeVar
 
 import zenoh
 
 from interfaces.keys import Keys
 from interfaces.messages import (
     ErrorCode,
+    Message,
     SchemaError,
     SkillAck,
     SkillCancel,
     SkillFeedback,
     SkillGoal,
     SkillResult,
+    SkillSpec,
+    StepReply,
     decode,
+    feedback_type,
+    goal_type,
+    result_type,
 )
 from interfaces.session import (
     JSON,
     DropCounter,
+    RateLimitedLog,
     declare_queryable,
     on_zenoh_thread,
     payload_bytes,
     safe_handler,
     undeclare,
 )
+from interfaces.validation import clip, excerpt
 
 log = logging.getLogger(__name__)
 
+G = TypeVar("G", bound=Message)
+R = TypeVar("R", bound=Message)
+
 
 class SkillFailure(Exception):
-    """Raised inside a skill to end its goal with a typed error code."""
+    """Raised inside a skill to end its goal with a typed error code.
 
-    def __init__(self, code: str, message: str, data: dict[str, Any] | None = None) -> None:
+    ``partial``: what the skill got done before failing (e.g. a navigate result with
+    the steps taken), sent as the result's ``data``.
+    """
+
+    def __init__(self, code: ErrorCode, message: str, partial: Message | None = None) -> None:
         super().__init__(message)
         self.code = code
-        self.data = data or {}
+        self.partial = partial
+
+
+def refused(reply: StepReply, action: str, partial: Message | None = None) -> SkillFailure:
+    """The failure for a step the backend refused: the budget is spent, or something else."""
+    code = (
+        ErrorCode.BUDGET_EXHAUSTED
+        if reply.error == ErrorCode.BUDGET_EXHAUSTED
+        else ErrorCode.BACKEND_ERROR
+    )
+    return SkillFailure(code, f"backend refused {action}: {reply.error}", partial)
 
 
 class GoalContext:
     """What a running goal can do: report progress, notice cancellation."""
 
-    def __init__(self, server: ActionServer, goal: SkillGoal) -> None:
+    def __init__(self, server: ActionServer[Any, Any], goal_id: str, deadline: float) -> None:
         self._server = server
-        self.goal = goal
+        self.goal_id = goal_id
+        self.deadline = deadline
         self.cancel_event = threading.Event()
 
     @property
     def cancelled(self) -> bool:
         return self.cancel_event.is_set() or self._server.stopping
 
-    def feedback(self, **data: Any) -> None:
+    def feedback(self, data: Message) -> None:
         self._server.publish(
             self._server.keys.skill_feedback(self._server.name),
-            SkillFeedback(self.goal.goal_id, data),
+            feedback_type(type(data))(goal_id=self.goal_id, data=data),
         )
 
     def check(self) -> None:
         """Raise if the goal was cancelled or its deadline passed (call between steps)."""
         if self.cancelled:
             raise SkillFailure(ErrorCode.CANCELLED, "cancelled")
-        if time.time() > self.goal.deadline:
+        if time.time() > self.deadline:
             raise SkillFailure(ErrorCode.TIMEOUT, "deadline passed")
 
 
-Execute = Callable[[SkillGoal, GoalContext], dict[str, Any]]
-Validate = Callable[[SkillGoal], str | None]
+@dataclass
+class _Queued(Generic[G]):
+    ctx: GoalContext
+    params: G
 
 
-class ActionServer:
+class ActionServer(Generic[G, R]):
     """Serves one skill: accepts goals, runs them one at a time on a worker thread.
 
-    A new goal pre-empts the running one (it ends ``cancelled``), as a robot
-    told to go somewhere else should stop going to the first place.
+    Goals are decoded as ``SkillGoal[spec.goal]`` (a malformed one is answered
+    ``INVALID_GOAL`` with one line naming the field); ``execute`` gets the typed
+    goal and returns the typed result. A new goal pre-empts the running one (it
+    ends ``cancelled``), as a robot told to go somewhere else should stop going to
+    the first place.
     """
 
     def __init__(
         self,
         session: zenoh.Session,
         keys: Keys,
-        name: str,
-        execute: Execute,
-        validate: Validate | None = None,
+        spec: SkillSpec[G, R],
+        execute: Callable[[G, GoalContext], R],
     ) -> None:
         self.session = session
         self.keys = keys
-        self.name = name
+        self.spec = spec
+        self.name = spec.name
+        self._goal_type = goal_type(spec.goal)
+        self._result_type = result_type(spec.result)
         self._execute = execute
-        self._validate = validate
         self.stopping = False
         self.dropped = DropCounter()
-        self._queue: queue.Queue[GoalContext | None] = queue.Queue()
+        self._log = RateLimitedLog(log)
+        self._queue: queue.Queue[_Queued[G] | None] = queue.Queue()
         self._current: GoalContext | None = None
         self._lock = threading.Lock()
         self._pubs: dict[str, zenoh.Publisher] = {}
-        self._worker = threading.Thread(target=self._run, name=f"skill-{name}", daemon=True)
+        self._worker = threading.Thread(target=self._run, name=f"skill-{self.name}", daemon=True)
         self._worker.start()
         # Accepting a goal only validates and queues it: done on Zenoh's thread.
         self._queryable = declare_queryable(
-            session, keys.skill_goal(name), self._on_goal, direct=True
+            session, keys.skill_goal(self.name), self._on_goal, direct=True
         )
         self._cancel_sub = session.declare_subscriber(
-            keys.skill_cancel(name),
+            keys.skill_cancel(self.name),
             safe_handler(
                 lambda s: decode(SkillCancel, payload_bytes(s)),
                 self._on_cancel,
-                f"skill {name}",
+                f"skill {self.name}",
                 self.dropped,
             ),
         )
-        self._token = session.liveliness().declare_token(keys.alive(name))
+        self._token = session.liveliness().declare_token(keys.alive(self.name))
 
-    def publish(self, key: str, msg: SkillFeedback | SkillResult) -> None:
+    def publish(self, key: str, msg: Message) -> None:
         pub = self._pubs.get(key)
         if pub is None:
             pub = self._pubs[key] = self.session.declare_publisher(key, encoding=JSON)
@@ -139,59 +172,76 @@ class ActionServer:
 
     def _on_goal(self, query: zenoh.Query) -> None:
         try:
-            goal = decode(SkillGoal, payload_bytes(query))
+            goal = decode(self._goal_type, payload_bytes(query))
         except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("skill %s: rejected malformed goal: %s", self.name, exc)
-            query.reply(
-                query.key_expr, SkillAck("", False, ErrorCode.INVALID_GOAL, str(exc)).encode()
+            self._log.warning(f"skill {self.name}: rejected malformed goal", str(exc))
+            ack = SkillAck(
+                goal_id="",
+                accepted=False,
+                code=ErrorCode.INVALID_GOAL,
+                message=clip(str(exc), 1000),
             )
+            query.reply(query.key_expr, ack.encode(), encoding=JSON)
             return
-        reason = self._validate(goal) if self._validate else None
+        reason = None
         if goal.skill != self.name:
-            reason = f"goal for skill {goal.skill!r} sent to {self.name!r}"
-        if reason is None and goal.deadline <= time.time():
+            reason = f"goal for skill {excerpt(goal.skill)} sent to {self.name!r}"
+        elif goal.deadline <= time.time():
             reason = "deadline already passed"
         if reason is not None:
-            query.reply(
-                query.key_expr,
-                SkillAck(goal.goal_id, False, ErrorCode.INVALID_GOAL, reason).encode(),
+            ack = SkillAck(
+                goal_id=goal.goal_id, accepted=False, code=ErrorCode.INVALID_GOAL, message=reason
             )
+            query.reply(query.key_expr, ack.encode(), encoding=JSON)
             return
-        ctx = GoalContext(self, goal)
+        ctx = GoalContext(self, goal.goal_id, goal.deadline)
         with self._lock:
             if self._current is not None:
                 self._current.cancel_event.set()
-        self._queue.put(ctx)
-        query.reply(query.key_expr, SkillAck(goal.goal_id, True).encode())
+        self._queue.put(_Queued(ctx, goal.params))
+        query.reply(
+            query.key_expr, SkillAck(goal_id=goal.goal_id, accepted=True).encode(), encoding=JSON
+        )
 
     def _on_cancel(self, msg: SkillCancel) -> None:
         with self._lock:
-            if self._current is not None and self._current.goal.goal_id == msg.goal_id:
+            if self._current is not None and self._current.goal_id == msg.goal_id:
                 self._current.cancel_event.set()
 
     def _run(self) -> None:
         while True:
-            ctx = self._queue.get()
-            if ctx is None:
+            item = self._queue.get()
+            if item is None:
                 return
+            ctx = item.ctx
             with self._lock:
                 self._current = ctx
-            goal = ctx.goal
+            result: SkillResult[R]
             try:
                 if ctx.cancelled:
                     raise SkillFailure(ErrorCode.CANCELLED, "pre-empted before start")
-                data = self._execute(goal, ctx)
-                result = SkillResult(goal.goal_id, "succeeded", ErrorCode.OK, "", data)
+                data = self._execute(item.params, ctx)
+                result = self._result_type(goal_id=ctx.goal_id, status="succeeded", data=data)
             except SkillFailure as exc:
                 status: Literal["cancelled", "failed"] = (
                     "cancelled" if exc.code == ErrorCode.CANCELLED else "failed"
                 )
-                result = SkillResult(goal.goal_id, status, exc.code, str(exc), exc.data)
+                partial = exc.partial if isinstance(exc.partial, self.spec.result) else None
+                result = self._result_type(
+                    goal_id=ctx.goal_id,
+                    status=status,
+                    code=exc.code,
+                    message=clip(str(exc), 1000),
+                    data=partial,
+                )
             except Exception as exc:  # a bug in a skill must end the goal, not the server
-                log.exception("skill %s: goal %s crashed", self.name, goal.goal_id)
-                result = SkillResult(
-                    goal.goal_id, "failed", ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"
+                log.exception("skill %s: goal %s crashed", self.name, ctx.goal_id)
+                result = self._result_type(
+                    goal_id=ctx.goal_id,
+                    status="failed",
+                    code=ErrorCode.INTERNAL,
+                    message=clip(f"{type(exc).__name__}: {exc}", 1000),
                 )
             with self._lock:
                 self._current = None
@@ -206,68 +256,71 @@ class ActionServer:
 
 
 @dataclass
-class GoalHandle:
-    goal: SkillGoal
+class GoalHandle(Generic[G, R]):
+    goal: SkillGoal[G]
     sent_at: float
     ack: SkillAck | None = None
-    result: SkillResult | None = None
-    feedback: list[dict[str, Any]] = field(default_factory=list)
+    result: SkillResult[R] | None = None
+    feedback: list[Message] = field(default_factory=list)
 
     @property
     def done(self) -> bool:
         return self.result is not None
 
-    def _finish(self, status: str, code: str, message: str) -> None:
-        if self.result is None:
-            self.result = SkillResult(self.goal.goal_id, status, code, message)  # type: ignore[arg-type]
 
-
-class ActionClient:
+class ActionClient(Generic[G, R]):
     """Sends goals to one skill and tracks them; never blocks except in :meth:`wait_for_server`."""
 
     def __init__(
         self,
         session: zenoh.Session,
         keys: Keys,
-        name: str,
+        spec: SkillSpec[G, R],
         ack_timeout_s: float = 2.0,
         wake: threading.Event | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
-        self.name = name
+        self.spec = spec
+        self.name = spec.name
+        self._goal_type = goal_type(spec.goal)
+        self._result_type = result_type(spec.result)
         self.ack_timeout_s = ack_timeout_s
         self.dropped = DropCounter()
         self._lock = threading.Lock()
-        self._handles: dict[str, GoalHandle] = {}
+        self._handles: dict[str, GoalHandle[G, R]] = {}
         self._alive = threading.Event()
         self._changed = threading.Event()
         # Set on a result, a refusal or a liveliness change so a tick loop can wake at once.
         self._wake = wake
+        rtype = self._result_type
         self._result_sub = session.declare_subscriber(
-            keys.skill_result(name),
+            keys.skill_result(self.name),
             on_zenoh_thread(
                 safe_handler(
-                    lambda s: decode(SkillResult, payload_bytes(s)),
+                    lambda s: decode(rtype, payload_bytes(s)),
                     self._on_result,
-                    f"client {name}",
+                    f"client {self.name}",
                     self.dropped,
                 )
             ),
         )
-        self._feedback_sub = session.declare_subscriber(
-            keys.skill_feedback(name),
-            on_zenoh_thread(
-                safe_handler(
-                    lambda s: decode(SkillFeedback, payload_bytes(s)),
-                    self._on_feedback,
-                    f"client {name}",
-                    self.dropped,
-                )
-            ),
-        )
+        self._feedback_sub: zenoh.Subscriber[None] | None = None
+        if spec.feedback is not None:
+            fb_type = feedback_type(spec.feedback)
+            self._feedback_sub = session.declare_subscriber(
+                keys.skill_feedback(self.name),
+                on_zenoh_thread(
+                    safe_handler(
+                        lambda s: decode(fb_type, payload_bytes(s)),
+                        self._on_feedback,
+                        f"client {self.name}",
+                        self.dropped,
+                    )
+                ),
+            )
         self._live_sub = session.liveliness().declare_subscriber(
-            keys.alive(name), self._on_liveliness, history=True
+            keys.alive(self.name), self._on_liveliness, history=True
         )
 
     @property
@@ -277,6 +330,13 @@ class ActionClient:
     def wait_for_server(self, timeout_s: float) -> bool:
         return self._alive.wait(timeout_s)
 
+    def _finish(self, handle: GoalHandle[G, R], code: ErrorCode, message: str) -> None:
+        """End ``handle`` on the client's side (call with the lock held)."""
+        if handle.result is None:
+            handle.result = self._result_type(
+                goal_id=handle.goal.goal_id, status="failed", code=code, message=message
+            )
+
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             self._alive.set()
@@ -285,7 +345,7 @@ class ActionClient:
         self._alive.clear()
         with self._lock:
             for h in self._handles.values():
-                h._finish("failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
+                self._finish(h, ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
         self._notify()
 
     def _notify(self) -> None:
@@ -293,34 +353,41 @@ class ActionClient:
         if self._wake is not None:
             self._wake.set()
 
-    def _on_result(self, msg: SkillResult) -> None:
+    def _on_result(self, msg: SkillResult[R]) -> None:
         with self._lock:
             h = self._handles.get(msg.goal_id)
             if h is not None and h.result is None:
                 h.result = msg
         self._notify()
 
-    def _on_feedback(self, msg: SkillFeedback) -> None:
+    def _on_feedback(self, msg: SkillFeedback[Any]) -> None:
         with self._lock:
             h = self._handles.get(msg.goal_id)
-            if h is not None:
+            if h is not None and len(h.feedback) < 1000:
                 h.feedback.append(msg.data)
 
-    def send(self, params: dict[str, Any], timeout_s: float) -> GoalHandle:
-        goal = SkillGoal(uuid.uuid4().hex[:12], self.name, time.time() + timeout_s, params)
-        handle = GoalHandle(goal, time.time())
+    def send(self, params: G, timeout_s: float) -> GoalHandle[G, R]:
+        goal = self._goal_type(
+            goal_id=uuid.uuid4().hex[:12],
+            skill=self.name,
+            deadline=time.time() + timeout_s,
+            params=params,
+        )
+        handle: GoalHandle[G, R] = GoalHandle(goal, time.time())
         with self._lock:
             self._handles[goal.goal_id] = handle
         if not self.server_alive:
-            handle._finish(
-                "failed", ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running"
-            )
+            with self._lock:
+                self._finish(
+                    handle, ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running"
+                )
             return handle
 
         def on_reply(reply: zenoh.Reply) -> None:
             try:
                 if reply.ok is None:
-                    raise SchemaError(f"error reply: {reply.err}")
+                    err = reply.err.payload.to_string() if reply.err else ""
+                    raise SchemaError(f"error reply: {excerpt(err)}")
                 ack = decode(SkillAck, payload_bytes(reply.ok))
             except SchemaError as exc:
                 log.warning("client %s: bad ack: %s", self.name, exc)
@@ -328,7 +395,11 @@ class ActionClient:
             with self._lock:
                 handle.ack = ack
                 if not ack.accepted:
-                    handle._finish("failed", ack.code or ErrorCode.REJECTED, ack.message)
+                    self._finish(
+                        handle,
+                        ErrorCode.REJECTED if ack.code == ErrorCode.OK else ack.code,
+                        ack.message,
+                    )
             # An accepted goal changes nothing the tree acts on: wake only waiters on the ack.
             if ack.accepted:
                 self._changed.set()
@@ -344,34 +415,32 @@ class ActionClient:
         )
         return handle
 
-    def poll(self, handle: GoalHandle) -> SkillResult | None:
+    def poll(self, handle: GoalHandle[G, R]) -> SkillResult[R] | None:
         """The result once there is one; enforces the ack timeout and the deadline."""
         with self._lock:
             if handle.result is None:
                 now = time.time()
                 if handle.ack is None and now - handle.sent_at > self.ack_timeout_s:
-                    handle._finish(
-                        "failed",
+                    self._finish(
+                        handle,
                         ErrorCode.SERVER_UNAVAILABLE,
                         f"skill {self.name!r} did not answer the goal",
                     )
                 elif now > handle.goal.deadline:
-                    handle._finish(
-                        "failed",
+                    self._finish(
+                        handle,
                         ErrorCode.TIMEOUT,
                         f"skill {self.name!r} took longer than its deadline",
                     )
                     self._cancel_locked(handle)
                 elif not self._alive.is_set():
-                    handle._finish(
-                        "failed", ErrorCode.SERVER_DIED, f"skill {self.name!r} went away"
-                    )
+                    self._finish(handle, ErrorCode.SERVER_DIED, f"skill {self.name!r} went away")
             result = handle.result
             if result is not None:
                 self._handles.pop(handle.goal.goal_id, None)
             return result
 
-    def wait(self, handle: GoalHandle, timeout_s: float | None = None) -> SkillResult:
+    def wait(self, handle: GoalHandle[G, R], timeout_s: float | None = None) -> SkillResult[R]:
         """Block until the goal ends (for scripts and tests; behaviours use :meth:`poll`)."""
         end = time.time() + (
             timeout_s if timeout_s is not None else handle.goal.deadline - time.time() + 1.0
@@ -382,25 +451,30 @@ class ActionClient:
                 return result
             if time.time() > end:
                 self.cancel(handle)
-                return SkillResult(
-                    handle.goal.goal_id, "failed", ErrorCode.TIMEOUT, "wait timed out"
+                return self._result_type(
+                    goal_id=handle.goal.goal_id,
+                    status="failed",
+                    code=ErrorCode.TIMEOUT,
+                    message="wait timed out",
                 )
             self._changed.wait(0.05)
             self._changed.clear()
 
-    def cancel(self, handle: GoalHandle) -> None:
+    def cancel(self, handle: GoalHandle[G, R]) -> None:
         with self._lock:
             self._cancel_locked(handle)
             self._handles.pop(handle.goal.goal_id, None)
 
-    def _cancel_locked(self, handle: GoalHandle) -> None:
+    def _cancel_locked(self, handle: GoalHandle[G, R]) -> None:
         # A closing session means the server is going too: nothing left to cancel.
         with contextlib.suppress(zenoh.ZError):
             self.session.put(
                 self.keys.skill_cancel(self.name),
-                SkillCancel(handle.goal.goal_id).encode(),
+                SkillCancel(goal_id=handle.goal.goal_id).encode(),
                 encoding=JSON,
             )
 
     def close(self) -> None:
-        undeclare(*(self._result_sub, self._feedback_sub, self._live_sub))
+        undeclare(
+            *(e for e in (self._result_sub, self._feedback_sub, self._live_sub) if e is not None)
+        )

@@ -75,7 +75,7 @@ class ZenohBackend:
     def step(self, action: str) -> StepReply:
         if action not in ACTIONS:
             raise ValueError(f"action: {action!r} is not one of {', '.join(ACTIONS)}")
-        data, _ = self._query(self.keys.backend_step, StepRequest(action).encode())  # type: ignore[arg-type]
+        data, _ = self._query(self.keys.backend_step, StepRequest(action=action).encode())  # type: ignore[arg-type]
         return decode(StepReply, data)
 
     def pose(self) -> Pose:

@@ -72,10 +72,6 @@ class Keys:
         return f"{self.root}/sim/privileged/verify"
 
     @property
-    def sim_episode(self) -> str:
-        return f"{self.root}/sim/privileged/episode"
-
-    @property
     def sim_semantic(self) -> str:
         """Ground-truth semantic + depth view (a real robot runs an object detector instead)."""
         return f"{self.root}/sim/privileged/semantic"
@@ -101,10 +97,6 @@ class Keys:
     @property
     def world_query(self) -> str:
         return f"{self.root}/world/query"
-
-    @property
-    def world_graph(self) -> str:
-        return f"{self.root}/world/graph"
 
     @property
     def world_observation(self) -> str:
@@ -145,7 +137,3 @@ class Keys:
     @property
     def alive_all(self) -> str:
         return f"{self.root}/alive/*"
-
-    @property
-    def everything(self) -> str:
-        return f"{self.root}/**"

@@ -1,216 +1,259 @@
 """Every Zenoh payload, defined once, versioned, and validated on receipt.
 
 Structured payloads are JSON objects with a ``schema`` field such as
-``"audio_event/1"``: a plain Zenoh client decodes them with ``json.loads``.
-Audio is raw little-endian PCM in the payload with an :class:`AudioFrameHeader`
-as JSON in the attachment; camera images are JPEG with an :class:`ImageHeader`
-attachment.
+``"audio_event/1"``: a plain Zenoh client decodes them with ``json.loads``
+(JSON Schemas of all of them are in ``docs/schemas/``). Audio is raw
+little-endian PCM in the payload with an :class:`AudioFrameHeader` as JSON in
+the attachment; camera images are JPEG with an :class:`ImageHeader` attachment.
 
-:func:`decode` checks every field's type against the dataclass annotations and
-raises :class:`SchemaError` naming the field; receivers log and drop such
-messages (see :func:`interfaces.session.safe_handler`).
+Every message is a pydantic model (unknown keys rejected, types strict, NaN and
+infinity rejected, numbers, strings and lists bounded). :func:`encode` and
+:func:`decode` are the one place payloads are turned into bytes and back:
+:func:`decode` checks the payload's size before parsing it and raises
+:class:`SchemaError` with one line naming the field; receivers log and drop such
+messages (see :func:`interfaces.session.safe_handler`), queryables answer them
+with an error reply (:func:`interfaces.session.declare_queryable`).
+
+Skills share one action shape (see :mod:`interfaces.action`): a
+:class:`SkillGoal` carries the skill's typed goal (e.g. :class:`NavigateGoal`)
+in ``params``, a :class:`SkillResult` its typed result in ``data``;
+:data:`SKILLS` names the goal, result and feedback type of every skill.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
-import types
-import typing
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, TypeVar, Union
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Annotated, Any, ClassVar, Generic, Literal, TypeVar
 
 import numpy as np
+import pydantic
 from numpy.typing import NDArray
+from pydantic import Field, JsonValue, ValidationInfo, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
-T = TypeVar("T", bound="Message")
+from interfaces.validation import Document, DocumentError, excerpt
+
+M = TypeVar("M", bound="Message")
 
 
-class SchemaError(ValueError):
-    """A payload does not match its schema; the message names the field."""
+class SchemaError(DocumentError):
+    """A payload does not match its schema; the message is one line naming the field."""
 
 
-@dataclass
-class Message:
+# --- bounded field types ----------------------------------------------------------------
+# JSON numbers a JavaScript client reads exactly; every string and list has a ceiling, so
+# a message that decodes is also a message of bounded size.
+
+MAX_INT = 2**53
+Int = Annotated[int, Field(ge=-MAX_INT, le=MAX_INT)]
+Count = Annotated[int, Field(ge=0, le=MAX_INT)]
+# Goal and alert ids: short and plain, so they are safe to echo and to log.
+Id = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:\-]+$")]
+GoalId = Annotated[str, Field(max_length=64, pattern=r"^[A-Za-z0-9_.:\-]*$")]
+Name = Annotated[str, Field(max_length=256)]  # room ids, labels, component names
+Text = Annotated[str, Field(max_length=4096)]  # messages, reasoning
+Blob = Annotated[str, Field(max_length=24 * 2**20)]  # base64 arrays and images
+Point = tuple[float, float]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+MAX_ITEMS = 10_000
+
+
+def version(tag: str) -> Any:
+    """The ``schema`` field of a message: its name and version, e.g. ``pose/1``."""
+    return Field(tag, alias="schema")
+
+
+def _require_schema(schema: dict[str, Any]) -> None:
+    # The field has a default for senders in Python; on the wire it is required.
+    required = schema.setdefault("required", [])
+    if "schema" in schema.get("properties", {}) and "schema" not in required:
+        required.insert(0, "schema")
+
+
+WIRE = {"wire": True}
+
+
+class Message(Document):
+    """Base of every payload: a ``schema_`` literal (``schema`` on the wire) per class."""
+
+    model_config = pydantic.ConfigDict(
+        strict=True, serialize_by_alias=True, json_schema_extra=_require_schema
+    )
+
     SCHEMA: ClassVar[str] = ""
+    # The largest encoded payload :func:`decode` parses (checked before parsing).
+    MAX_BYTES: ClassVar[int] = 64 * 1024
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict; nested messages keep their own ``schema`` field."""
-        out: dict[str, Any] = {"schema": self.SCHEMA}
-        for name, _, _ in _fields(type(self)):
-            out[name] = _jsonable(getattr(self, name))
-        return out
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        field = cls.model_fields.get("schema_")
+        if field is not None:
+            cls.SCHEMA = str(field.default)
+        # A generic envelope (SkillGoal[NavigateGoal]) may carry as much as its content.
+        for arg in cls.__pydantic_generic_metadata__["args"]:
+            if isinstance(arg, type) and issubclass(arg, Message):
+                cls.MAX_BYTES = max(cls.MAX_BYTES, arg.MAX_BYTES + 4096)
+
+    @model_validator(mode="after")
+    def _schema_on_the_wire(self, info: ValidationInfo) -> Message:
+        if info.context is WIRE and "schema_" not in self.model_fields_set:
+            raise PydanticCustomError(
+                "schema_missing",
+                "the 'schema' key is missing (expected {expected})",
+                {"expected": repr(self.SCHEMA)},
+            )
+        return self
 
     def encode(self) -> bytes:
-        return json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":")).encode()
+        return encode(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document as Python values (nested messages keep their ``schema``)."""
+        out: dict[str, Any] = self.model_dump(mode="json", by_alias=True)
+        return out
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Message):
-        return value.to_dict()
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+def encode(msg: Message) -> bytes:
+    """The payload of ``msg``: compact JSON."""
+    return msg.__pydantic_serializer__.to_json(msg, by_alias=True)
 
 
-_REGISTRY: dict[str, type[Message]] = {}
+def decode(cls: type[M], payload: bytes | bytearray | str | Mapping[str, Any]) -> M:
+    """Parse and validate ``payload`` as ``cls``; :class:`SchemaError` on any mismatch.
 
-
-def message(cls: type[T]) -> type[T]:
-    """Register a message class under its ``SCHEMA``."""
-    if not cls.SCHEMA or cls.SCHEMA in _REGISTRY:
-        raise RuntimeError(f"bad or duplicate schema {cls.SCHEMA!r}")
-    _REGISTRY[cls.SCHEMA] = cls
-    return cls
-
-
-def decode(cls: type[T], payload: bytes | str | dict[str, Any]) -> T:
-    """Parse and validate ``payload`` as ``cls``; raise :class:`SchemaError` on any mismatch."""
-    if isinstance(payload, dict):
-        doc: Any = payload
-    else:
-        try:
-            doc = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise SchemaError(f"{cls.SCHEMA}: payload is not JSON ({exc})") from exc
-    if not isinstance(doc, dict):
-        raise SchemaError(f"{cls.SCHEMA}: expected a JSON object, got {type(doc).__name__}")
-    return _build(cls, doc, cls.SCHEMA)
-
-
-_FIELDS: dict[type[Message], list[tuple[str, Any, bool]]] = {}
-
-
-def _fields(cls: type[Message]) -> list[tuple[str, Any, bool]]:
-    """(name, resolved type, required) per field, resolved once per class (the costly part)."""
-    if cls not in _FIELDS:
-        hints = typing.get_type_hints(cls)
-        _FIELDS[cls] = [
-            (
-                f.name,
-                hints[f.name],
-                f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING,
-            )
-            for f in dataclasses.fields(cls)
-        ]
-    return _FIELDS[cls]
-
-
-def _build(cls: type[T], doc: dict[str, Any], where: str) -> T:
-    schema = doc.get("schema")
-    if cls.SCHEMA and schema != cls.SCHEMA:
-        name, _, version = cls.SCHEMA.partition("/")
-        if isinstance(schema, str) and schema.startswith(name + "/"):
-            raise SchemaError(
-                f"{where}: schema version {schema!r} is not supported (expected {version})"
-            )
-        raise SchemaError(f"{where}: expected schema {cls.SCHEMA!r}, got {schema!r}")
-    kwargs: dict[str, Any] = {}
-    for name, tp, required in _fields(cls):
-        if name in doc:
-            kwargs[name] = _check(tp, doc[name], f"{where}.{name}")
-        elif required:
-            raise SchemaError(f"{where}.{name}: missing")
-    return cls(**kwargs)
-
-
-def _check(tp: Any, value: Any, where: str) -> Any:
-    # Scalars first: they are most fields, and need no typing introspection.
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise SchemaError(f"{where}: expected true/false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise SchemaError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            raise SchemaError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise SchemaError(f"{where}: expected a string, got {value!r}")
-        return value
-    if tp is type(None):
-        if value is not None:
-            raise SchemaError(f"{where}: expected null")
-        return None
-    if tp is Any:
-        return value
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (Union, types.UnionType):
-        for a in args:
-            try:
-                return _check(a, value, where)
-            except SchemaError:
-                pass
-        raise SchemaError(f"{where}: {value!r} matches none of {tp}")
-    if origin is typing.Literal:
-        if value not in args:
-            raise SchemaError(f"{where}: expected one of {list(args)}, got {value!r}")
-        return value
-    if origin is list:
-        if not isinstance(value, list):
-            raise SchemaError(f"{where}: expected a list, got {type(value).__name__}")
-        return [_check(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise SchemaError(f"{where}: expected a list, got {type(value).__name__}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise SchemaError(f"{where}: expected {len(args)} items, got {len(value)}")
-        return tuple(
-            _check(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+    Bounded before and while parsing: a payload over ``cls.MAX_BYTES`` is refused
+    unread, the parser stops at a nesting depth of a few hundred and at numbers of
+    more than ~4300 digits, and every field has a type with limits (integers within
+    ±2⁵³, finite floats, capped strings and lists).
+    """
+    if isinstance(payload, Mapping):
+        payload = json.dumps(payload, allow_nan=False)
+    size = len(payload)
+    if size > cls.MAX_BYTES:
+        raise SchemaError(
+            f"{cls.SCHEMA}: payload of {size} bytes is over the limit of {cls.MAX_BYTES}"
         )
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise SchemaError(f"{where}: expected an object, got {type(value).__name__}")
-        return {str(k): _check(args[1], v, f"{where}.{k}") for k, v in value.items()}
-    if isinstance(tp, type) and issubclass(tp, Message):
-        if not isinstance(value, dict):
-            raise SchemaError(f"{where}: expected an object")
-        return _build(tp, value, where)
-    raise TypeError(f"schema type {tp!r} is not supported")  # programming error, not input
+    try:
+        return cls.model_validate_json(payload, context=WIRE)
+    except pydantic.ValidationError as exc:
+        raise SchemaError(wire_error(exc, cls.SCHEMA)) from None
 
 
-# --- sensors and backend ---------------------------------------------------------
+def wire_error(exc: pydantic.ValidationError, source: str) -> str:
+    """One line for the first error of ``exc``: ``source: path: what (got excerpt)``."""
+    errors = exc.errors(include_url=False)
+    err = errors[0]
+    loc = ".".join(str(p) for p in err["loc"])
+    kind = err["type"]
+    more = f" [+{len(errors) - 1} more]" if len(errors) > 1 else ""
+    if kind == "json_invalid":
+        return f"{source}: payload is not JSON ({err['msg'].removeprefix('Invalid JSON: ')})"
+    if kind in ("model_type", "model_attributes_type", "dict_type") and not loc:
+        return f"{source}: expected a JSON object, got {excerpt(err['input'])}"
+    if kind == "literal_error" and loc.endswith("schema"):
+        got, expected = err["input"], str(err["ctx"]["expected"]).strip("'")
+        name, _, version = expected.partition("/")
+        if isinstance(got, str) and got.startswith(name + "/"):
+            return (
+                f"{source}: {loc}: schema version {excerpt(got)} is not supported "
+                f"(expected {version})"
+            )
+        return f"{source}: {loc}: expected schema {expected!r}, got {excerpt(got)}"
+    msg = {"extra_forbidden": "unknown key", "missing": "required key missing"}.get(
+        kind, err["msg"]
+    )
+    got = "" if kind == "missing" else f" (got {excerpt(err['input'])})"
+    return f"{source}: {loc or '(top level)'}: {msg}{got}{more}"
 
 
-@message
-@dataclass
+# --- vocabularies -------------------------------------------------------------------------
+
+
+class ErrorCode(StrEnum):
+    """Typed result codes every skill uses; recoveries in the tree branch on these."""
+
+    OK = "OK"
+    REJECTED = "REJECTED"
+    INVALID_GOAL = "INVALID_GOAL"
+    TIMEOUT = "TIMEOUT"
+    CANCELLED = "CANCELLED"
+    SERVER_DIED = "SERVER_DIED"
+    SERVER_UNAVAILABLE = "SERVER_UNAVAILABLE"
+    PLAN_FAILED = "PLAN_FAILED"
+    BLOCKED = "BLOCKED"
+    COLLISION = "COLLISION"
+    BUDGET_EXHAUSTED = "BUDGET_EXHAUSTED"
+    EPISODE_OVER = "EPISODE_OVER"
+    BAD_ACTION = "BAD_ACTION"
+    BACKEND_ERROR = "BACKEND_ERROR"
+    VERIFY_UNAVAILABLE = "VERIFY_UNAVAILABLE"
+    DELIVERY_FAILED = "DELIVERY_FAILED"
+    INTERNAL = "INTERNAL"
+
+
+class EmergencyClass(StrEnum):
+    """What kind of emergency: one vocabulary for sounds, episodes, verdicts and alerts."""
+
+    FALL = "fall"
+    FIRE = "fire"
+    DISTRESS = "distress"  # a call for help or a scream
+    OTHER = "other"  # the verifier saw something wrong that is neither
+
+    @classmethod
+    def parse(cls, text: str) -> EmergencyClass:
+        """A class from a file, accepting the plural names older files use (``falls``)."""
+        name = _LEGACY_CLASSES.get(text, text)
+        try:
+            return cls(name)
+        except ValueError:
+            raise ValueError(
+                f"unknown emergency class {excerpt(text)}; expected one of "
+                + ", ".join(c.value for c in cls)
+            ) from None
+
+
+_LEGACY_CLASSES = {"falls": "fall", "fires": "fire"}
+
+
+class VerifyOutcome(StrEnum):
+    """A verifier's answer; one that cannot answer is ``unverified``, never a "no"."""
+
+    EMERGENCY = "emergency"
+    NO_EMERGENCY = "no_emergency"
+    UNVERIFIED = "unverified"
+
+
+# --- sensors and backend ------------------------------------------------------------------
+
+
 class Pose(Message):
-    SCHEMA: ClassVar[str] = "pose/1"
+    schema_: Literal["pose/1"] = version("pose/1")
     x: float
     y: float
     yaw: float
     t: float = 0.0
-    step: int = 0
+    step: Count = 0
 
 
-@message
-@dataclass
+AudioDtype = Literal["float32", "int16"]
+MAX_AUDIO_BYTES = 8 * 2**20  # one frame's PCM: 4 s of 16 channels at 32 kHz in float32
+
+
 class AudioFrameHeader(Message):
     """Attachment of an audio frame; the payload is interleaved little-endian PCM."""
 
-    SCHEMA: ClassVar[str] = "audio_frame/1"
-    rate: int
-    channels: int
-    dtype: typing.Literal["float32", "int16"]
+    schema_: Literal["audio_frame/1"] = version("audio_frame/1")
+    MAX_BYTES: ClassVar[int] = 4096
+    rate: Annotated[int, Field(ge=1000, le=192_000)]
+    channels: Annotated[int, Field(ge=1, le=64)]
+    dtype: AudioDtype
     t_start: float
-    seq: int
-    source: str
+    seq: Count
+    source: Name
     # The sim's pseudo-truth direction (world frame, radians). Privileged: a
     # real microphone never sets it, and only the sim direction estimator reads it.
     privileged_direction: float | None = None
@@ -236,14 +279,17 @@ def encode_audio(
 def decode_audio(
     payload: bytes, attachment: bytes | None
 ) -> tuple[NDArray[np.float32], AudioFrameHeader]:
-    """Samples as float32 in [-1, 1], shape (frames, channels), and the header."""
+    """Samples as float32 in [-1, 1], shape (frames, channels), and the header.
+
+    Refuses frames over :data:`MAX_AUDIO_BYTES` and samples that are NaN or infinite.
+    """
     if attachment is None:
         raise SchemaError("audio_frame/1: missing attachment header")
     header = decode(AudioFrameHeader, attachment)
-    if header.rate < 1000 or header.rate > 192000:
-        raise SchemaError(f"audio_frame/1.rate: {header.rate} Hz is outside 1000–192000")
-    if not 1 <= header.channels <= 64:
-        raise SchemaError(f"audio_frame/1.channels: {header.channels} is outside 1–64")
+    if len(payload) > MAX_AUDIO_BYTES:
+        raise SchemaError(
+            f"audio_frame/1: payload of {len(payload)} bytes is over the limit of {MAX_AUDIO_BYTES}"
+        )
     width = 2 if header.dtype == "int16" else 4
     if len(payload) % (width * header.channels):
         raise SchemaError(
@@ -254,266 +300,66 @@ def decode_audio(
         arr = np.frombuffer(payload, dtype="<i2").astype(np.float32) / 32768.0
     else:
         arr = np.frombuffer(payload, dtype="<f4").astype(np.float32)
+        if not np.all(np.isfinite(arr)):
+            raise SchemaError("audio_frame/1: payload contains NaN or infinite samples")
     return arr.reshape(-1, header.channels), header
 
 
-@message
-@dataclass
 class ImageHeader(Message):
     """Attachment of a camera image; the payload is a JPEG."""
 
-    SCHEMA: ClassVar[str] = "image/1"
-    width: int
-    height: int
+    schema_: Literal["image/1"] = version("image/1")
+    MAX_BYTES: ClassVar[int] = 4096
+    width: Annotated[int, Field(ge=1, le=16384)]
+    height: Annotated[int, Field(ge=1, le=16384)]
     t: float
-    seq: int
+    seq: Count
     hfov_deg: float
     pose: Pose | None = None
 
 
-@message
-@dataclass
+Action = Literal["turn_left", "turn_right", "forward", "listen"]
+
+
 class StepRequest(Message):
-    SCHEMA: ClassVar[str] = "step_request/1"
-    action: typing.Literal["turn_left", "turn_right", "forward", "listen"]
+    schema_: Literal["step_request/1"] = version("step_request/1")
+    action: Action
 
 
-@message
-@dataclass
 class StepReply(Message):
-    SCHEMA: ClassVar[str] = "step_reply/1"
+    schema_: Literal["step_reply/1"] = version("step_reply/1")
     pose: Pose
     collided: bool
-    steps_used: int
-    budget: int
-    # "" on success, else a code: "BUDGET_EXHAUSTED", "EPISODE_OVER", "BAD_ACTION"
-    error: str = ""
+    steps_used: Count
+    budget: Count
+    # None on success, else why the step was refused (BUDGET_EXHAUSTED, EPISODE_OVER,
+    # BAD_ACTION).
+    error: ErrorCode | None = None
 
 
-@message
-@dataclass
 class BackendInfo(Message):
     """What the robot is given: its body, its actions, and the maps (base64 raw arrays)."""
 
-    SCHEMA: ClassVar[str] = "backend_info/1"
-    kind: str
+    schema_: Literal["backend_info/1"] = version("backend_info/1")
+    MAX_BYTES: ClassVar[int] = 32 * 2**20
+    kind: Name
     robot_radius: float
     turn_deg: float
     forward_m: float
     hfov_deg: float
-    step_budget: int
-    map_origin: tuple[float, float]
-    map_resolution: float
-    map_shape: tuple[int, int]
-    occupancy_b64: str
-    room_index_b64: str
-    room_ids: list[str]
-    room_types: list[str]
-    heatmap: dict[str, float] = field(default_factory=dict)
+    step_budget: Count
+    map_origin: Point
+    map_resolution: Annotated[float, Field(gt=0.0)]
+    map_shape: tuple[Count, Count]
+    occupancy_b64: Blob
+    room_index_b64: Blob
+    room_ids: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    room_types: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    heatmap: Annotated[dict[Name, float], Field(max_length=MAX_ITEMS)] = {}
     hour: float = 12.0
-    episode_id: str = ""
+    episode_id: Name = ""
 
 
-# --- skills ----------------------------------------------------------------------
-
-
-class ErrorCode:
-    """Typed result codes every skill uses; recoveries in the tree branch on these."""
-
-    OK = "OK"
-    REJECTED = "REJECTED"
-    INVALID_GOAL = "INVALID_GOAL"
-    TIMEOUT = "TIMEOUT"
-    CANCELLED = "CANCELLED"
-    SERVER_DIED = "SERVER_DIED"
-    SERVER_UNAVAILABLE = "SERVER_UNAVAILABLE"
-    PLAN_FAILED = "PLAN_FAILED"
-    BLOCKED = "BLOCKED"
-    COLLISION = "COLLISION"
-    BUDGET_EXHAUSTED = "BUDGET_EXHAUSTED"
-    BACKEND_ERROR = "BACKEND_ERROR"
-    VERIFY_UNAVAILABLE = "VERIFY_UNAVAILABLE"
-    DELIVERY_FAILED = "DELIVERY_FAILED"
-    INTERNAL = "INTERNAL"
-
-
-@message
-@dataclass
-class SkillGoal(Message):
-    SCHEMA: ClassVar[str] = "skill_goal/1"
-    goal_id: str
-    skill: str
-    deadline: float
-    params: dict[str, Any] = field(default_factory=dict)
-
-
-@message
-@dataclass
-class SkillAck(Message):
-    SCHEMA: ClassVar[str] = "skill_ack/1"
-    goal_id: str
-    accepted: bool
-    code: str = ErrorCode.OK
-    message: str = ""
-
-
-@message
-@dataclass
-class SkillFeedback(Message):
-    SCHEMA: ClassVar[str] = "skill_feedback/1"
-    goal_id: str
-    data: dict[str, Any] = field(default_factory=dict)
-
-
-@message
-@dataclass
-class SkillResult(Message):
-    SCHEMA: ClassVar[str] = "skill_result/1"
-    goal_id: str
-    status: typing.Literal["succeeded", "failed", "cancelled"]
-    code: str = ErrorCode.OK
-    message: str = ""
-    data: dict[str, Any] = field(default_factory=dict)
-
-
-@message
-@dataclass
-class SkillCancel(Message):
-    SCHEMA: ClassVar[str] = "skill_cancel/1"
-    goal_id: str
-
-
-# --- perception, world, alerts ------------------------------------------------------
-
-
-@message
-@dataclass
-class AudioEvent(Message):
-    """A classified window that matched a trigger list."""
-
-    SCHEMA: ClassVar[str] = "audio_event/1"
-    label: str
-    score: float
-    emergency_class: str
-    t: float
-    window_start: float
-    direction: float | None = None  # world frame, radians
-    direction_sigma: float | None = None  # radians; None when unknown
-    robot_pose: Pose | None = None
-    labels: list[tuple[str, float]] = field(default_factory=list)
-    seq: int = 0
-
-
-@message
-@dataclass
-class WorldRequest(Message):
-    """A query to the world model service."""
-
-    SCHEMA: ClassVar[str] = "world_request/1"
-    op: typing.Literal["posterior", "observe_audio", "observe", "reset", "graph", "paths"]
-    event: AudioEvent | None = None
-    observation: Observation | None = None
-    robot: tuple[float, float] | None = None
-
-
-@message
-@dataclass
-class Observation(Message):
-    SCHEMA: ClassVar[str] = "world_observation/1"
-    kind: typing.Literal["room_checked", "person_seen", "room_unreachable"]
-    room: str
-    t: float
-    coverage: float = 1.0
-    position: tuple[float, float] | None = None
-
-
-@message
-@dataclass
-class Posterior(Message):
-    SCHEMA: ClassVar[str] = "world_posterior/1"
-    rooms: dict[str, float]
-    checked: list[str]
-    unreachable: list[str]
-    best: str | None
-    t: float
-    grounding: str = ""
-    mode: str = ""
-    # Where to go to search ``best``: its viewpoint place.
-    target: tuple[float, float] | None = None
-
-
-@message
-@dataclass
-class SimVerdict(Message):
-    """The simulator's stand-in for a VLM verdict (privileged: it reads the scene)."""
-
-    SCHEMA: ClassVar[str] = "sim_verdict/1"
-    emergency: bool
-    emergency_class: str
-    confidence: float
-    reasoning: str
-
-
-@message
-@dataclass
-class Alert(Message):
-    SCHEMA: ClassVar[str] = "alert/1"
-    alert_id: str
-    robot_id: str
-    emergency_class: str
-    room: str
-    position: tuple[float, float]
-    confidence: float
-    reasoning: str
-    t: float
-    image_jpeg_b64: str = ""
-    trigger_label: str = ""
-
-
-@message
-@dataclass
-class AlertAck(Message):
-    SCHEMA: ClassVar[str] = "alert_ack/1"
-    alert_id: str
-    by: str = ""
-
-
-@message
-@dataclass
-class Outcome(Message):
-    SCHEMA: ClassVar[str] = "outcome/1"
-    outcome: typing.Literal["alert", "all_clear", "budget_exhausted", "failed"]
-    rooms_checked: list[str]
-    steps: int
-    t: float
-    alert_room: str | None = None
-    emergency_class: str = ""
-    message: str = ""
-
-
-@message
-@dataclass
-class Health(Message):
-    SCHEMA: ClassVar[str] = "health/1"
-    component: str
-    state: typing.Literal["ok", "degraded", "deaf", "dead"]
-    t: float
-    message: str = ""
-    counters: dict[str, int] = field(default_factory=dict)
-
-
-@message
-@dataclass
-class TreeSnapshot(Message):
-    SCHEMA: ClassVar[str] = "tree_snapshot/1"
-    tick: int
-    t: float
-    ascii: str
-    statuses: dict[str, str] = field(default_factory=dict)
-
-
-@message
-@dataclass
 class SemanticFrame(Message):
     """The simulator's ground-truth semantic view with depth (privileged: on a real
     robot an object detector on the RGB-D camera provides the same observations).
@@ -524,15 +370,393 @@ class SemanticFrame(Message):
     category, for objects only: every other id is background (floor, wall, nothing).
     """
 
-    SCHEMA: ClassVar[str] = "semantic_frame/1"
-    width: int
-    height: int
+    schema_: Literal["semantic_frame/1"] = version("semantic_frame/1")
+    MAX_BYTES: ClassVar[int] = 32 * 2**20
+    width: Annotated[int, Field(ge=1, le=4096)]
+    height: Annotated[int, Field(ge=1, le=4096)]
     hfov_deg: float
     pitch_deg: float
     eye_height: float
     max_range: float
     pose: Pose
-    semantic_b64: str
-    depth_b64: str
-    labels: dict[str, str] = field(default_factory=dict)
-    categories: dict[str, str] = field(default_factory=dict)
+    semantic_b64: Blob
+    depth_b64: Blob
+    labels: Annotated[dict[Name, Name], Field(max_length=MAX_ITEMS)] = {}
+    categories: Annotated[dict[Name, Name], Field(max_length=MAX_ITEMS)] = {}
+
+
+class SimVerdict(Message):
+    """The simulator's stand-in for a VLM verdict (privileged: it reads the scene)."""
+
+    schema_: Literal["sim_verdict/1"] = version("sim_verdict/1")
+    emergency: bool
+    emergency_class: EmergencyClass | None
+    confidence: Unit
+    reasoning: Text
+
+
+# --- perception, world, alerts --------------------------------------------------------------
+
+
+class AudioEvent(Message):
+    """A classified window that matched a trigger list."""
+
+    schema_: Literal["audio_event/1"] = version("audio_event/1")
+    label: Name
+    score: float
+    emergency_class: EmergencyClass
+    t: float
+    window_start: float
+    direction: float | None = None  # world frame, radians
+    direction_sigma: float | None = None  # radians; None when unknown
+    robot_pose: Pose | None = None
+    labels: Annotated[list[tuple[Name, float]], Field(max_length=64)] = []
+    seq: Count = 0
+
+
+class Observation(Message):
+    schema_: Literal["world_observation/1"] = version("world_observation/1")
+    kind: Literal["room_checked", "person_seen", "room_unreachable"]
+    room: Name
+    t: float
+    coverage: Unit = 1.0
+    position: Point | None = None
+
+
+class WorldRequest(Message):
+    """A query to the world model service."""
+
+    schema_: Literal["world_request/1"] = version("world_request/1")
+    op: Literal["posterior", "observe_audio", "observe", "reset", "graph", "paths"]
+    event: AudioEvent | None = None
+    observation: Observation | None = None
+    robot: Point | None = None
+
+
+class Posterior(Message):
+    schema_: Literal["world_posterior/1"] = version("world_posterior/1")
+    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    rooms: Annotated[dict[Name, float], Field(max_length=MAX_ITEMS)]
+    checked: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    unreachable: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    best: Name | None
+    t: float
+    grounding: Name = ""
+    mode: Name = ""
+    # Where to go to search ``best``: its viewpoint place.
+    target: Point | None = None
+
+
+class Alert(Message):
+    schema_: Literal["alert/1"] = version("alert/1")
+    MAX_BYTES: ClassVar[int] = 24 * 2**20
+    alert_id: Id
+    robot_id: Name
+    emergency_class: EmergencyClass
+    room: Name
+    position: Point
+    confidence: Unit
+    reasoning: Text
+    t: float
+    image_jpeg_b64: Blob = ""
+    trigger_label: Name = ""
+
+
+class AlertAck(Message):
+    schema_: Literal["alert_ack/1"] = version("alert_ack/1")
+    alert_id: Id
+    by: Name = ""
+
+
+class Outcome(Message):
+    schema_: Literal["outcome/1"] = version("outcome/1")
+    outcome: Literal["alert", "all_clear", "budget_exhausted", "failed"]
+    rooms_checked: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    steps: Count
+    t: float
+    alert_room: Name | None = None
+    emergency_class: EmergencyClass | None = None
+    message: Text = ""
+
+
+class Health(Message):
+    schema_: Literal["health/1"] = version("health/1")
+    component: Name
+    state: Literal["ok", "degraded", "deaf", "dead"]
+    t: float
+    message: Text = ""
+    counters: Annotated[dict[Name, Int], Field(max_length=256)] = {}
+
+
+class TreeSnapshot(Message):
+    schema_: Literal["tree_snapshot/1"] = version("tree_snapshot/1")
+    MAX_BYTES: ClassVar[int] = 1024 * 1024
+    tick: Count
+    t: float
+    ascii: Annotated[str, Field(max_length=512 * 1024)]
+    statuses: Annotated[dict[Name, Name], Field(max_length=MAX_ITEMS)] = {}
+
+
+# --- skills: one action shape, a typed goal and result per skill --------------------------
+
+G = TypeVar("G", bound=Message)
+R = TypeVar("R", bound=Message)
+F = TypeVar("F", bound=Message)
+
+
+class SkillGoal(Message, Generic[G]):
+    schema_: Literal["skill_goal/1"] = version("skill_goal/1")
+    goal_id: Id
+    skill: Name
+    deadline: float
+    params: G
+
+
+class SkillAck(Message):
+    schema_: Literal["skill_ack/1"] = version("skill_ack/1")
+    goal_id: GoalId  # "" when the goal was too malformed to have one
+    accepted: bool
+    code: ErrorCode = ErrorCode.OK
+    message: Text = ""
+
+
+class SkillFeedback(Message, Generic[F]):
+    schema_: Literal["skill_feedback/1"] = version("skill_feedback/1")
+    goal_id: Id
+    data: F
+
+
+class SkillResult(Message, Generic[R]):
+    """How a goal ended; ``data`` is the skill's result (partial, or None, on failure)."""
+
+    schema_: Literal["skill_result/1"] = version("skill_result/1")
+    goal_id: Id
+    status: Literal["succeeded", "failed", "cancelled"]
+    code: ErrorCode = ErrorCode.OK
+    message: Text = ""
+    data: R | None = None
+
+
+class SkillCancel(Message):
+    schema_: Literal["skill_cancel/1"] = version("skill_cancel/1")
+    goal_id: Id
+
+
+class ListenGoal(Message):
+    schema_: Literal["listen_goal/1"] = version("listen_goal/1")
+    # Stream mode: how long to wait for a new event (step mode collects one window).
+    wait_s: Annotated[float, Field(ge=0.0, le=60.0)] = 1.0
+
+
+class ListenResult(Message):
+    schema_: Literal["listen_result/1"] = version("listen_result/1")
+    event: AudioEvent | None = None  # the window's event, when it triggered
+    pose: Pose | None = None  # where the robot listened (step mode)
+
+
+class NavigateGoal(Message):
+    schema_: Literal["navigate_goal/1"] = version("navigate_goal/1")
+    target: Point  # metres, map frame
+    room: Name | None = None  # the room the target is in (for logs)
+    max_steps: Annotated[int, Field(ge=1, le=100_000)] = 10_000  # one leg
+
+
+class NavigateResult(Message):
+    schema_: Literal["navigate_result/1"] = version("navigate_result/1")
+    arrived: bool
+    steps: Count
+    pose: Pose
+    replans: Count = 0
+
+
+class NavigateFeedback(Message):
+    schema_: Literal["navigate_feedback/1"] = version("navigate_feedback/1")
+    steps: Count
+    x: float
+    y: float
+    yaw: float
+
+
+class ScanGoal(Message):
+    schema_: Literal["scan_goal/1"] = version("scan_goal/1")
+    degrees: Annotated[float, Field(gt=0.0, le=720.0)] = 360.0
+    direction: Literal["left", "right"] = "left"
+
+
+class ScanResult(Message):
+    schema_: Literal["scan_result/1"] = version("scan_result/1")
+    turns: Count
+    pose: Pose | None = None
+
+
+class VerifyGoal(Message):
+    schema_: Literal["verify_goal/1"] = version("verify_goal/1")
+    context: Name = ""  # why the tree asks ("navigate", "scan", "confirm")
+
+
+class Verdict(Message):
+    """What a verifier said about one view."""
+
+    schema_: Literal["verdict/1"] = version("verdict/1")
+    outcome: VerifyOutcome
+    emergency_class: EmergencyClass | None = None
+    confidence: Unit = 0.0
+    reasoning: Text = ""
+
+
+class VerifyResult(Message):
+    """A verdict about the view from ``pose``, and where that view looked."""
+
+    schema_: Literal["verify_result/1"] = version("verify_result/1")
+    MAX_BYTES: ClassVar[int] = 24 * 2**20
+    outcome: VerifyOutcome
+    emergency_class: EmergencyClass | None = None
+    confidence: Unit = 0.0
+    reasoning: Text = ""
+    pose: Pose
+    view_room: Name | None = None  # the room in front of the camera
+    view_point: Point  # where the camera's heading meets a wall or its reach
+    image_jpeg_b64: Blob = ""  # the view, for positives
+
+    @classmethod
+    def of(
+        cls,
+        verdict: Verdict,
+        pose: Pose,
+        view_room: str | None,
+        view_point: Point,
+        image_jpeg_b64: str = "",
+    ) -> VerifyResult:
+        """The one place a verify result is assembled."""
+        return cls(
+            outcome=verdict.outcome,
+            emergency_class=verdict.emergency_class,
+            confidence=verdict.confidence,
+            reasoning=verdict.reasoning,
+            pose=pose,
+            view_room=view_room,
+            view_point=view_point,
+            image_jpeg_b64=image_jpeg_b64,
+        )
+
+
+class AlertGoal(Message):
+    schema_: Literal["alert_goal/1"] = version("alert_goal/1")
+    MAX_BYTES: ClassVar[int] = 24 * 2**20
+    emergency_class: EmergencyClass
+    room: Annotated[str, Field(min_length=1, max_length=256)]
+    position: Point
+    confidence: Unit = 0.0
+    reasoning: Text = ""
+    image_jpeg_b64: Blob = ""
+    trigger_label: Name = ""
+    alert_id: Id | None = None  # a resent alert keeps its id
+
+
+class AlertResult(Message):
+    schema_: Literal["alert_result/1"] = version("alert_result/1")
+    alert_id: Id
+
+
+class ExploreGoal(Message):
+    schema_: Literal["explore_goal/1"] = version("explore_goal/1")
+    rooms: Annotated[list[Name], Field(max_length=MAX_ITEMS)] | None = None  # None: all
+    return_graph: bool = True
+
+
+class ExploreFeedback(Message):
+    schema_: Literal["explore_feedback/1"] = version("explore_feedback/1")
+    room: Name
+    rooms_visited: Count
+    rooms_total: Count
+    objects: Count
+    steps: Count
+
+
+class ExploreResult(Message):
+    schema_: Literal["explore_result/1"] = version("explore_result/1")
+    MAX_BYTES: ClassVar[int] = 32 * 2**20
+    rooms_visited: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
+    rooms_unreachable: Annotated[dict[Name, Text], Field(max_length=MAX_ITEMS)]
+    objects: Count
+    frames: Count
+    steps: Count
+    saved_to: Annotated[str, Field(max_length=4096)] | None = None
+    trajectory: Annotated[list[Point], Field(max_length=1_000_000)] = []
+    graph: dict[str, JsonValue] | None = None  # the P-DSG file's document
+
+    @field_validator("graph", mode="before")
+    @classmethod
+    def _plain_json(cls, graph: Any) -> Any:
+        # The graph is built with tuples for points; JSON has lists. NaN has no JSON.
+        if graph is None:
+            return None
+        try:
+            return json.loads(json.dumps(graph, allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"not a finite JSON document ({exc})") from None
+
+
+@dataclass(frozen=True)
+class SkillSpec(Generic[G, R]):
+    """A skill's name and the types of its goal, result and feedback."""
+
+    name: str
+    goal: type[G]
+    result: type[R]
+    feedback: type[Message] | None = None
+
+
+LISTEN = SkillSpec("listen", ListenGoal, ListenResult)
+NAVIGATE = SkillSpec("navigate", NavigateGoal, NavigateResult, NavigateFeedback)
+SCAN = SkillSpec("scan", ScanGoal, ScanResult)
+VERIFY = SkillSpec("verify", VerifyGoal, VerifyResult)
+ALERT = SkillSpec("alert", AlertGoal, AlertResult)
+EXPLORE = SkillSpec("explore", ExploreGoal, ExploreResult, ExploreFeedback)
+SKILLS: dict[str, SkillSpec[Any, Any]] = {
+    s.name: s for s in (LISTEN, NAVIGATE, SCAN, VERIFY, ALERT, EXPLORE)
+}
+
+
+def goal_type(goal: type[G]) -> type[SkillGoal[G]]:
+    """``SkillGoal[goal]``, the envelope a skill's goals travel in."""
+    return SkillGoal[goal]  # type: ignore[valid-type]
+
+
+def result_type(result: type[R]) -> type[SkillResult[R]]:
+    return SkillResult[result]  # type: ignore[valid-type]
+
+
+def feedback_type(feedback: type[F]) -> type[SkillFeedback[F]]:
+    return SkillFeedback[feedback]  # type: ignore[valid-type]
+
+
+def payload_types() -> tuple[type[Message], ...]:
+    """Every payload type, for the JSON Schema export (``home-emergency schemas``)."""
+    plain: list[type[Message]] = [
+        Pose,
+        AudioFrameHeader,
+        ImageHeader,
+        StepRequest,
+        StepReply,
+        BackendInfo,
+        SemanticFrame,
+        SimVerdict,
+        AudioEvent,
+        Observation,
+        WorldRequest,
+        Posterior,
+        Alert,
+        AlertAck,
+        Outcome,
+        Health,
+        TreeSnapshot,
+        SkillAck,
+        SkillCancel,
+    ]
+    for spec in SKILLS.values():
+        plain.append(goal_type(spec.goal))
+        plain.append(result_type(spec.result))
+        if spec.feedback is not None:
+            plain.append(feedback_type(spec.feedback))
+    return tuple(plain)

@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from interfaces.messages import SchemaError
+from interfaces.validation import DocumentError, clip
 
 log = logging.getLogger(__name__)
 
@@ -88,21 +88,6 @@ def open_session(settings: ZenohSettings | None = None, wait_s: float = 30.0) ->
             delay = min(2.0, delay * 2)
 
 
-def loopback_pair_settings(
-    port: int, robot_id: str = "robot"
-) -> tuple[ZenohSettings, ZenohSettings]:
-    """Settings for a hub peer listening on 127.0.0.1 and a client connecting to it.
-
-    Connecting processes are clients: with scouting off, Zenoh peers learn of
-    each other only through gossip, so peer-to-peer through a hub would not route.
-    """
-    ep = f"tcp/127.0.0.1:{port}"
-    return (
-        ZenohSettings(listen=(ep,), robot_id=robot_id),
-        ZenohSettings(mode="client", connect=(ep,), robot_id=robot_id),
-    )
-
-
 @dataclass
 class DropCounter:
     """Counts messages dropped because they did not decode; thread-safe."""
@@ -117,6 +102,40 @@ class DropCounter:
             self.last_error = error
 
 
+class RateLimitedLog:
+    """Warnings that repeat are logged at most ``burst`` times per ``period_s`` per topic.
+
+    A peer sending garbage in a loop would otherwise fill the journal; the count of
+    lines held back is logged with the next line let through.
+    """
+
+    def __init__(self, logger: logging.Logger, burst: int = 5, period_s: float = 10.0) -> None:
+        self.logger = logger
+        self.burst = burst
+        self.period_s = period_s
+        self._lock = threading.Lock()
+        self._windows: dict[str, tuple[float, int, int]] = {}  # topic: (start, logged, held)
+
+    def warning(self, topic: str, detail: str) -> None:
+        """Log ``topic: detail`` (both escaped and clipped) unless the topic is over its rate."""
+        now = time.monotonic()
+        with self._lock:
+            start, logged, held = self._windows.get(topic, (now, 0, 0))
+            if now - start > self.period_s:
+                start, logged = now, 0
+            if logged >= self.burst:
+                self._windows[topic] = (start, logged, held + 1)
+                return
+            self._windows[topic] = (start, logged + 1, 0)
+            if len(self._windows) > 1000:  # topics come from the wire too: keep the map bounded
+                self._windows.clear()
+        tail = f" ({held} similar lines held back)" if held else ""
+        self.logger.warning("%s: %s%s", clip(topic), clip(detail, 300), tail)
+
+
+_drops = RateLimitedLog(log)
+
+
 def safe_handler(
     decoder: Callable[[zenoh.Sample], M],
     handler: Callable[[M], None],
@@ -126,22 +145,23 @@ def safe_handler(
     """Wrap a subscriber callback: malformed samples are logged and dropped.
 
     Zenoh runs callbacks on its own threads, where an exception would only be
-    printed and lost; here a decode error is counted and logged with the key,
-    and an error in ``handler`` itself is logged with its traceback.
+    printed and lost; here a decode error is counted and logged (escaped, clipped
+    and rate-limited) with the key, and an error in ``handler`` itself is logged
+    with its traceback.
     """
 
     def callback(sample: zenoh.Sample) -> None:
         try:
             msg = decoder(sample)
-        except (SchemaError, ValueError, UnicodeDecodeError) as exc:
+        except (DocumentError, ValueError, UnicodeDecodeError) as exc:
             if counter is not None:
-                counter.add(str(exc))
-            log.warning("%s: dropped malformed message on %s: %s", name, sample.key_expr, exc)
+                counter.add(clip(str(exc), 300))
+            _drops.warning(f"{name}: dropped malformed message on {sample.key_expr}", str(exc))
             return
         try:
             handler(msg)
         except Exception:
-            log.exception("%s: handler failed on %s", name, sample.key_expr)
+            log.exception("%s: handler failed on %s", name, clip(str(sample.key_expr)))
 
     return callback
 
@@ -152,7 +172,12 @@ def declare_queryable(
     handler: Callable[[zenoh.Query], None],
     direct: bool = False,
 ) -> zenoh.Queryable[None]:
-    """A queryable whose queries always end as soon as the handler returns.
+    """A queryable whose queries are always answered, and end as soon as the handler returns.
+
+    A handler that raises (a malformed request: :class:`DocumentError`, or a bug)
+    gets an error reply sent for it with one clipped line, so no querier waits out
+    its timeout for nothing; bad requests are logged rate-limited, bugs with their
+    traceback.
 
     Zenoh finalises a query when the Python object is released; a traceback or
     a log record that keeps it alive (pytest's log capture does) would leave
@@ -166,12 +191,25 @@ def declare_queryable(
     def callback(query: zenoh.Query) -> None:
         try:
             handler(query)
+        except DocumentError as exc:
+            _drops.warning(f"{key}: bad request", str(exc))
+            _reply_err(query, clip(str(exc), 300))
+        except Exception as exc:
+            log.exception("%s: query handler failed", key)
+            _reply_err(query, clip(f"INTERNAL: {type(exc).__name__}: {exc}", 300))
         finally:
             query.drop()  # type: ignore[no-untyped-call]
 
     if direct:
         return session.declare_queryable(key, on_zenoh_thread(callback))
     return session.declare_queryable(key, callback)
+
+
+def _reply_err(query: zenoh.Query, message: str) -> None:
+    try:
+        query.reply_err(message.encode())
+    except zenoh.ZError as exc:  # already answered, or the session is closing
+        log.debug("reply_err: %s", exc)
 
 
 def on_zenoh_thread(fn: Callable[[_T], Any]) -> zenoh.handlers.Callback[_T]:

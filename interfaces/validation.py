@@ -23,10 +23,37 @@ class DocumentError(ValueError):
 
 
 def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
-    """A short, single-line ``repr`` of ``value`` for an error message."""
+    """A short, single-line ``repr`` of ``value`` for an error message (or a log line).
+
+    Long text is cut before ``repr`` so a 10 MB value costs no more than a short one;
+    ``repr`` escapes newlines and control characters, so the excerpt cannot forge a line.
+    """
+    if isinstance(value, str | bytes | bytearray) and len(value) > limit:
+        value = value[:limit]
     text = repr(value)
     text = text.replace("\n", "\\n").replace("\r", "\\r")
     return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+# Control characters and Unicode line breaks, escaped so text cannot start a log line.
+_ESCAPES = {i: f"\\x{i:02x}" for i in (*range(32), 127, 0x85)} | {
+    ord("\n"): "\\n",
+    ord("\r"): "\\r",
+    ord("\t"): "\\t",
+    0x2028: "\\u2028",
+    0x2029: "\\u2029",
+}
+
+
+def clip(text: str, limit: int = 200) -> str:
+    """``text`` on one line (control characters escaped), at most about ``limit`` characters.
+
+    For untrusted text that goes into a message or a log line: a key expression or a
+    value read off the wire.
+    """
+    if len(text) > limit:
+        text = text[: limit - 1] + "…"
+    return text.translate(_ESCAPES)
 
 
 def error_line(exc: pydantic.ValidationError, source: str) -> str:

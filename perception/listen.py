@@ -18,29 +18,33 @@ import logging
 import math
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
-from interfaces.action import GoalContext, SkillFailure
+from interfaces.action import GoalContext, SkillFailure, refused
 from interfaces.angles import wrap
 from interfaces.backend import Backend
 from interfaces.keys import Keys
 from interfaces.messages import (
     AudioEvent,
     AudioFrameHeader,
+    EmergencyClass,
     ErrorCode,
+    ListenGoal,
+    ListenResult,
     Pose,
-    SkillGoal,
+    SchemaError,
     decode,
     decode_audio,
 )
 from interfaces.session import (
     JSON,
     DropCounter,
+    RateLimitedLog,
     attachment_bytes,
     payload_bytes,
     safe_handler,
@@ -51,6 +55,11 @@ from perception.classifier import SoundClassifier
 from perception.triggers import TriggerRules
 
 log = logging.getLogger(__name__)
+
+# Step mode keeps the newest few frames for a listen waiting on its own: bounded by count
+# and by bytes whatever the sequence numbers a peer sends.
+MAX_BUFFERED_FRAMES = 8
+MAX_BUFFERED_BYTES = 32 * 2**20
 
 
 @dataclass(frozen=True)
@@ -103,7 +112,7 @@ class AudioPipeline:
         return AudioEvent(
             label=label,
             score=float(score),
-            emergency_class=eclass,
+            emergency_class=EmergencyClass(eclass),
             t=t_end,
             window_start=t_start,
             direction=direction,
@@ -163,7 +172,9 @@ class ListenSkill:
         self.frame_timeout_s = frame_timeout_s
         self.dropped = DropCounter()
         self._cond = threading.Condition()
-        self._frames: dict[int, tuple[NDArray[np.float32], AudioFrameHeader]] = {}
+        self._frames: OrderedDict[int, tuple[NDArray[np.float32], AudioFrameHeader]] = OrderedDict()
+        self._frame_bytes = 0
+        self._log = RateLimitedLog(log)
         self._latest_event: AudioEvent | None = None
         self._event_count = 0
         self._windower: Windower | None = None
@@ -188,18 +199,25 @@ class ListenSkill:
     def _on_audio(self, sample: zenoh.Sample) -> None:
         try:
             samples, header = decode_audio(payload_bytes(sample), attachment_bytes(sample))
-            if not np.all(np.isfinite(samples)):
-                raise ValueError("audio frame contains NaN or infinite samples")
-        except ValueError as exc:
+        except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("listen: dropped malformed audio frame: %s", exc)
+            self._log.warning("listen: dropped malformed audio frame", str(exc))
             return
         if self.mode == "step":
             with self._cond:
+                old = self._frames.pop(header.seq, None)
+                if old is not None:
+                    self._frame_bytes -= old[0].nbytes
                 self._frames[header.seq] = (samples, header)
-                # Only the newest few matter; a listen waits for its own.
-                for old in [k for k in self._frames if k < header.seq - 8]:
-                    del self._frames[old]
+                self._frame_bytes += samples.nbytes
+                # Only the newest few matter (a listen waits for its own): the oldest
+                # arrivals go first, so no sequence of seqs can grow the buffer.
+                while len(self._frames) > 1 and (
+                    len(self._frames) > MAX_BUFFERED_FRAMES
+                    or self._frame_bytes > MAX_BUFFERED_BYTES
+                ):
+                    _, (dropped, _) = self._frames.popitem(last=False)
+                    self._frame_bytes -= dropped.nbytes
                 self._cond.notify_all()
             return
         self._stream(samples, header)
@@ -226,7 +244,7 @@ class ListenSkill:
                 event = self.pipeline.process(win.samples, hdr, win.t_start)
             except ValueError as exc:
                 self.dropped.add(str(exc))
-                log.warning("listen: window rejected: %s", exc)
+                self._log.warning("listen: window rejected", str(exc))
                 continue
             if event is not None:
                 self._publish(event)
@@ -238,19 +256,14 @@ class ListenSkill:
             self._cond.notify_all()
         self._event_pub.put(event.encode())
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: ListenGoal, ctx: GoalContext) -> ListenResult:
         ctx.check()
         if self.mode == "stream":
             return self._execute_stream(goal, ctx)
         assert self.backend is not None
         reply = self.backend.step("listen")
         if reply.error:
-            code = (
-                ErrorCode.BUDGET_EXHAUSTED
-                if reply.error == "BUDGET_EXHAUSTED"
-                else ErrorCode.BACKEND_ERROR
-            )
-            raise SkillFailure(code, f"backend could not listen: {reply.error}")
+            raise refused(reply, "listen")
         seq = reply.steps_used
         deadline = time.monotonic() + self.frame_timeout_s
         with self._cond:
@@ -263,20 +276,21 @@ class ListenSkill:
                     )
                 self._cond.wait(left)
             samples, header = self._frames.pop(seq)
+            self._frame_bytes -= samples.nbytes
         event = self.pipeline.process(samples, header, header.t_start)
         if event is not None:
             self._publish(event)
-        return {"event": event.to_dict() if event else None, "pose": _pose_dict(header.robot_pose)}
+        return ListenResult(event=event, pose=header.robot_pose)
 
-    def _execute_stream(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
-        wait_s = float(goal.params.get("wait_s", 1.0))
+    def _execute_stream(self, goal: ListenGoal, ctx: GoalContext) -> ListenResult:
+        wait_s = goal.wait_s
         with self._cond:
             start = self._event_count
             end = time.monotonic() + wait_s
             while self._event_count == start and time.monotonic() < end and not ctx.cancelled:
                 self._cond.wait(min(0.1, max(0.0, end - time.monotonic())))
             event = self._latest_event if self._event_count > start else None
-        return {"event": event.to_dict() if event else None, "pose": None}
+        return ListenResult(event=event)
 
     def close(self) -> None:
         undeclare(*(e for e in (self._sub, self._event_pub, self._pose_sub) if e is not None))
@@ -284,7 +298,3 @@ class ListenSkill:
 
 def _decode_pose(sample: zenoh.Sample) -> Pose:
     return decode(Pose, payload_bytes(sample))
-
-
-def _pose_dict(pose: Pose | None) -> dict[str, Any] | None:
-    return pose.to_dict() if pose is not None else None

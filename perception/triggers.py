@@ -14,9 +14,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from interfaces.messages import EmergencyClass
 from perception.classifier import LabelScores
 
-CLASS_NAMES: tuple[str, ...] = ("falls", "fires", "distress")
+CLASS_NAMES: tuple[str, ...] = (
+    EmergencyClass.FALL,
+    EmergencyClass.FIRE,
+    EmergencyClass.DISTRESS,
+)
 
 
 @dataclass(frozen=True)
@@ -38,16 +43,16 @@ class TriggerClass:
 
 @dataclass(frozen=True)
 class TriggerClasses:
-    falls: TriggerClass = field(default_factory=lambda: TriggerClass(("Thump, thud", "Thunk"), 0.5))
-    fires: TriggerClass = field(
+    fall: TriggerClass = field(default_factory=lambda: TriggerClass(("Thump, thud", "Thunk"), 0.5))
+    fire: TriggerClass = field(
         default_factory=lambda: TriggerClass(("Smoke detector, smoke alarm", "Fire alarm"), 0.5)
     )
     distress: TriggerClass = field(
         default_factory=lambda: TriggerClass(("Screaming", "Shout", "Yell"), 0.5)
     )
 
-    def items(self) -> list[tuple[str, TriggerClass]]:
-        return [(f.name, getattr(self, f.name)) for f in fields(self)]
+    def items(self) -> list[tuple[EmergencyClass, TriggerClass]]:
+        return [(EmergencyClass(f.name), getattr(self, f.name)) for f in fields(self)]
 
 
 @dataclass(frozen=True)
@@ -77,15 +82,24 @@ class TriggerSettings:
         raw = doc.get("classes", {}) or {}
         if not isinstance(raw, Mapping):
             raise ValueError("triggers.classes must be a mapping of class name to settings")
-        bad = set(raw) - set(CLASS_NAMES)
-        if bad:
-            raise ValueError(f"triggers.classes: unknown classes {sorted(bad)}; use {CLASS_NAMES}")
+        # Older configs name the classes in the plural (falls, fires): same classes.
+        named: dict[str, tuple[str, Any]] = {}
+        for key, item in raw.items():
+            try:
+                name: str = EmergencyClass.parse(str(key))
+            except ValueError:
+                name = ""
+            if name not in CLASS_NAMES:
+                raise ValueError(
+                    f"triggers.classes: unknown class {key!r}; use {', '.join(CLASS_NAMES)}"
+                )
+            named[name] = (str(key), item)
         defaults = TriggerClasses()
         built: dict[str, TriggerClass] = {}
         for name in CLASS_NAMES:
-            item = raw.get(name)
-            if item is None:
+            if name not in named:
                 continue
+            key, item = named[name]
             base = getattr(defaults, name)
             try:
                 labels = item.get("labels", base.labels)
@@ -96,7 +110,7 @@ class TriggerSettings:
                     float(item.get("threshold", base.threshold)),
                 )
             except (ValueError, TypeError, AttributeError) as exc:
-                raise ValueError(f"triggers.classes.{name}: {exc}") from exc
+                raise ValueError(f"triggers.classes.{key}: {exc}") from exc
         debounce = doc.get("debounce_s", 3.0)
         if not isinstance(debounce, int | float) or isinstance(debounce, bool):
             raise ValueError(f"triggers.debounce_s must be a number, got {debounce!r}")
@@ -108,9 +122,9 @@ class TriggerRules:
 
     def __init__(self, settings: TriggerSettings | None = None) -> None:
         self.settings = settings or TriggerSettings()
-        self._last_fired: dict[str, float] = {}
+        self._last_fired: dict[EmergencyClass, float] = {}
         self._last_t = -math.inf
-        self._by_label: dict[str, list[tuple[str, float]]] = {}
+        self._by_label: dict[str, list[tuple[EmergencyClass, float]]] = {}
         for name, tc in self.settings.classes.items():
             for label in tc.labels:
                 self._by_label.setdefault(label, []).append((name, tc.threshold))
@@ -120,7 +134,7 @@ class TriggerRules:
         self._last_fired.clear()
         self._last_t = -math.inf
 
-    def match(self, labels: LabelScores, t: float) -> tuple[str, str, float] | None:
+    def match(self, labels: LabelScores, t: float) -> tuple[EmergencyClass, str, float] | None:
         """The (emergency class, label, score) this window triggers at time ``t`` (s), or None.
 
         The best-scoring label over its class's threshold wins. A class that fired
@@ -133,7 +147,7 @@ class TriggerRules:
         if t < self._last_t:
             self.reset()
         self._last_t = t
-        best: tuple[str, str, float] | None = None
+        best: tuple[EmergencyClass, str, float] | None = None
         for label, score in labels:
             if not math.isfinite(score):
                 continue
@@ -151,8 +165,12 @@ class TriggerRules:
 
     def labels_for(self, emergency_class: str) -> tuple[str, ...]:
         """The labels configured for one class (ValueError for an unknown class)."""
+        try:
+            wanted: EmergencyClass | None = EmergencyClass.parse(emergency_class)
+        except ValueError:
+            wanted = None
         for name, tc in self.settings.classes.items():
-            if name == emergency_class:
+            if name == wanted:
                 return tc.labels
         raise ValueError(f"unknown emergency class {emergency_class!r}; use {CLASS_NAMES}")
 

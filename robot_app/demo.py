@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+from interfaces.messages import EmergencyClass
 from robot_app.config import AppConfig
 from robot_app.launch import EpisodeRun, run_episode
 from sim_backend.episode import AudioSpec, Episode, Source
@@ -50,7 +51,7 @@ def demo_episode(positive: bool = True, seed: int = 7) -> Episode:
         start=(1.5, 1.5, 0.0),
         hour=10.5,
         heatmap=dict(DEMO_HEATMAP),
-        emergency_class="falls",
+        emergency_class=EmergencyClass.FALL,
         positive=positive,
         source=source,
         audio=AudioSpec(sound=sound, pattern="aperiodic"),

@@ -29,7 +29,14 @@ import numpy as np
 
 from interfaces.action import ActionClient, GoalHandle
 from interfaces.files import atomic_write_bytes
-from interfaces.messages import SkillResult
+from interfaces.messages import (
+    EXPLORE,
+    EmergencyClass,
+    ExploreFeedback,
+    ExploreGoal,
+    ExploreResult,
+    SkillResult,
+)
 from robot_app.config import AppConfig, ConfigError, build
 from robot_app.launch import new_stack, start_backend, start_skills
 from sim_backend.episode import AudioSpec, Episode, Source
@@ -82,7 +89,7 @@ def exploration_episode(scene: Scene, sim: SimSettings | None = None) -> Episode
         start=(x, y, 0.0),
         hour=12.0,
         heatmap={r.id: 1.0 / len(scene.rooms) for r in scene.rooms},
-        emergency_class="falls",
+        emergency_class=EmergencyClass.FALL,
         positive=False,
         source=source,
         audio=AudioSpec(sound="box_fall", level_db=-200.0),
@@ -95,7 +102,7 @@ class Exploration:
     """What one exploration produced."""
 
     graph: SceneGraph
-    result: dict[str, Any]
+    result: ExploreResult
     wall_s: float
 
 
@@ -119,23 +126,26 @@ def run_exploration(
             stack, cfg, explore_graph_path=graph_path, explore_settings=settings, traits=traits
         )
         wake = threading.Event()
-        client = ActionClient(stack.session, stack.keys, "explore", wake=wake)
+        client = ActionClient(stack.session, stack.keys, EXPLORE, wake=wake)
         stack.parts.append(client)
         if not client.wait_for_server(5.0):
             raise ExploreError("the explore skill did not come up within 5 s")
-        handle = client.send({"return_graph": True}, settings.timeout_s)
+        handle = client.send(ExploreGoal(return_graph=True), settings.timeout_s)
         result = _wait(client, handle, wake, progress)
     finally:
         stack.close()
-    if result.status != "succeeded":
+    if result.status != "succeeded" or result.data is None or result.data.graph is None:
         raise ExploreError(f"exploration {result.status}: {result.code} {result.message}".strip())
-    graph = SceneGraph.from_json(result.data["graph"], "explore result")
+    graph = SceneGraph.from_json(result.data.graph, "explore result")
     return Exploration(graph, result.data, time.perf_counter() - t0)
 
 
 def _wait(
-    client: ActionClient, handle: GoalHandle, wake: threading.Event, progress: bool
-) -> SkillResult:
+    client: ActionClient[ExploreGoal, ExploreResult],
+    handle: GoalHandle[ExploreGoal, ExploreResult],
+    wake: threading.Event,
+    progress: bool,
+) -> SkillResult[ExploreResult]:
     """Poll the goal to its end, showing rooms visited and objects found: a bar on a
     terminal, one line per room otherwise (logs, the journal)."""
     bar = None
@@ -150,7 +160,8 @@ def _wait(
             feedback = list(handle.feedback)
             if progress and len(feedback) > shown:
                 for fb in feedback[shown:]:
-                    _show_progress(bar, fb)
+                    if isinstance(fb, ExploreFeedback):
+                        _show_progress(bar, fb)
                 shown = len(feedback)
             if result is not None:
                 return result
@@ -161,9 +172,9 @@ def _wait(
             bar.close()
 
 
-def _show_progress(bar: Any, fb: dict[str, Any]) -> None:
-    visited, total = int(fb.get("rooms_visited", 0)), int(fb.get("rooms_total", 0))
-    room, objects = fb.get("room") or "", fb.get("objects", 0)
+def _show_progress(bar: Any, fb: ExploreFeedback) -> None:
+    visited, total = fb.rooms_visited, fb.rooms_total
+    room, objects = fb.room, fb.objects
     if bar is not None:
         bar.total = total
         bar.n = visited
@@ -270,8 +281,8 @@ def summary(scene: Scene, run: Exploration) -> str:
     g = run.graph
     r = run.result
     lines = [
-        f"Explored {scene.name!r} in {run.wall_s:.1f} s: {len(r['rooms_visited'])}/{len(g.rooms)} "
-        f"rooms visited, {r['steps']} steps, {r['frames']} semantic frames.",
+        f"Explored {scene.name!r} in {run.wall_s:.1f} s: {len(r.rooms_visited)}/{len(g.rooms)} "
+        f"rooms visited, {r.steps} steps, {r.frames} semantic frames.",
         f"P-DSG: {len(g.rooms)} rooms, {len(g.places)} places, {len(g.objects)} objects, "
         f"{len(g.intra_edges)} intra-layer and {len(g.inter_edges)} inter-layer edges.",
     ]
@@ -281,7 +292,7 @@ def summary(scene: Scene, run: Exploration) -> str:
         lines.append(
             f"  {room.symbol:>3} {room.id:<14} {room.type:<12} {len(objs):>2} objects: {names}"
         )
-    for room_id, why in r["rooms_unreachable"].items():
+    for room_id, why in r.rooms_unreachable.items():
         lines.append(f"  not visited: {room_id} ({why})")
     found = {o.id for o in g.objects}
     scene_ids = [o.id for o in scene.objects]
@@ -299,7 +310,7 @@ def draw_exploration(scene: Scene, run: Exploration, path: str | Path) -> None:
 
     from sim_backend.drawing import draw_home
 
-    traj = [(float(p[0]), float(p[1])) for p in run.result.get("trajectory", [])]
+    traj = list(run.result.trajectory)
     fig = draw_home(
         scene, None, trajectory=traj, title=f"explored: {scene.name}", label_objects=False
     )
@@ -348,14 +359,14 @@ def evaluate(scene: Scene, cfg: AppConfig) -> dict[str, Any]:
     return {
         "home": scene.name,
         "rooms": len(scene.rooms),
-        "rooms_visited": len(run.result["rooms_visited"]),
+        "rooms_visited": len(run.result.rooms_visited),
         "objects": len(truth),
         "seen": len(errors),
         "invented": len([i for i in found if i not in truth]),
         "wrong_room": sum(1 for i, o in found.items() if i in truth and o.room != truth[i].room),
         "median_error_m": float(np.median(errors)) if errors else math.nan,
         "max_error_m": max(errors) if errors else math.nan,
-        "steps": int(run.result["steps"]),
+        "steps": run.result.steps,
         "wall_s": run.wall_s,
     }
 

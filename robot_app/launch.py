@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import logging
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.backend import ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import Outcome
+from interfaces.messages import ALERT, EXPLORE, LISTEN, NAVIGATE, SCAN, VERIFY, Outcome
 from interfaces.session import ZenohSettings, open_session
 from perception.classifier import ClassifierSettings, load_classifier
 from perception.listen import AudioPipeline, DirectionSettings, ListenSkill
@@ -32,9 +31,9 @@ from sim_backend.episode import Episode
 from sim_backend.scene import Scene
 from sim_backend.server import SimBackendServer
 from sim_backend.world import SimSettings, SimWorld
-from skills.alert import AlertSkill, Outbox, validate_alert
-from skills.navigate import NavigateSkill, validate_navigate
-from skills.scan import ScanSkill, validate_scan
+from skills.alert import AlertSkill, Outbox
+from skills.navigate import NavigateSkill
+from skills.scan import ScanSkill
 from skills.verify import SimVerifier, VerifySkill, VlmVerifier
 from world_model.inference import SourceInference
 from world_model.inference_options import InferenceOptions, preset
@@ -149,8 +148,8 @@ def start_skills(
         backend, nav_cfg.planner, nav_cfg.plan_time_s, nav_cfg.clearance_margin, seed=nav_cfg.seed
     )
     stack.navigate = navigate
-    stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
-    stack.parts.append(ActionServer(s, k, "scan", ScanSkill(backend).execute, validate_scan))
+    stack.parts.append(ActionServer(s, k, NAVIGATE, navigate.execute))
+    stack.parts.append(ActionServer(s, k, SCAN, ScanSkill(backend).execute))
     if cfg.verify.backend == "vlm":
         from perception.vlm import VlmClient, VlmSettings
 
@@ -159,9 +158,7 @@ def start_skills(
     else:
         verifier = SimVerifier(s, k, cfg.verify.timeout_s)
     stack.parts.append(
-        ActionServer(
-            s, k, "verify", VerifySkill(backend, verifier, cfg.alert.include_image).execute
-        )
+        ActionServer(s, k, VERIFY, VerifySkill(backend, verifier, cfg.alert.include_image).execute)
     )
     outbox_path = (
         ":memory:" if state_dir is None else Path(state_dir).expanduser() / "alerts.sqlite"
@@ -171,16 +168,16 @@ def start_skills(
     alert = AlertSkill(s, k, outbox, cfg.alert.resend_s)
     stack.parts.append(outbox)
     stack.parts.append(alert)
-    stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
+    stack.parts.append(ActionServer(s, k, ALERT, alert.execute))
     from robot_app import explore as explore_cmd
-    from skills.explore import ExploreSkill, validate_explore
+    from skills.explore import ExploreSkill
 
     graph_path = explore_graph_path
     if graph_path is None and state_dir is not None:
         graph_path = Path(state_dir).expanduser() / "pdsg.json"
     settings = explore_settings or explore_cmd.explore_settings(cfg)
     explore = ExploreSkill(backend, navigate, settings, traits, graph_path)
-    stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
+    stack.parts.append(ActionServer(s, k, EXPLORE, explore.execute))
 
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
@@ -210,7 +207,7 @@ def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> Listen
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
     stack.parts.append(listen)
-    stack.parts.append(ActionServer(s, k, "listen", listen.execute))
+    stack.parts.append(ActionServer(s, k, LISTEN, listen.execute))
     return listen
 
 
@@ -321,7 +318,3 @@ def run_episode(
     finally:
         stack.close()
     return EpisodeRun(outcome, world, incident, ticks, time.perf_counter() - t0)
-
-
-def temp_state_dir() -> Path:
-    return Path(tempfile.mkdtemp(prefix="home-emergency-"))

@@ -121,7 +121,9 @@ class Monitor:
             )
         if self.ack:
             self.session.put(
-                self.keys.alert_ack, AlertAck(alert.alert_id, self.name).encode(), encoding=JSON
+                self.keys.alert_ack,
+                AlertAck(alert_id=alert.alert_id, by=self.name).encode(),
+                encoding=JSON,
             )
             with self._lock:
                 self._acked.add(alert.alert_id)

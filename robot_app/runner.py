@@ -77,10 +77,10 @@ class TreeRunner:
             return
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
-            self.ticks,
-            time.time(),
-            py_trees.display.unicode_tree(self.root, show_status=True),
-            statuses,
+            tick=self.ticks,
+            t=time.time(),
+            ascii=py_trees.display.unicode_tree(self.root, show_status=True),
+            statuses=statuses,
         )
         try:
             self._snapshot_pub.put(snap.encode())

@@ -21,7 +21,6 @@ it; pixels beyond ``max_range`` (or showing nothing) read 0.
 from __future__ import annotations
 
 import functools
-import json
 import math
 import weakref
 import zlib
@@ -232,15 +231,12 @@ class Frame:
     ) -> tuple[bytes, bytes]:
         """(JPEG payload, :class:`ImageHeader` attachment) for the camera key."""
         if pose is not None and not isinstance(pose, Pose):
-            pose = Pose(float(pose[0]), float(pose[1]), float(pose[2]), t=t)
+            pose = Pose(x=float(pose[0]), y=float(pose[1]), yaw=float(pose[2]), t=t)
         h, w = self.semantic.shape
-        header = ImageHeader(width=w, height=h, t=t, seq=seq, hfov_deg=self.hfov_deg, pose=pose)
-        doc = header.to_dict()
-        if pose is not None:
-            # Message.to_dict drops the nested pose's "schema", which decode() requires.
-            doc["pose"] = pose.to_dict()
-        attachment = json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
-        return encode_jpeg(self.rgb, quality), attachment
+        header = ImageHeader(
+            width=int(w), height=int(h), t=t, seq=seq, hfov_deg=self.hfov_deg, pose=pose
+        )
+        return encode_jpeg(self.rgb, quality), header.encode()
 
 
 def encode_jpeg(rgb: NDArray[np.uint8], quality: int = 85) -> bytes:

@@ -15,10 +15,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from interfaces.messages import EmergencyClass
+
 EPISODE_FORMAT = "homeemergency-episode"
 EPISODE_VERSION = 1
 
-EmergencyClass = Literal["falls", "fires"]
 SourceKind = Literal["person", "box", "suitcase", "fire", "alarm"]
 AudioPattern = Literal["aperiodic", "periodic", "semi_periodic"]
 
@@ -73,7 +74,7 @@ class Episode:
     start: tuple[float, float, float]
     hour: float
     heatmap: dict[str, float]
-    emergency_class: str
+    emergency_class: EmergencyClass
     positive: bool
     source: Source
     audio: AudioSpec
@@ -121,9 +122,15 @@ def parse_episode(doc: Any, where: str = "episode") -> Episode:
         if p < 0:
             raise EpisodeError(f"{where}.heatmap.{k}: must not be negative, got {p}")
         heatmap[str(k)] = p
-    eclass = _str(doc, "emergency_class", where)
-    if eclass not in ("falls", "fires"):
-        raise EpisodeError(f"{where}.emergency_class: expected 'falls' or 'fires', got {eclass!r}")
+    try:
+        # Files written before the one vocabulary say "falls"/"fires": the same classes.
+        eclass = EmergencyClass.parse(_str(doc, "emergency_class", where))
+    except ValueError as exc:
+        raise EpisodeError(f"{where}.emergency_class: {exc}") from None
+    if eclass not in (EmergencyClass.FALL, EmergencyClass.FIRE):
+        raise EpisodeError(
+            f"{where}.emergency_class: expected 'fall' or 'fire', got {eclass.value!r}"
+        )
     positive = doc.get("positive")
     if not isinstance(positive, bool):
         raise EpisodeError(f"{where}.positive: expected true or false, got {positive!r}")

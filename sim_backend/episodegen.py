@@ -34,6 +34,7 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 
+from interfaces.messages import EmergencyClass
 from sim_backend.episode import AudioSpec, Episode, Source, save_episodes
 from sim_backend.homegen import derive_seed, generate_homes
 from sim_backend.raster import rasterize
@@ -42,7 +43,15 @@ from sim_backend.scene import FIRE_SOURCES, Scene, SceneError, load_scene
 from world_model.maps import GridMap
 
 DISTRACTOR_SOUNDS = ("door_slam", "dishes", "tv", "speech")
-CELLS = (("falls", True), ("falls", False), ("fires", True), ("fires", False))
+CELLS = (
+    (EmergencyClass.FALL, True),
+    (EmergencyClass.FALL, False),
+    (EmergencyClass.FIRE, True),
+    (EmergencyClass.FIRE, False),
+)
+# Episode ids name the research's sets (falls, fires); an id seeds its episode, so these
+# names stay what they were when the benchmark's episodes were first generated.
+_ID_SET = {EmergencyClass.FALL: "falls", EmergencyClass.FIRE: "fires"}
 
 
 @dataclass(frozen=True)
@@ -189,7 +198,7 @@ def generate_episodes(
     for c, h, k, pattern in tqdm(plan, desc="episodes", unit="ep", disable=not progress):
         eclass, positive = CELLS[c]
         home = homes[h]
-        eid = f"{home.scene.name}-{eclass}-{'pos' if positive else 'neg'}-{k:04d}"
+        eid = f"{home.scene.name}-{_ID_SET[eclass]}-{'pos' if positive else 'neg'}-{k:04d}"
         ep_seed = derive_seed(seed, "episode", eid)
         out.append(_episode(home, eid, ep_seed, eclass, positive, pattern, sigma, periodic_falls))
     return out
@@ -199,7 +208,7 @@ def _episode(
     home: _Home,
     eid: str,
     ep_seed: int,
-    eclass: str,
+    eclass: EmergencyClass,
     positive: bool,
     pattern_index: int,
     sigma: float,
@@ -210,7 +219,7 @@ def _episode(
     cfg = home.settings
     meta: dict[str, object] = {"household": home.household.profile}
     minute = int(rng.integers(24 * 60))
-    if eclass == "falls" and positive:
+    if eclass == EmergencyClass.FALL and positive:
         source, minute, activity = _fallen_person(home, rng, minute)
         meta["activity"] = activity
         audio = (
@@ -218,7 +227,7 @@ def _episode(
             if periodic_falls
             else AudioSpec("person_fall", "aperiodic")
         )
-    elif eclass == "falls":
+    elif eclass == EmergencyClass.FALL:
         kind = "box" if rng.random() < 0.5 else "suitcase"
         sound, size, height = _FALL_NEGATIVES[kind]
         x, y = home.spot(home.source_cells, rng)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from interfaces.messages import EmergencyClass
 from sim_backend import camera
 from sim_backend.episode import Episode
 from sim_backend.scene import Scene
@@ -222,8 +223,8 @@ def aggregate(results: Iterable[EpisodeResult]) -> dict[str, dict[str, Any]]:
     """Per class (``falls``, ``fires``, ``all``): SR, SPL, EDFNR, EDFPR, counts, 95 % CIs."""
     rs = list(results)
     return {
-        "falls": aggregate_one([r for r in rs if r.emergency_class == "falls"]),
-        "fires": aggregate_one([r for r in rs if r.emergency_class == "fires"]),
+        "falls": aggregate_one([r for r in rs if r.emergency_class == EmergencyClass.FALL]),
+        "fires": aggregate_one([r for r in rs if r.emergency_class == EmergencyClass.FIRE]),
         "all": aggregate_one(rs),
     }
 

@@ -83,9 +83,7 @@ class SimBackendServer:
             req = decode(StepRequest, payload_bytes(query))
         except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("sim backend: bad step request: %s", exc)
-            query.reply_err(str(exc).encode())
-            return
+            raise  # answered with an error reply, logged rate-limited
         with self._lock:
             reply: StepReply = self.world.step(req.action)
             pose = reply.pose
@@ -109,7 +107,12 @@ class SimBackendServer:
     def _on_verify(self, query: zenoh.Query) -> None:
         with self._lock:
             v = self.world.verify()
-        msg = SimVerdict(v.emergency, v.emergency_class, v.confidence, v.reasoning)
+        msg = SimVerdict(
+            emergency=v.emergency,
+            emergency_class=v.emergency_class,
+            confidence=v.confidence,
+            reasoning=v.reasoning,
+        )
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 
     def _on_semantic(self, query: zenoh.Query) -> None:

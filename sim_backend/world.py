@@ -17,7 +17,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from interfaces.angles import wrap
-from interfaces.messages import AudioFrameHeader, ImageHeader, Pose, StepReply
+from interfaces.messages import (
+    AudioFrameHeader,
+    EmergencyClass,
+    ErrorCode,
+    ImageHeader,
+    Pose,
+    StepReply,
+)
 from sim_backend import acoustics, camera
 from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
@@ -26,11 +33,11 @@ from sim_backend.sound_sources import DEFAULT_DURATION, render_source
 from world_model.maps import GridMap
 
 # Decoys: things a VLM may mistake for an emergency, and which emergency.
-DECOYS: dict[str, str] = {
-    "clothes_pile": "fall",
-    "candle": "fire",
-    "tv": "fire",
-    "fireplace": "fire",
+DECOYS: dict[str, EmergencyClass] = {
+    "clothes_pile": EmergencyClass.FALL,
+    "candle": EmergencyClass.FIRE,
+    "tv": EmergencyClass.FIRE,
+    "fireplace": EmergencyClass.FIRE,
 }
 ALARM_SOUNDS = ("smoke_alarm_t3", "co_alarm_t4", "low_freq_alarm_520")
 
@@ -90,7 +97,7 @@ class SimSettings:
 @dataclass
 class ViewVerdict:
     emergency: bool
-    emergency_class: str
+    emergency_class: EmergencyClass | None
     confidence: float
     reasoning: str
     source_visible: bool
@@ -137,7 +144,7 @@ class SimWorld:
         self.seen_step: int | None = None
         self.seen_path_length: float | None = None
         self.verify_calls = 0
-        self.reported: list[tuple[int, str]] = []
+        self.reported: list[tuple[int, EmergencyClass | None]] = []
         self.source_item = camera.Item.from_source(episode.source, scene)
         self._decoys = [
             camera.Item(o.id, o.category, o.position, o.size, o.height, o.yaw)
@@ -160,12 +167,16 @@ class SimWorld:
         return self.steps * self.settings.step_dt
 
     def pose(self) -> Pose:
-        return Pose(self.x, self.y, self.yaw, self.t, self.steps)
+        return Pose(x=self.x, y=self.y, yaw=self.yaw, t=self.t, step=self.steps)
 
     def step(self, action: str) -> StepReply:
         if self.budget_left <= 0:
             return StepReply(
-                self.pose(), False, self.steps, self.episode.step_budget, "BUDGET_EXHAUSTED"
+                pose=self.pose(),
+                collided=False,
+                steps_used=self.steps,
+                budget=self.episode.step_budget,
+                error=ErrorCode.BUDGET_EXHAUSTED,
             )
         collided = False
         s = self.settings
@@ -183,13 +194,24 @@ class SimWorld:
                 collided = True
                 self.collisions += 1
         elif action != "listen":
-            return StepReply(self.pose(), False, self.steps, self.episode.step_budget, "BAD_ACTION")
+            return StepReply(
+                pose=self.pose(),
+                collided=False,
+                steps_used=self.steps,
+                budget=self.episode.step_budget,
+                error=ErrorCode.BAD_ACTION,
+            )
         self.steps += 1
         self.actions.append(action)
         self.trajectory.append((self.x, self.y, self.yaw))
         if action != "listen":
             self._check_seen()
-        return StepReply(self.pose(), collided, self.steps, self.episode.step_budget)
+        return StepReply(
+            pose=self.pose(),
+            collided=collided,
+            steps_used=self.steps,
+            budget=self.episode.step_budget,
+        )
 
     # --- sound -----------------------------------------------------------------------
 
@@ -425,10 +447,10 @@ class SimWorld:
         if src.is_emergency and view is not None and view.visible:
             p_miss = m.p_miss(view.fraction, view.distance, view.occluded_fraction)
             if _unit(self.episode.seed, "miss", call) >= p_miss:
-                cls = "fall" if src.kind == "person" else "fire"
+                cls = EmergencyClass.FALL if src.kind == "person" else EmergencyClass.FIRE
                 what = (
                     "A person is lying on the floor"
-                    if cls == "fall"
+                    if cls == EmergencyClass.FALL
                     else "There are open flames and smoke"
                 )
                 return self._report(
@@ -441,7 +463,7 @@ class SimWorld:
                     )
                 )
             return ViewVerdict(
-                False, "", 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True
+                False, None, 1.0 - p_miss, "No. Nothing in this view looks like an emergency.", True
             )
         for decoy in self._decoys:
             if not self.is_visible(decoy):
@@ -462,11 +484,17 @@ class SimWorld:
                 return self._report(ViewVerdict(True, cls, 0.6, text, src_visible))
         if _unit(self.episode.seed, "false", call) < m.p_false_other:
             return self._report(
-                ViewVerdict(True, "other", 0.5, "Yes. Something looks wrong here.", src_visible)
+                ViewVerdict(
+                    True,
+                    EmergencyClass.OTHER,
+                    0.5,
+                    "Yes. Something looks wrong here.",
+                    src_visible,
+                )
             )
         return ViewVerdict(
             False,
-            "",
+            None,
             0.9,
             "No. The room looks normal; nobody is on the floor and nothing is burning.",
             src_visible,

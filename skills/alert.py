@@ -21,7 +21,7 @@ import zenoh
 
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AlertAck, ErrorCode, SkillGoal, decode
+from interfaces.messages import Alert, AlertAck, AlertGoal, AlertResult, ErrorCode, decode
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 
 log = logging.getLogger(__name__)
@@ -103,16 +103,6 @@ class Outbox:
             self._db.close()
 
 
-def validate_alert(goal: SkillGoal) -> str | None:
-    for key in ("emergency_class", "room"):
-        if not isinstance(goal.params.get(key), str) or not goal.params[key]:
-            return f"params.{key}: expected a non-empty string"
-    pos = goal.params.get("position")
-    if not (isinstance(pos, list) and len(pos) == 2):
-        return "params.position: expected [x, y]"
-    return None
-
-
 class AlertSkill:
     def __init__(
         self, session: zenoh.Session, keys: Keys, outbox: Outbox, resend_s: float = 5.0
@@ -151,19 +141,18 @@ class AlertSkill:
                 log.warning("alert resend failed: %s", exc)
             self._stop.wait(self.resend_s)
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
-        p = goal.params
+    def execute(self, goal: AlertGoal, ctx: GoalContext) -> AlertResult:
         alert = Alert(
-            alert_id=str(p.get("alert_id") or uuid.uuid4().hex[:16]),
+            alert_id=goal.alert_id or uuid.uuid4().hex[:16],
             robot_id=self.keys.robot_id,
-            emergency_class=p["emergency_class"],
-            room=p["room"],
-            position=(float(p["position"][0]), float(p["position"][1])),
-            confidence=float(p.get("confidence", 0.0)),
-            reasoning=str(p.get("reasoning", "")),
+            emergency_class=goal.emergency_class,
+            room=goal.room,
+            position=goal.position,
+            confidence=goal.confidence,
+            reasoning=goal.reasoning,
             t=time.time(),
-            image_jpeg_b64=str(p.get("image_jpeg_b64", "")),
-            trigger_label=str(p.get("trigger_label", "")),
+            image_jpeg_b64=goal.image_jpeg_b64,
+            trigger_label=goal.trigger_label,
         )
         try:
             self.outbox.add(alert)
@@ -174,7 +163,7 @@ class AlertSkill:
                 ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}"
             ) from exc
         self._send(alert)
-        return {"alert_id": alert.alert_id}
+        return AlertResult(alert_id=alert.alert_id)
 
     def close(self) -> None:
         self._stop.set()

@@ -24,14 +24,24 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from interfaces.action import GoalContext, SkillFailure
+from interfaces.action import GoalContext, SkillFailure, refused
 from interfaces.backend import Backend
-from interfaces.messages import ErrorCode, Pose, SemanticFrame, SkillGoal, decode
+from interfaces.messages import (
+    ErrorCode,
+    ExploreFeedback,
+    ExploreGoal,
+    ExploreResult,
+    Message,
+    NavigateGoal,
+    NavigateResult,
+    Pose,
+    SemanticFrame,
+)
 from skills.navigate import NavigateSkill
 from world_model.maps import GridMap, grid_from_info
 from world_model.pdsg import ObjectNode, SceneGraph
@@ -258,23 +268,12 @@ class _LegContext(GoalContext):
     """The explore goal's context handed to one navigate leg: cancelling or timing out the
     exploration stops the leg, and the leg's own feedback stays quiet."""
 
-    def __init__(self, parent: GoalContext, goal: SkillGoal) -> None:
-        super().__init__(parent._server, goal)
+    def __init__(self, parent: GoalContext, goal_id: str) -> None:
+        super().__init__(parent._server, goal_id, parent.deadline)
         self.cancel_event = parent.cancel_event
 
-    def feedback(self, **data: Any) -> None:
+    def feedback(self, data: Message) -> None:
         return None
-
-
-def validate_explore(goal: SkillGoal) -> str | None:
-    rooms = goal.params.get("rooms")
-    if rooms is not None and not (
-        isinstance(rooms, list) and all(isinstance(r, str) for r in rooms)
-    ):
-        return "params.rooms: expected a list of room ids"
-    if not isinstance(goal.params.get("return_graph", True), bool):
-        return "params.return_graph: expected true or false"
-    return None
 
 
 class ExploreSkill:
@@ -301,12 +300,12 @@ class ExploreSkill:
             self._traits = trait_provider(self.settings)
         return self._traits
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: ExploreGoal, ctx: GoalContext) -> ExploreResult:
         s = self.settings
         info = self.backend.info()
         grid = grid_from_info(info)
         places = PlacesGraph.build(grid, info.robot_radius)
-        wanted = goal.params.get("rooms") or list(grid.room_ids)
+        wanted = list(goal.rooms or grid.room_ids)
         unknown = [r for r in wanted if r not in grid.room_ids]
         if unknown:
             raise SkillFailure(ErrorCode.INVALID_GOAL, f"unknown rooms: {', '.join(unknown)}")
@@ -328,17 +327,19 @@ class ExploreSkill:
             k = int(np.argmin(costs))
             room = todo.pop(k)
             ctx.feedback(
-                room=room,
-                rooms_visited=len(visited),
-                rooms_total=len(wanted),
-                objects=len(seen),
-                steps=steps,
+                ExploreFeedback(
+                    room=room,
+                    rooms_visited=len(visited),
+                    rooms_total=len(wanted),
+                    objects=len(seen),
+                    steps=steps,
+                )
             )
             if room not in places.viewpoints:
                 unreachable[room] = "no free space for the robot in this room"
                 continue
             vp = places.places[places.viewpoints[room]]
-            pose, used, reason = self._drive(goal, ctx, (vp.x, vp.y), seen, trajectory)
+            pose, used, reason = self._drive(ctx, (vp.x, vp.y), seen, trajectory)
             steps += used
             if reason:
                 unreachable[room] = reason
@@ -347,11 +348,13 @@ class ExploreSkill:
             steps += used
             visited.append(room)
         ctx.feedback(
-            room="",
-            rooms_visited=len(visited),
-            rooms_total=len(wanted),
-            objects=len(seen),
-            steps=steps,
+            ExploreFeedback(
+                room="",
+                rooms_visited=len(visited),
+                rooms_total=len(wanted),
+                objects=len(seen),
+                steps=steps,
+            )
         )
         room_types = dict(zip(info.room_ids, info.room_types, strict=False))
         heatmap = dict(info.heatmap) or {r: 1.0 for r in grid.room_ids}
@@ -364,18 +367,16 @@ class ExploreSkill:
             self.graph_path.parent.mkdir(parents=True, exist_ok=True)
             graph.save(self.graph_path)
             saved = str(self.graph_path)
-        data: dict[str, Any] = {
-            "rooms_visited": visited,
-            "rooms_unreachable": unreachable,
-            "objects": len(graph.objects),
-            "frames": seen.frames,
-            "steps": steps,
-            "saved_to": saved,
-            "trajectory": [[round(x, 3), round(y, 3)] for x, y in trajectory],
-        }
-        if goal.params.get("return_graph", True):
-            data["graph"] = graph.to_json()
-        return data
+        return ExploreResult(
+            rooms_visited=visited,
+            rooms_unreachable=unreachable,
+            objects=len(graph.objects),
+            frames=seen.frames,
+            steps=steps,
+            saved_to=saved,
+            trajectory=[(round(x, 3), round(y, 3)) for x, y in trajectory],
+            graph=graph.to_json() if goal.return_graph else None,
+        )
 
     @staticmethod
     def _straight(places: PlacesGraph, pose: Pose, room: str) -> float:
@@ -387,7 +388,6 @@ class ExploreSkill:
 
     def _drive(
         self,
-        goal: SkillGoal,
         ctx: GoalContext,
         target: tuple[float, float],
         seen: ObjectMap,
@@ -401,25 +401,21 @@ class ExploreSkill:
         leg = 0
         while True:
             leg += 1
-            nav_goal = SkillGoal(
-                f"{goal.goal_id}-nav{leg}",
-                "navigate",
-                goal.deadline,
-                {"target": [target[0], target[1]], "max_steps": s.leg_steps},
-            )
+            nav_goal = NavigateGoal(target=target, max_steps=s.leg_steps)
             try:
-                res = self.navigate.execute(nav_goal, _LegContext(ctx, nav_goal))
+                res = self.navigate.execute(nav_goal, _LegContext(ctx, f"{ctx.goal_id}-nav{leg}"))
             except SkillFailure as exc:
                 if exc.code in (ErrorCode.CANCELLED, ErrorCode.TIMEOUT, ErrorCode.BUDGET_EXHAUSTED):
                     raise
-                used += int(exc.data.get("steps", 0))
+                if isinstance(exc.partial, NavigateResult):
+                    used += exc.partial.steps
                 log.warning("explore: giving up a room: %s %s", exc.code, exc)
                 return self.backend.pose(), used, f"{exc.code}: {exc}"
-            used += int(res["steps"])
-            pose = decode(Pose, res["pose"])
+            used += res.steps
+            pose = res.pose
             trajectory.append((pose.x, pose.y))
             self._look(seen)
-            if res["arrived"]:
+            if res.arrived:
                 return pose, used, ""
             if used >= s.max_steps_per_room:
                 return pose, used, f"not reached within {s.max_steps_per_room} steps"
@@ -433,12 +429,7 @@ class ExploreSkill:
             ctx.check()
             reply = self.backend.step("turn_left")
             if reply.error:
-                code = (
-                    ErrorCode.BUDGET_EXHAUSTED
-                    if reply.error == "BUDGET_EXHAUSTED"
-                    else ErrorCode.BACKEND_ERROR
-                )
-                raise SkillFailure(code, f"backend refused turn_left: {reply.error}")
+                raise refused(reply, "turn_left")
             pose = reply.pose
             if (i + 1) % self.settings.look_every_turns == 0:
                 self._look(seen)

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
-from interfaces.action import GoalContext, SkillFailure
+from interfaces.action import GoalContext, SkillFailure, refused
 from interfaces.angles import wrap
 from interfaces.backend import Backend
-from interfaces.messages import ErrorCode, Pose, SkillGoal
+from interfaces.messages import ErrorCode, NavigateFeedback, NavigateGoal, NavigateResult, Pose
 from skills.planning import OmplPlanner, PlanningError
 from world_model.maps import grid_from_info
 
@@ -34,20 +33,6 @@ class _Cache:
     # The last path followed: the next leg towards the same target picks it up.
     target: tuple[float, float] | None = None
     waypoints: list[tuple[float, float]] | None = None
-
-
-def validate_navigate(goal: SkillGoal) -> str | None:
-    target = goal.params.get("target")
-    if not (
-        isinstance(target, list)
-        and len(target) == 2
-        and all(isinstance(v, int | float) for v in target)
-    ):
-        return "params.target: expected [x, y] in metres"
-    steps = goal.params.get("max_steps", 10_000)
-    if not isinstance(steps, int) or steps < 1:
-        return "params.max_steps: expected a positive integer"
-    return None
 
 
 class NavigateSkill:
@@ -79,7 +64,7 @@ class NavigateSkill:
             self._cache = _Cache(planner, info.episode_id)
         return self._cache.planner
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: NavigateGoal, ctx: GoalContext) -> NavigateResult:
         try:
             return self._drive(goal, ctx)
         except Exception:
@@ -88,30 +73,25 @@ class NavigateSkill:
                 self._cache.waypoints = None
             raise
 
-    def _drive(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def _drive(self, goal: NavigateGoal, ctx: GoalContext) -> NavigateResult:
         info = self.backend.info()
         planner = self._planner()
-        target = (float(goal.params["target"][0]), float(goal.params["target"][1]))
-        max_steps = int(goal.params.get("max_steps", 10_000))
+        target = goal.target
+        max_steps = goal.max_steps
         pose = self.backend.pose()
         turn = math.radians(info.turn_deg)
         steps = 0
         replans = 0
         waypoints = self._resume(planner, pose, target) or self._plan(
-            planner, pose, target, goal, replans
+            planner, pose, target, replans
         )
         k = 1
         while True:
             ctx.check()
             if math.dist((pose.x, pose.y), target) <= self.tolerance or k >= len(waypoints):
-                return {"arrived": True, "steps": steps, "pose": pose.to_dict(), "replans": replans}
+                return NavigateResult(arrived=True, steps=steps, pose=pose, replans=replans)
             if steps >= max_steps:
-                return {
-                    "arrived": False,
-                    "steps": steps,
-                    "pose": pose.to_dict(),
-                    "replans": replans,
-                }
+                return NavigateResult(arrived=False, steps=steps, pose=pose, replans=replans)
             # Look ahead to the farthest waypoint in a clear straight line.
             while k + 1 < len(waypoints) and planner.grid.segment_clear(
                 (pose.x, pose.y), waypoints[k + 1], planner.radius
@@ -133,20 +113,18 @@ class NavigateSkill:
                         raise SkillFailure(
                             ErrorCode.BLOCKED,
                             f"cannot make progress towards {target}",
-                            {"steps": steps, "pose": pose.to_dict()},
+                            NavigateResult(arrived=False, steps=steps, pose=pose, replans=replans),
                         )
-                    waypoints = self._plan(planner, pose, target, goal, replans)
+                    waypoints = self._plan(planner, pose, target, replans)
                     k = 1
                     continue
                 action = "forward"
             reply = self.backend.step(action)
             if reply.error:
-                raise SkillFailure(
-                    ErrorCode.BUDGET_EXHAUSTED
-                    if reply.error == "BUDGET_EXHAUSTED"
-                    else ErrorCode.BACKEND_ERROR,
-                    f"backend refused {action}: {reply.error}",
-                    {"steps": steps, "pose": pose.to_dict()},
+                raise refused(
+                    reply,
+                    action,
+                    NavigateResult(arrived=False, steps=steps, pose=pose, replans=replans),
                 )
             steps += 1
             pose = reply.pose
@@ -154,10 +132,10 @@ class NavigateSkill:
                 raise SkillFailure(
                     ErrorCode.COLLISION,
                     f"collided moving towards {target}",
-                    {"steps": steps, "pose": pose.to_dict()},
+                    NavigateResult(arrived=False, steps=steps, pose=pose, replans=replans),
                 )
             if steps % 4 == 0:
-                ctx.feedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw)
+                ctx.feedback(NavigateFeedback(steps=steps, x=pose.x, y=pose.y, yaw=pose.yaw))
 
     def _resume(
         self, planner: OmplPlanner, pose: Pose, target: tuple[float, float]
@@ -187,7 +165,6 @@ class NavigateSkill:
         planner: OmplPlanner,
         pose: Pose,
         target: tuple[float, float],
-        goal: SkillGoal,
         attempt: int,
     ) -> list[tuple[float, float]]:
         try:
@@ -201,7 +178,11 @@ class NavigateSkill:
             # after leg (see _resume), so its quality matters more than one plan's cost.
             plan = planner.plan((pose.x, pose.y), target, seed=seed, tries=3 if attempt == 0 else 1)
         except PlanningError as exc:
-            raise SkillFailure(ErrorCode.PLAN_FAILED, str(exc), {"pose": pose.to_dict()}) from exc
+            raise SkillFailure(
+                ErrorCode.PLAN_FAILED,
+                str(exc),
+                NavigateResult(arrived=False, steps=0, pose=pose, replans=attempt),
+            ) from exc
         waypoints = list(plan.waypoints)
         if self._cache is not None:
             self._cache.target, self._cache.waypoints = target, waypoints

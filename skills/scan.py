@@ -8,42 +8,25 @@ tree decides.
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from interfaces.action import GoalContext, SkillFailure
+from interfaces.action import GoalContext, refused
 from interfaces.backend import Backend
-from interfaces.messages import ErrorCode, SkillGoal
-
-
-def validate_scan(goal: SkillGoal) -> str | None:
-    deg = goal.params.get("degrees", 360)
-    if not isinstance(deg, int | float) or not 0 < deg <= 720:
-        return "params.degrees: expected a number in (0, 720]"
-    if goal.params.get("direction", "left") not in ("left", "right"):
-        return "params.direction: expected 'left' or 'right'"
-    return None
+from interfaces.messages import ScanGoal, ScanResult
 
 
 class ScanSkill:
     def __init__(self, backend: Backend) -> None:
         self.backend = backend
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: ScanGoal, ctx: GoalContext) -> ScanResult:
         info = self.backend.info()
-        degrees = float(goal.params.get("degrees", 360))
-        action = "turn_left" if goal.params.get("direction", "left") == "left" else "turn_right"
-        turns = max(1, math.ceil(degrees / info.turn_deg - 1e-9))
+        action = "turn_left" if goal.direction == "left" else "turn_right"
+        turns = max(1, math.ceil(goal.degrees / info.turn_deg - 1e-9))
         pose = None
         for i in range(turns):
             ctx.check()
             reply = self.backend.step(action)
             if reply.error:
-                code = (
-                    ErrorCode.BUDGET_EXHAUSTED
-                    if reply.error == "BUDGET_EXHAUSTED"
-                    else ErrorCode.BACKEND_ERROR
-                )
-                raise SkillFailure(code, f"backend refused {action}: {reply.error}", {"turns": i})
+                raise refused(reply, action, ScanResult(turns=i, pose=pose))
             pose = reply.pose
-        assert pose is not None
-        return {"turns": turns, "pose": pose.to_dict()}
+        return ScanResult(turns=turns, pose=pose)

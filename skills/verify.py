@@ -20,7 +20,16 @@ import zenoh
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.backend import Backend
 from interfaces.keys import Keys
-from interfaces.messages import ErrorCode, SimVerdict, SkillGoal, decode
+from interfaces.messages import (
+    EmergencyClass,
+    ErrorCode,
+    SimVerdict,
+    Verdict,
+    VerifyGoal,
+    VerifyOutcome,
+    VerifyResult,
+    decode,
+)
 from interfaces.session import payload_bytes
 from world_model.maps import GridMap, grid_from_info
 
@@ -28,7 +37,7 @@ log = logging.getLogger(__name__)
 
 
 class Verifier(Protocol):
-    def verify(self, context: str) -> dict[str, Any]: ...
+    def verify(self, context: str) -> Verdict: ...
 
 
 class SimVerifier:
@@ -39,23 +48,21 @@ class SimVerifier:
         self.keys = keys
         self.timeout_s = timeout_s
 
-    def verify(self, context: str) -> dict[str, Any]:
+    def verify(self, context: str) -> Verdict:
         for reply in self.session.get(self.keys.sim_verify, timeout=self.timeout_s):
             if reply.ok is None:
                 break
             v = decode(SimVerdict, payload_bytes(reply.ok))
-            return {
-                "outcome": "emergency" if v.emergency else "no_emergency",
-                "emergency_class": v.emergency_class,
-                "confidence": v.confidence,
-                "reasoning": v.reasoning,
-            }
-        return {
-            "outcome": "unverified",
-            "emergency_class": "",
-            "confidence": 0.0,
-            "reasoning": "the simulator's verifier did not answer",
-        }
+            return Verdict(
+                outcome=VerifyOutcome.EMERGENCY if v.emergency else VerifyOutcome.NO_EMERGENCY,
+                emergency_class=v.emergency_class,
+                confidence=v.confidence,
+                reasoning=v.reasoning,
+            )
+        return Verdict(
+            outcome=VerifyOutcome.UNVERIFIED,
+            reasoning="the simulator's verifier did not answer",
+        )
 
 
 class VlmVerifier:
@@ -65,15 +72,19 @@ class VlmVerifier:
         self.backend = backend
         self.client = client
 
-    def verify(self, context: str) -> dict[str, Any]:
+    def verify(self, context: str) -> Verdict:
         jpeg, _ = self.backend.capture()
-        verdict = self.client.verify([jpeg], context=context)
-        return {
-            "outcome": verdict.outcome,
-            "emergency_class": verdict.emergency_class,
-            "confidence": verdict.confidence,
-            "reasoning": verdict.reasoning,
-        }
+        v = self.client.verify([jpeg], context=context)
+        try:
+            eclass = EmergencyClass(v.emergency_class) if v.emergency_class else None
+        except ValueError:
+            eclass = EmergencyClass.OTHER
+        return Verdict(
+            outcome=VerifyOutcome(v.outcome),
+            emergency_class=eclass,
+            confidence=min(1.0, max(0.0, float(v.confidence))),
+            reasoning=v.reasoning[:4096],
+        )
 
 
 class VerifySkill:
@@ -111,25 +122,24 @@ class VerifySkill:
             d += step
         return grid.room_at(*last), last
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: VerifyGoal, ctx: GoalContext) -> VerifyResult:
         ctx.check()
-        context = str(goal.params.get("context", ""))
         try:
-            result = self.verifier.verify(context)
+            verdict = self.verifier.verify(goal.context)
         except (
             Exception
         ) as exc:  # the verifier is an outside service: any failure is "could not verify"
             log.warning("verify: verifier failed: %s", exc)
             raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
         pose = self.backend.pose()
-        result["pose"] = pose.to_dict()
         room, point = self.looking_at(pose.x, pose.y, pose.yaw)
-        result["view_room"], result["view_point"] = room, list(point)
-        if result["outcome"] == "emergency" and self.attach_image:
+        image = ""
+        if verdict.outcome == VerifyOutcome.EMERGENCY and self.attach_image:
             jpeg, _ = self.backend.capture()
-            result["image_jpeg_b64"] = base64.b64encode(jpeg).decode()
-        if result["outcome"] == "unverified":
+            image = base64.b64encode(jpeg).decode()
+        result = VerifyResult.of(verdict, pose, room, point, image)
+        if verdict.outcome == VerifyOutcome.UNVERIFIED:
             raise SkillFailure(
-                ErrorCode.VERIFY_UNAVAILABLE, result.get("reasoning", "could not verify"), result
+                ErrorCode.VERIFY_UNAVAILABLE, verdict.reasoning or "could not verify", result
             )
         return result

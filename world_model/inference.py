@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from interfaces.messages import EmergencyClass
 from world_model import search_order
 from world_model.coverage import room_floor, seen_cells, view_blockers
 from world_model.inference_options import (
@@ -30,14 +31,14 @@ from world_model.inference_options import (
 from world_model.pdsg import SceneGraph
 from world_model.places import PlacesGraph, RoomPath
 
-# Emergency classes whose labels are grounded in the person, and in objects.
-AGENT_GROUNDED = ("falls", "distress")
-OBJECT_GROUNDED = {"fires": "fire"}
+# Emergency classes whose labels are grounded in the person, and in objects (by trait).
+AGENT_GROUNDED = (EmergencyClass.FALL, EmergencyClass.DISTRESS)
+OBJECT_GROUNDED = {EmergencyClass.FIRE: "fire"}
 
 
 @dataclass
 class AudioObservation:
-    emergency_class: str
+    emergency_class: EmergencyClass
     robot_xy: tuple[float, float]
     direction: float | None
     sigma: float | None = None
@@ -83,7 +84,7 @@ class SourceInference:
 
     # --- likelihoods ------------------------------------------------------------
 
-    def label_likelihood(self, emergency_class: str) -> NDArray[np.float64]:
+    def label_likelihood(self, emergency_class: EmergencyClass) -> NDArray[np.float64]:
         n = len(self.room_ids)
         if emergency_class in OBJECT_GROUNDED:
             trait = OBJECT_GROUNDED[emergency_class]

@@ -27,11 +27,13 @@ from interfaces.messages import (
 from interfaces.session import (
     JSON,
     DropCounter,
+    RateLimitedLog,
     declare_queryable,
     payload_bytes,
     safe_handler,
     undeclare,
 )
+from interfaces.validation import excerpt
 from world_model.inference import AudioObservation, SourceInference
 
 log = logging.getLogger(__name__)
@@ -51,6 +53,7 @@ class WorldModelService:
         self.inference = inference
         self.mode = mode
         self.dropped = DropCounter()
+        self._log = RateLimitedLog(log)
         self._lock = threading.Lock()
         self._robot: tuple[float, float] | None = None
         # Where the robot is, asked of the backend at each request: a pose a
@@ -108,7 +111,7 @@ class WorldModelService:
                 self.inference.reset()
             elif req.op == "observe_audio":
                 if req.event is None:
-                    raise SchemaError("world_request/1.event: required for observe_audio")
+                    raise SchemaError("world_request/1: event: required for observe_audio")
                 ev = req.event
                 # The direction was heard where the robot was when it listened.
                 xy = self._robot
@@ -116,14 +119,14 @@ class WorldModelService:
                     xy = (ev.robot_pose.x, ev.robot_pose.y)
                 if xy is None:
                     raise SchemaError(
-                        "world_request/1.robot: the robot position is needed to use a direction"
+                        "world_request/1: robot: the robot position is needed to use a direction"
                     )
                 self.inference.observe_audio(
                     AudioObservation(ev.emergency_class, xy, ev.direction, ev.direction_sigma)
                 )
             elif req.op == "observe":
                 if req.observation is None:
-                    raise SchemaError("world_request/1.observation: required for observe")
+                    raise SchemaError("world_request/1: observation: required for observe")
                 self._apply(req.observation)
             msg = self.posterior_message()
         self._publish(msg)
@@ -137,7 +140,7 @@ class WorldModelService:
 
     def _apply(self, obs: Observation) -> None:
         if obs.room not in self.inference.room_ids:
-            raise SchemaError(f"world_observation/1.room: unknown room {obs.room!r}")
+            raise SchemaError(f"world_observation/1: room: unknown room {excerpt(obs.room)}")
         if obs.kind == "room_checked":
             self.inference.room_checked(obs.room, obs.coverage, self._robot)
         elif obs.kind == "room_unreachable":
@@ -157,7 +160,7 @@ class WorldModelService:
         except SchemaError as exc:
             self.dropped.add(str(exc))
             query.reply_err(str(exc).encode())
-            log.warning("world model: bad request: %s", exc)
+            self._log.warning("world model: bad request", str(exc))
             return
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 
@@ -168,7 +171,7 @@ class WorldModelService:
                 msg = self.posterior_message()
         except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("world model: dropped observation: %s", exc)
+            self._log.warning("world model: dropped observation", str(exc))
             return
         self._publish(msg)
 

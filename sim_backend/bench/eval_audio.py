@@ -49,8 +49,8 @@ NOISE_DBFS = -50.0
 FREEDESKTOP = Path("/usr/share/sounds/freedesktop/stereo")
 
 POSITIVE_KINDS: dict[str, tuple[str, ...]] = {
-    "falls": ("person_fall", "box_fall", "suitcase_fall"),
-    "fires": ("smoke_alarm_t3", "low_freq_alarm_520"),
+    "fall": ("person_fall", "box_fall", "suitcase_fall"),
+    "fire": ("smoke_alarm_t3", "low_freq_alarm_520"),
     "distress": ("help_call", "scream"),
 }
 NEGATIVE_KINDS: tuple[str, ...] = ("door_slam", "dishes", "tv", "speech", "footsteps", "silence")

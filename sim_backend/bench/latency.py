@@ -249,7 +249,7 @@ class LivePath:
             # The robot's localisation publishes its pose; one message will do for a still robot.
             path._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
             x, y, yaw = robot_pose
-            path._pose_pub.put(Pose(x, y, yaw, t=time.time()).encode())
+            path._pose_pub.put(Pose(x=x, y=y, yaw=yaw, t=time.time()).encode())
         mic.start()
         return path
 
@@ -335,7 +335,7 @@ def render_timeline(
 
 # --- the benchmark ---------------------------------------------------------------------
 
-EXPECTED_CLASS = {"person_fall": "falls", "smoke_alarm_t3": "fires", "low_freq_alarm_520": "fires"}
+EXPECTED_CLASS = {"person_fall": "fall", "smoke_alarm_t3": "fire", "low_freq_alarm_520": "fire"}
 
 
 @dataclass(frozen=True)

@@ -3,17 +3,38 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any, Literal
 
 import zenoh
 
 from interfaces.action import ActionClient, ActionServer, GoalContext, SkillFailure
 from interfaces.backend import ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AlertAck, ErrorCode, decode
+from interfaces.messages import (
+    ALERT,
+    NAVIGATE,
+    VERIFY,
+    Alert,
+    AlertAck,
+    AlertGoal,
+    EmergencyClass,
+    ErrorCode,
+    Message,
+    NavigateGoal,
+    ScanGoal,
+    ScanResult,
+    SkillAck,
+    SkillSpec,
+    VerifyGoal,
+    VerifyOutcome,
+    decode,
+    version,
+)
 from interfaces.session import JSON, payload_bytes
 from robot_app.demo import demo_episode
 from robot_app.launch import new_stack, start_backend
@@ -34,54 +55,68 @@ def _vlm_server_module():
     return mod
 
 
+class EchoGoal(Message):
+    schema_: Literal["test_echo_goal/1"] = version("test_echo_goal/1")
+    x: int
+    fail: bool = False
+
+
+class EchoResult(Message):
+    schema_: Literal["test_echo_result/1"] = version("test_echo_result/1")
+    echo: int
+
+
+ECHO = SkillSpec("echo", EchoGoal, EchoResult)
+SLOW = SkillSpec("slow", ScanGoal, ScanResult)
+
+
 def test_goal_result_cancel_and_deadline(session: zenoh.Session) -> None:
     keys = Keys()
     started = threading.Event()
 
-    def slow(goal, ctx: GoalContext) -> dict:
+    def slow(goal: ScanGoal, ctx: GoalContext) -> ScanResult:
         started.set()
         while True:
             ctx.check()  # raises CANCELLED or TIMEOUT
             time.sleep(0.01)
 
-    def quick(goal, ctx: GoalContext) -> dict:
-        if goal.params.get("fail"):
-            raise SkillFailure(ErrorCode.PLAN_FAILED, "no path", {"tried": 3})
-        return {"echo": goal.params["x"]}
+    def quick(goal: EchoGoal, ctx: GoalContext) -> EchoResult:
+        if goal.fail:
+            raise SkillFailure(ErrorCode.PLAN_FAILED, "no path", EchoResult(echo=-goal.x))
+        return EchoResult(echo=goal.x)
 
-    servers = [
-        ActionServer(session, keys, "scan", slow),
-        ActionServer(
-            session,
-            keys,
-            "verify",
-            quick,
-            validate=lambda g: (
-                None if "x" in g.params or g.params.get("fail") else "params.x: missing"
-            ),
-        ),
+    servers: list[ActionServer[Any, Any]] = [
+        ActionServer(session, keys, SLOW, slow),
+        ActionServer(session, keys, ECHO, quick),
     ]
     try:
-        q = ActionClient(session, keys, "verify")
+        q = ActionClient(session, keys, ECHO)
         assert q.wait_for_server(2.0)
-        assert q.wait(q.send({"x": 7}, 5.0)).data == {"echo": 7}
-        failed = q.wait(q.send({"fail": True}, 5.0))
+        ok = q.wait(q.send(EchoGoal(x=7), 5.0))
+        assert ok.data == EchoResult(echo=7)
+        failed = q.wait(q.send(EchoGoal(x=3, fail=True), 5.0))
         assert (failed.status, failed.code, failed.data) == (
             "failed",
             ErrorCode.PLAN_FAILED,
-            {"tried": 3},
+            EchoResult(echo=-3),
         )
-        rejected = q.wait(q.send({}, 5.0))
-        assert rejected.code == ErrorCode.INVALID_GOAL and "params.x" in rejected.message
+        # A peer that sends a goal without ``x`` is told which field is wrong.
+        bad = {"schema": "skill_goal/1", "goal_id": "g1", "skill": "echo", "deadline": 1e12}
+        bad["params"] = {"schema": "test_echo_goal/1"}
+        replies = list(session.get(keys.skill_goal("echo"), payload=json.dumps(bad), timeout=2.0))
+        assert len(replies) == 1 and replies[0].ok is not None
+        ack = decode(SkillAck, payload_bytes(replies[0].ok))
+        assert not ack.accepted and ack.code == ErrorCode.INVALID_GOAL
+        assert "params.x: required key missing" in ack.message
 
-        s = ActionClient(session, keys, "scan")
+        s = ActionClient(session, keys, SLOW)
         assert s.wait_for_server(2.0)
-        h = s.send({}, 30.0)
+        h = s.send(ScanGoal(), 30.0)
         assert started.wait(2.0)
         s.cancel(h)
         # A goal whose deadline passes fails with TIMEOUT on the client side.
         t0 = time.monotonic()
-        timed = s.wait(s.send({}, 0.3))
+        timed = s.wait(s.send(ScanGoal(), 0.3))
         assert timed.code == ErrorCode.TIMEOUT and time.monotonic() - t0 < 2.0
     finally:
         for srv in servers:
@@ -91,10 +126,15 @@ def test_goal_result_cancel_and_deadline(session: zenoh.Session) -> None:
 def test_a_dead_server_fails_the_goal(session: zenoh.Session) -> None:
     keys = Keys()
     hold = threading.Event()
-    server = ActionServer(session, keys, "navigate", lambda g, ctx: (hold.wait(10), {})[1])
-    client = ActionClient(session, keys, "navigate")
+
+    def hang(goal: NavigateGoal, ctx: GoalContext) -> ScanResult:
+        hold.wait(10)
+        raise SkillFailure(ErrorCode.CANCELLED, "released")
+
+    server = ActionServer(session, keys, NAVIGATE, hang)  # type: ignore[arg-type]
+    client = ActionClient(session, keys, NAVIGATE)
     assert client.wait_for_server(2.0)
-    handle = client.send({}, 30.0)
+    handle = client.send(NavigateGoal(target=(1.0, 1.0)), 30.0)
     time.sleep(0.05)
     server._token.undeclare()  # what a killed process looks like to its peers
     result = client.wait(handle, 2.0)
@@ -118,10 +158,10 @@ def test_vlm_that_cannot_answer_is_unverified_never_no(example_scene) -> None:
                 )
             )
             skill = VerifySkill(backend, VlmVerifier(backend, client))
-            server = ActionServer(stack.session, stack.keys, "verify", skill.execute)
-            c = ActionClient(stack.session, stack.keys, "verify")
+            server = ActionServer(stack.session, stack.keys, VERIFY, skill.execute)
+            c = ActionClient(stack.session, stack.keys, VERIFY)
             assert c.wait_for_server(2.0)
-            result = c.wait(c.send({"context": "scan"}, 10.0))
+            result = c.wait(c.send(VerifyGoal(context="scan"), 10.0))
             server.close()
             assert srv.requests, "the VLM endpoint was really called over HTTP"
         assert result.code == ErrorCode.VERIFY_UNAVAILABLE
@@ -130,14 +170,15 @@ def test_vlm_that_cannot_answer_is_unverified_never_no(example_scene) -> None:
         ) as srv:
             client = VlmClient(VlmSettings(base_url=srv.base_url, model="llava", timeout_s=2.0))
             skill = VerifySkill(backend, VlmVerifier(backend, client))
-            server = ActionServer(stack.session, stack.keys, "verify", skill.execute)
+            server = ActionServer(stack.session, stack.keys, VERIFY, skill.execute)
             assert c.wait_for_server(2.0)
-            result = c.wait(c.send({"context": "scan"}, 10.0))
+            result = c.wait(c.send(VerifyGoal(context="scan"), 10.0))
             server.close()
             assert srv.requests, result
             image = srv.requests[0]["messages"][0]["content"]
-        assert result.status == "succeeded" and result.data["outcome"] == "emergency"
-        assert result.data["emergency_class"] == "fall"
+        assert result.status == "succeeded" and result.data is not None
+        assert result.data.outcome == VerifyOutcome.EMERGENCY
+        assert result.data.emergency_class == EmergencyClass.FALL
         assert any(part.get("type") == "image_url" for part in image), (
             "the camera frame went to the VLM"
         )
@@ -160,13 +201,13 @@ def test_alerts_wait_in_the_outbox_until_acknowledged(
     sub = session.declare_subscriber(keys.alert, on_alert)
     outbox = Outbox(db)
     skill = AlertSkill(session, keys, outbox, resend_s=0.1)
-    server = ActionServer(session, keys, "alert", skill.execute)
-    client = ActionClient(session, keys, "alert")
+    server = ActionServer(session, keys, ALERT, skill.execute)
+    client = ActionClient(session, keys, ALERT)
     assert client.wait_for_server(2.0)
-    r = client.wait(
-        client.send({"emergency_class": "fire", "room": "kitchen", "position": [1.0, 8.0]}, 5.0)
-    )
-    alert_id = r.data["alert_id"]
+    goal = AlertGoal(emergency_class=EmergencyClass.FIRE, room="kitchen", position=(1.0, 8.0))
+    r = client.wait(client.send(goal, 5.0))
+    assert r.data is not None
+    alert_id = r.data.alert_id
     # The robot restarts before anyone acknowledged: the alert is still there and goes out again.
     server.close()
     skill.close()
@@ -180,7 +221,7 @@ def test_alerts_wait_in_the_outbox_until_acknowledged(
             if sum(a.alert_id == alert_id for a in received) >= 3:
                 break
         time.sleep(0.02)
-    session.put(keys.alert_ack, AlertAck(alert_id, "caregiver").encode(), encoding=JSON)
+    session.put(keys.alert_ack, AlertAck(alert_id=alert_id, by="caregiver").encode(), encoding=JSON)
     end = time.monotonic() + 5
     while outbox.pending() and time.monotonic() < end:
         time.sleep(0.02)
@@ -197,16 +238,16 @@ def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -
     keys = Keys()
     outbox = Outbox(":memory:")
     skill = AlertSkill(session, keys, outbox, resend_s=0.1)
-    server = ActionServer(session, keys, "alert", skill.execute)
+    server = ActionServer(session, keys, ALERT, skill.execute)
     monitor = Monitor(session, keys, ack=True, as_json=False, name="test-monitor")
-    client = ActionClient(session, keys, "alert")
+    client = ActionClient(session, keys, ALERT)
     assert client.wait_for_server(2.0)
-    goal = {
-        "emergency_class": "fall",
-        "room": "office",
-        "position": [7.4, 2.6],
-        "reasoning": "Yes. A person is on the floor.",
-    }
+    goal = AlertGoal(
+        emergency_class=EmergencyClass.FALL,
+        room="office",
+        position=(7.4, 2.6),
+        reasoning="Yes. A person is on the floor.",
+    )
     client.wait(client.send(goal, 5.0))
     end = time.monotonic() + 5
     while outbox.pending() and time.monotonic() < end:
@@ -229,22 +270,22 @@ def test_navigate_legs_follow_one_plan_to_the_target(example_scene) -> None:
         world = start_backend(stack, example_scene, demo_episode())
         start_skills(stack, load_config())
         assert stack.navigate is not None
-        c = ActionClient(stack.session, stack.keys, "navigate")
+        c = ActionClient(stack.session, stack.keys, NAVIGATE)
         assert c.wait_for_server(2.0)
         office = (7.4, 3.4)  # from the living room, through the hallway
         legs = []
         for _ in range(20):
-            r = c.wait(c.send({"target": list(office), "max_steps": 6}, 20.0))
-            assert r.status == "succeeded", r
-            legs.append(r.data["steps"])
-            if r.data["arrived"]:
+            r = c.wait(c.send(NavigateGoal(target=office, max_steps=6), 20.0))
+            assert r.status == "succeeded" and r.data is not None, r
+            legs.append(r.data.steps)
+            if r.data.arrived:
                 break
-        assert r.data["arrived"] and len(legs) > 3
+        assert r.data is not None and r.data.arrived and len(legs) > 3
         # One route for the whole drive: later legs continue it instead of replanning.
         assert stack.navigate.plans == 1
         assert world.collisions == 0 and world.grid.room_at(world.x, world.y) == "office"
         # A new target is a new drive, planned afresh.
-        r = c.wait(c.send({"target": [1.5, 1.5], "max_steps": 6}, 20.0))
+        r = c.wait(c.send(NavigateGoal(target=(1.5, 1.5), max_steps=6), 20.0))
         assert r.status == "succeeded" and stack.navigate.plans == 2
     finally:
         stack.close()

@@ -80,7 +80,9 @@ def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None
         runner.setup()
         s.put(
             k.health("microphone"),
-            Health("microphone", "deaf", time.time(), "device vanished").encode(),
+            Health(
+                component="microphone", state="deaf", t=time.time(), message="device vanished"
+            ).encode(),
             encoding=JSON,
         )
 
@@ -98,7 +100,9 @@ def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None
         degraded = wait_for("degraded")
         assert "microphone deaf (device vanished)" in degraded.message
         s.put(
-            k.health("microphone"), Health("microphone", "ok", time.time()).encode(), encoding=JSON
+            k.health("microphone"),
+            Health(component="microphone", state="ok", t=time.time()).encode(),
+            encoding=JSON,
         )
         assert wait_for("ok").message == "hearing again"
         runner.shutdown()

@@ -25,13 +25,13 @@ def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixtu
     )
     assert rc == 0
     report = json.loads((tmp_path / "audio_eval.json").read_text())
-    assert set(report) == {"falls", "fires", "distress", "false_alarms_per_hour", "ms_per_window"}
-    for cls in ("falls", "fires", "distress"):
+    assert set(report) == {"fall", "fire", "distress", "false_alarms_per_hour", "ms_per_window"}
+    for cls in ("fall", "fire", "distress"):
         assert set(report[cls]) == {"precision", "recall"}
         assert 0.0 <= report[cls]["precision"] <= 1.0
         assert 0.0 <= report[cls]["recall"] <= 1.0
     # Rendered alarms are found at every level, and nothing else is called a fire.
-    assert report["fires"] == {"precision": 1.0, "recall": 1.0}
+    assert report["fire"] == {"precision": 1.0, "recall": 1.0}
     assert report["false_alarms_per_hour"] >= 0.0
     assert set(report["ms_per_window"]) == {"detectors"}
     assert report["ms_per_window"]["detectors"] > 0.0

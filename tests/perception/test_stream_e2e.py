@@ -111,7 +111,7 @@ def test_fall_gives_one_falls_event_with_a_world_frame_direction(
     played: dict[str, Played],
 ) -> None:
     run = played["emergencies"]
-    falls = [ev for ev in run.events if ev.emergency_class == "falls"]
+    falls = [ev for ev in run.events if ev.emergency_class == "fall"]
     assert len(falls) == 1, [(e.emergency_class, e.label) for e in run.events]
     ev = falls[0]
     fall = run.placed[0]
@@ -128,7 +128,7 @@ def test_fall_gives_one_falls_event_with_a_world_frame_direction(
 
 def test_smoke_alarm_gives_a_fires_event_with_a_direction(played: dict[str, Played]) -> None:
     run = played["emergencies"]
-    fires = [ev for ev in run.events if ev.emergency_class == "fires"]
+    fires = [ev for ev in run.events if ev.emergency_class == "fire"]
     assert fires, [(e.emergency_class, e.label) for e in run.events]
     ev = fires[0]
     assert ev.label in FIRE_LABELS and ev.score >= 0.5
@@ -188,7 +188,7 @@ def test_nan_blocks_and_a_vanished_device_are_reported_and_the_path_recovers(
         assert wait_for(lambda: latest("ok"), 5.0)
         # The fall plays after the device came back: the path still turns it into an event.
         assert wait_for(
-            lambda: any(ev.emergency_class == "falls" for _, ev in path.received()), 8.0
+            lambda: any(ev.emergency_class == "fall" for _, ev in path.received()), 8.0
         ), [(e.emergency_class, e.label) for _, e in path.received()]
     finally:
         path.close()

@@ -17,8 +17,10 @@ CONFIG = Path(__file__).resolve().parents[2] / "config" / "triggers.yaml"
 
 def test_defaults_match_the_paper_lists() -> None:
     rules = TriggerRules()
-    assert rules.labels_for("falls") == ("Thump, thud", "Thunk")
-    assert rules.labels_for("fires") == ("Smoke detector, smoke alarm", "Fire alarm")
+    assert rules.labels_for("fall") == ("Thump, thud", "Thunk")
+    assert rules.labels_for("fire") == ("Smoke detector, smoke alarm", "Fire alarm")
+    # The plural names of older configs and episode files mean the same classes.
+    assert rules.labels_for("falls") == rules.labels_for("fall")
     assert rules.labels_for("distress") == ("Screaming", "Shout", "Yell")
     with pytest.raises(ValueError, match="unknown emergency class 'flood'"):
         rules.labels_for("flood")
@@ -33,19 +35,19 @@ def test_best_label_over_threshold_wins() -> None:
     rules = TriggerRules()
     assert rules.match([("Speech", 0.9), ("Thunk", 0.4)], 0.0) is None
     hit = rules.match([("Speech", 0.9), ("Thunk", 0.6), ("Fire alarm", 0.8)], 1.0)
-    assert hit == ("fires", "Fire alarm", 0.8)
+    assert hit == ("fire", "Fire alarm", 0.8)
 
 
 def test_debounce_per_class() -> None:
     rules = TriggerRules(TriggerSettings(debounce_s=3.0))
-    assert rules.match([("Thump, thud", 0.9)], 10.0) == ("falls", "Thump, thud", 0.9)
+    assert rules.match([("Thump, thud", 0.9)], 10.0) == ("fall", "Thump, thud", 0.9)
     # The same fall heard in the next overlapping windows: no second trigger.
     assert rules.match([("Thump, thud", 0.95)], 11.0) is None
     assert rules.match([("Thunk", 0.99)], 13.0) is None
     # Another class is not held back by the fall.
     assert rules.match([("Screaming", 0.7)], 12.0) == ("distress", "Screaming", 0.7)
     # After the debounce a new label fires again.
-    assert rules.match([("Thunk", 0.8)], 13.1) == ("falls", "Thunk", 0.8)
+    assert rules.match([("Thunk", 0.8)], 13.1) == ("fall", "Thunk", 0.8)
 
 
 def test_time_going_backwards_starts_a_new_clock() -> None:
@@ -62,16 +64,16 @@ def test_nan_scores_are_ignored() -> None:
 
 def test_custom_classes_and_thresholds() -> None:
     settings = TriggerSettings(
-        TriggerClasses(fires=TriggerClass(("Fire alarm", "Alarm"), threshold=0.3))
+        TriggerClasses(fire=TriggerClass(("Fire alarm", "Alarm"), threshold=0.3))
     )
     rules = TriggerRules(settings)
-    assert rules.match([("Alarm", 0.35)], 0.0) == ("fires", "Alarm", 0.35)
+    assert rules.match([("Alarm", 0.35)], 0.0) == ("fire", "Alarm", 0.35)
 
 
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"classes": {"flood": {"labels": ["Water"]}}}, "unknown classes"),
+        ({"classes": {"flood": {"labels": ["Water"]}}}, "unknown class 'flood'"),
         ({"classes": {"falls": {"labels": "Thunk"}}}, "falls"),
         ({"classes": {"falls": {"labels": []}}}, "at least one"),
         ({"classes": {"fires": {"threshold": 1.5}}}, "threshold"),
@@ -102,7 +104,7 @@ def test_a_fall_in_a_stream_of_windows_triggers_once() -> None:
         hit = rules.match(bank.classify(w, rate), float(start + 4))
         if hit:
             hits.append(hit)
-    assert [h[0] for h in hits] == ["falls"]
+    assert [h[0] for h in hits] == ["fall"]
 
 
 def test_from_dict_accepts_an_empty_section() -> None:

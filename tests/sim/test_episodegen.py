@@ -30,10 +30,10 @@ def episodes(scenes: list[tuple[str, Scene]]) -> list[Episode]:
 
 def test_split_is_exact_and_even_over_homes(episodes: list[Episode]) -> None:
     cells = collections.Counter((e.emergency_class, e.positive) for e in episodes)
-    assert cells == {(c, p): 24 for c in ("falls", "fires") for p in (True, False)}
+    assert cells == {(c, p): 24 for c in ("fall", "fire") for p in (True, False)}
     per_home = collections.Counter(e.scene for e in episodes)
     assert set(per_home.values()) == {32}
-    fires = [e for e in episodes if e.emergency_class == "fires"]
+    fires = [e for e in episodes if e.emergency_class == "fire"]
     fire_patterns = collections.Counter(e.audio.pattern for e in fires)
     assert fire_patterns == {"periodic": 16, "aperiodic": 16, "semi_periodic": 16}
     assert len({e.id for e in episodes}) == len(episodes)
@@ -97,12 +97,12 @@ def test_starts_are_free_reachable_and_on_15_degree_steps(
 
 def test_negatives_and_fire_audio(episodes: list[Episode]) -> None:
     for e in episodes:
-        if e.emergency_class == "falls" and not e.positive:
+        if e.emergency_class == "fall" and not e.positive:
             assert (e.source.kind, e.audio.sound) in (
                 ("box", "box_fall"),
                 ("suitcase", "suitcase_fall"),
             )
-        if e.emergency_class == "fires":
+        if e.emergency_class == "fire":
             assert e.source.kind == ("fire" if e.positive else "alarm")
             assert e.audio.sound in ("smoke_alarm_t3", "low_freq_alarm_520")
             if e.audio.pattern == "semi_periodic":
@@ -113,7 +113,7 @@ def test_negatives_and_fire_audio(episodes: list[Episode]) -> None:
 
 def test_periodic_falls_call_for_help(scenes: list[tuple[str, Scene]]) -> None:
     eps = generate_episodes(scenes[:1], 8, seed=2, periodic_falls=True)
-    falls = [e for e in eps if e.emergency_class == "falls" and e.positive]
+    falls = [e for e in eps if e.emergency_class == "fall" and e.positive]
     assert falls
     assert all(e.audio.sound == "help_call" and e.audio.pattern == "periodic" for e in falls)
 

@@ -71,13 +71,13 @@ def test_wilson_interval_matches_a_hand_computed_case() -> None:
 def test_aggregate_rates_per_class() -> None:
     rs = [
         # falls: 2 positives (one reported), 2 negatives (one reported)
-        _result("falls", True, True, True, 0.8, collisions=1),
-        _result("falls", True, False, False, 0.0),
-        _result("falls", False, True, True, 0.5),
-        _result("falls", False, False, False, 0.0, collisions=2),
+        _result("fall", True, True, True, 0.8, collisions=1),
+        _result("fall", True, False, False, 0.0),
+        _result("fall", False, True, True, 0.5),
+        _result("fall", False, False, False, 0.0, collisions=2),
         # fires: 1 positive reported, 1 negative not reported
-        _result("fires", True, True, True, 1.0),
-        _result("fires", False, True, False, 0.6),
+        _result("fire", True, True, True, 1.0),
+        _result("fire", False, True, False, 0.6),
     ]
     agg = aggregate(rs)
     f = agg["falls"]
@@ -98,7 +98,7 @@ def test_aggregate_of_nothing_is_nan_not_an_error() -> None:
 
 
 def test_result_round_trips_through_json() -> None:
-    r = _result("fires", True, True, True, 0.7)
+    r = _result("fire", True, True, True, 0.7)
     assert EpisodeResult.from_json(r.to_json()) == r
     doc = r.to_json()
     del doc["spl"]

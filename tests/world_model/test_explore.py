@@ -13,7 +13,8 @@ import pytest
 
 from interfaces.action import ActionClient, ActionServer
 from interfaces.backend import ZenohBackend
-from interfaces.messages import ErrorCode
+from interfaces.messages import EXPLORE, ErrorCode, ExploreGoal, ExploreResult, SkillAck, decode
+from interfaces.session import payload_bytes
 from robot_app.config import AppConfig, ConfigError
 from robot_app.explore import (
     Exploration,
@@ -31,7 +32,6 @@ from skills.explore import (
     ExploreSkill,
     ObjectMap,
     object_points,
-    validate_explore,
 )
 from skills.navigate import NavigateSkill
 from world_model.maps import GridMap
@@ -100,8 +100,8 @@ def test_exploration_finds_most_visible_objects_where_they_are(
         assert o.category == truth[i].category
         assert o.room == truth[i].room
         assert o.source == "observed"
-    assert run.result["rooms_visited"] and not run.result["rooms_unreachable"]
-    assert sorted(run.result["rooms_visited"]) == sorted(scene.room_ids)
+    assert run.result.rooms_visited and not run.result.rooms_unreachable
+    assert sorted(run.result.rooms_visited) == sorted(scene.room_ids)
 
 
 def test_objects_the_camera_cannot_see_never_enter_the_graph(
@@ -138,7 +138,7 @@ def test_the_graph_is_saved_in_the_state_dir_and_loads_back(
     explored: tuple[Scene, Exploration, Path],
 ) -> None:
     scene, run, out = explored
-    assert run.result["saved_to"] == str(out)
+    assert run.result.saved_to == str(out)
     loaded = SceneGraph.load(out)
     assert loaded.to_json() == run.graph.to_json()
     assert loaded.room_ids == scene.room_ids
@@ -152,7 +152,7 @@ def test_the_graph_is_saved_in_the_state_dir_and_loads_back(
 @dataclass
 class SkillRig:
     stack: Stack
-    client: ActionClient
+    client: ActionClient[ExploreGoal, ExploreResult]
     backend: ZenohBackend
     grid: GridMap
 
@@ -168,10 +168,8 @@ def rig(example_scene: Scene) -> Iterator[SkillRig]:
         ExploreSettings(scan_deg=90.0),
         TableTraitProvider.from_yaml(),
     )
-    stack.parts.append(
-        ActionServer(stack.session, stack.keys, "explore", skill.execute, validate_explore)
-    )
-    client = ActionClient(stack.session, stack.keys, "explore")
+    stack.parts.append(ActionServer(stack.session, stack.keys, EXPLORE, skill.execute))
+    client = ActionClient(stack.session, stack.keys, EXPLORE)
     stack.parts.append(client)
     assert client.wait_for_server(5.0)
     from world_model.maps import grid_from_info
@@ -181,18 +179,27 @@ def rig(example_scene: Scene) -> Iterator[SkillRig]:
 
 
 def test_explore_goal_over_zenoh_returns_a_graph(rig: SkillRig) -> None:
-    result = rig.client.wait(rig.client.send({"rooms": ["kitchen"]}, 60.0), 60.0)
-    assert result.status == "succeeded", result.message
-    assert result.data["rooms_visited"] == ["kitchen"]
-    graph = SceneGraph.from_json(result.data["graph"])
+    result = rig.client.wait(rig.client.send(ExploreGoal(rooms=["kitchen"]), 60.0), 60.0)
+    assert result.status == "succeeded" and result.data is not None, result.message
+    assert result.data.rooms_visited == ["kitchen"]
+    assert result.data.graph is not None
+    graph = SceneGraph.from_json(result.data.graph)
     assert "stove_0" in {o.id for o in graph.objects}
-    assert result.data["saved_to"] is None  # no state path configured: nothing written
+    assert result.data.saved_to is None  # no state path configured: nothing written
 
 
 def test_bad_explore_goals_fail_with_a_typed_error(rig: SkillRig) -> None:
-    rejected = rig.client.wait(rig.client.send({"rooms": "kitchen"}, 10.0), 10.0)
-    assert rejected.status == "failed" and rejected.code == ErrorCode.INVALID_GOAL
-    unknown = rig.client.wait(rig.client.send({"rooms": ["attic"]}, 10.0), 10.0)
+    # A peer's goal whose rooms are a string, not a list: rejected, naming the field.
+    goal = {"schema": "skill_goal/1", "goal_id": "g1", "skill": "explore", "deadline": 1e12}
+    goal["params"] = {"schema": "explore_goal/1", "rooms": "kitchen"}
+    keys = rig.stack.keys
+    replies = list(
+        rig.stack.session.get(keys.skill_goal("explore"), payload=json.dumps(goal), timeout=5.0)
+    )
+    assert len(replies) == 1 and replies[0].ok is not None
+    ack = decode(SkillAck, payload_bytes(replies[0].ok))
+    assert not ack.accepted and ack.code == ErrorCode.INVALID_GOAL and "params.rooms" in ack.message
+    unknown = rig.client.wait(rig.client.send(ExploreGoal(rooms=["attic"]), 10.0), 10.0)
     assert unknown.code == ErrorCode.INVALID_GOAL and "attic" in unknown.message
 
 

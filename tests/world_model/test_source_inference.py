@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from interfaces.messages import EmergencyClass
 from robot_app.launch import default_traits, scene_objects
 from sim_backend.raster import rasterize
 from world_model.inference import AudioObservation, SourceInference
@@ -44,7 +45,9 @@ def test_fall_heard_from_the_east_matches_the_paper_update(engine_parts) -> None
     inf = SourceInference(graph, places, preset("paper"))
     robot = (1.5, 1.5)  # living room; its door to the hallway is to the east
     post = inf.observe_audio(
-        AudioObservation("falls", robot, direction=math.radians(20), sigma=math.radians(15))
+        AudioObservation(
+            EmergencyClass.FALL, robot, direction=math.radians(20), sigma=math.radians(15)
+        )
     )
     rooms = inf.room_ids
     p = dict(zip(rooms, post, strict=True))
@@ -73,7 +76,7 @@ def test_a_checked_room_is_lowered_and_the_search_moves_on(engine_parts) -> None
     before = dict(
         zip(
             inf.room_ids,
-            inf.observe_audio(AudioObservation("falls", robot, math.radians(20))),
+            inf.observe_audio(AudioObservation(EmergencyClass.FALL, robot, math.radians(20))),
             strict=True,
         )
     )
@@ -95,7 +98,7 @@ def test_ablations_and_object_grounding(engine_parts) -> None:
     p = dict(
         zip(
             no_dir.room_ids,
-            no_dir.observe_audio(AudioObservation("falls", robot, east)),
+            no_dir.observe_audio(AudioObservation(EmergencyClass.FALL, robot, east)),
             strict=True,
         )
     )
@@ -104,14 +107,18 @@ def test_ablations_and_object_grounding(engine_parts) -> None:
     p = dict(
         zip(
             no_label.room_ids,
-            no_label.observe_audio(AudioObservation("falls", robot, east)),
+            no_label.observe_audio(AudioObservation(EmergencyClass.FALL, robot, east)),
             strict=True,
         )
     )
     assert p["office"] == pytest.approx(p["bathroom"])  # only the direction separates rooms
     fire = SourceInference(graph, places, preset("paper"))
     p = dict(
-        zip(fire.room_ids, fire.observe_audio(AudioObservation("fires", robot, None)), strict=True)
+        zip(
+            fire.room_ids,
+            fire.observe_audio(AudioObservation(EmergencyClass.FIRE, robot, None)),
+            strict=True,
+        )
     )
     # The kitchen holds the stove, toaster, skillet, kettle and microwave.
     assert max(p, key=p.get) == "kitchen" and fire.grounding == "objects:fire"
@@ -125,7 +132,9 @@ def test_an_uncertain_direction_widens_the_step(engine_parts) -> None:
     p_sure = dict(
         zip(
             sure.room_ids,
-            sure.observe_audio(AudioObservation("falls", robot, north, sigma=math.radians(10))),
+            sure.observe_audio(
+                AudioObservation(EmergencyClass.FALL, robot, north, sigma=math.radians(10))
+            ),
             strict=True,
         )
     )
@@ -133,7 +142,9 @@ def test_an_uncertain_direction_widens_the_step(engine_parts) -> None:
     p_vague = dict(
         zip(
             vague.room_ids,
-            vague.observe_audio(AudioObservation("falls", robot, north, sigma=math.radians(60))),
+            vague.observe_audio(
+                AudioObservation(EmergencyClass.FALL, robot, north, sigma=math.radians(60))
+            ),
             strict=True,
         )
     )
