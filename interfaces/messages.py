@@ -231,6 +231,8 @@ class VerifyOutcome(StrEnum):
 
 
 class Pose(Message):
+    """Where the robot is: map frame, metres and radians; ``step``: actions taken so far."""
+
     schema_: Literal["pose/1"] = version("pose/1")
     x: float
     y: float
@@ -322,11 +324,15 @@ Action = Literal["turn_left", "turn_right", "forward", "listen"]
 
 
 class StepRequest(Message):
+    """One discrete action of the robot (a query on ``backend/step``)."""
+
     schema_: Literal["step_request/1"] = version("step_request/1")
     action: Action
 
 
 class StepReply(Message):
+    """What one action did: the new pose, whether a move was refused by an obstacle."""
+
     schema_: Literal["step_reply/1"] = version("step_reply/1")
     pose: Pose
     collided: bool
@@ -415,6 +421,8 @@ class AudioEvent(Message):
 
 
 class Observation(Message):
+    """Something the robot found out about a room, for the world model."""
+
     schema_: Literal["world_observation/1"] = version("world_observation/1")
     kind: Literal["room_checked", "person_seen", "room_unreachable"]
     room: Name
@@ -434,6 +442,8 @@ class WorldRequest(Message):
 
 
 class Posterior(Message):
+    """P(room | sounds heard) and the search state: the world model's answer."""
+
     schema_: Literal["world_posterior/1"] = version("world_posterior/1")
     MAX_BYTES: ClassVar[int] = 1024 * 1024
     rooms: Annotated[dict[Name, float], Field(max_length=MAX_ITEMS)]
@@ -448,6 +458,8 @@ class Posterior(Message):
 
 
 class Alert(Message):
+    """An emergency the robot confirmed; resent until a monitor acknowledges it."""
+
     schema_: Literal["alert/1"] = version("alert/1")
     MAX_BYTES: ClassVar[int] = 24 * 2**20
     alert_id: Id
@@ -463,12 +475,16 @@ class Alert(Message):
 
 
 class AlertAck(Message):
+    """A monitor's acknowledgement of an alert (``by``: who acknowledged)."""
+
     schema_: Literal["alert_ack/1"] = version("alert_ack/1")
     alert_id: Id
     by: Name = ""
 
 
 class Outcome(Message):
+    """How an incident ended: alert, all clear, out of steps, or failed."""
+
     schema_: Literal["outcome/1"] = version("outcome/1")
     outcome: Literal["alert", "all_clear", "budget_exhausted", "failed"]
     rooms_checked: Annotated[list[Name], Field(max_length=MAX_ITEMS)]
@@ -480,6 +496,8 @@ class Outcome(Message):
 
 
 class Health(Message):
+    """A component's health state, with counters."""
+
     schema_: Literal["health/1"] = version("health/1")
     component: Name
     state: Literal["ok", "degraded", "deaf", "dead"]
@@ -489,6 +507,8 @@ class Health(Message):
 
 
 class TreeSnapshot(Message):
+    """The behaviour tree rendered with each behaviour's status, for monitors."""
+
     schema_: Literal["tree_snapshot/1"] = version("tree_snapshot/1")
     MAX_BYTES: ClassVar[int] = 1024 * 1024
     tick: Count
@@ -505,6 +525,8 @@ F = TypeVar("F", bound=Message)
 
 
 class SkillGoal(Message, Generic[G]):
+    """A goal for a skill (a query on ``skill/<name>/goal``); ``params`` is its typed goal."""
+
     schema_: Literal["skill_goal/1"] = version("skill_goal/1")
     goal_id: Id
     skill: Name
@@ -513,6 +535,8 @@ class SkillGoal(Message, Generic[G]):
 
 
 class SkillAck(Message):
+    """The reply to a goal: accepted, or rejected with a code and the reason."""
+
     schema_: Literal["skill_ack/1"] = version("skill_ack/1")
     goal_id: GoalId  # "" when the goal was too malformed to have one
     accepted: bool
@@ -521,6 +545,8 @@ class SkillAck(Message):
 
 
 class SkillFeedback(Message, Generic[F]):
+    """Progress of a running goal; ``data`` is the skill's typed feedback."""
+
     schema_: Literal["skill_feedback/1"] = version("skill_feedback/1")
     goal_id: Id
     data: F
@@ -538,23 +564,31 @@ class SkillResult(Message, Generic[R]):
 
 
 class SkillCancel(Message):
+    """Stop the goal with this id."""
+
     schema_: Literal["skill_cancel/1"] = version("skill_cancel/1")
     goal_id: Id
 
 
 class ListenGoal(Message):
+    """Collect (step mode) or wait for (stream mode) one window of audio."""
+
     schema_: Literal["listen_goal/1"] = version("listen_goal/1")
     # Stream mode: how long to wait for a new event (step mode collects one window).
     wait_s: Annotated[float, Field(ge=0.0, le=60.0)] = 1.0
 
 
 class ListenResult(Message):
+    """The window's audio event when it triggered an emergency class."""
+
     schema_: Literal["listen_result/1"] = version("listen_result/1")
     event: AudioEvent | None = None  # the window's event, when it triggered
     pose: Pose | None = None  # where the robot listened (step mode)
 
 
 class NavigateGoal(Message):
+    """Drive towards ``target`` for at most ``max_steps`` actions (one leg)."""
+
     schema_: Literal["navigate_goal/1"] = version("navigate_goal/1")
     target: Point  # metres, map frame
     room: Name | None = None  # the room the target is in (for logs)
@@ -562,6 +596,8 @@ class NavigateGoal(Message):
 
 
 class NavigateResult(Message):
+    """How far one leg got (sent as partial data when the leg failed)."""
+
     schema_: Literal["navigate_result/1"] = version("navigate_result/1")
     arrived: bool
     steps: Count
@@ -570,6 +606,8 @@ class NavigateResult(Message):
 
 
 class NavigateFeedback(Message):
+    """The robot's pose every few steps of a leg."""
+
     schema_: Literal["navigate_feedback/1"] = version("navigate_feedback/1")
     steps: Count
     x: float
@@ -578,18 +616,24 @@ class NavigateFeedback(Message):
 
 
 class ScanGoal(Message):
+    """Turn on the spot by ``degrees``."""
+
     schema_: Literal["scan_goal/1"] = version("scan_goal/1")
     degrees: Annotated[float, Field(gt=0.0, le=720.0)] = 360.0
     direction: Literal["left", "right"] = "left"
 
 
 class ScanResult(Message):
+    """How many turns the scan made and where it ended."""
+
     schema_: Literal["scan_result/1"] = version("scan_result/1")
     turns: Count
     pose: Pose | None = None
 
 
 class VerifyGoal(Message):
+    """Is there an emergency in view right now?"""
+
     schema_: Literal["verify_goal/1"] = version("verify_goal/1")
     context: Name = ""  # why the tree asks ("navigate", "scan", "confirm")
 
@@ -641,6 +685,8 @@ class VerifyResult(Message):
 
 
 class AlertGoal(Message):
+    """Raise (store, then publish until acknowledged) an alert."""
+
     schema_: Literal["alert_goal/1"] = version("alert_goal/1")
     MAX_BYTES: ClassVar[int] = 24 * 2**20
     emergency_class: EmergencyClass
@@ -654,17 +700,23 @@ class AlertGoal(Message):
 
 
 class AlertResult(Message):
+    """The id the alert went out under."""
+
     schema_: Literal["alert_result/1"] = version("alert_result/1")
     alert_id: Id
 
 
 class ExploreGoal(Message):
+    """Visit rooms (all by default), look around, and build the P-DSG."""
+
     schema_: Literal["explore_goal/1"] = version("explore_goal/1")
     rooms: Annotated[list[Name], Field(max_length=MAX_ITEMS)] | None = None  # None: all
     return_graph: bool = True
 
 
 class ExploreFeedback(Message):
+    """Exploration progress: the room being visited and what was found so far."""
+
     schema_: Literal["explore_feedback/1"] = version("explore_feedback/1")
     room: Name
     rooms_visited: Count
@@ -674,6 +726,8 @@ class ExploreFeedback(Message):
 
 
 class ExploreResult(Message):
+    """What exploring found: rooms visited and not, objects, and the P-DSG itself."""
+
     schema_: Literal["explore_result/1"] = version("explore_result/1")
     MAX_BYTES: ClassVar[int] = 32 * 2**20
     rooms_visited: Annotated[list[Name], Field(max_length=MAX_ITEMS)]

@@ -97,6 +97,25 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
+def cmd_schemas(args: argparse.Namespace) -> int:
+    from interfaces import schemas
+
+    if args.check:
+        stale = schemas.stale(args.out)
+        if stale:
+            print(
+                f"home-emergency: {args.out}: out of date: {', '.join(stale)} "
+                f"(run: home-emergency schemas --out {args.out})",
+                file=sys.stderr,
+            )
+            return 1
+        print(f"{args.out}: {len(schemas.documents())} schemas up to date")
+        return 0
+    paths = schemas.write(args.out)
+    print(f"wrote {len(paths)} JSON Schemas to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="home-emergency",
@@ -176,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     routine_cli.add_arguments(ro)
     ro.set_defaults(func=cmd_routine)
+
+    sc = sub.add_parser("schemas", help="write the JSON Schemas of every Zenoh payload")
+    sc.add_argument(
+        "--out", type=Path, default=Path("docs/schemas"), help="directory (default docs/schemas)"
+    )
+    sc.add_argument(
+        "--check", action="store_true", help="only check the files there are up to date"
+    )
+    sc.set_defaults(func=cmd_schemas)
 
     ev = sub.add_parser("eval", help="evaluations: `eval audio` (see --help of each)")
     ev.add_argument("what", choices=["audio"])

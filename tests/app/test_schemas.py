@@ -3,21 +3,29 @@
 from __future__ import annotations
 
 import json
+import math
+import random
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from interfaces.keys import Keys
 from interfaces.messages import (
+    AlertGoal,
     AudioEvent,
     AudioFrameHeader,
+    Health,
+    NavigateGoal,
     Pose,
     SchemaError,
     StepReply,
+    WorldRequest,
     decode,
     decode_audio,
     encode_audio,
+    goal_type,
 )
 
 
@@ -81,3 +89,73 @@ def test_keys_are_namespaced_and_checked() -> None:
     assert k.alert_ack == "acme/homes/kitchen-bot/alert/ack"
     with pytest.raises(ValueError, match="robot_id"):
         Keys("bad id/with slash")
+
+
+def test_committed_json_schemas_are_up_to_date() -> None:
+    """docs/schemas is what the message models say (regenerate: home-emergency schemas)."""
+    from interfaces import schemas
+
+    out = Path(__file__).resolve().parents[2] / "docs" / "schemas"
+    assert schemas.stale(out) == [], "run: home-emergency schemas --out docs/schemas"
+
+
+def _finite(doc: object) -> bool:
+    """Whether every number in ``doc`` is a finite double."""
+    if isinstance(doc, dict):
+        return all(_finite(v) for v in doc.values())
+    if isinstance(doc, list):
+        return all(_finite(v) for v in doc)
+    if isinstance(doc, float):
+        return math.isfinite(doc)
+    if isinstance(doc, int) and not isinstance(doc, bool):
+        return abs(doc) < 1e300
+    return True
+
+
+def test_a_standard_validator_agrees_with_the_decoder() -> None:
+    """A third party validating with the published schemas accepts and refuses what we do."""
+    jsonschema = pytest.importorskip("jsonschema")
+    from interfaces import schemas
+
+    docs = {name: json.loads(text) for name, text in schemas.documents().items()}
+    keys = Keys()
+    from tests.app.test_garbage import examples, mutate
+
+    by_key = {
+        keys.pose: "pose-v1.json",
+        keys.audio_event: "audio_event-v1.json",
+        keys.world_query: "world_request-v1.json",
+        keys.skill_goal("navigate"): "skill_goal-v1-navigate.json",
+        keys.skill_goal("alert"): "skill_goal-v1-alert.json",
+        keys.health("microphone"): "health-v1.json",
+    }
+    types = {
+        "pose-v1.json": Pose,
+        "audio_event-v1.json": AudioEvent,
+        "world_request-v1.json": WorldRequest,
+        "skill_goal-v1-navigate.json": goal_type(NavigateGoal),
+        "skill_goal-v1-alert.json": goal_type(AlertGoal),
+        "health-v1.json": Health,
+    }
+    rng = random.Random(3)
+    agreed = 0
+    for key, name in by_key.items():
+        valid = examples(keys)[key]
+        validator = jsonschema.Draft202012Validator(docs[name])
+        assert validator.is_valid(json.loads(valid)), name
+        for _ in range(60):
+            payload = mutate(valid, rng)
+            try:
+                doc = json.loads(payload)
+            except (ValueError, RecursionError):
+                continue  # not JSON (or too deep to parse): nothing for a schema to judge
+            try:
+                decode(types[name], payload)
+                ours = True
+            except SchemaError:
+                ours = False
+            if not _finite(doc):
+                continue  # NaN, ±inf, 1e400: no JSON Schema keyword says "finite"
+            assert validator.is_valid(doc) == ours, (name, payload[:200])
+            agreed += 1
+    assert agreed > 100
