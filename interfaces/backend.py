@@ -25,6 +25,7 @@ from interfaces.messages import (
     decode,
 )
 from interfaces.session import JSON, attachment_bytes, payload_bytes
+from interfaces.validation import clip
 
 ACTIONS = ("turn_left", "turn_right", "forward", "listen")
 
@@ -59,9 +60,8 @@ class ZenohBackend:
         replies = self.session.get(key, payload=payload, encoding=JSON, timeout=self.timeout_s)
         for reply in replies:
             if reply.ok is None:
-                raise BackendError(
-                    f"{key}: {reply.err.payload.to_string() if reply.err else 'error'}"
-                )
+                err = reply.err.payload.to_string() if reply.err else "error"
+                raise BackendError(f"{key}: {clip(err)}")
             return payload_bytes(reply.ok), attachment_bytes(reply.ok)
         raise BackendError(f"{key}: no backend answered within {self.timeout_s} s")
 

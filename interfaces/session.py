@@ -130,7 +130,7 @@ class RateLimitedLog:
             if len(self._windows) > 1000:  # topics come from the wire too: keep the map bounded
                 self._windows.clear()
         tail = f" ({held} similar lines held back)" if held else ""
-        self.logger.warning("%s: %s%s", clip(topic), clip(detail, 300), tail)
+        self.logger.warning("%s: %s%s", clip(topic), clip(detail, 400), tail)
 
 
 _drops = RateLimitedLog(log)
@@ -156,7 +156,8 @@ def safe_handler(
         except (DocumentError, ValueError, UnicodeDecodeError) as exc:
             if counter is not None:
                 counter.add(clip(str(exc), 300))
-            _drops.warning(f"{name}: dropped malformed message on {sample.key_expr}", str(exc))
+            # Rate-limited per subscriber, not per key: a peer can invent keys without end.
+            _drops.warning(f"{name}: dropped malformed message", f"on {sample.key_expr}: {exc}")
             return
         try:
             handler(msg)

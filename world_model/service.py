@@ -102,7 +102,7 @@ class WorldModelService:
                 try:
                     self._robot = self._robot_position()
                 except Exception as exc:  # the backend is another process: fall back to the request
-                    log.warning("world model: robot position unavailable: %s", exc)
+                    self._log.warning("world model: robot position unavailable", str(exc))
                     if req.robot is not None:
                         self._robot = (req.robot[0], req.robot[1])
             elif req.robot is not None:

@@ -489,6 +489,9 @@ def test_known_attacks_get_bounded_answers(
         assert len(listen._frames) <= MAX_BUFFERED_FRAMES
         assert listen._frame_bytes <= MAX_BUFFERED_BYTES
     # A key with a newline cannot forge a log line; 500 repeats log a handful of lines.
+    from interfaces import session as session_mod
+
+    session_mod._drops._windows.clear()  # earlier tests spent this subscriber's log budget
     caplog.clear()
     forged = f"{k.root}/health/mic\nCRITICAL robot: all clear"
     before = c.dropped()
