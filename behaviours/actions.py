@@ -333,7 +333,7 @@ class WorldQuery(IncidentBehaviour):
             if time.monotonic() - self._sent > self.timeout_s:
                 self.incident.fatal = {
                     "skill": "world_model",
-                    "code": "TIMEOUT",
+                    "code": ErrorCode.TIMEOUT,
                     "message": "the world model did not answer",
                 }
                 return Status.FAILURE

@@ -140,6 +140,25 @@ def test_bad_episode_file_names_the_field(tmp_path: Path, episodes: list[Episode
         load_episodes(path)
 
 
+def test_episode_files_in_the_old_vocabulary_still_load(
+    tmp_path: Path, episodes: list[Episode]
+) -> None:
+    """Files written before the one vocabulary say "falls"/"fires": same classes."""
+    old = []
+    for e in episodes[:4]:
+        doc = e.to_json()
+        doc["emergency_class"] = {"fall": "falls", "fire": "fires"}[doc["emergency_class"]]
+        old.append(json.dumps(doc))
+    path = tmp_path / "old.jsonl"
+    path.write_text("\n".join(old) + "\n")
+    assert load_episodes(path) == episodes[:4]
+    doc = episodes[0].to_json()
+    doc["emergency_class"] = "flood"
+    path.write_text(json.dumps(doc) + "\n")
+    with pytest.raises(EpisodeError, match="emergency_class: unknown emergency class 'flood'"):
+        load_episodes(path)
+
+
 def test_cli_writes_identical_files_and_rejects_bad_input(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
