@@ -132,7 +132,7 @@ def composition(example_scene: Scene) -> Iterator[Composition]:
         runner.shutdown()
         context.close()
     finally:
-        peer.close()
+        peer.close()  # type: ignore[no-untyped-call]
         stack.close()
 
 
@@ -158,34 +158,34 @@ def _event() -> AudioEvent:
     )
 
 
+def _decoder(cls: type[Message]) -> Callable[[bytes], object]:
+    return lambda payload: decode(cls, payload)
+
+
 def subscribed(keys: Keys) -> dict[str, Callable[[bytes], object]]:
     """Every key the sim composition subscribes to, with the decoder that guards it."""
-    out: dict[str, Callable[[bytes], object]] = {
-        keys.pose: lambda b: decode(Pose, b),
-        keys.audio_event: lambda b: decode(AudioEvent, b),
-        keys.world_posterior: lambda b: decode(Posterior, b),
-        keys.world_observation: lambda b: decode(Observation, b),
-        keys.alert_ack: lambda b: decode(AlertAck, b),
-        keys.health("microphone"): lambda b: decode(Health, b),
+    out = {
+        keys.pose: _decoder(Pose),
+        keys.audio_event: _decoder(AudioEvent),
+        keys.world_posterior: _decoder(Posterior),
+        keys.world_observation: _decoder(Observation),
+        keys.alert_ack: _decoder(AlertAck),
+        keys.health("microphone"): _decoder(Health),
     }
     for name, spec in SKILLS.items():
-        out[keys.skill_cancel(name)] = lambda b: decode(SkillCancel, b)
+        out[keys.skill_cancel(name)] = _decoder(SkillCancel)
         if name in TREE_SKILLS:
-            out[keys.skill_result(name)] = lambda b, r=spec.result: decode(result_type(r), b)
+            out[keys.skill_result(name)] = _decoder(result_type(spec.result))
             if spec.feedback is not None:
-                fb = spec.feedback
-                out[keys.skill_feedback(name)] = lambda b, f=fb: decode(feedback_type(f), b)
+                out[keys.skill_feedback(name)] = _decoder(feedback_type(spec.feedback))
     return out
 
 
 def queryables(keys: Keys) -> dict[str, Callable[[bytes], object]]:
     """Every queryable that reads its payload (info, pose, capture and the verifier ignore it)."""
-    out: dict[str, Callable[[bytes], object]] = {
-        keys.world_query: lambda b: decode(WorldRequest, b),
-        keys.backend_step: lambda b: decode(StepRequest, b),
-    }
+    out = {keys.world_query: _decoder(WorldRequest), keys.backend_step: _decoder(StepRequest)}
     for name, spec in SKILLS.items():
-        out[keys.skill_goal(name)] = lambda b, g=spec.goal: decode(goal_type(g), b)
+        out[keys.skill_goal(name)] = _decoder(goal_type(spec.goal))
     return out
 
 

@@ -17,6 +17,7 @@ from interfaces.messages import (
     AudioEvent,
     AudioFrameHeader,
     Health,
+    Message,
     NavigateGoal,
     Pose,
     SchemaError,
@@ -129,7 +130,7 @@ def test_a_standard_validator_agrees_with_the_decoder() -> None:
         keys.skill_goal("alert"): "skill_goal-v1-alert.json",
         keys.health("microphone"): "health-v1.json",
     }
-    types = {
+    types: dict[str, type[Message]] = {
         "pose-v1.json": Pose,
         "audio_event-v1.json": AudioEvent,
         "world_request-v1.json": WorldRequest,

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any, Literal
 
+import pytest
 import zenoh
 
 from interfaces.action import ActionClient, ActionServer, GoalContext, SkillFailure
@@ -38,13 +39,14 @@ from interfaces.messages import (
 from interfaces.session import JSON, payload_bytes
 from robot_app.demo import demo_episode
 from robot_app.launch import new_stack, start_backend
+from sim_backend.scene import Scene
 from skills.alert import AlertSkill, Outbox
 from skills.verify import VerifySkill, VlmVerifier
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _vlm_server_module():
+def _vlm_server_module() -> Any:
     spec = importlib.util.spec_from_file_location(
         "vlm_server", ROOT / "tests" / "perception" / "vlm_server.py"
     )
@@ -136,14 +138,14 @@ def test_a_dead_server_fails_the_goal(session: zenoh.Session) -> None:
     assert client.wait_for_server(2.0)
     handle = client.send(NavigateGoal(target=(1.0, 1.0)), 30.0)
     time.sleep(0.05)
-    server._token.undeclare()  # what a killed process looks like to its peers
+    server._token.undeclare()  # type: ignore[no-untyped-call]  # what a killed process looks like to its peers
     result = client.wait(handle, 2.0)
     hold.set()
     server.close()
     assert result.code == ErrorCode.SERVER_DIED
 
 
-def test_vlm_that_cannot_answer_is_unverified_never_no(example_scene) -> None:
+def test_vlm_that_cannot_answer_is_unverified_never_no(example_scene: Scene) -> None:
     vlm_server = _vlm_server_module()
     from perception.vlm import VlmClient, VlmSettings
 
@@ -229,10 +231,12 @@ def test_alerts_wait_in_the_outbox_until_acknowledged(
     assert outbox.all()[0]["acked_by"] == "caregiver"
     skill.close()
     outbox.close()
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
 
 
-def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -> None:
+def test_monitor_shows_and_acknowledges_alerts(
+    session: zenoh.Session, capsys: pytest.CaptureFixture[str]
+) -> None:
     from robot_app.monitor import Monitor
 
     keys = Keys()
@@ -261,7 +265,7 @@ def test_monitor_shows_and_acknowledges_alerts(session: zenoh.Session, capsys) -
     outbox.close()
 
 
-def test_navigate_legs_follow_one_plan_to_the_target(example_scene) -> None:
+def test_navigate_legs_follow_one_plan_to_the_target(example_scene: Scene) -> None:
     from robot_app.config import load_config
     from robot_app.launch import start_skills
 
