@@ -30,6 +30,8 @@ from interfaces.session import (
 
 M = TypeVar("M", bound=Message)
 
+MAX_COMPONENTS = 64  # health states kept, one per component
+
 
 class ToBlackboard(py_trees.behaviour.Behaviour, Generic[M]):
     """Copies the newest message on a key to a blackboard variable.
@@ -123,6 +125,10 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
 
     def _on_message(self, msg: Health) -> None:
         with self._lock:
+            # Component names come off the wire: a flood of new ones must not grow the map.
+            if msg.component not in self._latest and len(self._latest) >= MAX_COMPONENTS:
+                self.dropped.add(f"health from a {MAX_COMPONENTS + 1}th component")
+                return
             self._latest[msg.component] = msg
         if self._wake is not None:
             self._wake.set()

@@ -488,6 +488,18 @@ def test_known_attacks_get_bounded_answers(
     with listen._cond:
         assert len(listen._frames) <= MAX_BUFFERED_FRAMES
         assert listen._frame_bytes <= MAX_BUFFERED_BYTES
+    # Health from 200 invented components: the tree keeps a bounded map of them.
+    from behaviours.gather import MAX_COMPONENTS, HealthToBlackboard
+
+    gather = next(b for b in c.runner.root.iterate() if isinstance(b, HealthToBlackboard))
+    before = gather.dropped.dropped
+    for i in range(200):
+        health = Health(component=f"fake{i}", state="ok", t=1.0)
+        c.peer.put(k.health(f"fake{i}"), health.encode())
+    end = time.monotonic() + 20
+    while gather.dropped.dropped < before + 200 - MAX_COMPONENTS and time.monotonic() < end:
+        time.sleep(0.01)
+    assert len(gather._latest) <= MAX_COMPONENTS
     # A key with a newline cannot forge a log line; 500 repeats log a handful of lines.
     from interfaces import session as session_mod
 
