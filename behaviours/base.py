@@ -13,6 +13,7 @@ from behaviours.context import TreeContext
 from behaviours.state import INCIDENT, Incident
 from interfaces.action import ActionClient, GoalHandle
 from interfaces.messages import ErrorCode, Message, SkillResult, SkillSpec
+from interfaces.validation import clip
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +126,7 @@ class SkillAction(IncidentBehaviour, Generic[G, R]):
         elif result.code in FATAL_CODES:
             inc.fatal = {"skill": self.skill.name, "code": result.code, "message": result.message}
         inc.log("skill_failed", skill=self.skill.name, code=result.code, message=result.message)
-        log.info("%s failed: %s %s", self.name, result.code, result.message)
+        log.info("%s failed: %s %s", self.name, result.code, clip(result.message))
         return Status.FAILURE
 
     def terminate(self, new_status: Status) -> None:

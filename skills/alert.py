@@ -23,6 +23,7 @@ from interfaces.action import GoalContext, SkillFailure
 from interfaces.keys import Keys
 from interfaces.messages import Alert, AlertAck, AlertGoal, AlertResult, ErrorCode, decode
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
+from interfaces.validation import clip
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +126,7 @@ class AlertSkill:
 
     def _on_ack(self, ack: AlertAck) -> None:
         if self.outbox.ack(ack.alert_id, ack.by):
-            log.info("alert %s acknowledged by %s", ack.alert_id, ack.by or "a monitor")
+            log.info("alert %s acknowledged by %s", ack.alert_id, clip(ack.by) or "a monitor")
 
     def _send(self, alert: Alert) -> None:
         self._pub.put(alert.encode())

@@ -31,6 +31,7 @@ from interfaces.messages import (
     decode,
 )
 from interfaces.session import payload_bytes
+from interfaces.validation import clip
 from world_model.maps import GridMap, grid_from_info
 
 log = logging.getLogger(__name__)
@@ -129,7 +130,7 @@ class VerifySkill:
         except (
             Exception
         ) as exc:  # the verifier is an outside service: any failure is "could not verify"
-            log.warning("verify: verifier failed: %s", exc)
+            log.warning("verify: verifier failed: %s", clip(str(exc)))
             raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
         pose = self.backend.pose()
         room, point = self.looking_at(pose.x, pose.y, pose.yaw)
