@@ -25,6 +25,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 import zenoh
 
+from interfaces.backend import BackendError
 from interfaces.keys import Keys
 from interfaces.messages import (
     ErrorCode,
@@ -42,10 +43,12 @@ from interfaces.messages import (
     goal_type,
     result_type,
 )
+from interfaces.ownership import ClientToken, ClientWatch, GoalOrigin
 from interfaces.session import (
     JSON,
     DropCounter,
     RateLimitedLog,
+    attachment_bytes,
     declare_queryable,
     on_zenoh_thread,
     payload_bytes,
@@ -86,15 +89,29 @@ def refused(reply: StepReply, action: str, partial: Message | None = None) -> Sk
 class GoalContext:
     """What a running goal can do: report progress, notice cancellation."""
 
-    def __init__(self, server: ActionServer[Any, Any], goal_id: str, deadline: float) -> None:
+    def __init__(
+        self,
+        server: ActionServer[Any, Any],
+        goal_id: str,
+        deadline: float,
+        origin: GoalOrigin | None = None,
+    ) -> None:
         self._server = server
         self.goal_id = goal_id
         self.deadline = deadline
         self.cancel_event = threading.Event()
+        self.origin = origin
+        self.accepted_at = time.monotonic()
 
     @property
     def cancelled(self) -> bool:
-        return self.cancel_event.is_set() or self._server.stopping
+        if self.cancel_event.is_set() or self._server.stopping:
+            return True
+        # Deadman: the client that sent the goal is gone.
+        if self._server.clients.gone(self.origin, self.accepted_at):
+            self.cancel_event.set()
+            return True
+        return False
 
     def feedback(self, data: Message) -> None:
         self._server.publish(
@@ -141,6 +158,7 @@ class ActionServer(Generic[G, R]):
         self._result_type = result_type(spec.result)
         self._execute = execute
         self.stopping = False
+        self._backend_down = False
         self.dropped = DropCounter()
         self._log = RateLimitedLog(log)
         self._queue: queue.Queue[_Queued[G] | None] = queue.Queue()
@@ -156,13 +174,19 @@ class ActionServer(Generic[G, R]):
         self._cancel_sub = session.declare_subscriber(
             keys.skill_cancel(self.name),
             safe_handler(
-                lambda s: decode(SkillCancel, payload_bytes(s)),
-                self._on_cancel,
+                lambda s: (decode(SkillCancel, payload_bytes(s)), attachment_bytes(s)),
+                lambda m: self._on_cancel(*m),
                 f"skill {self.name}",
                 self.dropped,
             ),
         )
+        self.clients = ClientWatch(session, keys, self._on_client_gone)
         self._token = session.liveliness().declare_token(keys.alive(self.name))
+
+    @property
+    def alive(self) -> bool:
+        """Whether the worker that runs goals is still there (for a service watchdog)."""
+        return self._worker.is_alive() and not self.stopping
 
     def publish(self, key: str, msg: Message) -> None:
         pub = self._pubs.get(key)
@@ -195,7 +219,8 @@ class ActionServer(Generic[G, R]):
             )
             query.reply(query.key_expr, ack.encode(), encoding=JSON)
             return
-        ctx = GoalContext(self, goal.goal_id, goal.deadline)
+        origin = GoalOrigin.decode(attachment_bytes(query))
+        ctx = GoalContext(self, goal.goal_id, goal.deadline, origin)
         with self._lock:
             if self._current is not None:
                 self._current.cancel_event.set()
@@ -204,10 +229,29 @@ class ActionServer(Generic[G, R]):
             query.key_expr, SkillAck(goal_id=goal.goal_id, accepted=True).encode(), encoding=JSON
         )
 
-    def _on_cancel(self, msg: SkillCancel) -> None:
+    def _on_cancel(self, msg: SkillCancel, attachment: bytes | None = None) -> None:
         with self._lock:
-            if self._current is not None and self._current.goal_id == msg.goal_id:
-                self._current.cancel_event.set()
+            ctx = self._current
+        if ctx is None or ctx.goal_id != msg.goal_id:
+            return
+        # Only the goal's sender knows its secret; a goal sent without one can be
+        # cancelled by id (clients that predate goal ownership).
+        if ctx.origin is not None and not ctx.origin.may_cancel(attachment):
+            self.dropped.add("cancel without the goal's token")
+            self._log.warning(
+                f"skill {self.name}: ignored a cancel from not the goal's sender", msg.goal_id
+            )
+            return
+        ctx.cancel_event.set()
+
+    def _on_client_gone(self, client: str) -> None:
+        with self._lock:
+            ctx = self._current
+        if ctx is not None and ctx.origin is not None and ctx.origin.client == client:
+            log.warning(
+                "skill %s: the client of goal %s went away; stopping it", self.name, ctx.goal_id
+            )
+            ctx.cancel_event.set()
 
     def _run(self) -> None:
         while True:
@@ -235,6 +279,8 @@ class ActionServer(Generic[G, R]):
                     message=clip(str(exc), 1000),
                     data=partial,
                 )
+            except BackendError as exc:
+                result = self._backend_failed(ctx.goal_id, exc)
             except Exception as exc:  # a bug in a skill must end the goal, not the server
                 log.exception("skill %s: goal %s crashed", self.name, ctx.goal_id)
                 result = self._result_type(
@@ -243,15 +289,27 @@ class ActionServer(Generic[G, R]):
                     code=ErrorCode.INTERNAL,
                     message=clip(f"{type(exc).__name__}: {exc}", 1000),
                 )
+            if result.code != ErrorCode.BACKEND_ERROR:
+                self._backend_down = False
             with self._lock:
                 self._current = None
             if not self.stopping:
                 self.publish(self.keys.skill_result(self.name), result)
 
+    def _backend_failed(self, goal_id: str, exc: BackendError) -> SkillResult[R]:
+        """A dead backend is an expected failure: a typed result, one warning an outage."""
+        if not self._backend_down:
+            log.warning("skill %s: backend unavailable: %s", self.name, clip(str(exc)))
+            self._backend_down = True
+        return self._result_type(
+            goal_id=goal_id, status="failed", code=ErrorCode.BACKEND_ERROR, message=clip(str(exc))
+        )
+
     def close(self) -> None:
         self.stopping = True
         self._queue.put(None)
         self._worker.join(timeout=5.0)
+        self.clients.close()
         undeclare(*(self._token, self._queryable, self._cancel_sub, *self._pubs.values()))
 
 
@@ -259,6 +317,7 @@ class ActionServer(Generic[G, R]):
 class GoalHandle(Generic[G, R]):
     goal: SkillGoal[G]
     sent_at: float
+    origin: GoalOrigin | None = None
     ack: SkillAck | None = None
     result: SkillResult[R] | None = None
     feedback: list[Message] = field(default_factory=list)
@@ -322,6 +381,8 @@ class ActionClient(Generic[G, R]):
         self._live_sub = session.liveliness().declare_subscriber(
             keys.alive(self.name), self._on_liveliness, history=True
         )
+        # The servers' deadman watches this token; goals carry its key and a cancel secret.
+        self._client_token = ClientToken(session, keys)
 
     @property
     def server_alive(self) -> bool:
@@ -373,7 +434,7 @@ class ActionClient(Generic[G, R]):
             deadline=time.time() + timeout_s,
             params=params,
         )
-        handle: GoalHandle[G, R] = GoalHandle(goal, time.time())
+        handle: GoalHandle[G, R] = GoalHandle(goal, time.time(), self._client_token.new_origin())
         with self._lock:
             self._handles[goal.goal_id] = handle
         if not self.server_alive:
@@ -411,6 +472,7 @@ class ActionClient(Generic[G, R]):
             on_zenoh_thread(on_reply),
             payload=goal.encode(),
             encoding=JSON,
+            attachment=handle.origin.encode() if handle.origin else None,
             timeout=self.ack_timeout_s,
         )
         return handle
@@ -472,9 +534,11 @@ class ActionClient(Generic[G, R]):
                 self.keys.skill_cancel(self.name),
                 SkillCancel(goal_id=handle.goal.goal_id).encode(),
                 encoding=JSON,
+                attachment=handle.origin.cancel_attachment() if handle.origin else None,
             )
 
     def close(self) -> None:
         undeclare(
             *(e for e in (self._result_sub, self._feedback_sub, self._live_sub) if e is not None)
         )
+        self._client_token.close()

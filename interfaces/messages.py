@@ -23,6 +23,7 @@ in ``params``, a :class:`SkillResult` its typed result in ``data``;
 from __future__ import annotations
 
 import json
+import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -260,6 +261,13 @@ class AudioFrameHeader(Message):
     # real microphone never sets it, and only the sim direction estimator reads it.
     privileged_direction: float | None = None
     robot_pose: Pose | None = None
+    # Random per start of the publisher: a restarted one (seq from 0 again) is noticed.
+    epoch: Annotated[str, Field(max_length=64)] = ""
+
+
+def new_epoch() -> str:
+    """A fresh epoch for a publisher's sequence numbers (random, so restarts differ)."""
+    return secrets.token_hex(4)
 
 
 def encode_audio(
@@ -418,6 +426,8 @@ class AudioEvent(Message):
     robot_pose: Pose | None = None
     labels: Annotated[list[tuple[Name, float]], Field(max_length=64)] = []
     seq: Count = 0
+    # Per start of perception and of the audio source: (epoch, seq) names an event.
+    epoch: Annotated[str, Field(max_length=64)] = ""
 
 
 class Observation(Message):

@@ -40,6 +40,7 @@ from interfaces.messages import (
     SchemaError,
     decode,
     decode_audio,
+    new_epoch,
 )
 from interfaces.session import (
     JSON,
@@ -96,6 +97,7 @@ class AudioPipeline:
         self.direction = direction
         self.windows = 0
         self._seq = 0
+        self.epoch = new_epoch()
 
     def process(
         self, samples: NDArray[np.float32], header: AudioFrameHeader, t_start: float
@@ -120,6 +122,8 @@ class AudioPipeline:
             robot_pose=header.robot_pose,
             labels=[(str(lbl), float(s)) for lbl, s in labels[:5]],
             seq=header.seq,
+            # A restart of perception or of the audio source starts a new epoch.
+            epoch=f"{self.epoch}-{header.epoch}"[:40],
         )
 
     def _direction(
@@ -210,8 +214,10 @@ class ListenSkill:
                     self._frame_bytes -= old[0].nbytes
                 self._frames[header.seq] = (samples, header)
                 self._frame_bytes += samples.nbytes
-                # Only the newest few matter (a listen waits for its own): the oldest
-                # arrivals go first, so no sequence of seqs can grow the buffer.
+                # Only the newest few arrivals matter (a listen waits for its own). By
+                # arrival, not by seq: a restarted source counts from 0 again, one frame
+                # with a huge seq must not push every later one out, and no sequence of
+                # seqs can grow the buffer.
                 while len(self._frames) > 1 and (
                     len(self._frames) > MAX_BUFFERED_FRAMES
                     or self._frame_bytes > MAX_BUFFERED_BYTES
@@ -236,6 +242,7 @@ class ListenSkill:
                 dtype="float32",
                 t_start=win.t_start,
                 seq=header.seq,
+                epoch=header.epoch,
                 source=header.source,
                 privileged_direction=header.privileged_direction,
                 robot_pose=header.robot_pose or self._pose,

@@ -24,6 +24,7 @@ from interfaces.messages import (
     ImageHeader,
     Pose,
     StepReply,
+    new_epoch,
 )
 from sim_backend import acoustics, camera
 from sim_backend.episode import Episode
@@ -137,6 +138,7 @@ class SimWorld:
             )
         self.x, self.y, self.yaw = x, y, wrap(yaw)
         self.steps = 0
+        self.epoch = new_epoch()  # audio frames' seq restarts with each world
         self.collisions = 0
         self.path_length = 0.0
         self.trajectory: list[tuple[float, float, float]] = [(x, y, self.yaw)]
@@ -336,6 +338,7 @@ class SimWorld:
             dtype="float32",
             t_start=t_start,
             seq=self.steps,
+            epoch=self.epoch,
             source="sim",
             privileged_direction=direction,
             robot_pose=self.pose(),

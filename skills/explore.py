@@ -269,7 +269,7 @@ class _LegContext(GoalContext):
     exploration stops the leg, and the leg's own feedback stays quiet."""
 
     def __init__(self, parent: GoalContext, goal_id: str) -> None:
-        super().__init__(parent._server, goal_id, parent.deadline)
+        super().__init__(parent._server, goal_id, parent.deadline, parent.origin)
         self.cancel_event = parent.cancel_event
 
     def feedback(self, data: Message) -> None:
