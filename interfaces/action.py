@@ -29,6 +29,7 @@ from interfaces.backend import BackendError
 from interfaces.keys import Keys
 from interfaces.messages import (
     ErrorCode,
+    GoalOrigin,
     Message,
     SchemaError,
     SkillAck,
@@ -43,7 +44,7 @@ from interfaces.messages import (
     goal_type,
     result_type,
 )
-from interfaces.ownership import ClientToken, ClientWatch, GoalOrigin
+from interfaces.ownership import ClientToken, ClientWatch
 from interfaces.session import (
     JSON,
     DropCounter,
@@ -219,7 +220,7 @@ class ActionServer(Generic[G, R]):
             )
             query.reply(query.key_expr, ack.encode(), encoding=JSON)
             return
-        origin = GoalOrigin.decode(attachment_bytes(query))
+        origin = GoalOrigin.from_attachment(attachment_bytes(query))
         ctx = GoalContext(self, goal.goal_id, goal.deadline, origin)
         with self._lock:
             if self._current is not None:

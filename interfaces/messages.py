@@ -22,6 +22,7 @@ in ``params``, a :class:`SkillResult` its typed result in ``data``;
 
 from __future__ import annotations
 
+import hmac
 import json
 import secrets
 from collections.abc import Mapping
@@ -527,6 +528,16 @@ class TreeSnapshot(Message):
     statuses: Annotated[dict[Name, Name], Field(max_length=MAX_ITEMS)] = {}
 
 
+class AlertSignature(Message):
+    """Attachment of a signed alert: the signer's certificate and an ECDSA signature of
+    the alert payload (see :mod:`interfaces.security`)."""
+
+    schema_: Literal["alert_signature/1"] = version("alert_signature/1")
+    MAX_BYTES: ClassVar[int] = 16384
+    cert: Annotated[str, Field(max_length=12288)]  # PEM
+    sig: Annotated[str, Field(max_length=1024)]  # base64 DER
+
+
 # --- skills: one action shape, a typed goal and result per skill --------------------------
 
 G = TypeVar("G", bound=Message)
@@ -542,6 +553,52 @@ class SkillGoal(Message, Generic[G]):
     skill: Name
     deadline: float
     params: G
+
+
+class GoalOrigin(Message):
+    """Attachment of a goal query: who sent it (the key of the client's liveliness token)
+    and a fresh secret that a cancel of the goal must carry (see
+    :mod:`interfaces.ownership`)."""
+
+    schema_: Literal["goal_origin/1"] = version("goal_origin/1")
+    MAX_BYTES: ClassVar[int] = 1024
+    client: Annotated[str, Field(min_length=1, max_length=256)]
+    token: Annotated[str, Field(min_length=1, max_length=128)]
+
+    @classmethod
+    def new(cls, client: str) -> GoalOrigin:
+        return cls(client=client, token=secrets.token_hex(16))
+
+    @classmethod
+    def from_attachment(cls, attachment: bytes | None) -> GoalOrigin | None:
+        """The origin a goal carries; None when it has none (or a malformed one)."""
+        if not attachment:
+            return None
+        try:
+            return decode(cls, attachment)
+        except SchemaError:
+            return None
+
+    def cancel_attachment(self) -> bytes:
+        return GoalCancel(token=self.token).encode()
+
+    def may_cancel(self, attachment: bytes | None) -> bool:
+        """Whether a cancel with ``attachment`` comes from this goal's sender."""
+        if not attachment:
+            return False
+        try:
+            token = decode(GoalCancel, attachment).token
+        except SchemaError:
+            return False
+        return hmac.compare_digest(token, self.token)
+
+
+class GoalCancel(Message):
+    """Attachment of a cancel: the secret of the goal's origin."""
+
+    schema_: Literal["goal_cancel/1"] = version("goal_cancel/1")
+    MAX_BYTES: ClassVar[int] = 1024
+    token: Annotated[str, Field(min_length=1, max_length=128)]
 
 
 class SkillAck(Message):
@@ -815,6 +872,9 @@ def payload_types() -> tuple[type[Message], ...]:
         Outcome,
         Health,
         TreeSnapshot,
+        AlertSignature,
+        GoalOrigin,
+        GoalCancel,
         SkillAck,
         SkillCancel,
     ]

@@ -1,6 +1,6 @@
 """Who owns a goal: only its sender may cancel it, and it stops when its sender dies.
 
-A client sends each goal with a small JSON attachment (``goal_origin/1``):
+A client sends each goal with a small attachment (:class:`GoalOrigin`, ``goal_origin/1``):
 the key of the client's liveliness token and a fresh random secret. The goal
 query reaches only the skill's queryable, so nobody else learns the secret;
 a cancel is obeyed only when it carries it (``goal_cancel/1`` attachment). A
@@ -14,68 +14,19 @@ a robot does not keep driving for a controller that is gone.
 
 from __future__ import annotations
 
-import hmac
-import json
 import logging
 import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import zenoh
 
 from interfaces.keys import Keys
+from interfaces.messages import GoalOrigin
 from interfaces.session import undeclare
 
 log = logging.getLogger(__name__)
-
-ORIGIN_SCHEMA = "goal_origin/1"
-CANCEL_SCHEMA = "goal_cancel/1"
-_MAX = 1024  # bytes: an origin attachment is ~150
-
-
-@dataclass(frozen=True)
-class GoalOrigin:
-    client: str  # liveliness key of the client that sent the goal
-    token: str  # the secret a cancel must carry
-
-    @classmethod
-    def new(cls, client: str) -> GoalOrigin:
-        return cls(client, secrets.token_hex(16))
-
-    def encode(self) -> bytes:
-        return json.dumps(
-            {"schema": ORIGIN_SCHEMA, "client": self.client, "token": self.token}
-        ).encode()
-
-    @classmethod
-    def decode(cls, attachment: bytes | None) -> GoalOrigin | None:
-        doc = _doc(attachment, ORIGIN_SCHEMA)
-        if doc is None:
-            return None
-        client, token = doc.get("client"), doc.get("token")
-        if isinstance(client, str) and isinstance(token, str) and client and token:
-            return cls(client, token)
-        return None
-
-    def cancel_attachment(self) -> bytes:
-        return json.dumps({"schema": CANCEL_SCHEMA, "token": self.token}).encode()
-
-    def may_cancel(self, attachment: bytes | None) -> bool:
-        doc = _doc(attachment, CANCEL_SCHEMA)
-        token = doc.get("token") if doc else None
-        return isinstance(token, str) and hmac.compare_digest(token, self.token)
-
-
-def _doc(attachment: bytes | None, schema: str) -> dict[str, object] | None:
-    if not attachment or len(attachment) > _MAX:
-        return None
-    try:
-        doc = json.loads(attachment)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    return doc if isinstance(doc, dict) and doc.get("schema") == schema else None
 
 
 class ClientWatch:

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from interfaces.keys import SKILLS, Keys
+from interfaces.messages import AlertSignature, SchemaError, decode
 
 # Every message kind Zenoh 1.10's access control distinguishes.
 ACL_MESSAGES = (
@@ -318,7 +319,6 @@ def exposed_plaintext(listen: list[str]) -> list[str]:
 
 # ---- signed alerts ---------------------------------------------------------------------
 
-SIGNATURE_SCHEMA = "alert_signature/1"
 
 
 class AlertSigner:
@@ -347,12 +347,9 @@ class AlertSigner:
         from cryptography.hazmat.primitives.asymmetric import ec
 
         sig = self._key.sign(payload, ec.ECDSA(hashes.SHA256()))
-        doc = {
-            "schema": SIGNATURE_SCHEMA,
-            "cert": self._cert_pem,
-            "sig": base64.b64encode(sig).decode("ascii"),
-        }
-        return json.dumps(doc).encode()
+        return AlertSignature(
+            cert=self._cert_pem, sig=base64.b64encode(sig).decode("ascii")
+        ).encode()
 
 
 class AlertVerifier:
@@ -383,12 +380,13 @@ class AlertVerifier:
         if len(attachment) > self.MAX_ATTACHMENT:
             return "signature attachment too large"
         try:
-            doc = json.loads(attachment)
-            if not isinstance(doc, dict) or doc.get("schema") != SIGNATURE_SCHEMA:
-                return "not an alert signature"
-            cert = x509.load_pem_x509_certificate(str(doc["cert"]).encode("ascii"))
-            sig = base64.b64decode(str(doc["sig"]), validate=True)
-        except (ValueError, KeyError, TypeError, UnicodeEncodeError):
+            doc = decode(AlertSignature, attachment)
+        except SchemaError:
+            return "not an alert signature"
+        try:
+            cert = x509.load_pem_x509_certificate(doc.cert.encode("ascii"))
+            sig = base64.b64decode(doc.sig, validate=True)
+        except (ValueError, TypeError, UnicodeEncodeError):
             return "malformed signature"
         try:
             cert.verify_directly_issued_by(self._ca)
