@@ -20,6 +20,7 @@ from behaviours.state import (
     SENSORS_HEALTH,
     SENSORS_POSE,
     WORLD_POSTERIOR,
+    CouldNotVerify,
     Incident,
     is_new_event,
     take_event,
@@ -223,8 +224,25 @@ class VerifyView(SkillAction[VerifyGoal, VerifyResult]):
     def on_failure(self, result: SkillResult[VerifyResult]) -> Status:
         if result.code == ErrorCode.VERIFY_UNAVAILABLE:
             # Could not verify is not "no": count it and report it in the outcome.
-            self.incident.unverified += 1
-            self.incident.log("unverified", context=self.context_label, message=result.message)
+            inc = self.incident
+            inc.unverified += 1
+            inc.log("unverified", context=self.context_label, message=result.message)
+            best = inc.unverified_view
+            if result.data is not None:
+                view = result.data.model_copy(update={"reasoning": result.message})
+                # The best view to show a person: one looking into the room being searched,
+                # with an image; the latest such one.
+                if (
+                    view.image_jpeg_b64
+                    and (
+                        best is None
+                        or not best.image_jpeg_b64
+                        or view.view_room == inc.target_room
+                        or best.view_room != inc.target_room
+                    )
+                    or best is None
+                ):
+                    inc.unverified_view = view
             if self.context_label == "confirm":
                 # A candidate that cannot be confirmed is dropped, never raised.
                 self.incident.candidate = None
@@ -252,6 +270,7 @@ class RaiseAlert(SkillAction[AlertGoal, AlertResult]):
             reasoning=found.reasoning,
             image_jpeg_b64=found.image_jpeg_b64,
             trigger_label=inc.trigger.label if inc.trigger is not None else "",
+            kind=found.kind if isinstance(found, CouldNotVerify) else "emergency",
         )
 
     def on_success(self, data: AlertResult) -> Status:
@@ -503,6 +522,10 @@ class ReportOutcome(IncidentBehaviour):
         message = ""
         if self.outcome == "failed" and inc.fatal:
             message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
+        elif isinstance(inc.found, CouldNotVerify):
+            message = (
+                f"{inc.found.reasoning}: {inc.unverified} view(s) unverified ({inc.found.why})"
+            )
         elif inc.unverified:
             message = f"{inc.unverified} view(s) could not be verified"
         found = inc.found if self.outcome == "alert" else None

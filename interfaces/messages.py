@@ -243,6 +243,56 @@ class Pose(Message):
     step: Count = 0
 
 
+# --- the base driver contract (interfaces/base_driver.py) ---------------------------------
+
+Speed = Annotated[float, Field(ge=-100.0, le=100.0)]  # m/s or rad/s: far beyond any base
+
+
+class BaseInfo(Message):
+    """A base driver's limits (``base/info``)."""
+
+    schema_: Literal["base_info/1"] = version("base_info/1")
+    kind: Name  # "sim", or the driver's name
+    robot_radius: Annotated[float, Field(gt=0.0, le=10.0)]
+    max_linear: Annotated[float, Field(gt=0.0, le=100.0)]  # m/s
+    max_angular: Annotated[float, Field(gt=0.0, le=100.0)]  # rad/s
+    deadman_s: Annotated[float, Field(gt=0.0, le=60.0)]  # stops when no command came this long
+    odom_hz: Annotated[float, Field(gt=0.0, le=1000.0)] = 20.0
+
+
+class VelocityCommand(Message):
+    """Speeds for the base (``base/cmd_vel``); the driver clips them to its limits."""
+
+    schema_: Literal["base_cmd_vel/1"] = version("base_cmd_vel/1")
+    linear: Speed  # m/s, forward positive
+    angular: Speed  # rad/s, counter-clockwise positive
+    t: float = 0.0
+    seq: Count = 0
+
+
+class Odometry(Message):
+    """The base's pose in the map frame and its speeds (``base/odom``)."""
+
+    schema_: Literal["base_odom/1"] = version("base_odom/1")
+    x: float
+    y: float
+    yaw: float
+    linear: float = 0.0
+    angular: float = 0.0
+    t: float = 0.0
+    seq: Count = 0
+
+
+class BaseSafety(Message):
+    """Bumper and cliff (``base/safety``): while either is set the base will not drive forward."""
+
+    schema_: Literal["base_safety/1"] = version("base_safety/1")
+    bumper: bool
+    cliff: bool
+    t: float = 0.0
+    message: Text = ""
+
+
 AudioDtype = Literal["float32", "int16"]
 MAX_AUDIO_BYTES = 8 * 2**20  # one frame's PCM: 4 s of 16 channels at 32 kHz in float32
 
@@ -468,6 +518,9 @@ class Posterior(Message):
     target: Point | None = None
 
 
+AlertKind = Literal["emergency", "could_not_verify"]
+
+
 class Alert(Message):
     """An emergency the robot confirmed; resent until a monitor acknowledges it."""
 
@@ -483,6 +536,9 @@ class Alert(Message):
     t: float
     image_jpeg_b64: Blob = ""
     trigger_label: Name = ""
+    # "could_not_verify": the robot heard trouble but could not verify it (VLM down,
+    # timing out, answering nonsense); the image is its best view, for a person to look at.
+    kind: AlertKind = "emergency"
 
 
 class AlertAck(Message):
@@ -763,6 +819,7 @@ class AlertGoal(Message):
     reasoning: Text = ""
     image_jpeg_b64: Blob = ""
     trigger_label: Name = ""
+    kind: AlertKind = "emergency"
     alert_id: Id | None = None  # a resent alert keeps its id
 
 
@@ -861,6 +918,10 @@ def payload_types() -> tuple[type[Message], ...]:
         StepRequest,
         StepReply,
         BackendInfo,
+        BaseInfo,
+        VelocityCommand,
+        Odometry,
+        BaseSafety,
         SemanticFrame,
         SimVerdict,
         AudioEvent,

@@ -14,6 +14,12 @@ from typing import Any
 from interfaces.messages import Message, payload_types
 
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
+# The file formats' schemas share the folder (``home-emergency config schemas``): not ours.
+FILE_FORMAT_PREFIX = "file-"
+
+
+def _ours(out: Path) -> list[Path]:
+    return [p for p in out.glob("*.json") if not p.name.startswith(FILE_FORMAT_PREFIX)]
 
 
 def file_name(cls: type[Message]) -> str:
@@ -42,10 +48,11 @@ def documents() -> dict[str, str]:
 
 
 def write(out: Path) -> list[Path]:
-    """Write every schema to ``out`` (stale ``*.json`` files there are removed)."""
+    """Write every schema to ``out`` (stale payload schemas there are removed; the file
+    formats' ``file-*.json`` are left alone)."""
     out.mkdir(parents=True, exist_ok=True)
     docs = documents()
-    for old in out.glob("*.json"):
+    for old in _ours(out):
         if old.name not in docs:
             old.unlink()
     paths = []
@@ -65,5 +72,5 @@ def stale(out: Path) -> list[str]:
         for name, text in docs.items()
         if not (out / name).is_file() or (out / name).read_text(encoding="utf-8") != text
     ]
-    bad += [p.name for p in out.glob("*.json") if p.name not in docs]
+    bad += [p.name for p in _ours(out) if p.name not in docs]
     return sorted(bad)

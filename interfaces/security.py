@@ -119,16 +119,33 @@ def roles(keys: Keys) -> dict[str, Role]:
             serve=backend_queryables,
             tokens=(k.alive("backend"),),
         ),
+        # A real robot's base driver (interfaces/base_driver.py), or the sim's kinematic base.
+        Role(
+            "base",
+            publish=(k.base_odom, k.base_safety),
+            subscribe=(k.base_cmd_vel,),
+            serve=(k.base_info,),
+            tokens=(k.alive("base"),),
+        ),
         Role(
             "skills",
             publish=(
                 *(k.skill_feedback(s) for s in ROBOT_SKILLS),
                 *(k.skill_result(s) for s in ROBOT_SKILLS),
                 k.alert,
+                # the robot composition drives the base and republishes its pose
+                k.base_cmd_vel,
+                k.pose,
             ),
-            subscribe=(*(k.skill_cancel(s) for s in ROBOT_SKILLS), k.alert_ack),
+            subscribe=(
+                *(k.skill_cancel(s) for s in ROBOT_SKILLS),
+                k.alert_ack,
+                k.base_odom,
+                k.base_safety,
+                k.camera,
+            ),
             serve=tuple(k.skill_goal(s) for s in ROBOT_SKILLS),
-            query=backend_queryables,
+            query=(*backend_queryables, k.base_info),
             tokens=tuple(k.alive(s) for s in ROBOT_SKILLS),
             watch=(k.client_alive_all,),
         ),
@@ -153,7 +170,8 @@ def roles(keys: Keys) -> dict[str, Role]:
         Role(
             "world_model",
             publish=(k.world_posterior,),
-            subscribe=(k.world_observation,),
+            # verify results: the person's sightings for the routine database
+            subscribe=(k.world_observation, k.skill_result("verify")),
             serve=(k.world_query,),
             query=(k.backend_info, k.backend_pose),
             tokens=(k.alive("world_model"),),
@@ -191,7 +209,7 @@ def roles(keys: Keys) -> dict[str, Role]:
 
 # The role of the hub: all components in one process, or the process others connect to.
 HUB_ROLE = "robot"
-ROLE_NAMES = (HUB_ROLE, "backend", "skills", "perception", "world_model", "tree", "monitor")
+ROLE_NAMES = (HUB_ROLE, "backend", "base", "skills", "perception", "world_model", "tree", "monitor")
 
 
 def common_name(role: str) -> str:
@@ -318,7 +336,6 @@ def exposed_plaintext(listen: list[str]) -> list[str]:
 
 
 # ---- signed alerts ---------------------------------------------------------------------
-
 
 
 class AlertSigner:

@@ -13,16 +13,17 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
+from pydantic import Field
 
 from interfaces.keys import Keys
 from interfaces.messages import Health, ImageHeader, Pose
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr
 
 log = logging.getLogger(__name__)
 
@@ -31,33 +32,27 @@ class CameraUnavailable(RuntimeError):
     """The camera device cannot be opened."""
 
 
-@dataclass(frozen=True)
-class CameraSettings:
-    # A V4L2 index, or a path / URL that cv2.VideoCapture accepts.
-    device: int | str = 0
-    width: int = 640
-    height: int = 480
-    fps: float = 5.0
-    jpeg_quality: int = 85
-    hfov_deg: float = 69.0
-    # Consecutive failed reads before the device is closed and reopened.
-    max_read_failures: int = 5
-    reopen_backoff_s: float = 1.0
-    component: str = "camera"
+class CameraSettings(Document):
+    """The robot's camera (config section ``camera``)."""
 
-    def __post_init__(self) -> None:
-        if not 16 <= self.width <= 8192 or not 16 <= self.height <= 8192:
-            raise ValueError(f"width/height: expected 16–8192 px, got {self.width}x{self.height}")
-        if not 0.1 <= self.fps <= 120.0:
-            raise ValueError(f"fps: expected 0.1–120, got {self.fps}")
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality: expected 1–100, got {self.jpeg_quality}")
-        if not 1.0 <= self.hfov_deg <= 360.0:
-            raise ValueError(f"hfov_deg: expected 1–360 degrees, got {self.hfov_deg}")
-        if self.max_read_failures < 1:
-            raise ValueError(f"max_read_failures: expected >= 1, got {self.max_read_failures}")
-        if self.reopen_backoff_s <= 0:
-            raise ValueError(f"reopen_backoff_s: expected > 0, got {self.reopen_backoff_s}")
+    device: StrictInt | StrictStr = 0
+    """A V4L2 index, or a path / URL that cv2.VideoCapture accepts (a video file too)."""
+    width: StrictInt = Field(default=640, ge=16, le=8192, json_schema_extra={"unit": "px"})
+    """Frame width asked of a V4L2 device."""
+    height: StrictInt = Field(default=480, ge=16, le=8192, json_schema_extra={"unit": "px"})
+    """Frame height asked of a V4L2 device."""
+    fps: StrictFloat = Field(default=5.0, ge=0.1, le=120)
+    """Frames published per second."""
+    jpeg_quality: StrictInt = Field(default=85, ge=1, le=100)
+    """JPEG quality of the published frames."""
+    hfov_deg: StrictFloat = Field(default=69.0, ge=1, le=360)
+    """Horizontal field of view."""
+    max_read_failures: StrictInt = Field(default=5, ge=1, le=10_000)
+    """Consecutive failed reads before the device is closed and reopened."""
+    reopen_backoff_s: StrictFloat = Field(default=1.0, gt=0, le=3600)
+    """Wait between reopen attempts."""
+    component: StrictStr = Field(default="camera", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    """Its name in ``health/<component>``."""
 
 
 def encode_jpeg(frame: NDArray[np.uint8], quality: int) -> bytes:

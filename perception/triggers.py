@@ -9,12 +9,16 @@ overlapping windows) or one alarm cycle starts one search, not four.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
 from typing import Any
 
+import pydantic
+from pydantic import Field
+
 from interfaces.messages import EmergencyClass
+from interfaces.validation import Document, StrictFloat, StrictStr, validate
 from perception.classifier import LabelScores
 
 CLASS_NAMES: tuple[str, ...] = (
@@ -24,97 +28,89 @@ CLASS_NAMES: tuple[str, ...] = (
 )
 
 
-@dataclass(frozen=True)
-class TriggerClass:
+class TriggerClass(Document):
     """The labels that mean one emergency class, and the score they need."""
 
-    labels: tuple[str, ...]
-    threshold: float = 0.5
-
-    def __post_init__(self) -> None:
-        if isinstance(self.labels, str) or not all(isinstance(x, str) for x in self.labels):
-            raise ValueError(f"labels must be a list of label names, got {self.labels!r}")
-        if not self.labels:
-            raise ValueError("labels must name at least one label")
-        object.__setattr__(self, "labels", tuple(self.labels))
-        if not (0.0 <= self.threshold <= 1.0):
-            raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
+    labels: tuple[StrictStr, ...] = Field(min_length=1, max_length=1000)
+    """AudioSet display names that start this class's search."""
+    threshold: StrictFloat = Field(default=0.5, ge=0.0, le=1.0)
+    """The score a label needs."""
 
 
-@dataclass(frozen=True)
-class TriggerClasses:
-    fall: TriggerClass = field(default_factory=lambda: TriggerClass(("Thump, thud", "Thunk"), 0.5))
-    fire: TriggerClass = field(
-        default_factory=lambda: TriggerClass(("Smoke detector, smoke alarm", "Fire alarm"), 0.5)
+def _legacy_names_in_schema(schema: dict[str, Any]) -> None:
+    # Older configs name two classes in the plural: the schema accepts those keys too.
+    props = schema.get("properties", {})
+    for old, new in (("falls", "fall"), ("fires", "fire")):
+        if new in props:
+            props[old] = {
+                "$ref": props[new]["$ref"],
+                "description": f"older name of ``{new}`` (not both)",
+            }
+
+
+class TriggerClasses(Document):
+    model_config = pydantic.ConfigDict(json_schema_extra=_legacy_names_in_schema)
+
+    fall: TriggerClass = TriggerClass(labels=("Thump, thud", "Thunk"), threshold=0.5)
+    fire: TriggerClass = TriggerClass(
+        labels=("Smoke detector, smoke alarm", "Fire alarm"), threshold=0.5
     )
-    distress: TriggerClass = field(
-        default_factory=lambda: TriggerClass(("Screaming", "Shout", "Yell"), 0.5)
-    )
+    distress: TriggerClass = TriggerClass(labels=("Screaming", "Shout", "Yell"), threshold=0.5)
+
+    @pydantic.model_validator(mode="before")
+    @classmethod
+    def _fill_from_defaults(cls, data: Any) -> Any:
+        """A class given in part (only its ``threshold``) keeps its default labels; the
+        plural names of older configs (``falls``, ``fires``) name the same classes."""
+        if not isinstance(data, Mapping):
+            return data
+        out: dict[Any, Any] = {}
+        for key, given in data.items():
+            name = key
+            if isinstance(key, str):
+                # Not a class: rejected below as an unknown key, by its own name.
+                with contextlib.suppress(ValueError):
+                    name = str(EmergencyClass.parse(key))
+            if name in out:
+                raise ValueError(f"class {name!r} given twice (as {key!r} too)")
+            out[name] = given
+        for name, given in list(out.items()):
+            field = cls.model_fields.get(name) if isinstance(name, str) else None
+            if field is not None and isinstance(given, Mapping):
+                out[name] = {**field.default.model_dump(), **given}
+        return out
 
     def items(self) -> list[tuple[EmergencyClass, TriggerClass]]:
-        return [(EmergencyClass(f.name), getattr(self, f.name)) for f in fields(self)]
+        return [(EmergencyClass(name), getattr(self, name)) for name in type(self).model_fields]
 
 
-@dataclass(frozen=True)
-class TriggerSettings:
-    """``triggers:`` in config/triggers.yaml."""
+class TriggerSettings(Document):
+    """``triggers:`` in config/triggers.yaml (or the robot config)."""
 
-    classes: TriggerClasses = field(default_factory=TriggerClasses)
-    debounce_s: float = 4.5
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.debounce_s) and self.debounce_s >= 0.0):
-            raise ValueError(f"triggers.debounce_s must be >= 0 seconds, got {self.debounce_s}")
+    classes: TriggerClasses = TriggerClasses()
+    """Per emergency class: its labels and threshold (a class given replaces its defaults)."""
+    debounce_s: StrictFloat = Field(default=4.5, ge=0.0, le=3600.0)
+    """A class that fired is quiet this long: one fall heard in overlapping windows is one
+    trigger."""
 
     @classmethod
-    def from_dict(cls, doc: Mapping[str, Any] | None) -> TriggerSettings:
+    def from_dict(cls, doc: Mapping[str, Any] | None, source: str = "triggers") -> TriggerSettings:
         """Same as :meth:`from_mapping`; ``None`` (an empty YAML section) gives the defaults."""
-        return cls() if doc is None else cls.from_mapping(doc)
+        return cls() if doc is None else cls.from_mapping(doc, source)
 
     @classmethod
-    def from_mapping(cls, doc: Mapping[str, Any]) -> TriggerSettings:
-        """Build from the ``triggers`` section of a YAML document (missing keys default)."""
-        if not isinstance(doc, Mapping):
-            raise ValueError(f"triggers must be a mapping, got {type(doc).__name__}")
-        unknown = set(doc) - {"classes", "debounce_s"}
-        if unknown:
-            raise ValueError(f"triggers: unknown keys {sorted(unknown)}")
-        raw = doc.get("classes", {}) or {}
-        if not isinstance(raw, Mapping):
-            raise ValueError("triggers.classes must be a mapping of class name to settings")
-        # Older configs name the classes in the plural (falls, fires): same classes.
-        named: dict[str, tuple[str, Any]] = {}
-        for key, item in raw.items():
-            try:
-                name: str = EmergencyClass.parse(str(key))
-            except ValueError:
-                name = ""
-            if name not in CLASS_NAMES:
-                raise ValueError(
-                    f"triggers.classes: unknown class {key!r}; use {', '.join(CLASS_NAMES)}"
-                )
-            named[name] = (str(key), item)
-        defaults = TriggerClasses()
-        built: dict[str, TriggerClass] = {}
-        for name in CLASS_NAMES:
-            if name not in named:
-                continue
-            key, item = named[name]
-            base = getattr(defaults, name)
-            try:
-                labels = item.get("labels", base.labels)
-                if isinstance(labels, str):
-                    raise ValueError(f"labels must be a list, got the string {labels!r}")
-                built[name] = TriggerClass(
-                    tuple(labels),
-                    float(item.get("threshold", base.threshold)),
-                )
-            except (ValueError, TypeError, AttributeError) as exc:
-                raise ValueError(f"triggers.classes.{key}: {exc}") from exc
-        debounce = doc.get("debounce_s", 3.0)
-        if not isinstance(debounce, int | float) or isinstance(debounce, bool):
-            raise ValueError(f"triggers.debounce_s must be a number, got {debounce!r}")
-        return cls(TriggerClasses(**built), float(debounce))
+    def from_mapping(cls, doc: Mapping[str, Any], source: str = "triggers") -> TriggerSettings:
+        """Build from the ``triggers`` section of a YAML document (missing keys default).
+
+        Raises :class:`~interfaces.validation.DocumentError` naming ``source`` and the key.
+        """
+        return validate(cls, doc, source)
+
+
+class TriggersFile(Document):
+    """``config/triggers.yaml``: the trigger settings under one ``triggers`` key."""
+
+    triggers: TriggerSettings = TriggerSettings()
 
 
 class TriggerRules:

@@ -21,6 +21,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -32,7 +33,8 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.security import ROBOT_SKILLS
 from interfaces.session import ZenohSettings, undeclare
-from robot_app.config import AppConfig, ConfigError
+from interfaces.validation import validate
+from robot_app.config import AppConfig, ConfigError, RobotSettings, state_dir
 from robot_app.launch import (
     COMPONENTS,
     Stack,
@@ -43,7 +45,7 @@ from robot_app.launch import (
     start_world_model,
 )
 from robot_app.runner import TreeRunner
-from sim_backend.episode import load_episodes
+from sim_backend.episode import check_in_scene, load_episodes
 from sim_backend.scene import load_scene
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,13 @@ class SystemdNotifier:
     def enabled(self) -> bool:
         return bool(self._addr)
 
+    def status(self, text: str, level: int = logging.INFO) -> None:
+        """``STATUS=``: the line ``systemctl status`` shows; also logged when it changes."""
+        if text != getattr(self, "_status", None):
+            self._status = text
+            log.log(level, "status: %s", text)
+            self.notify(f"STATUS={text}")
+
     def notify(self, state: str) -> None:
         if not self._addr:
             return
@@ -74,15 +83,17 @@ class SystemdNotifier:
 
 def service_state_dir(cfg: AppConfig) -> str:
     """``$STATE_DIRECTORY`` when systemd gives one (``StateDirectory=``), else the config's."""
-    given = os.environ.get("STATE_DIRECTORY", "")
-    return given.split(":", 1)[0] if given else cfg.robot.state_dir
+    return str(state_dir(cfg))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--only",
-        default=",".join(COMPONENTS),
-        help=f"components to run here, comma-separated from {', '.join(COMPONENTS)}",
+        default=None,
+        help=f"components to run here, comma-separated from {', '.join(COMPONENTS)} "
+        "(or sim_base: the simulator serving only the base driver contract) "
+        "(the simulator composition; with robot.backend: robot and no --scene, "
+        "the robot composition runs: skills, world model, perception and tree, no simulator)",
     )
     p.add_argument(
         "--scene", type=Path, help="scene file (the sim backend and the world model need it)"
@@ -129,12 +140,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
-    parts = [c.strip() for c in args.only.split(",") if c.strip()]
-    unknown = [c for c in parts if c not in COMPONENTS]
+    sim_inputs = args.scene is not None or args.episode is not None or args.only is not None
+    if cfg.robot.backend == "robot" and not sim_inputs:
+        return run_robot(args, cfg)
+    parts = [c.strip() for c in (args.only or ",".join(COMPONENTS)).split(",") if c.strip()]
+    unknown = [c for c in parts if c not in (*COMPONENTS, "sim_base")]
     if unknown:
         raise ConfigError(
             f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
         )
+    if args.robot_id:  # the same rule as the config's robot.robot_id: one key chunk
+        validate(RobotSettings, {"robot_id": args.robot_id}, "--robot-id")
     robot_id = args.robot_id or cfg.robot.robot_id
     # A process that only connects is a client of the peer it connects to: Zenoh
     # peers do not forward between other peers without gossip, clients route via their peer.
@@ -146,7 +162,7 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         robot_id=robot_id,
         config_file=str(args.zenoh) if args.zenoh else "",
     )
-    needs_scene = "backend" in parts or "world_model" in parts
+    needs_scene = "backend" in parts or "world_model" in parts or "sim_base" in parts
     if needs_scene and args.scene is None:
         raise ConfigError("--scene: the backend and the world model need the scene file")
     scene = load_scene(args.scene) if args.scene else None
@@ -160,6 +176,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
                 f"--index: {args.episode} has {len(episodes)} episodes, got index {args.index}"
             )
         episode = episodes[args.index]
+        if scene is not None:
+            check_in_scene(episode, scene, f"{args.episode}: {episode.id}")
 
     stop = threading.Event()
 
@@ -177,6 +195,9 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         if "backend" in parts:
             assert scene is not None and episode is not None
             start_backend(stack, scene, episode)
+        if "sim_base" in parts:
+            assert scene is not None
+            _start_sim_base(stack, cfg, scene)
         if "skills" in parts:
             start_skills(stack, cfg, state_dir=service_state_dir(cfg) if args.service else None)
         if "perception" in parts:
@@ -190,7 +211,13 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             runner = TreeRunner(context)
             runner.setup()
         notifier.notify("READY=1")
-        log.info("running: %s", ", ".join(parts))
+        # One line per process, whatever it runs, for people and scripts to wait on.
+        where = ", ".join(args.listen or args.connect) or "an embedded session"
+        print(
+            f"home-emergency: ready: {', '.join(parts)} for robot {robot_id!r} on {where}",
+            file=sys.stderr,
+            flush=True,
+        )
         if runner is not None and not args.service:
             outcome = runner.run(
                 until=lambda r: r.outcome is not None, max_wall_s=args.max_wall_s, stop=stop.is_set
@@ -230,6 +257,18 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
         if context is not None:
             context.close()
         stack.close()
+
+
+def _start_sim_base(stack: Stack, cfg: AppConfig, scene: Any) -> None:
+    """The simulator as a base driver only: the contract a real base serves, no discrete
+    steps, no sensors (the robot composition under test brings its own)."""
+    from robot_app.explore import exploration_episode, sim_settings
+    from sim_backend.kinematic_base import KinematicBase
+    from sim_backend.world import SimWorld
+
+    sim = sim_settings(cfg)
+    world = SimWorld(scene, exploration_episode(scene, sim), sim)
+    stack.parts.append(KinematicBase(stack.session, stack.keys, world))
 
 
 # Liveliness tokens each component declares.
@@ -304,3 +343,194 @@ def _wait_for_backend(stack: Stack, cfg: AppConfig, timeout_s: float = 10.0) -> 
                     f"no backend answered on {stack.keys.backend_info} within {timeout_s} s"
                 ) from None
             time.sleep(0.2)
+
+
+def _settings(args: argparse.Namespace, cfg: AppConfig) -> ZenohSettings:
+    mode = "client" if args.connect and not args.listen else "peer"
+    return ZenohSettings(
+        mode=mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        robot_id=args.robot_id or cfg.robot.robot_id,
+        config_file=str(args.zenoh) if args.zenoh else "",
+    )
+
+
+def _describe(runner: TreeRunner | None, waiting: str) -> str:
+    """What the robot is doing, for ``STATUS=``."""
+    if runner is None:
+        return waiting
+    inc = runner.incident
+    if inc.active:
+        heard = inc.trigger.label if inc.trigger is not None else "a sound"
+        room = inc.target_room or "?"
+        return f"responding: heard {heard}; searching {room}"
+    return "listening"
+
+
+def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
+    """The robot composition: skills, world model, perception (live microphone and
+    camera) and the tree against the base driver contract; no simulator.
+
+    A missing piece is one log line and a health state, never a stop: no microphone
+    (``health/microphone`` deaf), no camera, no VLM (``degraded``, views reported
+    unverified), no base driver (``health/base`` dead), no explored home yet (the
+    service waits for ``map.json`` in the state directory, saying so in ``STATUS=``).
+    """
+    from robot_app.launch import (
+        CameraStarter,
+        Problem,
+        load_home,
+        publish_problems,
+        start_microphone,
+        start_robot_backend,
+        start_robot_world_model,
+    )
+    from world_model.home_map import HomeMapError
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        log.info("signal %d: shutting down", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    notifier = SystemdNotifier()
+    state = state_dir(cfg)
+    state.mkdir(parents=True, exist_ok=True)
+    notifier.status(f"starting: state in {state}")
+    _apply_retention(state, cfg)
+    stack: Stack = new_stack(_settings(args, cfg))
+    runner: TreeRunner | None = None
+    context: TreeContext | None = None
+    camera: CameraStarter | None = None
+    last_dog = 0.0
+    last_health = 0.0
+    ready = False
+    reported: list[Problem] = []
+    watch: AliveWatch | None = None
+
+    def problems() -> list[Problem]:
+        found = [p for p in (mic_problem, vlm) if p is not None]
+        if camera is not None and camera.problem is not None:
+            found.append(camera.problem)
+        if base_problem is not None:
+            found.append(base_problem)
+        return found
+
+    def keep_alive() -> None:
+        nonlocal last_dog, last_health
+        now = time.monotonic()
+        # Fed only while every component is alive (once they run): a dead one gets a restart.
+        due = notifier.watchdog_s and now - last_dog > notifier.watchdog_s / 2
+        if due and (watch is None or watch.ok()):
+            notifier.notify("WATCHDOG=1")
+            last_dog = now
+        if now - last_health > 2.0:
+            current = problems()
+            # A piece that came back says so once: health states are the last word heard.
+            gone = {p.component for p in reported} - {p.component for p in current}
+            publish_problems(stack, current + [Problem(c, "ok", "back") for c in gone])
+            reported[:] = [p for p in current if p.publish]
+            last_health = now
+
+    mic_problem: Problem | None = None
+    vlm: Problem | None = None
+    base_problem: Problem | None = None
+    try:
+        mic_problem = start_microphone(stack, cfg)
+        vlm = launch_vlm_problem(cfg)
+        said: set[str] = set()
+        for p in problems():
+            log.warning("%s: %s", p.component, p.message)
+            said.add(p.message)
+        robot_ref: list[Any] = []
+        camera = CameraStarter(
+            stack, cfg, lambda: _pose_or_none(robot_ref[0]) if robot_ref else None
+        )
+        stack.parts.append(camera)
+        if camera.problem is not None:
+            log.warning("%s: %s", camera.problem.component, camera.problem.message)
+        home = None
+        while home is None and not stop.is_set():
+            try:
+                home, graph = load_home(state)
+            except HomeMapError as exc:
+                msg = f"waiting for an explored home: {exc} (run `home-emergency explore`)"
+                notifier.status(msg, logging.WARNING)
+                if not ready:
+                    notifier.notify("READY=1")  # up and saying why it waits
+                    ready = True
+                publish_problems(stack, [Problem("world_model", "dead", msg)])
+                keep_alive()
+                stop.wait(2.0)
+        if home is None:
+            return 0
+        robot = start_robot_backend(stack, cfg, home)
+        robot_ref.append(robot)
+        try:
+            robot.info()
+        except Exception as exc:
+            base_problem = Problem("base", "dead", f"no base driver: {exc}")
+            log.warning("base: %s", base_problem.message)
+        start_skills(stack, cfg, state_dir=state, backend=robot)
+        start_perception(stack, cfg, mode="stream")
+        start_robot_world_model(stack, cfg, home, graph, state, robot)
+        context = TreeContext(stack.session, stack.keys, cfg.tree)
+        runner = TreeRunner(context)
+        runner.setup()
+        if notifier.watchdog_s:
+            watch = AliveWatch(stack, ["skills", "perception", "world_model"])
+        if not ready:
+            notifier.notify("READY=1")
+        notifier.status("listening")
+        log.info("running: the robot composition (skills, world model, perception, tree)")
+        while not stop.is_set():
+            runner.tick()
+            if base_problem is not None and robot.base.fresh(1.0):
+                base_problem = None
+                log.info("base: odometry arriving; driver up")
+            notifier.status(_describe(runner, ""))
+            keep_alive()
+            stop.wait(1.0 / cfg.tree.tick_hz)
+        return 0
+    finally:
+        notifier.notify("STOPPING=1")
+        if watch is not None:
+            watch.close()
+        if runner is not None:
+            runner.shutdown()
+        if context is not None:
+            context.close()
+        stack.close()
+
+
+def _apply_retention(state: Path, cfg: AppConfig) -> None:
+    """Forget what is older than ``routine.retention_days`` (the routine keeps doing so hourly)."""
+    from robot_app.forget_cli import forget
+
+    days = cfg.routine.retention_days
+    if days > 0:
+        observations, alerts = forget(state, time.time() - days * 86400.0)
+        if observations or alerts:
+            log.info(
+                "retention: forgot %d routine observations and %d acknowledged alerts "
+                "older than %g days",
+                observations,
+                alerts,
+                days,
+            )
+
+
+def launch_vlm_problem(cfg: AppConfig) -> Any:
+    from robot_app.launch import vlm_problem
+
+    return vlm_problem(cfg)
+
+
+def _pose_or_none(robot: Any) -> Any:
+    try:
+        return robot.pose()
+    except Exception:  # no odometry yet: the frame goes out without a pose
+        return None

@@ -12,16 +12,23 @@ import math
 from interfaces.action import GoalContext, refused
 from interfaces.backend import Backend
 from interfaces.messages import ScanGoal, ScanResult
+from skills.path_follower import PathFollower
 
 
 class ScanSkill:
-    def __init__(self, backend: Backend) -> None:
+    def __init__(self, backend: Backend, follower: PathFollower | None = None) -> None:
         self.backend = backend
+        # A continuous base turns the whole angle in one closed-loop motion.
+        self.follower = follower
 
     def execute(self, goal: ScanGoal, ctx: GoalContext) -> ScanResult:
         info = self.backend.info()
         action = "turn_left" if goal.direction == "left" else "turn_right"
         turns = max(1, math.ceil(goal.degrees / info.turn_deg - 1e-9))
+        if self.follower is not None:
+            sign = 1.0 if action == "turn_left" else -1.0
+            self.follower.turn(sign * math.radians(goal.degrees), ctx)
+            return ScanResult(turns=turns, pose=self.backend.pose())
         pose = None
         for i in range(turns):
             ctx.check()

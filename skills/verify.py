@@ -127,17 +127,24 @@ class VerifySkill:
         ctx.check()
         try:
             verdict = self.verifier.verify(goal.context)
-        except (
-            Exception
-        ) as exc:  # the verifier is an outside service: any failure is "could not verify"
+        except Exception as exc:  # an outside service: any failure is "could not verify"
             log.warning("verify: verifier failed: %s", clip(str(exc)))
-            raise SkillFailure(ErrorCode.VERIFY_UNAVAILABLE, f"could not verify: {exc}") from exc
+            verdict = Verdict(
+                outcome=VerifyOutcome.UNVERIFIED, reasoning=clip(f"could not verify: {exc}", 1000)
+            )
         pose = self.backend.pose()
         room, point = self.looking_at(pose.x, pose.y, pose.yaw)
         image = ""
-        if verdict.outcome == VerifyOutcome.EMERGENCY and self.attach_image:
-            jpeg, _ = self.backend.capture()
-            image = base64.b64encode(jpeg).decode()
+        # An unverified view keeps its image too: a "could not verify" alert shows it.
+        if (
+            verdict.outcome in (VerifyOutcome.EMERGENCY, VerifyOutcome.UNVERIFIED)
+            and self.attach_image
+        ):
+            try:
+                jpeg, _ = self.backend.capture()
+                image = base64.b64encode(jpeg).decode()
+            except Exception as exc:  # no image is no reason to lose the verdict
+                log.warning("verify: no image for the result: %s", clip(str(exc)))
         result = VerifyResult.of(verdict, pose, room, point, image)
         if verdict.outcome == VerifyOutcome.UNVERIFIED:
             raise SkillFailure(

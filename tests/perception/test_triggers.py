@@ -26,6 +26,20 @@ def test_defaults_match_the_paper_lists() -> None:
         rules.labels_for("flood")
 
 
+def test_an_older_config_with_plural_class_names_still_loads() -> None:
+    """``falls``/``fires`` (configs written before the one vocabulary) set the same classes,
+    and the file schema accepts them too."""
+    import jsonschema
+
+    doc = {"classes": {"falls": {"threshold": 0.3}, "fires": {"labels": ["Fire alarm"]}}}
+    settings = TriggerSettings.from_mapping(doc)
+    assert settings.classes.fall.threshold == 0.3
+    assert settings.classes.fall.labels == ("Thump, thud", "Thunk")  # kept from the defaults
+    assert settings.classes.fire.labels == ("Fire alarm",)
+    whole = {"classes": {"falls": {"labels": ["Thunk"], "threshold": 0.3}}}
+    jsonschema.validate(whole, TriggerSettings.model_json_schema())
+
+
 def test_config_file_holds_the_defaults() -> None:
     doc = yaml.safe_load(CONFIG.read_text())
     assert TriggerSettings.from_mapping(doc["triggers"]) == TriggerSettings()
@@ -64,7 +78,7 @@ def test_nan_scores_are_ignored() -> None:
 
 def test_custom_classes_and_thresholds() -> None:
     settings = TriggerSettings(
-        TriggerClasses(fire=TriggerClass(("Fire alarm", "Alarm"), threshold=0.3))
+        classes=TriggerClasses(fire=TriggerClass(labels=("Fire alarm", "Alarm"), threshold=0.3))
     )
     rules = TriggerRules(settings)
     assert rules.match([("Alarm", 0.35)], 0.0) == ("fire", "Alarm", 0.35)
@@ -73,13 +87,14 @@ def test_custom_classes_and_thresholds() -> None:
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"classes": {"flood": {"labels": ["Water"]}}}, "unknown class 'flood'"),
-        ({"classes": {"falls": {"labels": "Thunk"}}}, "falls"),
+        ({"classes": {"flood": {"labels": ["Water"]}}}, "flood: unknown key"),
+        ({"classes": {"falls": {"labels": "Thunk"}}}, "classes.fall.labels"),
+        ({"classes": {"fall": {}, "falls": {}}}, "given twice"),
         ({"classes": {"falls": {"labels": []}}}, "at least one"),
         ({"classes": {"fires": {"threshold": 1.5}}}, "threshold"),
         ({"debounce_s": -1}, "debounce_s"),
         ({"debounce_s": "soon"}, "debounce_s"),
-        ({"debounse_s": 3}, "unknown keys"),
+        ({"debounse_s": 3}, "debounse_s: unknown key"),
     ],
 )
 def test_bad_config_names_the_field(doc: dict[str, object], message: str) -> None:

@@ -136,7 +136,7 @@ def test_bad_episode_file_names_the_field(tmp_path: Path, episodes: list[Episode
     doc["source"]["position"] = [1.0, "x"]
     path = tmp_path / "bad.jsonl"
     path.write_text(json.dumps(episodes[1].to_json()) + "\n" + json.dumps(doc) + "\n")
-    with pytest.raises(EpisodeError, match=r"bad.jsonl:2.source.position\[1\]"):
+    with pytest.raises(EpisodeError, match=r"bad.jsonl:2: source.position\[1\]"):
         load_episodes(path)
 
 
@@ -155,7 +155,9 @@ def test_episode_files_in_the_old_vocabulary_still_load(
     doc = episodes[0].to_json()
     doc["emergency_class"] = "flood"
     path.write_text(json.dumps(doc) + "\n")
-    with pytest.raises(EpisodeError, match="emergency_class: unknown emergency class 'flood'"):
+    with pytest.raises(
+        EpisodeError, match="emergency_class: expected one of 'fall', 'fire', got 'flood'"
+    ):
         load_episodes(path)
 
 
