@@ -14,7 +14,7 @@ from interfaces.action import SkillFailure
 from interfaces.backend import ZenohBackend
 from interfaces.base_driver import BaseDriverClient
 from interfaces.keys import Keys
-from interfaces.messages import NavigateGoal, ScanGoal
+from interfaces.messages import NavigateGoal, NavigateResult, ScanGoal
 from robot_app.explore import exploration_episode
 from sim_backend.kinematic_base import KinematicBase
 from sim_backend.scene import Scene
@@ -136,3 +136,11 @@ def test_driving_into_a_wall_presses_the_bumper_and_forward_is_refused(
     with pytest.raises(SkillFailure) as failure:
         backend.follower.turn(math.pi / 2, _Ctx())
     assert failure.value.code == "COLLISION"
+    # A navigate leg that fails on the base still says how far it got, typed.
+    nav = NavigateSkill(backend, follower=backend.follower)
+    with pytest.raises(SkillFailure) as nav_failure:
+        nav.execute(NavigateGoal(target=open_spot(backend, "office"), max_steps=12), _Ctx())  # type: ignore[arg-type]
+    partial = nav_failure.value.partial
+    assert nav_failure.value.code in ("COLLISION", "PLAN_FAILED"), nav_failure.value
+    assert isinstance(partial, NavigateResult) and not partial.arrived
+    assert math.dist((partial.pose.x, partial.pose.y), (world.x, world.y)) < 0.05
