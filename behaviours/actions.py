@@ -1,29 +1,40 @@
-"""Leaves of the response: skill clients and world-model queries."""
+"""Leaves of the response: skill clients, world-model queries, and the outcome."""
 
 from __future__ import annotations
 
 import math
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
-import py_trees
 import zenoh
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
-from behaviours.base import IncidentBehaviour, SkillAction
-from behaviours.context import TreeContext
+from behaviours.base import RecordBehaviour, SkillAction
+from behaviours.context import Liveliness, TreeContext
 from behaviours.state import (
-    INCIDENT,
+    CANDIDATE,
+    HEARD,
     OUTCOME,
+    REPORT,
+    SEARCH,
+    SENSORS_ALIVE,
     SENSORS_AUDIO_EVENT,
     SENSORS_HEALTH,
     SENSORS_POSE,
-    WORLD_POSTERIOR,
+    TIMELINE,
+    TRIGGER,
+    VIEW,
+    Candidate,
     CouldNotVerify,
-    Incident,
-    is_new_event,
-    take_event,
+    Fault,
+    Report,
+    Search,
+    Timeline,
+    Trigger,
+    event_id,
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
@@ -35,7 +46,6 @@ from interfaces.messages import (
     AlertGoal,
     AlertResult,
     AudioEvent,
-    EmergencyClass,
     ErrorCode,
     Health,
     ListenGoal,
@@ -44,6 +54,7 @@ from interfaces.messages import (
     NavigateResult,
     Observation,
     Outcome,
+    Point,
     Pose,
     Posterior,
     ScanGoal,
@@ -51,38 +62,39 @@ from interfaces.messages import (
     SchemaError,
     SkillResult,
     VerifyGoal,
-    VerifyOutcome,
     VerifyResult,
     WorldRequest,
     decode,
 )
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
+from interfaces.validation import clip
 
 
 class Listen(SkillAction[ListenGoal, ListenResult]):
-    """Collect audio; a triggering event goes to ``/sensors/audio_event``."""
+    """Collect audio; a triggering event goes to ``/sensors/audio_event`` (its only route)."""
 
     skill = LISTEN
 
     def __init__(self, name: str = "Listen") -> None:
-        super().__init__(name, keys={SENSORS_AUDIO_EVENT: Access.WRITE})
+        super().__init__(name, writes=(SENSORS_AUDIO_EVENT,))
 
     def goal(self) -> ListenGoal:
         return ListenGoal()
 
     def on_success(self, data: ListenResult) -> Status:
+        # The result was validated on decode: the event is a bounded AudioEvent.
         if data.event is not None:
-            self.bb.set(SENSORS_AUDIO_EVENT, data.event)
+            self.set(SENSORS_AUDIO_EVENT, data.event)
         return Status.SUCCESS
 
 
 class NavigateLeg(SkillAction[NavigateGoal, NavigateResult]):
-    """Drive towards the incident's target for at most one leg of steps."""
+    """Drive towards the search's target for at most one leg of steps."""
 
     skill = NAVIGATE
 
     def __init__(self, name: str = "NavigateLeg") -> None:
-        super().__init__(name)
+        super().__init__(name, writes=(SEARCH,))
         self.leg_steps = 12
 
     def setup(self, **kwargs: Any) -> None:
@@ -90,42 +102,58 @@ class NavigateLeg(SkillAction[NavigateGoal, NavigateResult]):
         self.leg_steps = kwargs["context"].settings.leg_steps
 
     def goal(self) -> NavigateGoal:
-        inc = self.incident
-        assert inc.target is not None, "NavigateLeg needs a target (InferRoom runs first)"
-        return NavigateGoal(target=inc.target, room=inc.target_room, max_steps=self.leg_steps)
+        search: Search = self.get(SEARCH)
+        assert search.target is not None, "NavigateLeg needs a target (Infer room runs first)"
+        return NavigateGoal(target=search.target, room=search.target_room, max_steps=self.leg_steps)
 
     def on_success(self, data: NavigateResult) -> Status:
-        inc = self.incident
-        inc.legs += 1
-        inc.nav_failures = 0
-        if data.arrived:
-            inc.arrived = True
-            inc.log("arrived", room=inc.target_room, pose=data.pose.to_dict())
+        search: Search = self.get(SEARCH)
+        arrived = data.arrived
+        self.set(
+            SEARCH,
+            replace(
+                search, legs=search.legs + 1, nav_failures=0, arrived=search.arrived or arrived
+            ),
+        )
+        if arrived:
+            self.log("arrived", room=search.target_room, pose=data.pose.model_dump(mode="json"))
         return Status.SUCCESS
 
 
-class ApproachCandidate(NavigateLeg):
+def _candidate_points(cand: Candidate) -> tuple[Pose, Point]:
+    """Where the latest agreeing view was taken, and the point the clearest one looked at."""
+    return cand.last_pose or cand.view.pose, cand.view.view_point
+
+
+def far_from_candidate(cand: Candidate | None) -> bool:
+    """Whether there is room to step closer to what the candidate view looked at."""
+    if cand is None:
+        return False
+    pose, point = _candidate_points(cand)
+    return math.dist((pose.x, pose.y), point) > 1.5
+
+
+class ApproachCandidate(SkillAction[NavigateGoal, NavigateResult]):
     """Drive a few steps towards what looked like an emergency: the next look is from a
     genuinely different viewpoint (and closer, so a real emergency is clearer)."""
 
+    skill = NAVIGATE
+
     def __init__(self, name: str = "Approach", steps: int = 4) -> None:
-        super().__init__(name)
+        super().__init__(name, reads=(CANDIDATE,))
         self.steps = steps
 
     def goal(self) -> NavigateGoal:
         # Straight ahead, where the camera was looking, stopping a metre short of
         # what it looked at (a person on the floor is not an obstacle on the map).
-        inc = self.incident
-        assert inc.candidate is not None, "Approach needs a candidate (VerifyView runs first)"
-        pose = inc.candidate_pose or inc.candidate.pose
-        point = inc.candidate.view_point
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        assert cand is not None, "Approach needs a candidate"
+        pose, point = _candidate_points(cand)
         x, y, yaw = pose.x, pose.y, pose.yaw
-        ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
-        target = (x + ahead * math.cos(yaw), y + ahead * math.sin(yaw))
-        return NavigateGoal(target=target, max_steps=self.steps)
-
-    def on_success(self, data: NavigateResult) -> Status:
-        return Status.SUCCESS
+        ahead = max(0.0, min(0.6, math.dist((x, y), point) - 1.0))
+        return NavigateGoal(
+            target=(x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)), max_steps=self.steps
+        )
 
 
 class Turn(SkillAction[ScanGoal, ScanResult]):
@@ -161,130 +189,233 @@ class Turn(SkillAction[ScanGoal, ScanResult]):
 
 
 class VerifyView(SkillAction[VerifyGoal, VerifyResult]):
-    """Ask the verifier about the current view; positives become a candidate, then a finding.
+    """Ask the verifier about the current view; the verdict goes to ``/incident/view``.
 
-    A first positive view is only a *candidate*; ``confirm_views`` positives
-    (the others from different viewpoints) make it a confirmed emergency, so
-    one mistaken look at a decoy does not call emergency services.
+    What the verdict means (a new candidate, a confirmation, a rejection) is
+    decided by the branches after it (see ``behaviours.tree``), not here.
     """
 
     skill = VERIFY
 
     def __init__(self, name: str, context_label: str) -> None:
-        super().__init__(name, keys={SENSORS_POSE: Access.READ})
+        super().__init__(name, writes=(VIEW,))
         self.context_label = context_label
-        self.confirm_views = 2
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.confirm_views = kwargs["context"].settings.confirm_views
 
     def goal(self) -> VerifyGoal:
         return VerifyGoal(context=self.context_label)
 
     def on_success(self, data: VerifyResult) -> Status:
-        inc = self.incident
-        inc.verify_calls += 1
-        positive = data.outcome == VerifyOutcome.EMERGENCY
-        inc.log(
+        report: Report = self.get(REPORT)
+        self.set(REPORT, replace(report, verify_calls=report.verify_calls + 1))
+        self.log(
             "verify",
             context=self.context_label,
             outcome=data.outcome,
             reasoning=data.reasoning,
-            pose=data.pose.to_dict(),
+            pose=data.pose.model_dump(mode="json"),
         )
-        if positive:
-            cand = inc.candidate
-            if cand is None or data.emergency_class != cand.emergency_class:
-                # A first sighting, or one that disagrees with the candidate (flames where
-                # a fallen person was seen): only agreeing views confirm each other.
-                if cand is not None:
-                    inc.log("candidate_replaced", reasoning=cand.reasoning)
-                inc.candidate = data
-                inc.candidate_pose = None
-                inc.confirmations = 1
-            else:
-                inc.confirmations += 1
-                inc.candidate_pose = data.pose
-                # Keep the clearest view for the alert.
-                if data.confidence >= cand.confidence:
-                    image = data.image_jpeg_b64 or cand.image_jpeg_b64
-                    inc.candidate = data.model_copy(update={"image_jpeg_b64": image})
-                    # The newest view is the candidate now: where it was seen from is its pose.
-                    inc.candidate_pose = None
-            if inc.confirmations >= self.confirm_views:
-                inc.found = inc.candidate
-        elif self.context_label == "confirm" and inc.candidate is not None:
-            inc.log("candidate_rejected", reasoning=inc.candidate.reasoning)
-            inc.candidate = None
-            inc.candidate_pose = None
-            inc.confirmations = 0
+        self.set(VIEW, data)
         return Status.SUCCESS
 
     def on_failure(self, result: SkillResult[VerifyResult]) -> Status:
         if result.code == ErrorCode.VERIFY_UNAVAILABLE:
-            # Could not verify is not "no": count it and report it in the outcome.
-            inc = self.incident
-            inc.unverified += 1
-            inc.log("unverified", context=self.context_label, message=result.message)
-            best = inc.unverified_view
-            if result.data is not None:
-                view = result.data.model_copy(update={"reasoning": result.message})
-                # The best view to show a person: one looking into the room being searched,
-                # with an image; the latest such one.
-                if (
-                    view.image_jpeg_b64
-                    and (
-                        best is None
-                        or not best.image_jpeg_b64
-                        or view.view_room == inc.target_room
-                        or best.view_room != inc.target_room
-                    )
-                    or best is None
-                ):
-                    inc.unverified_view = view
-            if self.context_label == "confirm":
-                # A candidate that cannot be confirmed is dropped, never raised.
-                self.incident.candidate = None
-                self.incident.candidate_pose = None
-                self.incident.confirmations = 0
-            return Status.SUCCESS
+            # Not a skill fault: the "Unverified view" branch counts it (the view's
+            # image, the partial result, is kept for a "could not verify" alert).
+            self.feedback_message = f"{result.code}: {result.message}"
+            view = (
+                result.data.model_copy(
+                    update={"outcome": "unverified", "reasoning": clip(result.message)}
+                )
+                if result.data is not None
+                else None
+            )
+            self.set(VIEW, view)
+            return Status.FAILURE
         return super().on_failure(result)
+
+
+class NoteUnverified(RecordBehaviour):
+    """Count a view that could not be verified (never a "no"), keeping the best one to
+    show a person: the latest with an image looking into the room being searched."""
+
+    def __init__(self, name: str, context_label: str) -> None:
+        super().__init__(name, reads=(VIEW, SEARCH), writes=(REPORT,), logs=True)
+        self.context_label = context_label
+
+    def update(self) -> Status:
+        report: Report = self.get(REPORT)
+        view: VerifyResult | None = self.get_or(VIEW)
+        room = self.get(SEARCH).target_room
+        best = report.unverified_view
+        better = view is not None and (
+            best is None
+            or (
+                bool(view.image_jpeg_b64)
+                and (not best.image_jpeg_b64 or view.view_room == room or best.view_room != room)
+            )
+        )
+        self.set(
+            REPORT,
+            replace(
+                report,
+                unverified=report.unverified + 1,
+                unverified_view=view if better else best,
+            ),
+        )
+        message = view.reasoning if view is not None else ""
+        self.log("unverified", context=self.context_label, message=message)
+        return Status.SUCCESS
+
+
+def unverifiable(
+    report: Report, search: Search, cand: Candidate | None, confirm_views: int, limit: int
+) -> bool:
+    """Nothing confirmed, and views could not be verified: too many of them, or the search
+    is ending. A robot that heard trouble and cannot verify it must tell someone."""
+    if (cand is not None and cand.confirmations >= confirm_views) or report.unverified == 0:
+        return False
+    return report.unverified >= limit or search.all_cleared or report.budget_exhausted
+
+
+class FindUnverified(RecordBehaviour):
+    """Make the "could not verify" finding: the best unverified view, named by the room
+    the sound most likely came from (the first inference's likeliest room)."""
+
+    def __init__(self, name: str = "Could not verify it") -> None:
+        super().__init__(name, reads=(TRIGGER, SEARCH), writes=(REPORT,), logs=True)
+
+    def update(self) -> Status:
+        report: Report = self.get(REPORT)
+        trigger: Trigger | None = self.get_or(TRIGGER)
+        search: Search = self.get(SEARCH)
+        timeline: Timeline = self.get(TIMELINE)
+        room = next(
+            (
+                str(max(e["rooms"], key=lambda r: float(e["rooms"][r])))
+                for e in timeline.entries
+                if e.get("kind") == "posterior" and e.get("rooms")
+            ),
+            search.target_room or "",
+        )
+        view = report.unverified_view
+        room = room or (view.view_room if view is not None else None) or ""
+        label = trigger.event.label if trigger is not None else "a sound"
+        if view is not None:
+            point: Point = view.view_point
+        elif search.target is not None:
+            point = search.target
+        else:
+            point = (0.0, 0.0)
+        finding = CouldNotVerify(
+            emergency_class=trigger.emergency_class if trigger is not None else None,
+            view_room=room or "unknown",
+            view_point=point,
+            reasoning=f"heard {label} from the {room or 'home'}, could not verify",
+            why=(view.reasoning if view is not None else "") or "the verifier did not answer",
+            image_jpeg_b64=view.image_jpeg_b64 if view is not None else "",
+        )
+        self.set(REPORT, replace(report, finding=finding))
+        self.log("could_not_verify", reasoning=finding.reasoning)
+        return Status.SUCCESS
+
+
+def positive(view: VerifyResult | None) -> bool:
+    """Whether a verdict says emergency."""
+    return view is not None and view.outcome == "emergency"
+
+
+def agrees(view: VerifyResult | None, cand: Candidate | None) -> bool:
+    """Whether a positive verdict names the candidate's class (only those confirm it)."""
+    return (
+        positive(view)
+        and cand is not None
+        and view is not None
+        and view.emergency_class == cand.emergency_class
+    )
+
+
+def confirm_candidate(cand: Candidate | None, view: VerifyResult | None) -> Candidate:
+    """One more agreeing view; the clearest one is kept for the alert."""
+    assert cand is not None and view is not None
+    clearer = view.confidence >= cand.view.confidence
+    kept = (
+        view.model_copy(update={"image_jpeg_b64": view.image_jpeg_b64 or cand.view.image_jpeg_b64})
+        if clearer
+        else cand.view
+    )
+    return Candidate(kept, cand.confirmations + 1, view.pose)
+
+
+class Weigh(RecordBehaviour):
+    """A change to the candidate made from the latest verdict: ``fn(candidate, view)``.
+
+    ``note``: an optional timeline entry made from the candidate before the change.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        fn: Callable[[Candidate | None, VerifyResult | None], Candidate | None],
+        note: Callable[[Candidate | None], dict[str, Any] | None] | None = None,
+    ) -> None:
+        super().__init__(name, reads=(VIEW,), writes=(CANDIDATE,), logs=note is not None)
+        self.fn = fn
+        self.note = note
+
+    def update(self) -> Status:
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        if self.note is not None:
+            entry = self.note(cand)
+            if entry is not None:
+                self.log(**entry)
+        self.set(CANDIDATE, self.fn(cand, self.get_or(VIEW)))
+        return Status.SUCCESS
 
 
 class RaiseAlert(SkillAction[AlertGoal, AlertResult]):
     skill = ALERT
 
-    def __init__(self, name: str = "RaiseAlert") -> None:
-        super().__init__(name)
+    def __init__(self, name: str = "RaiseAlert", unverified: bool = False) -> None:
+        super().__init__(name, reads=(CANDIDATE, SEARCH, TRIGGER))
+        self.unverified = unverified
 
     def goal(self) -> AlertGoal:
-        inc = self.incident
-        found = inc.found
-        assert found is not None, "RaiseAlert needs a confirmed emergency"
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        report: Report = self.get(REPORT)
+        found = report.finding if self.unverified else (cand.view if cand else None)
+        assert found is not None, f"{self.name}: nothing to alert about"
+        search: Search = self.get(SEARCH)
+        trigger: Trigger | None = self.get_or(TRIGGER)
+        emergency_class = found.emergency_class or (trigger.emergency_class if trigger else None)
+        assert emergency_class is not None, f"{self.name}: an alert needs an emergency class"
         return AlertGoal(
-            emergency_class=found.emergency_class or inc.emergency_class or EmergencyClass.OTHER,
-            room=found.view_room or inc.target_room or "unknown",
+            emergency_class=emergency_class,
+            room=found.view_room or search.target_room or "unknown",
             position=found.view_point,
             confidence=found.confidence,
             reasoning=found.reasoning,
             image_jpeg_b64=found.image_jpeg_b64,
-            trigger_label=inc.trigger.label if inc.trigger is not None else "",
-            kind=found.kind if isinstance(found, CouldNotVerify) else "emergency",
+            trigger_label=trigger.event.label if trigger else "",
+            kind="could_not_verify" if self.unverified else "emergency",
         )
 
     def on_success(self, data: AlertResult) -> Status:
-        self.incident.alert_id = data.alert_id
+        report: Report = self.get(REPORT)
+        self.set(REPORT, replace(report, alert_id=data.alert_id))
         return Status.SUCCESS
 
 
-class WorldQuery(IncidentBehaviour):
-    """A non-blocking query of the world model; subclasses build the request and use the reply."""
+class WorldQuery(RecordBehaviour):
+    """A non-blocking query of the world model; subclasses build the request and use the reply.
 
-    def __init__(self, name: str) -> None:
-        super().__init__(
-            name, write=True, keys={SENSORS_POSE: Access.READ, WORLD_POSTERIOR: Access.WRITE}
-        )
+    The world model's liveliness token is watched: a query to a world model that
+    is gone fails at once with ``SERVER_DIED`` instead of waiting out its timeout.
+    """
+
+    def __init__(
+        self, name: str, reads: tuple[str, ...] = (), writes: tuple[str, ...] = ()
+    ) -> None:
+        super().__init__(name, reads=(SENSORS_POSE, *reads), writes=(REPORT, *writes), logs=True)
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self.timeout_s = 5.0
@@ -292,6 +423,7 @@ class WorldQuery(IncidentBehaviour):
         self._reply: Posterior | str | None = None
         self._sent = 0.0
         self._wake: threading.Event | None = None
+        self._alive: Liveliness | None = None
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
@@ -299,18 +431,16 @@ class WorldQuery(IncidentBehaviour):
         self.keys = context.keys
         self._wake = context.wake
         self.timeout_s = context.settings.setup_timeout_s
-        if not context.wait_alive("world_model", context.settings.setup_timeout_s):
+        self._alive = context.watch("world_model")
+        if not self._alive.wait(context.settings.setup_timeout_s):
             raise RuntimeError(
                 f"{self.name}: the world model is not running "
                 f"(no liveliness token within {context.settings.setup_timeout_s} s)"
             )
 
-    def pose(self) -> Pose | None:
-        try:
-            value: Pose = self.bb.get(SENSORS_POSE)
-            return value
-        except KeyError:
-            return None
+    def robot(self) -> tuple[float, float] | None:
+        pose: Pose | None = self.get_or(SENSORS_POSE)
+        return (pose.x, pose.y) if pose is not None else None
 
     def request(self) -> WorldRequest:
         raise NotImplementedError
@@ -325,6 +455,8 @@ class WorldQuery(IncidentBehaviour):
         with self._lock:
             self._reply = None
         self._sent = time.monotonic()
+        if self._alive is not None and not self._alive.alive:
+            return  # update() reports it
 
         def on_reply(reply: zenoh.Reply) -> None:
             try:
@@ -347,164 +479,181 @@ class WorldQuery(IncidentBehaviour):
             timeout=self.timeout_s,
         )
 
+    def _fail(self, code: str, message: str) -> Status:
+        report: Report = self.get(REPORT)
+        if report.fault is None:
+            self.set(REPORT, replace(report, fault=Fault("world_model", code, message)))
+        self.feedback_message = f"{code}: {message}"
+        return Status.FAILURE
+
     def update(self) -> Status:
         with self._lock:
             reply = self._reply
         if reply is None:
+            if self._alive is not None and not self._alive.alive:
+                return self._fail(ErrorCode.SERVER_DIED, "the world model went away")
             if time.monotonic() - self._sent > self.timeout_s:
-                self.incident.fatal = {
-                    "skill": "world_model",
-                    "code": ErrorCode.TIMEOUT,
-                    "message": "the world model did not answer",
-                }
-                return Status.FAILURE
+                return self._fail(ErrorCode.TIMEOUT, "the world model did not answer")
             return Status.RUNNING
         if isinstance(reply, str):
             self.feedback_message = reply
-            self.incident.log("world_error", message=reply)
+            self.log("world_error", message=reply)
             return Status.FAILURE
-        self.bb.set(WORLD_POSTERIOR, reply)
         return self.use(reply)
 
 
 class InferRoom(WorldQuery):
-    """Give new sounds to the world model and pick the room to search."""
+    """Ask the world model which room to search, from here, given every sound heard.
 
-    def __init__(self, name: str = "InferRoom") -> None:
-        super().__init__(name)
-        self._sent_event: AudioEvent | None = None
+    The world model takes audio events straight from perception; the request
+    only names the newest one the answer must include. ``retarget_only``
+    (re-inference while driving): a choice that cannot be driven to leaves the
+    search as it is.
+    """
+
+    def __init__(self, name: str = "Infer room", retarget_only: bool = False) -> None:
+        super().__init__(name, reads=(HEARD,), writes=(SEARCH,))
+        self.retarget_only = retarget_only
 
     def request(self) -> WorldRequest:
-        inc = self.incident
-        pose = self.pose()
-        robot = (pose.x, pose.y) if pose is not None else None
-        self._sent_event = inc.pending_audio[0] if inc.pending_audio else None
-        if self._sent_event is not None:
-            return WorldRequest(op="observe_audio", event=self._sent_event, robot=robot)
-        return WorldRequest(op="posterior", robot=robot)
+        return WorldRequest(op="posterior", robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
-        inc = self.incident
-        if self._sent_event is not None:
-            inc.pending_audio.pop(0)
-            inc.log(
+        search: Search = self.get(SEARCH)
+        heard: tuple[str, int] | None = self.get_or(HEARD)
+        if heard is not None and heard != search.inferred:
+            search = replace(search, inferred=heard)
+            self.log(
                 "posterior",
                 rooms=posterior.rooms,
                 best=posterior.best,
                 grounding=posterior.grounding,
             )
-            if inc.pending_audio:
-                # More sounds queued: take them one by one before deciding.
-                return Status.RUNNING if self._resend() else Status.FAILURE
         if posterior.best is None:
-            # Only the world model's own account says the house is cleared.
-            done = set(posterior.checked) | set(posterior.unreachable)
-            inc.all_cleared = len(done) >= len(posterior.rooms)
-            return Status.FAILURE
-        if posterior.target is None:
+            if not self.retarget_only:
+                search = replace(search, all_cleared=True)
+        elif posterior.target is None:
             self.feedback_message = f"no way into {posterior.best} from here"
-            inc.log("world_error", message=self.feedback_message)
-            return Status.FAILURE
-        if posterior.best != inc.target_room:
-            inc.new_room(posterior.best, posterior.target)
-            inc.log("target", room=posterior.best, p=posterior.rooms.get(posterior.best, 0.0))
-        elif posterior.target is not None and not inc.arrived:
-            inc.target = posterior.target
+            self.log("world_error", message=self.feedback_message)
+            if not self.retarget_only:
+                search = replace(search.next_room(posterior.best, None), no_way_in=True)
+        elif posterior.best != search.target_room:
+            search = search.next_room(posterior.best, posterior.target)
+            self.log("target", room=posterior.best, p=posterior.rooms.get(posterior.best, 0.0))
+        elif not search.arrived:
+            search = replace(search, target=posterior.target)
+        self.set(SEARCH, search)
         return Status.SUCCESS
-
-    def _resend(self) -> bool:
-        self.initialise()
-        return True
 
 
 class ReportRoom(WorldQuery):
     """Tell the world model what became of the target room (checked, or unreachable)."""
 
     def __init__(self, name: str, kind: str) -> None:
-        super().__init__(name)
+        super().__init__(name, writes=(SEARCH,))
         self.kind = kind
 
     def request(self) -> WorldRequest:
-        inc = self.incident
-        assert inc.target_room is not None
-        coverage = min(1.0, inc.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
+        search: Search = self.get(SEARCH)
+        assert search.target_room is not None
+        coverage = min(1.0, search.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
         obs = Observation(
             kind=self.kind,  # type: ignore[arg-type]
-            room=inc.target_room,
+            room=search.target_room,
             t=time.time(),
             coverage=coverage,
         )
-        pose = self.pose()
-        return WorldRequest(op="observe", observation=obs, robot=(pose.x, pose.y) if pose else None)
+        return WorldRequest(op="observe", observation=obs, robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
-        inc = self.incident
-        room = inc.target_room
+        search: Search = self.get(SEARCH)
+        room = search.target_room
         assert room is not None
         if self.kind == "room_checked":
-            inc.rooms_checked.append(room)
-            inc.log("room_checked", room=room)
-            inc.new_room(None, None)
-            return Status.SUCCESS
-        inc.rooms_skipped.append(room)
-        inc.log("room_skipped", room=room)
-        inc.new_room(None, None)
-        # Fail the search step so that the next one starts from inference again.
-        return Status.FAILURE
-
-
-class StartIncident(WorldQuery):
-    """A triggering sound was heard while idle: open an incident, reset the search."""
-
-    def __init__(self, name: str = "StartIncident") -> None:
-        super().__init__(name)
-        self.bb.register_key(key=SENSORS_AUDIO_EVENT, access=Access.READ)
-        self.bb.register_key(key=OUTCOME, access=Access.WRITE)
-
-    def initialise(self) -> None:
-        event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        inc = Incident(
-            active=True,
-            trigger=event,
-            emergency_class=event.emergency_class,
-            last_event_seq=event.seq,
-            last_event_epoch=event.epoch,
-        )
-        inc.hear(event)
-        self.bb.set(INCIDENT, inc)
-        self.bb.set(OUTCOME, None)
-        super().initialise()
-
-    def request(self) -> WorldRequest:
-        pose = self.pose()
-        return WorldRequest(op="reset", robot=(pose.x, pose.y) if pose else None)
-
-
-class QueueNewAudio(IncidentBehaviour):
-    """During a search, a new triggering sound is queued for the world model (re-inference)."""
-
-    def __init__(self, name: str = "QueueNewAudio") -> None:
-        super().__init__(name, write=True, keys={SENSORS_AUDIO_EVENT: Access.READ})
-
-    def update(self) -> Status:
-        try:
-            event: AudioEvent = self.bb.get(SENSORS_AUDIO_EVENT)
-        except KeyError:
-            return Status.FAILURE
-        inc = self.incident
-        if not is_new_event(event, inc):
-            return Status.FAILURE
-        take_event(event, inc)
-        inc.hear(event)
+            search = replace(search, rooms_checked=(*search.rooms_checked, room))
+            self.log("room_checked", room=room)
+        else:
+            search = replace(search, rooms_skipped=(*search.rooms_skipped, room))
+            self.log("room_skipped", room=room)
+        self.set(SEARCH, search.next_room(None, None))
         return Status.SUCCESS
 
 
-class ReportOutcome(IncidentBehaviour):
+def heard_entry(event: AudioEvent) -> dict[str, Any]:
+    """A sound in the timeline: what, how sure, which way, and from where it was heard."""
+    pose = event.robot_pose
+    return {
+        "label": event.label,
+        "score": event.score,
+        "emergency_class": event.emergency_class,
+        "direction": event.direction,
+        "direction_sigma": event.direction_sigma,
+        "at": None if pose is None else (pose.x, pose.y),
+    }
+
+
+class HearSound(RecordBehaviour):
+    """A new sound was heard: remember which (it is handled once) and log it."""
+
+    def __init__(self, name: str = "Note the sound") -> None:
+        super().__init__(name, reads=(SENSORS_AUDIO_EVENT,), writes=(HEARD,), logs=True)
+
+    def update(self) -> Status:
+        event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
+        self.set(HEARD, event_id(event))
+        self.log("heard", **heard_entry(event))
+        return Status.SUCCESS
+
+
+def new_sound(event: AudioEvent | None, heard: tuple[str, int] | None) -> bool:
+    """Whether ``event`` is not the last sound the tree acted on (by identity)."""
+    return event is not None and event_id(event) != heard
+
+
+class StartIncident(WorldQuery):
+    """A triggering sound was heard while idle: open an incident, reset the world model.
+
+    The world model already has the sound (from perception); the reset keeps it
+    and every later one, and forgets what came before.
+    """
+
+    def __init__(self, name: str = "Open incident") -> None:
+        super().__init__(
+            name,
+            reads=(SENSORS_AUDIO_EVENT,),
+            writes=(TRIGGER, SEARCH, CANDIDATE, OUTCOME, TIMELINE, HEARD, VIEW),
+        )
+
+    def initialise(self) -> None:
+        event: AudioEvent = self.get(SENSORS_AUDIO_EVENT)
+        self.set(TRIGGER, Trigger(event, event.emergency_class))
+        self.set(SEARCH, Search())
+        self.set(CANDIDATE, None)
+        self.set(VIEW, None)
+        self.set(REPORT, Report())
+        self.set(OUTCOME, None)
+        self.set(TIMELINE, Timeline())
+        self.set(HEARD, event_id(event))
+        self.log("heard", **heard_entry(event))
+        super().initialise()
+
+    def request(self) -> WorldRequest:
+        epoch, seq = self.get(HEARD)
+        return WorldRequest(op="reset", robot=self.robot(), audio_seq=seq, audio_epoch=epoch)
+
+
+class ReportOutcome(RecordBehaviour):
     """Close the incident and publish its outcome (alert, all clear, budget, failure)."""
 
-    def __init__(self, name: str, outcome: str) -> None:
-        super().__init__(name, write=True, keys={OUTCOME: Access.WRITE, SENSORS_POSE: Access.READ})
+    def __init__(self, name: str, outcome: str, unverified: bool = False) -> None:
+        super().__init__(
+            name,
+            reads=(SEARCH, CANDIDATE, SENSORS_POSE),
+            writes=(TRIGGER, REPORT, OUTCOME),
+            logs=True,
+        )
         self.outcome = outcome
+        self.unverified = unverified
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
 
@@ -514,50 +663,65 @@ class ReportOutcome(IncidentBehaviour):
         self.keys = context.keys
 
     def update(self) -> Status:
-        inc = self.incident
-        try:
-            pose: Pose | None = self.bb.get(SENSORS_POSE)
-        except KeyError:
-            pose = None
+        search: Search = self.get(SEARCH)
+        report: Report = self.get(REPORT)
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        pose: Pose | None = self.get_or(SENSORS_POSE)
         message = ""
-        if self.outcome == "failed" and inc.fatal:
-            message = f"{inc.fatal['skill']}: {inc.fatal['code']}: {inc.fatal['message']}"
-        elif isinstance(inc.found, CouldNotVerify):
+        found = report.finding if self.unverified else (cand.view if cand else None)
+        if self.outcome == "failed" and report.fault:
+            f = report.fault
+            message = f"{f.skill}: {f.code}: {f.message}"
+        elif self.unverified and report.finding is not None:
             message = (
-                f"{inc.found.reasoning}: {inc.unverified} view(s) unverified ({inc.found.why})"
+                f"{report.finding.reasoning}: {report.unverified} view(s) unverified "
+                f"({report.finding.why})"
             )
-        elif inc.unverified:
-            message = f"{inc.unverified} view(s) could not be verified"
-        found = inc.found if self.outcome == "alert" else None
+        elif report.unverified:
+            message = f"{report.unverified} view(s) could not be verified"
+        alert = self.outcome == "alert"
         msg = Outcome(
             outcome=self.outcome,  # type: ignore[arg-type]
-            rooms_checked=list(inc.rooms_checked),
+            rooms_checked=list(search.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=str(found.view_room or inc.target_room) if found is not None else None,
-            emergency_class=found.emergency_class if found is not None else None,
-            message=message,
+            alert_room=(
+                ((found.view_room if found else None) or search.target_room) if alert else None
+            ),
+            emergency_class=(found.emergency_class if found else None) if alert else None,
+            message=clip(message),
         )
-        inc.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
-        inc.active = False
-        inc.reported = True
-        self.bb.set(OUTCOME, msg)
+        self.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
+        self.set(TRIGGER, None)
+        self.set(REPORT, replace(report, reported=True))
+        self.set(OUTCOME, msg)
         if self.session is not None and self.keys is not None:
             self.session.put(self.keys.outcome, msg.encode(), encoding=JSON)
         return Status.SUCCESS
 
 
-class ReportDeaf(py_trees.behaviour.Behaviour):
+def cannot_hear(health: dict[str, Health] | None, alive: dict[str, bool] | None) -> list[str]:
+    """Why the robot cannot hear: deaf or dead microphones, a perception that is gone."""
+    why = [
+        f"{c} {h.state} ({h.message})"
+        for c, h in sorted((health or {}).items())
+        # Only hearing counts: a dead camera or base is reported, but the robot still listens.
+        if c != "tree" and (h.state == "deaf" or (h.state == "dead" and c.startswith("microphone")))
+    ]
+    if alive is not None and alive.get("listen") is False:
+        why.append("perception not running (no liveliness token)")
+    return why
+
+
+class ReportDeaf(RecordBehaviour):
     """The robot cannot hear: say so on ``health/tree`` (once per change) and hold.
 
-    While the microphone is deaf there is nothing to listen for; the tree keeps
-    this branch RUNNING, so an operator watching health sees why the robot is idle.
+    While it cannot hear there is nothing to listen for; the tree keeps this
+    branch RUNNING, so an operator watching health sees why the robot is idle.
     """
 
     def __init__(self, name: str = "Report deaf") -> None:
-        super().__init__(name)
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(key=SENSORS_HEALTH, access=Access.READ)
+        super().__init__(name, reads=(SENSORS_HEALTH, SENSORS_ALIVE))
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self._reported = ""
@@ -570,34 +734,56 @@ class ReportDeaf(py_trees.behaviour.Behaviour):
     def initialise(self) -> None:
         self._reported = ""
 
-    def update(self) -> Status:
-        health: dict[str, Health] = self.bb.get(SENSORS_HEALTH)
-        deaf = sorted(c for c, h in health.items() if h.state in ("deaf", "dead"))
-        message = "cannot hear: " + ", ".join(
-            f"{c} {health[c].state} ({health[c].message})" for c in deaf
-        )
-        if message != self._reported and self.session is not None and self.keys is not None:
+    def _put(self, state: str, message: str) -> None:
+        if self.session is not None and self.keys is not None:
             self.session.put(
                 self.keys.health("tree"),
-                Health(component="tree", state="degraded", t=time.time(), message=message).encode(),
+                Health(
+                    component="tree",
+                    state=state,  # type: ignore[arg-type]
+                    t=time.time(),
+                    message=clip(message),
+                ).encode(),
                 encoding=JSON,
             )
+
+    def update(self) -> Status:
+        why = cannot_hear(self.get_or(SENSORS_HEALTH), self.get_or(SENSORS_ALIVE))
+        message = "cannot hear: " + ", ".join(why)
+        if message != self._reported:
+            self._put("degraded", message)
             self._reported = message
         self.feedback_message = message
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        if (
-            self._reported
-            and self.session is not None
-            and self.keys is not None
-            and new_status == Status.INVALID
-        ):
-            self.session.put(
-                self.keys.health("tree"),
-                Health(
-                    component="tree", state="ok", t=time.time(), message="hearing again"
-                ).encode(),
-                encoding=JSON,
-            )
+        if self._reported and new_status == Status.INVALID:
+            self._put("ok", "hearing again")
         self._reported = ""
+
+
+__all__ = [
+    "FindUnverified",
+    "NoteUnverified",
+    "unverifiable",
+    "Weigh",
+    "agrees",
+    "confirm_candidate",
+    "positive",
+    "ApproachCandidate",
+    "HearSound",
+    "InferRoom",
+    "Listen",
+    "NavigateLeg",
+    "RaiseAlert",
+    "ReportDeaf",
+    "ReportOutcome",
+    "ReportRoom",
+    "StartIncident",
+    "Turn",
+    "VerifyView",
+    "WorldQuery",
+    "cannot_hear",
+    "far_from_candidate",
+    "new_sound",
+]

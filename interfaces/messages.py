@@ -496,10 +496,12 @@ class WorldRequest(Message):
     """A query to the world model service."""
 
     schema_: Literal["world_request/1"] = version("world_request/1")
-    op: Literal["posterior", "observe_audio", "observe", "reset", "graph", "paths"]
-    event: AudioEvent | None = None
+    op: Literal["posterior", "observe", "reset", "graph", "paths"]
     observation: Observation | None = None
     robot: Point | None = None
+    # reset: the incident's trigger (epoch, seq); sounds heard before it are forgotten.
+    audio_seq: Count | None = None
+    audio_epoch: Annotated[str, Field(max_length=64)] = ""
 
 
 class Posterior(Message):

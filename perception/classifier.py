@@ -1,9 +1,13 @@
 """The sound-event classifier interface and the factory that picks a backend.
 
 A classifier turns one audio window (frames x channels, float32 in [-1, 1]) into
-AudioSet display names with scores in [0, 1], best first. Three backends:
+AudioSet display names with scores in [0, 1], best first. Four backends:
 
-- ``detectors``: signal-processing detectors that need no weights (always there);
+- ``detectors`` (the default until the learned model hears the simulator's falls:
+  see docs/audio.md): signal-processing detectors that need no weights;
+- ``learned``: the project's own sound-event model, trained by
+  ``home-emergency train audio`` on real recordings; its weights ship in
+  ``perception/models/`` and run in numpy;
 - ``cnn``: a small log-mel CNN in torch loading a checkpoint from a configured path;
 - ``whisper_at``: Whisper-AT (the research's classifier), used only when the
   ``whisper_at`` package and its weights are installed.
@@ -21,7 +25,7 @@ from interfaces.validation import Document, StrictInt, StrictStr
 
 LabelScores = list[tuple[str, float]]
 
-BACKENDS: tuple[str, ...] = ("detectors", "cnn", "whisper_at")
+BACKENDS: tuple[str, ...] = ("detectors", "learned", "cnn", "whisper_at")
 
 
 @runtime_checkable
@@ -43,10 +47,11 @@ class ClassifierSettings(Document):
     ``whisper_model`` names the Whisper-AT model size for ``whisper_at``.
     """
 
-    backend: Literal["detectors", "cnn", "whisper_at"] = "detectors"
-    """detectors (no weights) | cnn | whisper_at."""
+    backend: Literal["detectors", "learned", "cnn", "whisper_at"] = "detectors"
+    """detectors (no weights) | learned (the shipped model, numpy) | cnn | whisper_at."""
     checkpoint: StrictStr = ""
-    """``cnn``: the torch state dict."""
+    """``cnn``: the torch state dict; ``learned``: a ``sed.npz`` (its ``sed.json`` beside
+    it) written by ``train audio --out``, empty for the shipped model."""
     labels: StrictStr = ""
     """``cnn``: one AudioSet display name per line."""
     device: StrictStr = Field(default="cpu", pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")
@@ -55,6 +60,9 @@ class ClassifierSettings(Document):
     """``whisper_at``: the model size."""
     top_k: StrictInt = Field(default=10, ge=1, le=1000)
     """Labels kept per window."""
+    keywords: tuple[StrictStr, ...] = Field(default=(), max_length=100)
+    """Spoken calls for help spotted by pocketsphinx on speech windows ("help", "help me",
+    "call an ambulance"...); empty: off."""
 
 
 def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:
@@ -85,7 +93,32 @@ def check_window(window: NDArray[np.float32], rate: int) -> NDArray[np.float64]:
 
 
 def load_classifier(settings: ClassifierSettings) -> SoundClassifier:
-    """Build the configured backend; missing files or packages raise a clear error."""
+    """Build the configured backend; missing files or packages raise a clear error.
+
+    With ``keywords`` set the backend is wrapped by the keyword spotter for spoken
+    calls for help, where pocketsphinx is installed."""
+    clf = _backend(settings)
+    if settings.keywords:
+        from perception.keywords import KeywordClassifier, spotter_or_none
+
+        spotter = spotter_or_none(settings.keywords)
+        if spotter is not None:
+            return KeywordClassifier(clf, spotter)
+    return clf
+
+
+def _backend(settings: ClassifierSettings) -> SoundClassifier:
+    if settings.backend == "learned":
+        from pathlib import Path
+
+        from perception import sed
+
+        if settings.checkpoint:
+            weights = Path(settings.checkpoint)
+            return sed.LearnedClassifier(
+                weights, weights.with_suffix(".json"), top_k=settings.top_k
+            )
+        return sed.LearnedClassifier(top_k=settings.top_k)
     if settings.backend == "detectors":
         from perception.detectors import DetectorBank
 

@@ -5,6 +5,13 @@ emergency class ("Thump, thud" or "Thunk" for falls, a smoke or fire alarm for
 fires). Here each class has its label list and a score threshold, and a class that
 fired is quiet for ``debounce_s`` seconds so that one fall (heard in several
 overlapping windows) or one alarm cycle starts one search, not four.
+
+A class may also ask for ``min_windows`` consecutive windows over its threshold
+(a listening stream hears a sound in up to four 4 s windows at a 1 s hop: one
+stray window of a syllable or a drum beat is not a fall). Windows count as
+consecutive when they end at most ``max_hop_s`` apart; a window with none before
+it that close (the simulator's listen steps, the first window of a stream) is
+judged on its own.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import pydantic
 from pydantic import Field
 
 from interfaces.messages import EmergencyClass
-from interfaces.validation import Document, StrictFloat, StrictStr, validate
+from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr, validate
 from perception.classifier import LabelScores
 
 CLASS_NAMES: tuple[str, ...] = (
@@ -35,6 +42,9 @@ class TriggerClass(Document):
     """AudioSet display names that start this class's search."""
     threshold: StrictFloat = Field(default=0.5, ge=0.0, le=1.0)
     """The score a label needs."""
+    min_windows: StrictInt = Field(default=1, ge=1, le=4)
+    """Consecutive windows (ending at most ``max_hop_s`` apart) the class must be over
+    its threshold in; an isolated window counts alone."""
 
 
 def _legacy_names_in_schema(schema: dict[str, Any]) -> None:
@@ -53,9 +63,12 @@ class TriggerClasses(Document):
 
     fall: TriggerClass = TriggerClass(labels=("Thump, thud", "Thunk"), threshold=0.5)
     fire: TriggerClass = TriggerClass(
-        labels=("Smoke detector, smoke alarm", "Fire alarm"), threshold=0.5
+        labels=("Smoke detector, smoke alarm", "Fire alarm", "Carbon monoxide detector"),
+        threshold=0.5,
     )
-    distress: TriggerClass = TriggerClass(labels=("Screaming", "Shout", "Yell"), threshold=0.5)
+    distress: TriggerClass = TriggerClass(
+        labels=("Screaming", "Shout", "Yell", "Call for help"), threshold=0.5
+    )
 
     @pydantic.model_validator(mode="before")
     @classmethod
@@ -92,6 +105,8 @@ class TriggerSettings(Document):
     debounce_s: StrictFloat = Field(default=4.5, ge=0.0, le=3600.0)
     """A class that fired is quiet this long: one fall heard in overlapping windows is one
     trigger."""
+    max_hop_s: StrictFloat = Field(default=1.5, gt=0.0, le=3600.0)
+    """Windows ending at most this far apart are consecutive (for ``min_windows``)."""
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any] | None, source: str = "triggers") -> TriggerSettings:
@@ -120,6 +135,8 @@ class TriggerRules:
         self.settings = settings or TriggerSettings()
         self._last_fired: dict[EmergencyClass, float] = {}
         self._last_t = -math.inf
+        self._runs: dict[EmergencyClass, int] = {}
+        self._need = {name: tc.min_windows for name, tc in self.settings.classes.items()}
         self._by_label: dict[str, list[tuple[EmergencyClass, float]]] = {}
         for name, tc in self.settings.classes.items():
             for label in tc.labels:
@@ -128,12 +145,14 @@ class TriggerRules:
     def reset(self) -> None:
         """Forget past triggers (a new episode, a restarted clock)."""
         self._last_fired.clear()
+        self._runs.clear()
         self._last_t = -math.inf
 
     def match(self, labels: LabelScores, t: float) -> tuple[EmergencyClass, str, float] | None:
         """The (emergency class, label, score) this window triggers at time ``t`` (s), or None.
 
-        The best-scoring label over its class's threshold wins. A class that fired
+        The best-scoring label over its class's threshold wins, once its class has
+        been over threshold in ``min_windows`` consecutive windows. A class that fired
         ``debounce_s`` or less ago stays quiet (a 4 s window at a 1 s hop hears one
         sound in windows spanning 3 s); other classes may still fire. Time
         going backwards means a new clock: the debounce state is cleared.
@@ -142,19 +161,28 @@ class TriggerRules:
             raise ValueError(f"trigger time must be finite, got {t}")
         if t < self._last_t:
             self.reset()
+        isolated = t - self._last_t > self.settings.max_hop_s
         self._last_t = t
-        best: tuple[EmergencyClass, str, float] | None = None
+        # Best label over threshold per class in this window.
+        over: dict[EmergencyClass, tuple[str, float]] = {}
         for label, score in labels:
             if not math.isfinite(score):
                 continue
             for name, threshold in self._by_label.get(label, ()):
-                if score < threshold:
-                    continue
-                last = self._last_fired.get(name)
-                if last is not None and t - last <= self.settings.debounce_s:
-                    continue
-                if best is None or score > best[2]:
-                    best = (name, label, float(score))
+                if score >= threshold and (name not in over or score > over[name][1]):
+                    over[name] = (label, float(score))
+        for name in self._need:
+            run = 1 if isolated else self._runs.get(name, 0) + 1
+            self._runs[name] = run if name in over else 0
+        best: tuple[EmergencyClass, str, float] | None = None
+        for name, (label, score) in over.items():
+            if not isolated and self._runs[name] < self._need[name]:
+                continue
+            last = self._last_fired.get(name)
+            if last is not None and t - last <= self.settings.debounce_s:
+                continue
+            if best is None or score > best[2]:
+                best = (name, label, score)
         if best is not None:
             self._last_fired[best[0]] = t
         return best

@@ -12,7 +12,8 @@
     home-emergency explore --scene S                 build the P-DSG by driving through the home
     home-emergency routine show                      the learned routine heatmap
     home-emergency forget [--older-than-days N]      delete the routine and acknowledged alerts
-    home-emergency eval audio                        sound-event detection figures
+    home-emergency eval audio                        the listening path on held-out recordings
+    home-emergency train audio                       rebuild the audio corpus and the learned model
     home-emergency config check|reference|schemas    validate the config; document the formats
     home-emergency schemas [--check]                 the Zenoh payloads' JSON Schemas
 
@@ -176,6 +177,12 @@ def cmd_schemas(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from sim_backend.bench import train_audio
+
+    return train_audio.main(args.rest)
+
+
 def cmd_config(args: argparse.Namespace) -> int:
     from robot_app import reference
 
@@ -208,6 +215,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "routine": ("the person's learned routine", True),
     "forget": ("delete the learned routine and acknowledged alerts (with images)", True),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
+    "train": ("`train audio`: rebuild the sound corpus and the learned model", False),
 }
 
 
@@ -313,6 +321,12 @@ def _add_eval(ev: argparse.ArgumentParser) -> None:
     ev.set_defaults(func=cmd_eval)
 
 
+def _add_train(tr: argparse.ArgumentParser) -> None:
+    tr.add_argument("what", choices=["audio"])
+    tr.add_argument("rest", nargs=argparse.REMAINDER)
+    tr.set_defaults(func=cmd_train)
+
+
 def _add_certs(c: argparse.ArgumentParser) -> None:
     from robot_app import certs as certs_mod
 
@@ -358,6 +372,7 @@ _BUILDERS = {
     "routine": _add_routine,
     "forget": _add_forget,
     "eval": _add_eval,
+    "train": _add_train,
 }
 
 

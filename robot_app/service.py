@@ -208,7 +208,8 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             start_world_model(stack, cfg, scene)
         if "tree" in parts:
             context = TreeContext(stack.session, stack.keys, cfg.tree)
-            runner = TreeRunner(context)
+            # As a service the open incident is kept, so a restarted tree resumes it.
+            runner = TreeRunner(context, state_dir=service_state_dir(cfg) if args.service else None)
             runner.setup()
         notifier.notify("READY=1")
         # One line per process, whatever it runs, for people and scripts to wait on.
@@ -361,9 +362,9 @@ def _describe(runner: TreeRunner | None, waiting: str) -> str:
     if runner is None:
         return waiting
     inc = runner.incident
-    if inc.active:
-        heard = inc.trigger.label if inc.trigger is not None else "a sound"
-        room = inc.target_room or "?"
+    if inc.trigger is not None:
+        heard = inc.trigger.event.label or "a sound"
+        room = inc.search.target_room or "?"
         return f"responding: heard {heard}; searching {room}"
     return "listening"
 
