@@ -13,7 +13,10 @@
     home-emergency routine show                      the learned routine heatmap
     home-emergency forget [--older-than-days N]      delete the routine and acknowledged alerts
     home-emergency eval audio                        the listening path on held-out recordings
-    home-emergency train audio                       rebuild the audio corpus and the learned model
+    home-emergency train audio                       rebuild the audio corpus and the sound model
+    home-emergency sweep FILE.yaml                   a grid of benchmark runs, one table
+    home-emergency train ppo|ffo --out DIR           train a learned baseline
+    home-emergency eval audio                        sound-event detection figures
     home-emergency config check|reference|schemas    validate the config; document the formats
     home-emergency schemas [--check]                 the Zenoh payloads' JSON Schemas
 
@@ -134,6 +137,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench.main(args, _config(args), ours=ours)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from robot_app.launch import run_episode
+    from sim_backend.bench import sweep
+
+    return sweep.main(args, _config(args), ours=run_episode)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from sim_backend.learned.cli import run_train
+
+    return run_train(args)
+
+
 def cmd_explore(args: argparse.Namespace) -> int:
     from robot_app import explore
 
@@ -177,12 +193,6 @@ def cmd_schemas(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from sim_backend.bench import train_audio
-
-    return train_audio.main(args.rest)
-
-
 def cmd_config(args: argparse.Namespace) -> int:
     from robot_app import reference
 
@@ -214,8 +224,9 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "schemas": ("write (or --check) the JSON Schemas of every Zenoh payload", False),
     "routine": ("the person's learned routine", True),
     "forget": ("delete the learned routine and acknowledged alerts (with images)", True),
+    "sweep": ("a grid of benchmark runs (agents, presets, noise, seeds) into one table", True),
+    "train": ("train: `train audio` (sound model), `train ppo`, `train ffo` (baselines)", False),
     "eval": ("evaluations: `eval audio` (see --help of each)", False),
-    "train": ("`train audio`: rebuild the sound corpus and the learned model", False),
 }
 
 
@@ -321,12 +332,6 @@ def _add_eval(ev: argparse.ArgumentParser) -> None:
     ev.set_defaults(func=cmd_eval)
 
 
-def _add_train(tr: argparse.ArgumentParser) -> None:
-    tr.add_argument("what", choices=["audio"])
-    tr.add_argument("rest", nargs=argparse.REMAINDER)
-    tr.set_defaults(func=cmd_train)
-
-
 def _add_certs(c: argparse.ArgumentParser) -> None:
     from robot_app import certs as certs_mod
 
@@ -357,8 +362,23 @@ def _add_schemas(sc: argparse.ArgumentParser) -> None:
     sc.set_defaults(func=cmd_schemas)
 
 
+def _add_sweep(sw: argparse.ArgumentParser) -> None:
+    sw.add_argument("file", type=Path, help="sweep file (YAML)")
+    sw.add_argument("--out", type=Path, default=None, help="results folder (overrides the file's)")
+    sw.set_defaults(func=cmd_sweep)
+
+
+def _add_train(tr: argparse.ArgumentParser) -> None:
+    from sim_backend.learned.cli import add_train_arguments
+
+    add_train_arguments(tr)
+    tr.set_defaults(func=cmd_train)
+
+
 _BUILDERS = {
     "schemas": _add_schemas,
+    "sweep": _add_sweep,
+    "train": _add_train,
     "config": _add_config,
     "certs": _add_certs,
     "demo": _add_demo,
@@ -372,7 +392,6 @@ _BUILDERS = {
     "routine": _add_routine,
     "forget": _add_forget,
     "eval": _add_eval,
-    "train": _add_train,
 }
 
 

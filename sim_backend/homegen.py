@@ -25,7 +25,7 @@ import numpy as np
 import scipy.ndimage as ndi
 
 from sim_backend.raster import MIN_BLOCKING_HEIGHT, rasterize
-from sim_backend.scene import OUTSIDE, Door, Room, Scene, SceneObject, save_scene
+from sim_backend.scene import OUTSIDE, Door, Room, Scene, SceneObject, Wall, save_scene
 
 ROBOT_RADIUS = 0.25
 # Homes are checked at the radius the planner keeps clear (robot plus its 5 cm margin).
@@ -34,7 +34,7 @@ MIN_FREE_AREA = 1.5  # m² of floor in each room where the robot's disc fits
 RESOLUTION = 0.05
 AREA_RANGE = (93.0, 140.0)
 ROOM_COUNT_RANGE = (5, 10)
-DOOR_WIDTH_RANGE = (0.8, 1.0)
+DOOR_WIDTH_RANGE = (0.7, 1.0)
 DOOR_CORNER_GAP = 0.3  # door ends stay this far from room corners
 _MAX_ATTEMPTS = 200
 
@@ -123,6 +123,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("coffee_maker", (0.25, 0.3), 0.35, "on", "counter", p=0.5),
         _Item("microwave", (0.5, 0.4), 0.3, "on", "counter", p=0.6),
         _Item("shelf", (0.8, 0.35), 1.8, p=0.4),
+        _Item("kitchen_island", (1.2, 0.8), 0.9, "center", p=0.3),
+        _Item("trash_bin", (0.4, 0.35), 0.65, p=0.6),
     ),
     "dining_room": (
         _Item("dining_table", (1.6, 0.9), 0.75, "center", required=True),
@@ -130,6 +132,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("candle", (0.08, 0.08), 0.25, "on", "dining_table", p=0.5),
         _Item("shelf", (1.2, 0.45), 0.9, p=0.5),
         _Item("lamp", (0.35, 0.35), 1.6, p=0.4),
+        _Item("sideboard", (1.5, 0.45), 0.9, p=0.5),
+        _Item("plant", (0.4, 0.4), 1.2, p=0.5),
     ),
     "living_room": (
         _Item("sofa", (2.0, 0.9), 0.85, required=True),
@@ -141,6 +145,9 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("bookshelf", (0.9, 0.35), 1.9, p=0.6),
         _Item("fireplace", (1.5, 0.5), 1.0, p=0.35),
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.25),
+        _Item("armchair", (0.85, 0.85), 0.9, p=0.8, count=(1, 2)),
+        _Item("side_table", (0.5, 0.5), 0.55, p=0.6),
+        _Item("plant", (0.45, 0.45), 1.3, p=0.5),
     ),
     "bedroom": (
         _Item("bed", (1.5, 2.0), 0.6, required=True),
@@ -153,6 +160,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.2),
         _Item("desk", (1.1, 0.55), 0.75, p=0.25),
         _Item("candle", (0.08, 0.08), 0.15, "on", "nightstand", p=0.15),
+        _Item("dresser", (1.0, 0.5), 1.0, p=0.7),
+        _Item("chair", (0.45, 0.45), 0.9, p=0.3),
     ),
     "bathroom": (
         _Item("toilet", (0.4, 0.7), 0.75, required=True),
@@ -161,6 +170,8 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("hair_dryer", (0.25, 0.12), 0.12, "on", "sink", p=0.4),
         _Item("shelf", (0.6, 0.3), 1.5, p=0.4),
         _Item("clothes_pile", (0.5, 0.4), 0.2, "floor", p=0.2),
+        _Item("laundry_basket", (0.45, 0.4), 0.6, p=0.5),
+        _Item("cabinet", (0.6, 0.35), 0.9, p=0.4),
     ),
     "office": (
         _Item("desk", (1.4, 0.7), 0.75, required=True),
@@ -170,12 +181,16 @@ _CATALOGUE: dict[str, tuple[_Item, ...]] = {
         _Item("lamp", (0.35, 0.35), 1.6, p=0.4),
         _Item("box", (0.5, 0.4), 0.4, p=0.4),
         _Item("space_heater", (0.35, 0.25), 0.6, p=0.2),
+        _Item("filing_cabinet", (0.5, 0.6), 1.3, p=0.5),
+        _Item("armchair", (0.8, 0.8), 0.9, p=0.3),
     ),
     "hallway": (
         _Item("coat_stand", (0.45, 0.45), 1.8, p=0.7),
         _Item("shelf", (0.8, 0.3), 0.9, p=0.5),
         _Item("rug", (1.2, 0.7), 0.01, "center", p=0.4),
         _Item("box", (0.5, 0.4), 0.4, p=0.2),
+        _Item("shoe_rack", (0.9, 0.35), 0.5, p=0.5),
+        _Item("plant", (0.4, 0.4), 1.1, p=0.3),
     ),
 }
 # A kitchen in a home without a dining room gets a small table.
@@ -269,6 +284,55 @@ class _Plan:
 
 
 _REFURNISH_TRIES = 8
+_STUB_P = 0.7  # a large room gets a partial wall (an alcove, an L-shaped room)
+_STUB_MIN_AREA = 11.0
+
+
+def _wall_stubs(rng: np.random.Generator, plan: _Plan) -> list[tuple[str, Wall, _Rect]]:
+    """Partial walls jutting into large rooms, clear of doors: L-shaped rooms and
+    alcoves a look from the middle does not see into. (room, wall, furniture keep-out)."""
+    out = []
+    door_pts = [p for _, _, seg in plan.doors for p in (seg[0], seg[1], _mid(seg))]
+    for rid, rtype, r in plan.rooms:
+        if rtype == "hallway" or r.area < _STUB_MIN_AREA or rng.random() >= _STUB_P:
+            continue
+        w, h = r.x1 - r.x0, r.y1 - r.y0
+        for _ in range(6):
+            side = int(rng.integers(4))
+            t = float(rng.uniform(0.35, 0.65))
+            frac = float(rng.uniform(0.4, 0.6))
+            if side in (0, 2):  # from the bottom or top wall, pointing in along y
+                x = _cm(r.x0 + t * w)
+                y0 = r.y0 if side == 0 else r.y1
+                y1 = _cm(y0 + (frac * h if side == 0 else -frac * h))
+                seg = ((x, y0), (x, y1))
+            else:  # from the right or left wall, along x
+                y = _cm(r.y0 + t * h)
+                x0 = r.x1 if side == 1 else r.x0
+                x1 = _cm(x0 + (-frac * w if side == 1 else frac * w))
+                seg = ((x0, y), (x1, y))
+            if min(_point_segment(p, seg) for p in door_pts) < 1.2:
+                continue
+            (ax, ay), (bx, by) = seg
+            pad = 0.25  # no furniture right against the stub
+            box = _Rect(min(ax, bx) - pad, min(ay, by) - pad, max(ax, bx) + pad, max(ay, by) + pad)
+            out.append((rid, Wall(seg, 0.1), box))
+            break
+    return out
+
+
+def _mid(seg: tuple[tuple[float, float], tuple[float, float]]) -> tuple[float, float]:
+    return ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
+
+
+def _point_segment(
+    p: tuple[float, float], seg: tuple[tuple[float, float], tuple[float, float]]
+) -> float:
+    (ax, ay), (bx, by) = seg
+    dx, dy = bx - ax, by - ay
+    n = dx * dx + dy * dy
+    t = 0.0 if n == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / n))
+    return math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy)
 
 
 def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None:
@@ -280,6 +344,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
     doors = tuple(Door(f"d{i}", (a, b), seg) for i, (a, b, seg) in enumerate(plan.doors))
     has_dining = any(t == "dining_room" for _, t, _ in plan.rooms)
     rects = {rid: (rtype, rect) for rid, rtype, rect in plan.rooms}
+    stubs = _wall_stubs(rng, plan)
 
     def furnish(rid: str, tries: int) -> list[SceneObject] | None:
         rtype, rect = rects[rid]
@@ -290,6 +355,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
             # Later tries keep only what the room must have.
             items = tuple(i for i in items if i.required or (i.parent and i.mode == "on"))
         keepouts = [_door_keepout(d.segment, rect) for d in doors if rid in d.rooms]
+        keepouts += [box for r, _, box in stubs if r == rid]
         return _furnish(rng, rid, rect, items, keepouts)
 
     furniture: dict[str, list[SceneObject]] = {}
@@ -300,7 +366,7 @@ def _try_home(rng: np.random.Generator, name: str, n_rooms: int) -> Scene | None
         furniture[rid] = placed
     # Rooms left without enough reachable floor are furnished again, then sparser.
     for tries in range(1, _REFURNISH_TRIES + 1):
-        scene = _assemble(name, rooms, doors, furniture)
+        scene = _assemble(name, rooms, doors, furniture, tuple(w for _, w, _ in stubs))
         bad = _room_problems(scene, CHECK_RADIUS)
         if not bad:
             return scene
@@ -319,6 +385,7 @@ def _assemble(
     rooms: tuple[Room, ...],
     doors: tuple[Door, ...],
     furniture: dict[str, list[SceneObject]],
+    walls: tuple[Wall, ...] = (),
 ) -> Scene:
     """The scene with object ids numbered per category in room order (``stove_0``…)."""
     counters: dict[str, int] = {}
@@ -328,92 +395,356 @@ def _assemble(
             n = counters.get(obj.category, 0)
             counters[obj.category] = n + 1
             objects.append(replace(obj, id=f"{obj.category}_{n}"))
-    return Scene(name, rooms, doors, tuple(objects))
+    return Scene(name, rooms, doors, tuple(objects), walls)
+
+
+# --- floor plan: layouts ------------------------------------------------------
+
+# Layout styles and their shares: one corridor, two corridors (an L), or an open plan.
+_STYLE_P = {"corridor": 0.45, "two_corridors": 0.25, "open_plan": 0.30}
+_WIDE_RANGE = (1.4, 3.2)  # m: openings between living, kitchen and dining areas
+_PUBLIC = ("living_room", "kitchen", "dining_room")
+# Cost of a door between two room types (lower = more usual). The doors that make
+# a home's tree are the cheapest spanning set plus noise, so most rooms open onto a
+# corridor or the living room while some are reached only through another room.
+_PAIR_COST = {
+    frozenset(("hallway",)): 0.8,
+    frozenset(("living_room", "kitchen")): 1.0,
+    frozenset(("living_room", "dining_room")): 0.9,
+    frozenset(("kitchen", "dining_room")): 0.8,
+    frozenset(("bedroom", "bathroom")): 1.6,
+    frozenset(("living_room", "office")): 1.8,
+    frozenset(("living_room", "bedroom")): 2.6,
+    frozenset(("bedroom", "office")): 2.6,
+    frozenset(("bedroom",)): 3.5,
+    frozenset(("dining_room", "office")): 2.8,
+}
+_OTHER_COST = 5.0
+# A second door (a loop in the room graph) between types, with its probability.
+_LOOP_P = {
+    frozenset(("kitchen", "dining_room")): 0.6,
+    frozenset(("living_room", "dining_room")): 0.5,
+    frozenset(("living_room", "kitchen")): 0.4,
+    frozenset(("bedroom", "bathroom")): 0.25,
+    frozenset(("hallway", "living_room")): 0.4,
+    frozenset(("hallway", "kitchen")): 0.3,
+}
+
+
+def _pair_cost(ta: str, tb: str) -> float:
+    if "hallway" in (ta, tb):
+        other = tb if ta == "hallway" else ta
+        return 0.6 if other != "hallway" else 1.0
+    return _PAIR_COST.get(frozenset((ta, tb)), _OTHER_COST)
+
+
+def _types_for(rng: np.random.Generator, n_rooms: int) -> list[str]:
+    extras = rng.choice(len(_EXTRA_TYPES), size=n_rooms - 4, replace=False, p=_EXTRA_P)
+    return ["kitchen", "living_room", "bedroom", "bathroom"] + [
+        _EXTRA_TYPES[int(i)] for i in extras
+    ]
+
+
+def _area(rng: np.random.Generator, rtype: str) -> float:
+    lo, hi = _TYPE_AREA[rtype]
+    return float(rng.uniform(lo, hi))
+
+
+Box = tuple[str, float, float, float, float]  # type, x0, y0, x1, y1
+# Rooms that may lie behind another, reached only through it (where the strip is deep).
+_BACK_TYPES = ("bathroom", "office", "bedroom", "dining_room")
+_BACK_P = 0.55
+
+
+def _column_rooms(
+    rng: np.random.Generator, rooms: list[str], x0: float, y_near: float, y_far: float
+) -> tuple[list[Box], float]:
+    """Rooms in a strip along x between y_near (the corridor side) and y_far: one per
+    column, or a room behind another (reached through it) when the strip is deep."""
+    depth = abs(y_far - y_near)
+    sign = 1.0 if y_far > y_near else -1.0
+    boxes: list[Box] = []
+    x = x0
+    todo = list(rooms)
+    while todo:
+        front = todo.pop(0)
+        back = None
+        deep = depth >= 4.4 and bool(todo) and todo[0] in _BACK_TYPES
+        if deep and rng.random() < _BACK_P:
+            back = todo.pop(0)
+        if back is None:
+            w = max(_area(rng, front) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
+            ya, yb = sorted((y_near, y_far))
+            boxes.append((front, x, ya, x + w, yb))
+        else:
+            af, ab = _area(rng, front), _area(rng, back)
+            split = depth * af / (af + ab)
+            split = min(max(split, 2.2), depth - 2.0)
+            w = max((af + ab) / depth, _MIN_WIDTH.get(front, _DEFAULT_MIN_WIDTH))
+            ym = y_near + sign * split
+            ya, yb = sorted((y_near, ym))
+            boxes.append((front, x, ya, x + w, yb))
+            ya, yb = sorted((ym, y_far))
+            boxes.append((back, x, ya, x + w, yb))
+        x += w
+    return boxes, x
+
+
+def _stack(
+    rng: np.random.Generator, rooms: list[str], x0: float, width: float | None, y0: float, y1: float
+) -> tuple[list[Box], float]:
+    """Rooms stacked along y in a block [x0, x0+width] × [y0, y1] (width from their area)."""
+    depth = y1 - y0
+    areas = [_area(rng, t) for t in rooms]
+    w = width if width is not None else max(sum(areas) / depth, 2.8)
+    boxes: list[Box] = []
+    y = y0
+    for i, (t, a) in enumerate(zip(rooms, areas, strict=True)):
+        h = depth * a / sum(areas) if i < len(rooms) - 1 else y1 - y
+        boxes.append((t, x0, y, x0 + w, y + h))
+        y += h
+    return boxes, x0 + w
+
+
+def _layout(rng: np.random.Generator, n_rooms: int) -> tuple[str, list[Box]]:
+    """Room rectangles (raw sizes, before scaling to the target area) and the style."""
+    style = str(rng.choice(list(_STYLE_P), p=list(_STYLE_P.values())))
+    if style == "open_plan":
+        types = _types_for(rng, min(n_rooms, 9))
+        public = [t for t in types if t in _PUBLIC]
+        private = [t for t in types if t not in _PUBLIC]
+        order = [private[int(i)] for i in rng.permutation(len(private))]
+        depth = float(rng.uniform(7.0, 9.5))
+        # Public rooms side by side along y (open to each other), private rooms in a
+        # strip along x beside them, some behind others.
+        pub_order = [public[int(i)] for i in rng.permutation(len(public))]
+        boxes, x = _stack(rng, pub_order, 0.0, None, 0.0, depth)
+        # Private rooms in two rows beside the public zone, maybe with a short
+        # corridor between them (without it, rooms open onto each other).
+        half = (len(order) + 1) // 2
+        rows = (order[:half], order[half:])
+        hall = float(rng.uniform(1.1, 1.4)) if rng.random() < 0.5 and rows[1] else 0.0
+        y_split = float(rng.uniform(0.42, 0.58)) * (depth - hall)
+        row_a, xa = _column_rooms(rng, rows[0], x, y_split, 0.0)
+        row_b, xb = _column_rooms(rng, rows[1], x, y_split + hall, depth) if rows[1] else ([], x)
+        end = max(xa, xb)
+        for row, xe in ((row_a, xa), (row_b, xb)):
+            for i, bx in enumerate(row):
+                if abs(bx[3] - xe) < 1e-9 and xe < end:
+                    row[i] = (bx[0], bx[1], bx[2], end, bx[4])
+        if not row_b:
+            row_a = [
+                (bx[0], bx[1], bx[2], bx[3], depth) if bx[4] == y_split else bx for bx in row_a
+            ]
+        boxes += row_a + row_b
+        if hall:
+            boxes.append(("hallway", x, y_split, end, y_split + hall))
+        return style, boxes
+    n_halls = 2 if style == "two_corridors" else 1
+    types = _types_for(rng, max(4, min(n_rooms - n_halls, 9)))
+    hall_w = float(rng.uniform(1.2, 1.6))
+    depth_b = float(rng.uniform(3.2, 5.6))
+    depth_t = float(rng.uniform(3.2, 5.6))
+    total = depth_b + hall_w + depth_t
+    order = [types[int(i)] for i in rng.permutation(len(types))]
+    wing: list[str] = []
+    if style == "two_corridors":
+        private = [t for t in order if t not in _PUBLIC]
+        wing = private[: int(rng.integers(1, min(3, len(private)) + 1))]
+        for t in wing:
+            order.remove(t)
+    # A living room (or kitchen) may close one end of the corridor at full depth.
+    end_rooms: list[str] = []
+    if rng.random() < 0.6:
+        big = [t for t in order if t in _PUBLIC]
+        end_rooms = big[: int(rng.integers(1, min(2, len(big)) + 1))]
+        for t in end_rooms:
+            order.remove(t)
+    boxes = []
+    x_start = 0.0
+    if end_rooms:
+        end_boxes, x_start = _stack(rng, end_rooms, 0.0, None, 0.0, total)
+        boxes += end_boxes
+    half = (len(order) + 1) // 2
+    bottom, xb = _column_rooms(rng, order[:half], x_start, depth_b, 0.0)
+    top, xt = _column_rooms(rng, order[half:], x_start, depth_b + hall_w, total)
+    hall_end = max(xb, xt, x_start + 2.5)
+    # The shorter strip's last column grows to the corridor's end.
+    for strip, xe in ((bottom, xb), (top, xt)):
+        for i, b in enumerate(strip):
+            if abs(b[3] - xe) < 1e-9 and xe < hall_end:
+                strip[i] = (b[0], b[1], b[2], hall_end, b[4])
+    if not top or not bottom:
+        raise _PlanError("a corridor with rooms on one side only")
+    boxes += bottom + top
+    boxes.append(("hallway", x_start, depth_b, hall_end, depth_b + hall_w))
+    if wing:
+        # A second corridor across the far end, with rooms beyond it: an L or T plan.
+        w2 = float(rng.uniform(1.2, 1.5))
+        boxes.append(("hallway", hall_end, 0.0, hall_end + w2, total))
+        wing_boxes, _ = _stack(rng, wing, hall_end + w2, None, 0.0, total)
+        boxes += wing_boxes
+    return style, boxes
+
+
+Seg = tuple[tuple[float, float], tuple[float, float]]
+
+
+def _shared_wall(a: _Rect, b: _Rect) -> Seg | None:
+    """The segment two rectangles share (None if they only touch at a corner or not at all)."""
+    eps = 1e-6
+    for xa, xb in ((a.x1, b.x0), (a.x0, b.x1)):
+        if abs(xa - xb) < eps:
+            lo, hi = max(a.y0, b.y0), min(a.y1, b.y1)
+            if hi - lo > eps:
+                return ((xa, lo), (xa, hi))
+    for ya, yb in ((a.y1, b.y0), (a.y0, b.y1)):
+        if abs(ya - yb) < eps:
+            lo, hi = max(a.x0, b.x0), min(a.x1, b.x1)
+            if hi - lo > eps:
+                return ((lo, ya), (hi, ya))
+    return None
+
+
+def _outer_walls(r: _Rect, rects: list[_Rect]) -> list[Seg]:
+    """Parts of a room's edges on the home's outline (no room on the other side)."""
+    out = []
+    for a, b in (
+        ((r.x0, r.y0), (r.x1, r.y0)),
+        ((r.x1, r.y0), (r.x1, r.y1)),
+        ((r.x0, r.y1), (r.x1, r.y1)),
+        ((r.x0, r.y0), (r.x0, r.y1)),
+    ):
+        probe_in = 0.05
+        mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+        # Sample the edge: outer where the point just outside lies in no room.
+        horizontal = abs(a[1] - b[1]) < 1e-9
+        n = (
+            (0.0, -1.0)
+            if horizontal and a[1] == r.y0
+            else (0.0, 1.0)
+            if horizontal
+            else ((-1.0, 0.0) if a[0] == r.x0 else (1.0, 0.0))
+        )
+        length = math.hypot(b[0] - a[0], b[1] - a[1])
+        ts = np.linspace(0.0, 1.0, max(2, int(length / 0.1) + 1))
+        outer = []
+        for t in ts:
+            px = a[0] + (b[0] - a[0]) * t + n[0] * probe_in
+            py = a[1] + (b[1] - a[1]) * t + n[1] * probe_in
+            outer.append(not any(o.x0 < px < o.x1 and o.y0 < py < o.y1 for o in rects))
+        # The longest run of outer samples.
+        best, start = (0, 0), None
+        for i, v in enumerate(outer + [False]):
+            if v and start is None:
+                start = i
+            elif not v and start is not None:
+                if i - start > best[1] - best[0]:
+                    best = (start, i)
+                start = None
+        if best[1] - best[0] >= 2:
+            t0, t1 = ts[best[0]], ts[best[1] - 1]
+            out.append(
+                (
+                    (_cm(a[0] + (b[0] - a[0]) * t0), _cm(a[1] + (b[1] - a[1]) * t0)),
+                    (_cm(a[0] + (b[0] - a[0]) * t1), _cm(a[1] + (b[1] - a[1]) * t1)),
+                )
+            )
+        del mx, my
+    return out
 
 
 def _floor_plan(rng: np.random.Generator, n_rooms: int) -> _Plan:
-    extras = rng.choice(len(_EXTRA_TYPES), size=n_rooms - 5, replace=False, p=_EXTRA_P)
-    types = ["kitchen", "living_room", "bedroom", "bathroom"]
-    types += [_EXTRA_TYPES[int(i)] for i in extras]
-    end_room = bool(rng.random() < 0.5)
-    # 1.45 m or more: an end door of 0.8 m keeps 0.3 m from the hallway's corners.
-    hall_w = float(rng.uniform(1.45, 1.75))
-    depth_b = float(rng.uniform(3.2, 4.6))
-    depth_t = float(rng.uniform(3.2, 4.6))
-    total_depth = depth_b + hall_w + depth_t
+    style, raw = _layout(rng, n_rooms)
+    area = sum((b[3] - b[1]) * (b[4] - b[2]) for b in raw)
+    target = float(rng.uniform(AREA_RANGE[0] + 4.0, AREA_RANGE[1] - 4.0))
+    k = math.sqrt(target / area)
+    boxes = [(t, _cm(x0 * k), _cm(y0 * k), _cm(x1 * k), _cm(y1 * k)) for t, x0, y0, x1, y1 in raw]
+    ids = _room_ids([b[0] for b in boxes])
+    rooms = [
+        (rid, t, _Rect(x0, y0, x1, y1)) for rid, (t, x0, y0, x1, y1) in zip(ids, boxes, strict=True)
+    ]
+    for rid, t, r in rooms:
+        short = min(r.x1 - r.x0, r.y1 - r.y0)
+        need = 1.05 if t == "hallway" else _MIN_WIDTH.get(t, _DEFAULT_MIN_WIDTH) - 0.3
+        if short < need:
+            raise _PlanError(f"{rid} is {short:.2f} m wide")
+    total = sum(r.area for _, _, r in rooms)
+    if not AREA_RANGE[0] <= total <= AREA_RANGE[1]:
+        raise _PlanError(f"floor area {total:.1f} m² out of range")
+    # Candidate doors: walls two rooms share, long enough for a door clear of corners.
+    n = len(rooms)
+    walls: dict[tuple[int, int], Seg] = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            seg = _shared_wall(rooms[i][2], rooms[j][2])
+            if seg is not None and math.dist(*seg) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP:
+                walls[(i, j)] = seg
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 
-    strip_types = [t for t in types if not (end_room and t == "living_room")]
-    order = [strip_types[int(i)] for i in rng.permutation(len(strip_types))]
-    n_bottom = (len(order) + 1) // 2
-    strips = (order[:n_bottom], order[n_bottom:])
-    depths = (depth_b, depth_t)
-
-    # Raw widths from type areas; then one scale t of room widths and depths (the
-    # hallway keeps its width) brings the floor area to target: a t² + b t = A.
-    widths = [[_raw_width(rng, t, d) for t in s] for s, d in zip(strips, depths, strict=True)]
-    end_w = _raw_width(rng, "living_room", total_depth) if end_room else 0.0
-    hall_len = max(sum(widths[0]), sum(widths[1]))
-    a = sum(sum(w) * d for w, d in zip(widths, depths, strict=True)) + end_w * (depth_b + depth_t)
-    b = (hall_len + end_w) * hall_w
-    target = float(rng.uniform(AREA_RANGE[0] + 5.0, AREA_RANGE[1] - 5.0))
-    scale = (-b + math.sqrt(b * b + 4.0 * a * target)) / (2.0 * a)
-    depth_b, depth_t = depth_b * scale, depth_t * scale
-    if not (2.8 <= depth_b <= 6.0 and 2.8 <= depth_t <= 6.0):
-        raise _PlanError(f"strip depths {depth_b:.2f}, {depth_t:.2f} m out of range")
-    total_depth = depth_b + hall_w + depth_t
-    name_iter = iter(_room_ids(order))
-    rooms: list[tuple[str, str, _Rect]] = []
-    doors: list[tuple[str, str, tuple[tuple[float, float], tuple[float, float]]]] = []
-    ys = ((0.0, depth_b), (depth_b + hall_w, total_depth))
-    strip_rooms: list[list[tuple[str, str, _Rect]]] = [[], []]
-    for side in (0, 1):
-        x = 0.0
-        for t, w in zip(strips[side], widths[side], strict=True):
-            # Narrow rooms keep their minimum width; the area check below still holds.
-            x1 = _cm(x + max(w * scale, _MIN_WIDTH.get(t, _DEFAULT_MIN_WIDTH)))
-            rect = _Rect(x, _cm(ys[side][0]), x1, _cm(ys[side][1]))
-            strip_rooms[side].append((next(name_iter), t, rect))
-            x = x1
-    hall_y0, hall_y1 = _cm(depth_b), _cm(depth_b + hall_w)
-    hall_x1 = max(r[2].x1 for s in strip_rooms for r in s if s)
-    hall = ("hallway", "hallway", _Rect(0.0, hall_y0, hall_x1, hall_y1))
-    rooms.append(hall)
-    for side in (0, 1):
-        rooms.extend(strip_rooms[side])
-        wall_y = hall_y0 if side == 0 else hall_y1
-        for rid, _t, rect in strip_rooms[side]:
-            doors.append((rid, "hallway", _door_on(rng, (rect.x0, wall_y), (rect.x1, wall_y))))
-        row = strip_rooms[side]
-        for (ra, ta, left), (rb, tb, _right) in zip(row, row[1:], strict=False):
-            if rng.random() < _PAIR_DOOR_P.get(frozenset((ta, tb)), 0.0):
-                doors.append((ra, rb, _door_on(rng, (left.x1, left.y0), (left.x1, left.y1))))
-    living = next(r for r in rooms if r[1] == "living_room") if not end_room else None
-    if end_room:
-        ew = _cm(max(end_w * scale, 3.2))
-        living = ("living_room", "living_room", _Rect(-ew, 0.0, 0.0, _cm(total_depth)))
-        rooms.append(living)
-        doors.append(("living_room", "hallway", _door_on(rng, (0.0, hall_y0), (0.0, hall_y1))))
-        for side in (0, 1):
-            rid, t, rect = strip_rooms[side][0]
-            if rng.random() < (0.7 if t in ("kitchen", "dining_room") else 0.15):
-                doors.append((rid, "living_room", _door_on(rng, (0.0, rect.y0), (0.0, rect.y1))))
-    assert living is not None
-    area = sum(r.area for _, _, r in rooms)
-    if not AREA_RANGE[0] <= area <= AREA_RANGE[1]:
-        raise _PlanError(f"floor area {area:.1f} m² out of range")
-    # Front door: the living room's outer wall or the far end of the hallway.
-    lr = living[2]
-    front_room = "living_room"
-    if end_room:
-        front = _door_on(rng, (lr.x0, lr.y0), (lr.x0, lr.y1))
-    elif rng.random() < 0.5:
-        y = lr.y0 if lr.y0 == 0.0 else lr.y1
-        front = _door_on(rng, (lr.x0, y), (lr.x1, y))
+    cost = np.zeros((n, n))
+    for i, j in walls:
+        cost[i, j] = _pair_cost(rooms[i][1], rooms[j][1]) + float(rng.uniform(0.0, 1.5))
+    tree = minimum_spanning_tree(csr_matrix(cost)).toarray()
+    ncomp, _ = connected_components(csr_matrix(cost + cost.T), directed=False)
+    if ncomp != 1:
+        raise _PlanError("rooms do not connect")
+    pairs = [(i, j) for (i, j) in walls if tree[i, j] > 0 or tree[j, i] > 0]
+    for i, j in walls:
+        if (i, j) in pairs:
+            continue
+        p = _LOOP_P.get(frozenset((rooms[i][1], rooms[j][1])), 0.05)
+        if rng.random() < p:
+            pairs.append((i, j))
+    wide_p = 0.8 if style == "open_plan" else 0.35
+    doors: list[tuple[str, str, Seg]] = []
+    for i, j in sorted(pairs):
+        ta, tb = rooms[i][1], rooms[j][1]
+        seg = walls[(i, j)]
+        both_public = ta in _PUBLIC and tb in _PUBLIC
+        hall_public = {ta, tb} & {"hallway"} and {ta, tb} & set(_PUBLIC)
+        if (both_public and rng.random() < wide_p) or (hall_public and rng.random() < 0.2):
+            doors.append((rooms[i][0], rooms[j][0], _opening_on(rng, *seg)))
+        else:
+            doors.append((rooms[i][0], rooms[j][0], _door_on(rng, *seg)))
+    # The entrance: an outer wall of the hallway or the living room (or the kitchen).
+    rects = [r for _, _, r in rooms]
+    choices = [k for k, (_, t, _) in enumerate(rooms) if t in ("hallway", "living_room")]
+    choices += [k for k, (_, t, _) in enumerate(rooms) if t == "kitchen"]
+    for k in [choices[int(i)] for i in rng.permutation(len(choices))]:
+        outer = [
+            s
+            for s in _outer_walls(rooms[k][2], rects)
+            if math.dist(*s) >= DOOR_WIDTH_RANGE[0] + 2 * DOOR_CORNER_GAP
+        ]
+        if outer:
+            seg = outer[int(rng.integers(len(outer)))]
+            doors.append((rooms[k][0], OUTSIDE, _door_on(rng, *seg)))
+            break
     else:
-        front_room = "hallway"
-        front = _door_on(rng, (hall_x1, hall_y0), (hall_x1, hall_y1))
-    doors.append((front_room, OUTSIDE, front))
+        raise _PlanError("no outer wall for the entrance")
     return _Plan(rooms, doors)
+
+
+def _opening_on(rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float]) -> Seg:
+    """A wide opening on the wall a→b (up to the whole wall but its corners)."""
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    room = length - 2 * 0.1
+    lo, hi = _WIDE_RANGE
+    if room < lo:
+        return _door_on(rng, a, b)
+    width = (
+        math.floor(min(float(rng.uniform(lo, hi)) if rng.random() < 0.6 else room, room) * 100)
+        / 100
+    )
+    start = 0.1 + float(rng.uniform(0.0, max(0.0, room - width)))
+    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+    s = round(start, 2)
+    return (
+        (_cm(a[0] + ux * s), _cm(a[1] + uy * s)),
+        (_cm(a[0] + ux * (s + width)), _cm(a[1] + uy * (s + width))),
+    )
 
 
 def _raw_width(rng: np.random.Generator, rtype: str, depth: float) -> float:
@@ -444,7 +775,7 @@ def _door_on(
     width = min(round(float(rng.uniform(*DOOR_WIDTH_RANGE)), 2), math.floor(room * 100) / 100)
     if width < DOOR_WIDTH_RANGE[0]:
         raise _PlanError("wall too short for a door")
-    start = DOOR_CORNER_GAP + float(rng.uniform(0.0, room - width))
+    start = DOOR_CORNER_GAP + float(rng.uniform(0.0, max(0.0, room - width)))
     ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
     s = round(start, 2)
     p0 = (_cm(a[0] + ux * s), _cm(a[1] + uy * s))
@@ -490,7 +821,7 @@ def _corners(r: _Rect) -> tuple[tuple[float, float], ...]:
 
 _WALL_GAP = 0.08  # back of furniture to the room edge (half a wall plus a cell)
 _GAP = 0.05  # between pieces of furniture
-_DOOR_KEEPOUT = 1.0  # clear floor in front of each door
+_DOOR_KEEPOUT = 0.5  # clear floor in front of each door: enough to pass, as in furnished homes
 
 
 def _door_keepout(seg: tuple[tuple[float, float], tuple[float, float]], room: _Rect) -> _Rect:
@@ -667,3 +998,101 @@ def _find_pose(
         if check(box, blocks):
             return (x, y, yaw, wall)
     return None
+
+
+# --- statistics ---------------------------------------------------------------
+
+SCAN_STEPS = 24  # a 360° scan in 15° turns
+FORWARD_M = 0.15
+
+
+def _room_graph(scene: Scene) -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {r.id: set() for r in scene.rooms}
+    for d in scene.doors:
+        a, b = d.rooms
+        if OUTSIDE not in (a, b):
+            graph[a].add(b)
+            graph[b].add(a)
+    return graph
+
+
+def home_stats(scene: Scene, seed: int = 0) -> dict[str, float | int | str]:
+    """What makes a home hard to search, without any agent.
+
+    ``depth``: doors from the entrance room to the farthest room; ``rooms_behind``:
+    rooms two or more doors from the entrance room; ``dead_ends``: rooms with one
+    door; ``start_to_room``: median forward steps from random free spots to the
+    rooms' most open spots; ``sweep_cost``: steps of a room sweep from the entrance
+    (nearest unvisited room next, a 24-step scan in each).
+    """
+    graph = _room_graph(scene)
+    entrance = next(
+        (d.rooms[0] if d.rooms[1] == OUTSIDE else d.rooms[1])
+        for d in scene.doors
+        if OUTSIDE in d.rooms
+    )
+    depth = {entrance: 0}
+    frontier = [entrance]
+    while frontier:
+        nxt = []
+        for r in frontier:
+            for n in sorted(graph[r]):
+                if n not in depth:
+                    depth[n] = depth[r] + 1
+                    nxt.append(n)
+        frontier = nxt
+    doors = [len(graph[r.id]) for r in scene.rooms]
+    grid = rasterize(scene, RESOLUTION)
+    free = grid.free_for(ROBOT_RADIUS)
+    clearance = grid.clearance()
+    goals = {}
+    labels, _ = ndi.label(free)
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    free = labels == int(np.argmax(sizes))  # the floor the robot can reach
+    for i, rid in enumerate(grid.room_ids):
+        mask = (grid.room_index == i) & free
+        if mask.any():
+            cell = np.unravel_index(int(np.argmax(np.where(mask, clearance, -1.0))), mask.shape)
+            goals[rid] = grid.to_world((int(cell[0]), int(cell[1])))
+    fields = {rid: grid.distance_field(*xy, ROBOT_RADIUS)[0] for rid, xy in goals.items()}
+    rng = np.random.default_rng(seed)
+    cells = np.argwhere(free & np.isfinite(fields[entrance]))
+    starts = cells[rng.integers(len(cells), size=20)]
+    to_room = [float(fields[rid][tuple(c)]) for c in starts for rid in fields]
+    to_room = [d for d in to_room if math.isfinite(d)]
+    # Sweep: from the entrance room's spot, always to the nearest room not yet scanned.
+    here, todo, length = entrance, set(goals) - {entrance}, 0.0
+    while todo:
+        x, y = goals[here]
+        best = min(todo, key=lambda r: float(fields[r][grid.to_cell(x, y)]))
+        length += float(fields[best][grid.to_cell(x, y)])
+        here = best
+        todo.discard(best)
+    n_halls = sum(r.type == "hallway" for r in scene.rooms)
+    return {
+        "name": scene.name,
+        "rooms": len(scene.rooms),
+        "corridors": n_halls,
+        "depth": max(depth.values()),
+        "rooms_behind": sum(1 for d in depth.values() if d >= 2),
+        "dead_ends": sum(1 for n in doors if n == 1),
+        "two_door_rooms": sum(1 for n in doors if n >= 2),
+        "doors_per_room": round(float(np.mean(doors)), 2),
+        "openings": sum(1 for d in scene.doors if d.width > 1.0 + 1e-6),
+        "area_m2": round(scene.floor_area(), 1),
+        "start_to_room": int(round(float(np.median(to_room)) / FORWARD_M)) if to_room else -1,
+        "sweep_cost": int(round(length / FORWARD_M)) + SCAN_STEPS * len(goals),
+    }
+
+
+def stats_table(scenes: Sequence[Scene]) -> str:
+    """A Markdown table of :func:`home_stats`, one row a home and a mean row."""
+    rows = [home_stats(s) for s in scenes]
+    keys = [k for k in rows[0] if k != "name"]
+    lines = ["| home | " + " | ".join(keys) + " |", "|" + "---|" * (len(keys) + 1)]
+    for r in rows:
+        lines.append(f"| {r['name']} | " + " | ".join(str(r[k]) for k in keys) + " |")
+    means = [float(np.mean([float(r[k]) for r in rows])) for k in keys]
+    lines.append("| **mean** | " + " | ".join(f"{m:.1f}" for m in means) + " |")
+    return "\n".join(lines)

@@ -18,15 +18,19 @@ import csv
 import io
 import json
 import math
-import multiprocessing as mp
+import signal
 import sys
+import threading
 import time
+import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from interfaces.validation import validate
+from sim_backend.agents import BaselineSettings
+from sim_backend.bench.executor import Executor, make_executor
 from sim_backend.episode import (
     Episode,
     EpisodeError,
@@ -42,8 +46,12 @@ from sim_backend.metrics import (
     result_from_world,
 )
 from sim_backend.scene import Scene, SceneError, load_scene
+from sim_backend.world import DIRECTION_MODES, SimSettings
+from world_model.confirmation import ConfirmationPolicy
 
-ALL_AGENTS = ("ours", "df", "oracle", "random")
+ALL_AGENTS = ("ours", "df", "sweep", "random", "oracle", "ppo", "ffo")
+# A pair that runs longer than this is stopped and recorded as an error with its stack.
+PAIR_LIMIT_S = 300.0
 RESULTS_FILE = "episodes.jsonl"
 GENERATED_FILE = "benchmark_episodes.jsonl"
 
@@ -67,16 +75,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for --generate (default 0)")
     parser.add_argument(
+        "--sigma",
+        type=float,
+        default=0.05,
+        help="--generate: heatmap noise std (default 0.05; the research's table adds 0.15, 1.0)",
+    )
+    parser.add_argument(
+        "--periodic-falls",
+        action="store_true",
+        help="--generate: falls call for help periodically (the research's ablation row)",
+    )
+    parser.add_argument(
         "--agents",
-        default="ours,df,oracle,random",
+        default="ours,df,sweep,random,oracle",
         help=f"comma-separated, from {', '.join(ALL_AGENTS)}",
     )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument(
+        "--executor",
+        default="local",
+        help="where pairs run: local (process pool, default), dask-local (a Dask cluster "
+        "on 127.0.0.1 with --workers processes) or a Dask scheduler address tcp://HOST:PORT",
+    )
     parser.add_argument("--out", type=Path, help="output directory (required to run)")
     parser.add_argument(
         "--inference", default=None, help="inference preset for 'ours' (default: the config's)"
     )
     parser.add_argument("--limit", type=int, default=None, help="only the first N episodes")
+    parser.add_argument(
+        "--learned-weights",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="ppo/ffo: the folder with ppo.pt and ffo.pt from `train` (default: the shipped ones)",
+    )
+    parser.add_argument(
+        "--confirm-views",
+        type=int,
+        default=ConfirmationPolicy().views,
+        help="agreeing views before an alert, for every agent (1 = the first 'yes'; default 4)",
+    )
+    parser.add_argument(
+        "--direction",
+        choices=DIRECTION_MODES,
+        default="noisy",
+        help="direction in the audio header: exact pseudo-truth, noisy (von Mises, "
+        "default) or estimated (SRP-PHAT on the rendered microphone signals)",
+    )
     parser.add_argument(
         "--trajectory",
         default=None,
@@ -90,20 +135,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # How ``ours`` runs: the full composition (tree, skills, world model) is built by the
 # application on top of this package, which hands in its episode runner; the benchmark
 # never imports the application.
-OursRunner = Callable[[Scene, Episode, Any], Any]
+OursRunner = Callable[..., Any]  # (scene, episode, cfg, sim settings) -> the episode's run
 
 _CFG: Any = None
 _OURS: OursRunner | None = None
+_SIM: SimSettings | None = None
+_BASELINE: BaselineSettings | None = None
 _SCENES: dict[str, Scene] = {}
 
 
-def _init_worker(cfg: Any, ours: OursRunner | None) -> None:
-    global _CFG, _OURS
+class PairTimeout(Exception):
+    """A pair ran past the per-pair limit (raised inside it, so its stack shows where)."""
+
+
+def _on_alarm(signum: int, frame: Any) -> None:
+    raise PairTimeout(f"pair ran past {PAIR_LIMIT_S:.0f} s")
+
+
+def _init_worker(
+    cfg: Any,
+    ours: OursRunner | None,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
+) -> None:
+    global _CFG, _OURS, _SIM, _BASELINE
     _CFG = cfg
     _OURS = ours
+    _SIM = sim
+    _BASELINE = baseline
     import logging
 
     logging.getLogger().setLevel(logging.ERROR)
+
+
+_GRIDS: dict[str, tuple[Scene, Any]] = {}
+
+
+def _grid(scene: Scene) -> Any:
+    """The scene's map, rasterised once per worker (its geodesic graphs are cached on it)."""
+    from sim_backend.raster import rasterize
+
+    hit = _GRIDS.get(scene.name)
+    if hit is None or hit[0] is not scene:
+        if len(_GRIDS) > 8:
+            _GRIDS.clear()
+        hit = (scene, rasterize(scene, SimSettings().map_resolution))
+        _GRIDS[scene.name] = hit
+    return hit[1]
 
 
 def _scene(path: str) -> Scene:
@@ -113,7 +191,13 @@ def _scene(path: str) -> Scene:
 
 
 def run_pair(
-    agent: str, scene: Scene, episode: Episode, cfg: Any, ours: OursRunner | None = None
+    agent: str,
+    scene: Scene,
+    episode: Episode,
+    cfg: Any,
+    ours: OursRunner | None = None,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
 ) -> tuple[EpisodeResult, Any]:
     """Run one agent on one episode; returns the result and the finished SimWorld.
 
@@ -123,24 +207,33 @@ def run_pair(
     if agent != "ours":
         from sim_backend.agents import run_baseline
 
-        return run_baseline(agent, scene, episode)
+        return run_baseline(agent, scene, episode, sim=sim, grid=_grid(scene), settings=baseline)
     if ours is None:
         raise ValueError("the 'ours' agent needs the application's episode runner")
-    run = ours(scene, episode, cfg)
+    run = ours(scene, episode, cfg, sim)
     w = run.world
     out = run.outcome
+    ws = w.settings
     goal = nearest_view(
         scene,
         w.grid,
         episode,
-        w.settings.robot_radius,
+        ws.robot_radius,
         w.camera,
-        w.settings.view_min_fraction,
-        w.settings.view_max_distance,
-        w.settings.turn_deg,
+        ws.success_min_fraction,
+        ws.success_max_distance,
+        ws.turn_deg,
     )
-    shortest = goal.length if goal is not None else math.inf
     outcome = out.outcome if out is not None else "failed"
+    # The confirmed view, where the tree's record keeps it (room-only detection without).
+    incident = getattr(run, "runner_incident", None)
+    found = getattr(incident, "found", None)
+    if found is None:
+        found = getattr(getattr(incident, "report", None), "finding", None)
+    # A typed record (VerifyResult, CouldNotVerify) or a plain dict: both name the point.
+    point = (
+        found.get("view_point") if isinstance(found, dict) else getattr(found, "view_point", None)
+    )
     result = result_from_world(
         w,
         "ours",
@@ -148,28 +241,45 @@ def run_pair(
         outcome == "alert",
         out.alert_room if out is not None else None,
         run.wall_s,
-        shortest,
+        goal,
+        (float(point[0]), float(point[1])) if point else None,
     )
     return result, w
 
 
-def _task(job: tuple[str, dict[str, Any], str]) -> dict[str, Any]:
+def _task(job: tuple[tuple[str, ...], dict[str, Any], str]) -> list[dict[str, Any]]:
+    """Every agent on one episode, in one worker: the episode's nearest good view and
+    map are computed once and shared (the agents' own work is timed per pair)."""
+    agents, doc, scene_path = job
+    return [_pair(agent, doc, scene_path) for agent in agents]
+
+
+def _pair(agent: str, doc: dict[str, Any], scene_path: str) -> dict[str, Any]:
     from sim_backend.episode import parse_episode
 
-    agent, doc, scene_path = job
     episode = parse_episode(doc)
     t0 = time.perf_counter()
+    # A stuck pair is stopped where it is, recorded with its stack, and the run goes on.
+    use_alarm = threading.current_thread() is threading.main_thread()
+    if use_alarm:
+        old = signal.signal(signal.SIGALRM, _on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, PAIR_LIMIT_S)
     try:
-        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS)
+        result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS, _SIM, _BASELINE)
         # The pair's whole cost, metrics included, is what throughput should count.
         result = replace(result, wall_s=round(time.perf_counter() - t0, 4))
     except Exception as exc:  # one broken episode must not stop the benchmark
         return {
             "error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
+            "stack": traceback.format_exc(limit=30),
             "agent": agent,
             "episode_id": episode.id,
             "wall_s": time.perf_counter() - t0,
         }
+    finally:
+        if use_alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, old)
     return result.to_json()
 
 
@@ -193,7 +303,9 @@ def _parse_agents(text: str) -> list[str]:
     return list(dict.fromkeys(agents))
 
 
-def _generate(n: int, seed: int, out: Path) -> Path:
+def _generate(
+    n: int, seed: int, out: Path, sigma: float = 0.05, periodic_falls: bool = False
+) -> Path:
     from sim_backend.episodegen import generate_episodes
     from sim_backend.homegen import generate_homes
 
@@ -201,7 +313,7 @@ def _generate(n: int, seed: int, out: Path) -> Path:
         raise ValueError(f"--generate: expected at least 1 episode, got {n}")
     paths = generate_homes(max(1, n // 32), seed, out / "homes")
     scenes = [(p.relative_to(out).as_posix(), load_scene(p)) for p in paths]
-    episodes = generate_episodes(scenes, n, seed)
+    episodes = generate_episodes(scenes, n, seed, sigma=sigma, periodic_falls=periodic_falls)
     target = out / GENERATED_FILE
     save_episodes(episodes, target)
     return target
@@ -266,10 +378,17 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
             raise ValueError(f"--limit: expected at least 1, got {args.limit}")
         if args.out is None:
             raise ValueError("--out: required (the directory for the results)")
+        executor = make_executor(getattr(args, "executor", "local"), args.workers)
         out: Path = args.out
         out.mkdir(parents=True, exist_ok=True)
         generated = args.generate is not None
-        ep_file = _generate(args.generate, args.seed, out) if generated else args.episodes
+        if args.sigma < 0:
+            raise ValueError(f"--sigma: expected a value >= 0, got {args.sigma}")
+        ep_file = (
+            _generate(args.generate, args.seed, out, args.sigma, args.periodic_falls)
+            if generated
+            else args.episodes
+        )
         episodes = load_episodes(ep_file)
         if args.limit is not None:
             episodes = episodes[: args.limit]
@@ -285,17 +404,30 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
+    policy = ConfirmationPolicy(views=args.confirm_views)
+    if hasattr(cfg, "tree"):
+        # The tree confirms as the baselines do: one policy for every agent.
+        tree = validate(
+            type(cfg.tree),
+            {**cfg.tree.model_dump(), "confirm_views": policy.views},
+            "--confirm-views",
+        )
+        cfg = cfg.model_copy(update={"tree": tree})
+    sim = SimSettings(direction=args.direction)
+    baseline = BaselineSettings(policy=policy, learned_weights=str(args.learned_weights or ""))
     results_path = out / RESULTS_FILE
     done = {(r.agent, r.episode_id) for r in read_results(results_path)}
     # Grouped by scene so each worker mostly reuses the scenes it has loaded.
+    # One job an episode (its agents together), grouped by scene so each worker mostly
+    # reuses the scenes it has loaded; "ours" last, so the shared metric work is not its.
+    order = sorted(agents, key=lambda a: a == "ours")
     jobs = [
-        (a, json.loads(json.dumps(e.to_json())), scene_paths[e.id])
+        (todo, json.loads(json.dumps(e.to_json())), scene_paths[e.id])
         for e in sorted(episodes, key=lambda e: scene_paths[e.id])
-        for a in agents
-        if (a, e.id) not in done
+        if (todo := tuple(a for a in order if (a, e.id) not in done))
     ]
     t0 = time.perf_counter()
-    errors = _run_jobs(jobs, cfg, ours, args.workers, results_path)
+    errors = _run_jobs(jobs, cfg, ours, executor, results_path, sim, baseline)
     run_s = time.perf_counter() - t0
     ids = {e.id for e in episodes}
     results = [r for r in read_results(results_path) if r.episode_id in ids and r.agent in agents]
@@ -304,10 +436,12 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         "episodes_file": str(ep_file),
         "episodes": len(episodes),
         "workers": args.workers,
-        "pairs_run": len(jobs),
+        "pairs_run": sum(len(j[0]) for j in jobs),
         "run_s": round(run_s, 2),
         "errors": errors,
         "inference": args.inference or cfg.inference.preset,
+        "confirm_views": policy.views,
+        "direction": sim.direction,
     }
     write_outputs(out, summary, results, agents)
     if args.trajectory:
@@ -327,36 +461,31 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
 
 
 def _run_jobs(
-    jobs: list[tuple[str, dict[str, Any], str]],
+    jobs: list[tuple[tuple[str, ...], dict[str, Any], str]],
     cfg: Any,
     ours: OursRunner | None,
-    workers: int,
+    executor: Executor,
     results_path: Path,
+    sim: SimSettings | None = None,
+    baseline: BaselineSettings | None = None,
 ) -> list[str]:
     from tqdm import tqdm
 
     errors: list[str] = []
     with (
         results_path.open("a", encoding="utf-8") as fh,
-        tqdm(total=len(jobs), desc="bench", unit="ep", disable=not jobs) as bar,
+        tqdm(
+            total=sum(len(j[0]) for j in jobs), desc="bench", unit="pair", disable=not jobs
+        ) as bar,
     ):
-
-        def record(doc: dict[str, Any]) -> None:
-            if "error" in doc:
-                errors.append(str(doc["error"]))
-            fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
+        init_args = (cfg, ours, sim, baseline)
+        for docs in executor.map_unordered(_task, jobs, _init_worker, init_args):
+            for doc in docs:
+                if "error" in doc:
+                    errors.append(str(doc["error"]))
+                fh.write(json.dumps(doc, separators=(",", ":")) + "\n")
             fh.flush()
-            bar.update(1)
-
-        if workers == 1 or len(jobs) <= 1:
-            _init_worker(cfg, ours)
-            for job in jobs:
-                record(_task(job))
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, ours)) as pool:
-                for doc in pool.imap_unordered(_task, jobs, chunksize=1):
-                    record(doc)
+            bar.update(len(docs))
     return errors
 
 
@@ -403,6 +532,48 @@ def markdown_table(summary: dict[str, Any], agents: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+def _with_ci(block: dict[str, Any], key: str) -> str:
+    v = block.get(key)
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    lo, hi = block[f"{key}_ci"]
+    return f"{v:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def research_tables(summary: dict[str, Any], agents: Sequence[str]) -> str:
+    """The research's tables: per class AG SR, AG SPL, step SPL, EDFNR, EDFPR with
+    95 % intervals, and AG SR / SPL on positives and negatives separately."""
+    out: list[str] = []
+    for cls in ("falls", "fires"):
+        out += [
+            f"**{cls.capitalize()}**",
+            "",
+            "| Agent | AG SR | AG SPL | step SPL | EDFNR | EDFPR | AG SR + | AG SR − "
+            "| AG SPL + | AG SPL − | collisions/ep | n |",
+            "|" + "---|" * 12,
+        ]
+        for a in agents:
+            b = summary[a][cls]
+            pos, neg = b.get("positive", {}), b.get("negative", {})
+            cells = [
+                a,
+                _with_ci(b, "sr"),
+                _with_ci(b, "spl"),
+                _with_ci(b, "step_spl"),
+                _with_ci(b, "edfnr"),
+                _with_ci(b, "edfpr"),
+                _f(pos.get("sr")),
+                _f(neg.get("sr")),
+                _f(pos.get("spl")),
+                _f(neg.get("spl")),
+                _f(b.get("collisions_per_episode")),
+                str(b["n"]),
+            ]
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def write_outputs(
     out: Path, summary: dict[str, Any], results: Sequence[EpisodeResult], agents: Sequence[str]
 ) -> None:
@@ -444,8 +615,11 @@ def write_outputs(
         "",
         markdown_table(summary, agents),
         "",
-        "AG SR / AG SPL: source seen (oracle stopping); EDFNR: positives not reported; "
-        "EDFPR: negatives reported.",
+        research_tables(summary, agents),
+        "",
+        "AG SR / AG SPL: navigated to a good view of the source (≥ 4 % of the frame, ≤ 3 m, "
+        "line of sight), oracle stopping; EDFNR: positives with no alert at the source; "
+        "EDFPR: negatives reported. Brackets: 95 % intervals.",
         "",
     ]
     atomic_write_text(out / "results.md", "\n".join(md))
