@@ -28,6 +28,7 @@ from behaviours.state import (
     TRIGGER,
     VIEW,
     Candidate,
+    CouldNotVerify,
     Fault,
     Report,
     Search,
@@ -37,44 +38,60 @@ from behaviours.state import (
 )
 from interfaces.keys import Keys
 from interfaces.messages import (
+    ALERT,
+    LISTEN,
+    NAVIGATE,
+    SCAN,
+    VERIFY,
+    AlertGoal,
+    AlertResult,
     AudioEvent,
     ErrorCode,
     Health,
+    ListenGoal,
+    ListenResult,
+    NavigateGoal,
+    NavigateResult,
     Observation,
     Outcome,
+    Point,
     Pose,
     Posterior,
+    ScanGoal,
+    ScanResult,
     SchemaError,
     SkillResult,
+    VerifyGoal,
+    VerifyResult,
     WorldRequest,
     decode,
 )
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
+from interfaces.validation import clip
 
 
-class Listen(SkillAction):
+class Listen(SkillAction[ListenGoal, ListenResult]):
     """Collect audio; a triggering event goes to ``/sensors/audio_event`` (its only route)."""
 
-    skill = "listen"
+    skill = LISTEN
 
     def __init__(self, name: str = "Listen") -> None:
         super().__init__(name, writes=(SENSORS_AUDIO_EVENT,))
 
-    def on_success(self, data: dict[str, Any]) -> Status:
-        event = data.get("event")
-        if event is not None:
-            try:
-                self.set(SENSORS_AUDIO_EVENT, decode(AudioEvent, event))
-            except SchemaError as exc:
-                self.feedback_message = f"bad event: {exc}"
-                return Status.FAILURE
+    def goal(self) -> ListenGoal:
+        return ListenGoal()
+
+    def on_success(self, data: ListenResult) -> Status:
+        # The result was validated on decode: the event is a bounded AudioEvent.
+        if data.event is not None:
+            self.set(SENSORS_AUDIO_EVENT, data.event)
         return Status.SUCCESS
 
 
-class NavigateLeg(SkillAction):
+class NavigateLeg(SkillAction[NavigateGoal, NavigateResult]):
     """Drive towards the search's target for at most one leg of steps."""
 
-    skill = "navigate"
+    skill = NAVIGATE
 
     def __init__(self, name: str = "NavigateLeg") -> None:
         super().__init__(name, writes=(SEARCH,))
@@ -84,18 +101,14 @@ class NavigateLeg(SkillAction):
         super().setup(**kwargs)
         self.leg_steps = kwargs["context"].settings.leg_steps
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> NavigateGoal:
         search: Search = self.get(SEARCH)
         assert search.target is not None, "NavigateLeg needs a target (Infer room runs first)"
-        return {
-            "target": list(search.target),
-            "room": search.target_room,
-            "max_steps": self.leg_steps,
-        }
+        return NavigateGoal(target=search.target, room=search.target_room, max_steps=self.leg_steps)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: NavigateResult) -> Status:
         search: Search = self.get(SEARCH)
-        arrived = bool(data.get("arrived"))
+        arrived = data.arrived
         self.set(
             SEARCH,
             replace(
@@ -103,55 +116,50 @@ class NavigateLeg(SkillAction):
             ),
         )
         if arrived:
-            self.log("arrived", room=search.target_room, pose=data.get("pose"))
+            self.log("arrived", room=search.target_room, pose=data.pose.model_dump(mode="json"))
         return Status.SUCCESS
 
 
-def _candidate_points(cand: Candidate | None) -> tuple[dict[str, Any], list[float]]:
+def _candidate_points(cand: Candidate) -> tuple[Pose, Point]:
     """Where the latest agreeing view was taken, and the point the clearest one looked at."""
-    view = cand.view if cand is not None else {}
-    pose = (cand.last_pose if cand is not None else None) or view.get("pose") or {}
-    point = view.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
-    return pose, [float(point[0]), float(point[1])]
+    return cand.last_pose or cand.view.pose, cand.view.view_point
 
 
 def far_from_candidate(cand: Candidate | None) -> bool:
     """Whether there is room to step closer to what the candidate view looked at."""
-    if cand is None or not cand.view.get("view_point"):
+    if cand is None:
         return False
     pose, point = _candidate_points(cand)
-    if not pose:
-        return False
-    return math.dist((pose["x"], pose["y"]), (point[0], point[1])) > 1.5
+    return math.dist((pose.x, pose.y), point) > 1.5
 
 
-class ApproachCandidate(SkillAction):
+class ApproachCandidate(SkillAction[NavigateGoal, NavigateResult]):
     """Drive a few steps towards what looked like an emergency: the next look is from a
     genuinely different viewpoint (and closer, so a real emergency is clearer)."""
 
-    skill = "navigate"
+    skill = NAVIGATE
 
     def __init__(self, name: str = "Approach", steps: int = 4) -> None:
         super().__init__(name, reads=(CANDIDATE,))
         self.steps = steps
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> NavigateGoal:
         # Straight ahead, where the camera was looking, stopping a metre short of
         # what it looked at (a person on the floor is not an obstacle on the map).
-        pose, point = _candidate_points(self.get_or(CANDIDATE))
-        x, y = float(pose.get("x", 0.0)), float(pose.get("y", 0.0))
-        yaw = float(pose.get("yaw", 0.0))
-        ahead = max(0.0, min(0.6, math.dist((x, y), (point[0], point[1])) - 1.0))
-        return {
-            "target": [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)],
-            "max_steps": self.steps,
-        }
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        assert cand is not None, "Approach needs a candidate"
+        pose, point = _candidate_points(cand)
+        x, y, yaw = pose.x, pose.y, pose.yaw
+        ahead = max(0.0, min(0.6, math.dist((x, y), point) - 1.0))
+        return NavigateGoal(
+            target=(x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)), max_steps=self.steps
+        )
 
 
-class Turn(SkillAction):
+class Turn(SkillAction[ScanGoal, ScanResult]):
     """Turn on the spot (the scan skill): a slice of a 360° scan, or a confirming look."""
 
-    skill = "scan"
+    skill = SCAN
 
     def __init__(
         self,
@@ -172,49 +180,56 @@ class Turn(SkillAction):
         if self.degrees is None:
             self._deg = settings.scan_leg_deg if self.counts_for_scan else settings.confirm_turn_deg
 
-    def goal(self) -> dict[str, Any]:
-        return {"degrees": self._deg, "direction": self.direction}
+    def goal(self) -> ScanGoal:
+        return ScanGoal(degrees=self._deg, direction=self.direction)  # type: ignore[arg-type]
 
     @property
     def turn_deg(self) -> float:
         return self._deg
 
 
-class VerifyView(SkillAction):
+class VerifyView(SkillAction[VerifyGoal, VerifyResult]):
     """Ask the verifier about the current view; the verdict goes to ``/incident/view``.
 
     What the verdict means (a new candidate, a confirmation, a rejection) is
     decided by the branches after it (see ``behaviours.tree``), not here.
     """
 
-    skill = "verify"
+    skill = VERIFY
 
     def __init__(self, name: str, context_label: str) -> None:
         super().__init__(name, writes=(VIEW,))
         self.context_label = context_label
 
-    def goal(self) -> dict[str, Any]:
-        return {"context": self.context_label}
+    def goal(self) -> VerifyGoal:
+        return VerifyGoal(context=self.context_label)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: VerifyResult) -> Status:
         report: Report = self.get(REPORT)
         self.set(REPORT, replace(report, verify_calls=report.verify_calls + 1))
         self.log(
             "verify",
             context=self.context_label,
-            outcome=data.get("outcome"),
-            reasoning=data.get("reasoning", ""),
-            pose=data.get("pose"),
+            outcome=data.outcome,
+            reasoning=data.reasoning,
+            pose=data.pose.model_dump(mode="json"),
         )
         self.set(VIEW, data)
         return Status.SUCCESS
 
-    def on_failure(self, result: SkillResult) -> Status:
+    def on_failure(self, result: SkillResult[VerifyResult]) -> Status:
         if result.code == ErrorCode.VERIFY_UNAVAILABLE:
             # Not a skill fault: the "Unverified view" branch counts it (the view's
-            # image is kept for a "could not verify" alert).
+            # image, the partial result, is kept for a "could not verify" alert).
             self.feedback_message = f"{result.code}: {result.message}"
-            self.set(VIEW, {**result.data, "outcome": "unverified", "reasoning": result.message})
+            view = (
+                result.data.model_copy(
+                    update={"outcome": "unverified", "reasoning": clip(result.message)}
+                )
+                if result.data is not None
+                else None
+            )
+            self.set(VIEW, view)
             return Status.FAILURE
         return super().on_failure(result)
 
@@ -229,15 +244,14 @@ class NoteUnverified(RecordBehaviour):
 
     def update(self) -> Status:
         report: Report = self.get(REPORT)
-        view: dict[str, Any] = self.get_or(VIEW) or {}
+        view: VerifyResult | None = self.get_or(VIEW)
         room = self.get(SEARCH).target_room
         best = report.unverified_view
-        better = best is None or (
-            bool(view.get("image_jpeg_b64"))
-            and (
-                not best.get("image_jpeg_b64")
-                or view.get("view_room") == room
-                or best.get("view_room") != room
+        better = view is not None and (
+            best is None
+            or (
+                bool(view.image_jpeg_b64)
+                and (not best.image_jpeg_b64 or view.view_room == room or best.view_room != room)
             )
         )
         self.set(
@@ -248,7 +262,8 @@ class NoteUnverified(RecordBehaviour):
                 unverified_view=view if better else best,
             ),
         )
-        self.log("unverified", context=self.context_label, message=view.get("reasoning", ""))
+        message = view.reasoning if view is not None else ""
+        self.log("unverified", context=self.context_label, message=message)
         return Status.SUCCESS
 
 
@@ -282,52 +297,53 @@ class FindUnverified(RecordBehaviour):
             ),
             search.target_room or "",
         )
-        view = report.unverified_view or {}
-        room = room or str(view.get("view_room") or "")
+        view = report.unverified_view
+        room = room or (view.view_room if view is not None else None) or ""
         label = trigger.event.label if trigger is not None else "a sound"
-        finding = {
-            **view,
-            "outcome": "unverified",
-            "kind": "could_not_verify",
-            "emergency_class": trigger.emergency_class if trigger is not None else "",
-            "view_room": room or "unknown",
-            "confidence": 0.0,
-            "reasoning": f"heard {label} from the {room or 'home'}, could not verify",
-            "why": str(view.get("reasoning") or "the verifier did not answer"),
-        }
+        if view is not None:
+            point: Point = view.view_point
+        elif search.target is not None:
+            point = search.target
+        else:
+            point = (0.0, 0.0)
+        finding = CouldNotVerify(
+            emergency_class=trigger.emergency_class if trigger is not None else None,
+            view_room=room or "unknown",
+            view_point=point,
+            reasoning=f"heard {label} from the {room or 'home'}, could not verify",
+            why=(view.reasoning if view is not None else "") or "the verifier did not answer",
+            image_jpeg_b64=view.image_jpeg_b64 if view is not None else "",
+        )
         self.set(REPORT, replace(report, finding=finding))
-        self.log("could_not_verify", reasoning=finding["reasoning"])
+        self.log("could_not_verify", reasoning=finding.reasoning)
         return Status.SUCCESS
 
 
-def positive(view: dict[str, Any] | None) -> bool:
+def positive(view: VerifyResult | None) -> bool:
     """Whether a verdict says emergency."""
-    return view is not None and view.get("outcome") == "emergency"
+    return view is not None and view.outcome == "emergency"
 
 
-def agrees(view: dict[str, Any] | None, cand: Candidate | None) -> bool:
+def agrees(view: VerifyResult | None, cand: Candidate | None) -> bool:
     """Whether a positive verdict names the candidate's class (only those confirm it)."""
     return (
         positive(view)
         and cand is not None
         and view is not None
-        and view.get("emergency_class") == cand.emergency_class
+        and view.emergency_class == cand.emergency_class
     )
 
 
-def confirm_candidate(cand: Candidate | None, view: dict[str, Any] | None) -> Candidate:
+def confirm_candidate(cand: Candidate | None, view: VerifyResult | None) -> Candidate:
     """One more agreeing view; the clearest one is kept for the alert."""
     assert cand is not None and view is not None
-    clearer = float(view.get("confidence", 0)) >= float(cand.view.get("confidence", 0))
+    clearer = view.confidence >= cand.view.confidence
     kept = (
-        {
-            **view,
-            "image_jpeg_b64": view.get("image_jpeg_b64") or cand.view.get("image_jpeg_b64", ""),
-        }
+        view.model_copy(update={"image_jpeg_b64": view.image_jpeg_b64 or cand.view.image_jpeg_b64})
         if clearer
         else cand.view
     )
-    return Candidate(kept, cand.confirmations + 1, view.get("pose"))
+    return Candidate(kept, cand.confirmations + 1, view.pose)
 
 
 class Weigh(RecordBehaviour):
@@ -339,7 +355,7 @@ class Weigh(RecordBehaviour):
     def __init__(
         self,
         name: str,
-        fn: Callable[[Candidate | None, dict[str, Any] | None], Candidate | None],
+        fn: Callable[[Candidate | None, VerifyResult | None], Candidate | None],
         note: Callable[[Candidate | None], dict[str, Any] | None] | None = None,
     ) -> None:
         super().__init__(name, reads=(VIEW,), writes=(CANDIDATE,), logs=note is not None)
@@ -356,36 +372,36 @@ class Weigh(RecordBehaviour):
         return Status.SUCCESS
 
 
-class RaiseAlert(SkillAction):
-    skill = "alert"
+class RaiseAlert(SkillAction[AlertGoal, AlertResult]):
+    skill = ALERT
 
     def __init__(self, name: str = "RaiseAlert", unverified: bool = False) -> None:
         super().__init__(name, reads=(CANDIDATE, SEARCH, TRIGGER))
         self.unverified = unverified
 
-    def goal(self) -> dict[str, Any]:
+    def goal(self) -> AlertGoal:
         cand: Candidate | None = self.get_or(CANDIDATE)
         report: Report = self.get(REPORT)
-        found = (report.finding or {}) if self.unverified else (cand.view if cand else {})
+        found = report.finding if self.unverified else (cand.view if cand else None)
+        assert found is not None, f"{self.name}: nothing to alert about"
         search: Search = self.get(SEARCH)
         trigger: Trigger | None = self.get_or(TRIGGER)
-        pose = found.get("pose") or {}
-        point = found.get("view_point") or [pose.get("x", 0.0), pose.get("y", 0.0)]
-        return {
-            "emergency_class": found.get("emergency_class")
-            or (trigger.emergency_class if trigger else ""),
-            "room": found.get("view_room") or search.target_room or "",
-            "position": [float(point[0]), float(point[1])],
-            "confidence": float(found.get("confidence", 0.0)),
-            "reasoning": str(found.get("reasoning", "")),
-            "image_jpeg_b64": str(found.get("image_jpeg_b64", "")),
-            "trigger_label": trigger.event.label if trigger else "",
-            "kind": str(found.get("kind", "emergency")),
-        }
+        emergency_class = found.emergency_class or (trigger.emergency_class if trigger else None)
+        assert emergency_class is not None, f"{self.name}: an alert needs an emergency class"
+        return AlertGoal(
+            emergency_class=emergency_class,
+            room=found.view_room or search.target_room or "unknown",
+            position=found.view_point,
+            confidence=found.confidence,
+            reasoning=found.reasoning,
+            image_jpeg_b64=found.image_jpeg_b64,
+            trigger_label=trigger.event.label if trigger else "",
+            kind="could_not_verify" if self.unverified else "emergency",
+        )
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: AlertResult) -> Status:
         report: Report = self.get(REPORT)
-        self.set(REPORT, replace(report, alert_id=str(data.get("alert_id", ""))))
+        self.set(REPORT, replace(report, alert_id=data.alert_id))
         return Status.SUCCESS
 
 
@@ -500,7 +516,7 @@ class InferRoom(WorldQuery):
         self.retarget_only = retarget_only
 
     def request(self) -> WorldRequest:
-        return WorldRequest("posterior", robot=self.robot())
+        return WorldRequest(op="posterior", robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
         search: Search = self.get(SEARCH)
@@ -541,8 +557,13 @@ class ReportRoom(WorldQuery):
         search: Search = self.get(SEARCH)
         assert search.target_room is not None
         coverage = min(1.0, search.scan_done_deg / 360.0) if self.kind == "room_checked" else 0.0
-        obs = Observation(self.kind, search.target_room, time.time(), coverage)  # type: ignore[arg-type]
-        return WorldRequest("observe", observation=obs, robot=self.robot())
+        obs = Observation(
+            kind=self.kind,  # type: ignore[arg-type]
+            room=search.target_room,
+            t=time.time(),
+            coverage=coverage,
+        )
+        return WorldRequest(op="observe", observation=obs, robot=self.robot())
 
     def use(self, posterior: Posterior) -> Status:
         search: Search = self.get(SEARCH)
@@ -618,7 +639,7 @@ class StartIncident(WorldQuery):
 
     def request(self) -> WorldRequest:
         epoch, seq = self.get(HEARD)
-        return WorldRequest("reset", robot=self.robot(), audio_seq=seq, audio_epoch=epoch)
+        return WorldRequest(op="reset", robot=self.robot(), audio_seq=seq, audio_epoch=epoch)
 
 
 class ReportOutcome(RecordBehaviour):
@@ -647,14 +668,14 @@ class ReportOutcome(RecordBehaviour):
         cand: Candidate | None = self.get_or(CANDIDATE)
         pose: Pose | None = self.get_or(SENSORS_POSE)
         message = ""
-        found = (report.finding or {}) if self.unverified else (cand.view if cand else {})
+        found = report.finding if self.unverified else (cand.view if cand else None)
         if self.outcome == "failed" and report.fault:
             f = report.fault
             message = f"{f.skill}: {f.code}: {f.message}"
-        elif self.unverified:
+        elif self.unverified and report.finding is not None:
             message = (
-                f"{found.get('reasoning', '')}: {report.unverified} view(s) unverified "
-                f"({found.get('why', '')})"
+                f"{report.finding.reasoning}: {report.unverified} view(s) unverified "
+                f"({report.finding.why})"
             )
         elif report.unverified:
             message = f"{report.unverified} view(s) could not be verified"
@@ -664,9 +685,11 @@ class ReportOutcome(RecordBehaviour):
             rooms_checked=list(search.rooms_checked),
             steps=pose.step if pose is not None else 0,
             t=time.time(),
-            alert_room=str(found.get("view_room") or search.target_room) if alert else None,
-            emergency_class=str(found.get("emergency_class", "")) if alert else "",
-            message=message,
+            alert_room=(
+                ((found.view_room if found else None) or search.target_room) if alert else None
+            ),
+            emergency_class=(found.emergency_class if found else None) if alert else None,
+            message=clip(message),
         )
         self.log("outcome", outcome=self.outcome, room=msg.alert_room, message=message)
         self.set(TRIGGER, None)
@@ -715,7 +738,12 @@ class ReportDeaf(RecordBehaviour):
         if self.session is not None and self.keys is not None:
             self.session.put(
                 self.keys.health("tree"),
-                Health("tree", state, time.time(), message).encode(),  # type: ignore[arg-type]
+                Health(
+                    component="tree",
+                    state=state,  # type: ignore[arg-type]
+                    t=time.time(),
+                    message=clip(message),
+                ).encode(),
                 encoding=JSON,
             )
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterable
 from dataclasses import replace
-from typing import Any
+from typing import Any, ClassVar, Generic, TypeVar
 
 import py_trees
 from py_trees.common import Access, Status
@@ -13,9 +13,13 @@ from py_trees.common import Access, Status
 from behaviours.context import TreeContext
 from behaviours.state import REPORT, TIMELINE, Fault, Report, Timeline, skill_code_key
 from interfaces.action import ActionClient, GoalHandle
-from interfaces.messages import ErrorCode, SkillResult
+from interfaces.messages import ErrorCode, Message, SkillResult, SkillSpec
+from interfaces.validation import clip
 
 log = logging.getLogger(__name__)
+
+G = TypeVar("G", bound=Message)
+R = TypeVar("R", bound=Message)
 
 # Errors after which the response cannot go on: a skill is gone or hung.
 FATAL_CODES = (
@@ -109,7 +113,7 @@ class Step(RecordBehaviour):
         return Status.SUCCESS
 
 
-class SkillAction(RecordBehaviour):
+class SkillAction(RecordBehaviour, Generic[G, R]):
     """A thin client of one skill server (the Nav2 pattern).
 
     ``setup`` checks the server is alive (failing loudly if not),
@@ -120,7 +124,7 @@ class SkillAction(RecordBehaviour):
     report, where the priority branches act on it.
     """
 
-    skill = ""
+    skill: ClassVar[SkillSpec[Any, Any]]
 
     def __init__(
         self,
@@ -132,11 +136,11 @@ class SkillAction(RecordBehaviour):
         super().__init__(
             name,
             reads=reads,
-            writes=(*writes, REPORT, skill_code_key(self.skill)),
+            writes=(*writes, REPORT, skill_code_key(self.skill.name)),
             logs=logs,
         )
-        self.client: ActionClient | None = None
-        self.handle: GoalHandle | None = None
+        self.client: ActionClient[G, R] | None = None
+        self.handle: GoalHandle[G, R] | None = None
         self.timeout_s = 30.0
 
     def setup(self, **kwargs: Any) -> None:
@@ -145,12 +149,12 @@ class SkillAction(RecordBehaviour):
         self.timeout_s = context.settings.skill_timeout_s
         if not self.client.wait_for_server(context.settings.setup_timeout_s):
             raise RuntimeError(
-                f"{self.name}: skill {self.skill!r} is not running "
+                f"{self.name}: skill {self.skill.name!r} is not running "
                 f"(no liveliness token within {context.settings.setup_timeout_s} s)"
             )
 
-    def goal(self) -> dict[str, Any]:
-        return {}
+    def goal(self) -> G:
+        raise NotImplementedError
 
     def initialise(self) -> None:
         assert self.client is not None, f"{self.name}: setup() was not called"
@@ -162,23 +166,25 @@ class SkillAction(RecordBehaviour):
         if result is None:
             return Status.RUNNING
         self.handle = None
-        self.set(skill_code_key(self.skill), result.code)
-        if result.status == "succeeded":
+        self.set(skill_code_key(self.skill.name), result.code)
+        if result.status == "succeeded" and result.data is not None:
             return self.on_success(result.data)
         return self.on_failure(result)
 
-    def on_success(self, data: dict[str, Any]) -> Status:
+    def on_success(self, data: R) -> Status:
         return Status.SUCCESS
 
-    def on_failure(self, result: SkillResult) -> Status:
+    def on_failure(self, result: SkillResult[R]) -> Status:
         self.feedback_message = f"{result.code}: {result.message}"
         report: Report = self.get(REPORT)
         if result.code == ErrorCode.BUDGET_EXHAUSTED:
             self.set(REPORT, replace(report, budget_exhausted=True))
         elif result.code in FATAL_CODES and report.fault is None:
-            self.set(REPORT, replace(report, fault=Fault(self.skill, result.code, result.message)))
-        self.log("skill_failed", skill=self.skill, code=result.code, message=result.message)
-        log.info("%s failed: %s %s", self.name, result.code, result.message)
+            self.set(
+                REPORT, replace(report, fault=Fault(self.skill.name, result.code, result.message))
+            )
+        self.log("skill_failed", skill=self.skill.name, code=result.code, message=result.message)
+        log.info("%s failed: %s %s", self.name, result.code, clip(result.message))
         return Status.FAILURE
 
     def terminate(self, new_status: Status) -> None:

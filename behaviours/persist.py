@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import py_trees
+import pydantic
 from py_trees.common import Access
 
 from behaviours.state import (
@@ -26,6 +27,7 @@ from behaviours.state import (
     TIMELINE,
     TRIGGER,
     Candidate,
+    CouldNotVerify,
     Fault,
     Report,
     Search,
@@ -33,7 +35,7 @@ from behaviours.state import (
     Trigger,
 )
 from interfaces.files import atomic_write_text
-from interfaces.messages import AudioEvent, SchemaError, decode
+from interfaces.messages import AudioEvent, EmergencyClass, Pose, SchemaError, VerifyResult, decode
 
 log = logging.getLogger(__name__)
 
@@ -49,15 +51,37 @@ def _event_id(v: Any) -> tuple[str, int] | None:
     return (str(v[0]), int(v[1])) if v is not None else None
 
 
+def _dump(m: pydantic.BaseModel | None) -> dict[str, Any] | None:
+    return m.model_dump(mode="json") if m is not None else None
+
+
 def to_json(records: dict[str, Any]) -> dict[str, Any]:
     trigger: Trigger = records[TRIGGER]
     cand: Candidate | None = records[CANDIDATE]
+    report: Report = records[REPORT]
     return {
         "format": FORMAT,
-        "trigger": {"event": trigger.event.to_dict(), "emergency_class": trigger.emergency_class},
+        "trigger": {"event": _dump(trigger.event), "emergency_class": str(trigger.emergency_class)},
         "search": asdict(records[SEARCH]),
-        "candidate": asdict(cand) if cand is not None else None,
-        "report": asdict(records[REPORT]),
+        "candidate": (
+            {
+                "view": _dump(cand.view),
+                "confirmations": cand.confirmations,
+                "last_pose": _dump(cand.last_pose),
+            }
+            if cand is not None
+            else None
+        ),
+        "report": {
+            "verify_calls": report.verify_calls,
+            "unverified": report.unverified,
+            "unverified_view": _dump(report.unverified_view),
+            "finding": _dump(report.finding),
+            "fault": asdict(report.fault) if report.fault is not None else None,
+            "budget_exhausted": report.budget_exhausted,
+            "alert_id": report.alert_id,
+            "reported": report.reported,
+        },
         "timeline": records[TIMELINE].entries,
         "heard": list(records[HEARD]) if records[HEARD] is not None else None,
     }
@@ -83,7 +107,11 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
         )
         c = doc["candidate"]
         cand = (
-            Candidate(dict(c["view"]), int(c["confirmations"]), c["last_pose"])
+            Candidate(
+                decode(VerifyResult, c["view"]),
+                int(c["confirmations"]),
+                decode(Pose, c["last_pose"]) if c["last_pose"] is not None else None,
+            )
             if c is not None
             else None
         )
@@ -92,18 +120,27 @@ def from_json(doc: dict[str, Any]) -> dict[str, Any]:
         report = Report(
             verify_calls=int(r["verify_calls"]),
             unverified=int(r["unverified"]),
-            unverified_view=r.get("unverified_view"),
-            finding=r.get("finding"),
+            unverified_view=(
+                decode(VerifyResult, r["unverified_view"])
+                if r.get("unverified_view") is not None
+                else None
+            ),
+            finding=(
+                CouldNotVerify.model_validate(r["finding"])
+                if r.get("finding") is not None
+                else None
+            ),
             fault=fault,
             budget_exhausted=bool(r["budget_exhausted"]),
             alert_id=str(r["alert_id"]),
         )
         timeline = Timeline([dict(e) for e in doc["timeline"]])
         heard = _event_id(doc["heard"])
+        emergency_class = EmergencyClass.parse(str(t["emergency_class"]))
     except (KeyError, TypeError, ValueError, SchemaError) as exc:
         raise ValueError(f"{type(exc).__name__}: {exc}") from exc
     return {
-        TRIGGER: Trigger(event, str(t["emergency_class"])),
+        TRIGGER: Trigger(event, emergency_class),
         SEARCH: search,
         CANDIDATE: cand,
         REPORT: report,

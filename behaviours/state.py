@@ -20,9 +20,11 @@ so the blackboard's activity stream shows who changed what, and a reader of
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
-from interfaces.messages import AudioEvent, Pose
+import pydantic
+
+from interfaces.messages import AudioEvent, EmergencyClass, Point, Pose, VerifyResult
 
 # /sensors: middleware data, copied once per tick
 SENSORS_POSE = "/sensors/pose"
@@ -62,7 +64,7 @@ class Trigger:
     """The sound that opened the open incident."""
 
     event: AudioEvent
-    emergency_class: str
+    emergency_class: EmergencyClass
 
 
 @dataclass(frozen=True)
@@ -100,13 +102,29 @@ class Search:
 class Candidate:
     """A positive verdict waiting for confirmation from other viewpoints."""
 
-    view: dict[str, Any]  # the clearest positive verify result so far
+    view: VerifyResult  # the clearest positive verify result so far
     confirmations: int = 1
-    last_pose: dict[str, Any] | None = None  # where the latest agreeing view was taken
+    last_pose: Pose | None = None  # where the latest agreeing view was taken
 
     @property
-    def emergency_class(self) -> str:
-        return str(self.view.get("emergency_class", ""))
+    def emergency_class(self) -> EmergencyClass | None:
+        return self.view.emergency_class
+
+
+class CouldNotVerify(pydantic.BaseModel):
+    """The finding of an incident whose views could not be verified: an alert of its own
+    (``Alert.kind == "could_not_verify"``), with the best unverified view's image."""
+
+    model_config = pydantic.ConfigDict(frozen=True, extra="forbid")
+
+    emergency_class: EmergencyClass | None
+    view_room: str
+    view_point: Point
+    reasoning: str  # what the alert says: what was heard, where, and that it is unverified
+    why: str  # why it could not be verified (the verifier's failure)
+    image_jpeg_b64: str = ""
+    confidence: float = 0.0
+    kind: Literal["could_not_verify"] = "could_not_verify"
 
 
 @dataclass(frozen=True)
@@ -125,9 +143,9 @@ class Report:
     verify_calls: int = 0
     unverified: int = 0
     # The best view that could not be verified (with its image), for a "could not verify" alert.
-    unverified_view: dict[str, Any] | None = None
+    unverified_view: VerifyResult | None = None
     # A "could not verify" finding: the robot heard trouble and cannot verify it.
-    finding: dict[str, Any] | None = None
+    finding: CouldNotVerify | None = None
     fault: Fault | None = None  # the first fatal skill error
     budget_exhausted: bool = False
     alert_id: str = ""

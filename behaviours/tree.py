@@ -111,13 +111,14 @@ def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
                 # where a fallen person was seen): it replaces the candidate.
                 Weigh(
                     "Take it as the candidate",
-                    lambda c, v: Candidate(v or {}),
+                    # "Positive?" ran first: there is a view.
+                    lambda c, v: Candidate(v) if v is not None else c,
                     note=lambda c: (
                         None
                         if c is None
                         else {
                             "kind": "candidate_replaced",
-                            "reasoning": c.view.get("reasoning", ""),
+                            "reasoning": c.view.reasoning,
                         }
                     ),
                 ),
@@ -139,7 +140,7 @@ def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
                             if c is None
                             else {
                                 "kind": "candidate_rejected",
-                                "reasoning": c.view.get("reasoning", ""),
+                                "reasoning": c.view.reasoning,
                             }
                         ),
                     ),

@@ -7,11 +7,11 @@
 # for each class on the validation split (perception/models/sed.json).
 triggers:
   classes:
-    falls:
+    fall:
       labels: ["Thump, thud", "Thunk"]
       threshold: 0.5
       min_windows: 2
-    fires:
+    fire:
       # The CO alarm (temporal-four) starts the fire/CO response too.
       labels: ["Smoke detector, smoke alarm", "Fire alarm", "Carbon monoxide detector"]
       threshold: 0.5

@@ -16,7 +16,8 @@ all under ``<namespace>/<robot_id>/base/`` and JSON like every other payload:
 - ``base/info`` (a queryable): :class:`BaseInfo` — radius, speed limits, deadman.
 - liveliness token ``alive/base``.
 
-``docs/robot-driver.md`` is the guide for writing a driver.
+``docs/robot-driver.md`` is the guide for writing a driver. The four payloads are
+typed messages of :mod:`interfaces.messages` (JSON Schemas in ``docs/schemas``).
 """
 
 from __future__ import annotations
@@ -26,59 +27,29 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import ClassVar
 
 import zenoh
 
 from interfaces.keys import Keys
-from interfaces.messages import Message, SchemaError, decode, message
+from interfaces.messages import (
+    BaseInfo,
+    BaseSafety,
+    Odometry,
+    SchemaError,
+    VelocityCommand,
+    decode,
+)
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
 
-
-@message
-@dataclass
-class BaseInfo(Message):
-    SCHEMA: ClassVar[str] = "base_info/1"
-    kind: str  # "sim", or the driver's name
-    robot_radius: float
-    max_linear: float  # m/s
-    max_angular: float  # rad/s
-    deadman_s: float  # the driver stops when no command came for this long
-    odom_hz: float = 20.0
-
-
-@message
-@dataclass
-class VelocityCommand(Message):
-    SCHEMA: ClassVar[str] = "base_cmd_vel/1"
-    linear: float  # m/s, forward positive
-    angular: float  # rad/s, counter-clockwise positive
-    t: float = 0.0
-    seq: int = 0
-
-
-@message
-@dataclass
-class Odometry(Message):
-    SCHEMA: ClassVar[str] = "base_odom/1"
-    x: float
-    y: float
-    yaw: float
-    linear: float = 0.0
-    angular: float = 0.0
-    t: float = 0.0
-    seq: int = 0
-
-
-@message
-@dataclass
-class BaseSafety(Message):
-    SCHEMA: ClassVar[str] = "base_safety/1"
-    bumper: bool
-    cliff: bool
-    t: float = 0.0
-    message: str = ""
+__all__ = [
+    "BaseDriverClient",
+    "BaseInfo",
+    "BaseSafety",
+    "BaseUnavailable",
+    "Odometry",
+    "VelocityCommand",
+    "check_command",
+]
 
 
 def check_command(cmd: VelocityCommand, info: BaseInfo) -> VelocityCommand:
@@ -87,7 +58,7 @@ def check_command(cmd: VelocityCommand, info: BaseInfo) -> VelocityCommand:
         raise SchemaError("base_cmd_vel/1: speeds must be finite")
     lin = max(-info.max_linear, min(info.max_linear, cmd.linear))
     ang = max(-info.max_angular, min(info.max_angular, cmd.angular))
-    return VelocityCommand(lin, ang, cmd.t, cmd.seq)
+    return cmd.model_copy(update={"linear": lin, "angular": ang})
 
 
 class BaseUnavailable(RuntimeError):
@@ -197,9 +168,8 @@ class BaseDriverClient:
 
     def send(self, linear: float, angular: float) -> None:
         self._seq += 1
-        self._pub.put(
-            VelocityCommand(float(linear), float(angular), time.time(), self._seq).encode()
-        )
+        cmd = VelocityCommand(linear=float(linear), angular=float(angular), t=time.time())
+        self._pub.put(cmd.model_copy(update={"seq": self._seq}).encode())
 
     def stop(self) -> None:
         # A closing session cannot send: the driver's deadman stops the base then.

@@ -65,6 +65,27 @@ def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+# Control characters and Unicode line breaks, escaped so text cannot start a log line.
+_ESCAPES = {i: f"\\x{i:02x}" for i in (*range(32), 127, 0x85)} | {
+    ord("\n"): "\\n",
+    ord("\r"): "\\r",
+    ord("\t"): "\\t",
+    0x2028: "\\u2028",
+    0x2029: "\\u2029",
+}
+
+
+def clip(text: str, limit: int = 200) -> str:
+    """``text`` on one line (control characters escaped), at most about ``limit`` characters.
+
+    For untrusted text that goes into a message or a log line: a key expression or a
+    value read off the wire.
+    """
+    if len(text) > limit:
+        text = text[: limit - 1] + "…"
+    return text.translate(_ESCAPES)
+
+
 def _key(part: int | str) -> str:
     # Control characters escaped: a key must not start a new line or recolour a terminal.
     text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(part)[: KEY_CHARS + 1])

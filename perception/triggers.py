@@ -16,6 +16,7 @@ judged on its own.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -23,10 +24,15 @@ from typing import Any
 import pydantic
 from pydantic import Field
 
+from interfaces.messages import EmergencyClass
 from interfaces.validation import Document, StrictFloat, StrictInt, StrictStr, validate
 from perception.classifier import LabelScores
 
-CLASS_NAMES: tuple[str, ...] = ("falls", "fires", "distress")
+CLASS_NAMES: tuple[str, ...] = (
+    EmergencyClass.FALL,
+    EmergencyClass.FIRE,
+    EmergencyClass.DISTRESS,
+)
 
 
 class TriggerClass(Document):
@@ -41,9 +47,22 @@ class TriggerClass(Document):
     its threshold in; an isolated window counts alone."""
 
 
+def _legacy_names_in_schema(schema: dict[str, Any]) -> None:
+    # Older configs name two classes in the plural: the schema accepts those keys too.
+    props = schema.get("properties", {})
+    for old, new in (("falls", "fall"), ("fires", "fire")):
+        if new in props:
+            props[old] = {
+                "$ref": props[new]["$ref"],
+                "description": f"older name of ``{new}`` (not both)",
+            }
+
+
 class TriggerClasses(Document):
-    falls: TriggerClass = TriggerClass(labels=("Thump, thud", "Thunk"), threshold=0.5)
-    fires: TriggerClass = TriggerClass(
+    model_config = pydantic.ConfigDict(json_schema_extra=_legacy_names_in_schema)
+
+    fall: TriggerClass = TriggerClass(labels=("Thump, thud", "Thunk"), threshold=0.5)
+    fire: TriggerClass = TriggerClass(
         labels=("Smoke detector, smoke alarm", "Fire alarm", "Carbon monoxide detector"),
         threshold=0.5,
     )
@@ -54,18 +73,28 @@ class TriggerClasses(Document):
     @pydantic.model_validator(mode="before")
     @classmethod
     def _fill_from_defaults(cls, data: Any) -> Any:
-        """A class given in part (only its ``threshold``) keeps its default labels."""
+        """A class given in part (only its ``threshold``) keeps its default labels; the
+        plural names of older configs (``falls``, ``fires``) name the same classes."""
         if not isinstance(data, Mapping):
             return data
-        out = dict(data)
-        for name, given in data.items():
+        out: dict[Any, Any] = {}
+        for key, given in data.items():
+            name = key
+            if isinstance(key, str):
+                # Not a class: rejected below as an unknown key, by its own name.
+                with contextlib.suppress(ValueError):
+                    name = str(EmergencyClass.parse(key))
+            if name in out:
+                raise ValueError(f"class {name!r} given twice (as {key!r} too)")
+            out[name] = given
+        for name, given in list(out.items()):
             field = cls.model_fields.get(name) if isinstance(name, str) else None
             if field is not None and isinstance(given, Mapping):
                 out[name] = {**field.default.model_dump(), **given}
         return out
 
-    def items(self) -> list[tuple[str, TriggerClass]]:
-        return [(name, getattr(self, name)) for name in type(self).model_fields]
+    def items(self) -> list[tuple[EmergencyClass, TriggerClass]]:
+        return [(EmergencyClass(name), getattr(self, name)) for name in type(self).model_fields]
 
 
 class TriggerSettings(Document):
@@ -104,11 +133,11 @@ class TriggerRules:
 
     def __init__(self, settings: TriggerSettings | None = None) -> None:
         self.settings = settings or TriggerSettings()
-        self._last_fired: dict[str, float] = {}
+        self._last_fired: dict[EmergencyClass, float] = {}
         self._last_t = -math.inf
-        self._runs: dict[str, int] = {}
+        self._runs: dict[EmergencyClass, int] = {}
         self._need = {name: tc.min_windows for name, tc in self.settings.classes.items()}
-        self._by_label: dict[str, list[tuple[str, float]]] = {}
+        self._by_label: dict[str, list[tuple[EmergencyClass, float]]] = {}
         for name, tc in self.settings.classes.items():
             for label in tc.labels:
                 self._by_label.setdefault(label, []).append((name, tc.threshold))
@@ -119,7 +148,7 @@ class TriggerRules:
         self._runs.clear()
         self._last_t = -math.inf
 
-    def match(self, labels: LabelScores, t: float) -> tuple[str, str, float] | None:
+    def match(self, labels: LabelScores, t: float) -> tuple[EmergencyClass, str, float] | None:
         """The (emergency class, label, score) this window triggers at time ``t`` (s), or None.
 
         The best-scoring label over its class's threshold wins, once its class has
@@ -135,7 +164,7 @@ class TriggerRules:
         isolated = t - self._last_t > self.settings.max_hop_s
         self._last_t = t
         # Best label over threshold per class in this window.
-        over: dict[str, tuple[str, float]] = {}
+        over: dict[EmergencyClass, tuple[str, float]] = {}
         for label, score in labels:
             if not math.isfinite(score):
                 continue
@@ -145,7 +174,7 @@ class TriggerRules:
         for name in self._need:
             run = 1 if isolated else self._runs.get(name, 0) + 1
             self._runs[name] = run if name in over else 0
-        best: tuple[str, str, float] | None = None
+        best: tuple[EmergencyClass, str, float] | None = None
         for name, (label, score) in over.items():
             if not isolated and self._runs[name] < self._need[name]:
                 continue
@@ -160,8 +189,12 @@ class TriggerRules:
 
     def labels_for(self, emergency_class: str) -> tuple[str, ...]:
         """The labels configured for one class (ValueError for an unknown class)."""
+        try:
+            wanted: EmergencyClass | None = EmergencyClass.parse(emergency_class)
+        except ValueError:
+            wanted = None
         for name, tc in self.settings.classes.items():
-            if name == emergency_class:
+            if name == wanted:
                 return tc.labels
         raise ValueError(f"unknown emergency class {emergency_class!r}; use {CLASS_NAMES}")
 

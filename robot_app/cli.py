@@ -18,6 +18,7 @@
     home-emergency train ppo|ffo --out DIR           train a learned baseline
     home-emergency eval audio                        sound-event detection figures
     home-emergency config check|reference|schemas    validate the config; document the formats
+    home-emergency schemas [--check]                 the Zenoh payloads' JSON Schemas
 
 User errors (a bad config, scene or episode file, an endpoint that does not
 answer) print one line, ``home-emergency: error: …``, naming the file and
@@ -173,6 +174,25 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return eval_audio.main(args.rest)
 
 
+def cmd_schemas(args: argparse.Namespace) -> int:
+    from interfaces import schemas
+
+    if args.check:
+        stale = schemas.stale(args.out)
+        if stale:
+            print(
+                f"home-emergency: {args.out}: out of date: {', '.join(stale)} "
+                f"(run: home-emergency schemas --out {args.out})",
+                file=sys.stderr,
+            )
+            return 1
+        print(f"{args.out}: {len(schemas.documents())} schemas up to date")
+        return 0
+    paths = schemas.write(args.out)
+    print(f"wrote {len(paths)} JSON Schemas to {args.out}")
+    return 0
+
+
 def cmd_config(args: argparse.Namespace) -> int:
     from robot_app import reference
 
@@ -201,6 +221,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "replay": ("play an MCAP recording back onto Zenoh", False),
     "explore": ("build the P-DSG by exploring a home", True),
     "config": ("check the config; print its reference; write the file formats' JSON Schemas", True),
+    "schemas": ("write (or --check) the JSON Schemas of every Zenoh payload", False),
     "routine": ("the person's learned routine", True),
     "forget": ("delete the learned routine and acknowledged alerts (with images)", True),
     "sweep": ("a grid of benchmark runs (agents, presets, noise, seeds) into one table", True),
@@ -331,6 +352,16 @@ def _add_config(c: argparse.ArgumentParser) -> None:
     c.set_defaults(func=cmd_config)
 
 
+def _add_schemas(sc: argparse.ArgumentParser) -> None:
+    sc.add_argument(
+        "--out", type=Path, default=Path("docs/schemas"), help="directory (default docs/schemas)"
+    )
+    sc.add_argument(
+        "--check", action="store_true", help="only check the files there are up to date"
+    )
+    sc.set_defaults(func=cmd_schemas)
+
+
 def _add_sweep(sw: argparse.ArgumentParser) -> None:
     sw.add_argument("file", type=Path, help="sweep file (YAML)")
     sw.add_argument("--out", type=Path, default=None, help="results folder (overrides the file's)")
@@ -345,6 +376,7 @@ def _add_train(tr: argparse.ArgumentParser) -> None:
 
 
 _BUILDERS = {
+    "schemas": _add_schemas,
     "sweep": _add_sweep,
     "train": _add_train,
     "config": _add_config,

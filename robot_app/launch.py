@@ -10,12 +10,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import logging
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 
@@ -23,7 +22,18 @@ from behaviours.context import TreeContext
 from interfaces.action import ActionServer
 from interfaces.backend import Backend, ZenohBackend
 from interfaces.keys import Keys
-from interfaces.messages import AlertAck, BackendInfo, Health, Outcome
+from interfaces.messages import (
+    ALERT,
+    EXPLORE,
+    LISTEN,
+    NAVIGATE,
+    SCAN,
+    VERIFY,
+    AlertAck,
+    BackendInfo,
+    Health,
+    Outcome,
+)
 from interfaces.security import AlertSigner
 from interfaces.session import JSON, Security, ZenohSettings, open_session, security_of
 from perception.classifier import load_classifier
@@ -35,10 +45,10 @@ from sim_backend.episode import Episode
 from sim_backend.scene import Scene
 from sim_backend.server import SimBackendServer
 from sim_backend.world import SimSettings, SimWorld
-from skills.alert import AlertSkill, Outbox, validate_alert
-from skills.navigate import NavigateSkill, validate_navigate
+from skills.alert import AlertSkill, Outbox
+from skills.navigate import NavigateSkill
 from skills.robot_backend import RobotBackend
-from skills.scan import ScanSkill, validate_scan
+from skills.scan import ScanSkill
 from skills.verify import SimVerifier, VerifySkill, VlmVerifier
 from world_model.home_map import load_home_map_or_backup
 from world_model.inference import SourceInference
@@ -169,10 +179,8 @@ def start_skills(
         follower=follower,
     )
     stack.navigate = navigate
-    stack.parts.append(ActionServer(s, k, "navigate", navigate.execute, validate_navigate))
-    stack.parts.append(
-        ActionServer(s, k, "scan", ScanSkill(backend, follower).execute, validate_scan)
-    )
+    stack.parts.append(ActionServer(s, k, NAVIGATE, navigate.execute))
+    stack.parts.append(ActionServer(s, k, SCAN, ScanSkill(backend, follower).execute))
     if cfg.verify.backend == "vlm" or follower is not None:
         from perception.vlm import VlmClient
 
@@ -180,9 +188,7 @@ def start_skills(
     else:
         verifier = SimVerifier(s, k, cfg.verify.timeout_s)
     stack.parts.append(
-        ActionServer(
-            s, k, "verify", VerifySkill(backend, verifier, cfg.alert.include_image).execute
-        )
+        ActionServer(s, k, VERIFY, VerifySkill(backend, verifier, cfg.alert.include_image).execute)
     )
     outbox_path = (
         ":memory:" if state_dir is None else Path(state_dir).expanduser() / "alerts.sqlite"
@@ -213,9 +219,9 @@ def start_skills(
         forwarder = from_config(cfg.integrations, k.robot_id, outbox, publish_ack)
         if forwarder is not None:
             stack.parts.append(forwarder)
-    stack.parts.append(ActionServer(s, k, "alert", alert.execute, validate_alert))
+    stack.parts.append(ActionServer(s, k, ALERT, alert.execute))
     from robot_app import explore as explore_cmd
-    from skills.explore import ExploreSkill, validate_explore
+    from skills.explore import ExploreSkill
 
     graph_path = explore_graph_path
     if graph_path is None and state_dir is not None:
@@ -223,7 +229,7 @@ def start_skills(
     settings = explore_settings or explore_cmd.explore_settings(cfg)
     # Exploring needs a semantic view: the simulator's; on a robot the goal fails saying so.
     explore = ExploreSkill(backend, navigate, settings, traits, graph_path)  # type: ignore[arg-type]
-    stack.parts.append(ActionServer(s, k, "explore", explore.execute, validate_explore))
+    stack.parts.append(ActionServer(s, k, EXPLORE, explore.execute))
 
 
 def trigger_settings(cfg: AppConfig) -> TriggerSettings:
@@ -246,7 +252,7 @@ def start_perception(stack: Stack, cfg: AppConfig, mode: str = "step") -> Listen
     backend = ZenohBackend(s, k) if mode == "step" else None
     listen = ListenSkill(s, k, pipeline, backend, mode)
     stack.parts.append(listen)
-    stack.parts.append(ActionServer(s, k, "listen", listen.execute))
+    stack.parts.append(ActionServer(s, k, LISTEN, listen.execute))
     return listen
 
 
@@ -347,10 +353,6 @@ def run_episode(
     return EpisodeRun(outcome, world, incident, ticks, time.perf_counter() - t0)
 
 
-def temp_state_dir() -> Path:
-    return Path(tempfile.mkdtemp(prefix="home-emergency-"))
-
-
 # --- the robot composition: a real base and real sensors, no simulator ----------------
 
 
@@ -359,7 +361,7 @@ class Problem:
     """A missing piece: one line for the log and a health state for the network."""
 
     component: str
-    state: str  # "degraded" or "dead" (a microphone: "deaf")
+    state: Literal["ok", "degraded", "dead", "deaf"]  # a microphone: "deaf"; "ok": back
     message: str
     # False when the component reports its own health (the microphone does, and recovers).
     publish: bool = True
@@ -370,7 +372,7 @@ def publish_problems(stack: Stack, problems: list[Problem]) -> None:
     for p in problems:
         if not p.publish:
             continue
-        health = Health(p.component, p.state, time.time(), p.message)  # type: ignore[arg-type]
+        health = Health(component=p.component, state=p.state, t=time.time(), message=p.message)
         stack.session.put(stack.keys.health(p.component), health.encode())
 
 

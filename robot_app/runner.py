@@ -149,15 +149,15 @@ class TreeRunner:
     def publish_snapshot(self, tick: int) -> None:
         statuses = {b.name: b.status.value for b in self.root.iterate()}
         snap = TreeSnapshot(
-            tick,
-            time.time(),
-            py_trees.display.unicode_tree(
+            tick=tick,
+            t=time.time(),
+            ascii=py_trees.display.unicode_tree(
                 self.root,
                 show_status=True,
                 visited=self.snapshot.visited,
                 previously_visited=self.snapshot.previously_visited,
             ),
-            statuses,
+            statuses=statuses,
         )
         try:
             self._snapshot_pub.put(snap.encode())

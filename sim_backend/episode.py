@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import pydantic
-from pydantic import AfterValidator, Field
+from pydantic import AfterValidator, BeforeValidator, Field
 
 from interfaces.documents import iter_json_lines
+from interfaces.messages import EmergencyClass
 from interfaces.validation import (
     Document,
     DocumentError,
@@ -34,7 +35,6 @@ from sim_backend.sound_sources import SOURCE_KINDS as SOUND_NAMES
 EPISODE_FORMAT = "homeemergency-episode"
 EPISODE_VERSION = 1
 
-EmergencyClass = Literal["falls", "fires"]
 SourceKind = Literal["person", "box", "suitcase", "fire", "alarm"]
 AudioPattern = Literal["aperiodic", "periodic", "semi_periodic"]
 
@@ -89,7 +89,7 @@ class Episode:
     start: tuple[float, float, float]
     hour: float
     heatmap: dict[str, float]
-    emergency_class: str
+    emergency_class: EmergencyClass
     positive: bool
     source: Source
     audio: AudioSpec
@@ -125,6 +125,23 @@ def _sound(name: str) -> str:
             f"unknown sound {excerpt(name)} (expected one of: {', '.join(SOUND_NAMES)})"
         )
     return name
+
+
+def _episode_class(value: Any) -> Any:
+    # Files written before the one vocabulary say "falls"/"fires": the same classes.
+    if isinstance(value, str):
+        try:
+            return str(EmergencyClass.parse(value))
+        except ValueError:
+            pass  # the Literal below names what is expected
+    return value
+
+
+EpisodeClass = Annotated[
+    Literal["fall", "fire"],
+    BeforeValidator(_episode_class),
+    Field(json_schema_extra={"enum": ["fall", "fire", "falls", "fires"]}),
+]
 
 
 SoundName = Annotated[
@@ -179,7 +196,8 @@ class EpisodeFile(Document):
         min_length=1, max_length=10_000
     )
     """The (noisy) activity heatmap the agent is given: room → weight."""
-    emergency_class: Literal["falls", "fires"]
+    emergency_class: EpisodeClass
+    """``fall`` or ``fire`` (``falls``/``fires`` in older files)."""
     positive: StrictBool
     source: SourceDoc
     audio: AudioDoc
@@ -218,7 +236,7 @@ class EpisodeFile(Document):
             self.start,
             self.hour,
             dict(self.heatmap),
-            self.emergency_class,
+            EmergencyClass(self.emergency_class),
             self.positive,
             Source(src.kind, src.room, src.position, src.size, src.height, src.yaw, src.object_id),
             AudioSpec(

@@ -71,7 +71,7 @@ class KinematicBase:
         )
         self.dropped = DropCounter()
         self._lock = threading.Lock()
-        self._cmd = VelocityCommand(0.0, 0.0)
+        self._cmd = VelocityCommand(linear=0.0, angular=0.0)
         self._cmd_at = -math.inf
         self._v = 0.0
         self._w = 0.0
@@ -131,7 +131,10 @@ class KinematicBase:
             if changed or now - last_safety >= 1.0:
                 self._safety_pub.put(
                     BaseSafety(
-                        self.bumper, False, time.time(), "contact" if self.bumper else ""
+                        bumper=self.bumper,
+                        cliff=False,
+                        t=time.time(),
+                        message="contact" if self.bumper else "",
                     ).encode()
                 )
                 last_safety = now
@@ -176,7 +179,15 @@ class KinematicBase:
         w = self.world
         with self._lock:
             self._seq += 1
-            odom = Odometry(w.x, w.y, w.yaw, self._v, self._w, time.time(), self._seq)
+            odom = Odometry(
+                x=w.x,
+                y=w.y,
+                yaw=w.yaw,
+                linear=self._v,
+                angular=self._w,
+                t=time.time(),
+                seq=self._seq,
+            )
         with contextlib.suppress(zenoh.ZError):  # closing
             self._odom_pub.put(odom.encode())
 

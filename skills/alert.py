@@ -21,9 +21,10 @@ import zenoh
 
 from interfaces.action import GoalContext, SkillFailure
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AlertAck, ErrorCode, SkillGoal, decode
+from interfaces.messages import Alert, AlertAck, AlertGoal, AlertResult, ErrorCode, decode
 from interfaces.security import AlertSigner
 from interfaces.session import JSON, DropCounter, payload_bytes, safe_handler, undeclare
+from interfaces.validation import clip
 
 log = logging.getLogger(__name__)
 
@@ -214,16 +215,6 @@ class Outbox:
             self._db.close()
 
 
-def validate_alert(goal: SkillGoal) -> str | None:
-    for key in ("emergency_class", "room"):
-        if not isinstance(goal.params.get(key), str) or not goal.params[key]:
-            return f"params.{key}: expected a non-empty string"
-    pos = goal.params.get("position")
-    if not (isinstance(pos, list) and len(pos) == 2):
-        return "params.position: expected [x, y]"
-    return None
-
-
 class AlertSkill:
     """Raises alerts (signed when ``signer`` is given) and takes acknowledgements.
 
@@ -262,12 +253,12 @@ class AlertSkill:
 
     def _on_ack(self, ack: AlertAck) -> None:
         if self.outbox.ack(ack.alert_id, ack.by, self.ack_role):
-            # repr(): a claimed name is not trusted to be one printable line
+            # A claimed name is not trusted to be one printable line: escaped, clipped.
             log.info(
-                "alert %r acknowledged by %s (claims %r)",
-                ack.alert_id[:64],
+                "alert %s acknowledged by %s (claims %r)",
+                ack.alert_id,
                 self.ack_role or "an unauthenticated peer",
-                ack.by[:64],
+                clip(ack.by, 64),
             )
 
     def _put(self, alert: Alert) -> None:
@@ -291,20 +282,19 @@ class AlertSkill:
                 log.warning("alert resend failed: %s", exc)
             self._stop.wait(self.resend_s)
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
-        p = goal.params
+    def execute(self, goal: AlertGoal, ctx: GoalContext) -> AlertResult:
         alert = Alert(
-            alert_id=str(p.get("alert_id") or uuid.uuid4().hex[:16]),
+            alert_id=goal.alert_id or uuid.uuid4().hex[:16],
             robot_id=self.keys.robot_id,
-            emergency_class=p["emergency_class"],
-            room=p["room"],
-            position=(float(p["position"][0]), float(p["position"][1])),
-            confidence=float(p.get("confidence", 0.0)),
-            reasoning=str(p.get("reasoning", "")),
+            emergency_class=goal.emergency_class,
+            room=goal.room,
+            position=goal.position,
+            confidence=goal.confidence,
+            reasoning=goal.reasoning,
             t=time.time(),
-            image_jpeg_b64=str(p.get("image_jpeg_b64", "")),
-            trigger_label=str(p.get("trigger_label", "")),
-            kind="could_not_verify" if p.get("kind") == "could_not_verify" else "emergency",
+            image_jpeg_b64=goal.image_jpeg_b64,
+            trigger_label=goal.trigger_label,
+            kind=goal.kind,
         )
         try:
             self.outbox.add(alert)
@@ -315,7 +305,7 @@ class AlertSkill:
                 ErrorCode.DELIVERY_FAILED, f"alert published but not stored: {exc}"
             ) from exc
         self._send(alert)
-        return {"alert_id": alert.alert_id}
+        return AlertResult(alert_id=alert.alert_id)
 
     def close(self) -> None:
         self._stop.set()

@@ -154,7 +154,6 @@ class PathFollower:
             raise SkillFailure(
                 ErrorCode.COLLISION if safety.bumper else ErrorCode.BLOCKED,
                 f"{what}{': ' + safety.message if safety.message else ''}",
-                {"pose": {"x": odom.x, "y": odom.y, "yaw": odom.yaw}},
             )
 
     def follow(
@@ -192,7 +191,6 @@ class PathFollower:
                     raise SkillFailure(
                         ErrorCode.BLOCKED,
                         f"no progress for {s.stall_s:.0f} s, {left:.2f} m from the goal",
-                        {"pose": {"x": odom.x, "y": odom.y, "yaw": odom.yaw}},
                     )
                 v, w = pure_pursuit((odom.x, odom.y, odom.yaw), path, s)
                 if grid is not None and v > 0:
@@ -204,7 +202,6 @@ class PathFollower:
                         raise SkillFailure(
                             ErrorCode.BLOCKED,
                             "the way ahead is not clear on the map",
-                            {"pose": {"x": odom.x, "y": odom.y, "yaw": odom.yaw}},
                         )
                 self.base.send(v, w)
                 nxt = self.base.wait_newer(odom.seq, period * 4)

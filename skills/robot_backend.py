@@ -21,7 +21,6 @@ import contextlib
 import math
 import threading
 import time
-from dataclasses import replace
 
 import zenoh
 
@@ -29,7 +28,15 @@ from interfaces.action import SkillFailure
 from interfaces.backend import BackendError
 from interfaces.base_driver import BaseDriverClient, BaseUnavailable, Odometry
 from interfaces.keys import Keys
-from interfaces.messages import BackendInfo, ImageHeader, Pose, SemanticFrame, StepReply, decode
+from interfaces.messages import (
+    BackendInfo,
+    ErrorCode,
+    ImageHeader,
+    Pose,
+    SemanticFrame,
+    StepReply,
+    decode,
+)
 from interfaces.session import JSON, DropCounter, attachment_bytes, payload_bytes, undeclare
 from skills.path_follower import FollowerSettings, PathFollower
 
@@ -80,7 +87,8 @@ class RobotBackend:
             return
         self._pose_at = now
         with contextlib.suppress(zenoh.ZError):  # closing
-            self._pose_pub.put(Pose(odom.x, odom.y, odom.yaw, odom.t, self.steps).encode())
+            pose = Pose(x=odom.x, y=odom.y, yaw=odom.yaw, t=odom.t, step=self.steps)
+            self._pose_pub.put(pose.encode())
 
     def _on_frame(self, sample: zenoh.Sample) -> None:
         att = attachment_bytes(sample)
@@ -100,12 +108,13 @@ class RobotBackend:
                 radius = self.base.info().robot_radius
             except BaseUnavailable as exc:
                 raise BackendError(str(exc)) from exc
-            self._info = replace(
-                self._home,
-                kind="robot",
-                robot_radius=max(radius, self._home.robot_radius),
-                step_budget=NO_BUDGET,
-                hour=_hour_now(),
+            self._info = self._home.model_copy(
+                update={
+                    "kind": "robot",
+                    "robot_radius": max(radius, self._home.robot_radius),
+                    "step_budget": NO_BUDGET,
+                    "hour": _hour_now(),
+                }
             )
         return self._info
 
@@ -114,7 +123,7 @@ class RobotBackend:
             odom = self.base.odom()
         except BaseUnavailable as exc:
             raise BackendError(str(exc)) from exc
-        return Pose(odom.x, odom.y, odom.yaw, odom.t, self.steps)
+        return Pose(x=odom.x, y=odom.y, yaw=odom.yaw, t=odom.t, step=self.steps)
 
     def capture(self) -> tuple[bytes, ImageHeader]:
         with self._lock:
@@ -137,7 +146,7 @@ class RobotBackend:
         info = self.info()
         ctx = _NoCancel()
         collided = False
-        error = ""
+        error: ErrorCode | None = None
         try:
             if action in ("turn_left", "turn_right"):
                 sign = 1.0 if action == "turn_left" else -1.0
@@ -150,15 +159,21 @@ class RobotBackend:
                 )
                 self.follower.follow([(o.x, o.y), end], ctx)
             else:
-                error = "BAD_ACTION"
+                error = ErrorCode.BAD_ACTION
         except SkillFailure as exc:
-            collided = exc.code == "COLLISION"
-            error = "" if collided else "BACKEND_ERROR"
+            collided = exc.code == ErrorCode.COLLISION
+            error = None if collided else ErrorCode.BACKEND_ERROR
         except BaseUnavailable:
-            error = "BACKEND_ERROR"
-        if not error:
+            error = ErrorCode.BACKEND_ERROR
+        if error is None:
             self.steps += 1
-        return StepReply(self.pose(), collided, self.steps, NO_BUDGET, error)
+        return StepReply(
+            pose=self.pose(),
+            collided=collided,
+            steps_used=self.steps,
+            budget=NO_BUDGET,
+            error=error,
+        )
 
     def close(self) -> None:
         if self._on_odom in self.base.listeners:

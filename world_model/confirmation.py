@@ -41,7 +41,7 @@ class ConfirmationPolicy:
         """How far to drive straight ahead towards what was seen (m)."""
         return max(0.0, min(self.approach_step_m, math.dist(robot, seen) - self.stop_short_m))
 
-    def agrees(self, candidate_class: str, view_class: str) -> bool:
+    def agrees(self, candidate_class: str | None, view_class: str | None) -> bool:
         """Only views that saw the same kind of emergency confirm each other."""
         return candidate_class == view_class
 

@@ -22,7 +22,16 @@ import time
 import zenoh
 
 from interfaces.keys import Keys
-from interfaces.messages import Observation, SkillResult, decode
+from interfaces.messages import (
+    VERIFY,
+    EmergencyClass,
+    Observation,
+    SkillResult,
+    VerifyOutcome,
+    VerifyResult,
+    decode,
+    result_type,
+)
 from interfaces.session import DropCounter, payload_bytes, safe_handler, undeclare
 from world_model.routine import RoutineModel
 
@@ -31,11 +40,11 @@ log = logging.getLogger(__name__)
 _PERSON = re.compile(r"\b(person|people|man|woman|someone|somebody|child|human)\b", re.I)
 
 
-def saw_person(data: dict[str, object]) -> bool:
+def saw_person(data: VerifyResult) -> bool:
     """Whether a verify result says a person is in view."""
-    if data.get("outcome") == "emergency" and data.get("emergency_class") == "falls":
+    if data.outcome == VerifyOutcome.EMERGENCY and data.emergency_class == EmergencyClass.FALL:
         return True
-    return bool(_PERSON.search(str(data.get("reasoning", ""))))
+    return bool(_PERSON.search(data.reasoning))
 
 
 class RoutineRecorder:
@@ -53,7 +62,7 @@ class RoutineRecorder:
         self._sub = session.declare_subscriber(
             keys.skill_result("verify"),
             safe_handler(
-                lambda s: decode(SkillResult, payload_bytes(s)),
+                lambda s: decode(result_type(VERIFY.result), payload_bytes(s)),
                 self._on_verify,
                 "routine recorder",
                 self.dropped,
@@ -63,9 +72,11 @@ class RoutineRecorder:
         self._thread = threading.Thread(target=self._retention_loop, daemon=True)
         self._thread.start()
 
-    def _on_verify(self, result: SkillResult) -> None:
-        room = result.data.get("view_room")
-        if not isinstance(room, str) or room not in self.routine.room_ids:
+    def _on_verify(self, result: SkillResult[VerifyResult]) -> None:
+        if result.data is None:
+            return
+        room = result.data.view_room
+        if room is None or room not in self.routine.room_ids:
             return
         if saw_person(result.data):
             self.routine.record_sighting(time.time(), room)

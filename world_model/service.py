@@ -38,12 +38,14 @@ from interfaces.messages import (
 from interfaces.session import (
     JSON,
     DropCounter,
+    RateLimitedLog,
     declare_queryable,
     on_zenoh_thread,
     payload_bytes,
     safe_handler,
     undeclare,
 )
+from interfaces.validation import clip, excerpt
 from world_model.inference import AudioObservation, SourceInference
 
 log = logging.getLogger(__name__)
@@ -67,6 +69,7 @@ class WorldModelService:
         self.inference = inference
         self.mode = mode
         self.dropped = DropCounter()
+        self._log = RateLimitedLog(log)
         self._lock = threading.Lock()
         self._robot: tuple[float, float] | None = None
         self._audio: deque[AudioEvent] = deque(maxlen=AUDIO_KEPT)
@@ -176,7 +179,7 @@ class WorldModelService:
                     self._observe_audio(ev)
             elif req.op == "observe":
                 if req.observation is None:
-                    raise SchemaError("world_request/1.observation: required for observe")
+                    raise SchemaError("world_request/1: observation: required for observe")
                 self._apply(req.observation)
             msg = self.posterior_message()
         if changed and self._watched():
@@ -209,12 +212,12 @@ class WorldModelService:
 
     def _apply(self, obs: Observation) -> None:
         if obs.room not in self.inference.room_ids:
-            raise SchemaError(f"world_observation/1.room: unknown room {obs.room!r}")
+            raise SchemaError(f"world_observation/1: room: unknown room {excerpt(obs.room)}")
         if self._on_observation_hook is not None:
             try:
                 self._on_observation_hook(obs)
             except Exception as exc:  # recording must not change the response
-                log.warning("world model: observation not recorded: %s", exc)
+                log.warning("world model: observation not recorded: %s", clip(str(exc)))
         if obs.kind == "room_checked":
             self.inference.room_checked(obs.room, obs.coverage, self._robot)
         elif obs.kind == "room_unreachable":
@@ -234,7 +237,7 @@ class WorldModelService:
         except SchemaError as exc:
             self.dropped.add(str(exc))
             query.reply_err(str(exc).encode())
-            log.warning("world model: bad request: %s", exc)
+            self._log.warning("world model: bad request", str(exc))
             return
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 
@@ -245,7 +248,7 @@ class WorldModelService:
                 msg = self.posterior_message() if self._watched() else None
         except SchemaError as exc:
             self.dropped.add(str(exc))
-            log.warning("world model: dropped observation: %s", exc)
+            self._log.warning("world model: dropped observation", str(exc))
             return
         self._publish(msg)
 

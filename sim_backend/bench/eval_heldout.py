@@ -48,11 +48,11 @@ SNRS = (0.0, 10.0, 20.0)
 RT60S = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 # Evaluated class -> the emergency class it must trigger.
 TARGET = {
-    "impact": "falls",
+    "impact": "fall",
     "scream": "distress",
     "call_for_help": "distress",
-    "smoke_alarm": "fires",
-    "co_alarm": "fires",
+    "smoke_alarm": "fire",
+    "co_alarm": "fire",
     "glass": None,  # reported, not an emergency on its own
 }
 TEST_VOICES = ("en+f5", "en+m1", "en-gb", "en+f1", "en+m4")
@@ -83,7 +83,7 @@ def _stream_triggers(
     clf: SoundClassifier, rules: TriggerRules, audio: F32, t0: float
 ) -> list[tuple[float, str, str]]:
     """(time, class, label) of every trigger over a stream at a 1 s hop."""
-    out = []
+    out: list[tuple[float, str, str]] = []
     for s in range(0, max(1, audio.size - WIN + 1), RATE):
         labels = clf.classify(audio[s : s + WIN, None], RATE)
         m = rules.match(labels, t0 + (s + WIN) / RATE)
@@ -292,15 +292,15 @@ def _report(
         "backend": name,
         "negative_hours": round(total_h, 3),
         "false_triggers_per_hour": {
-            "falls+distress": round((per_class["falls"] + per_class["distress"]) / total_h, 3),
-            "fires": round(per_class["fires"] / total_h, 3),
+            "fall+distress": round((per_class["fall"] + per_class["distress"]) / total_h, 3),
+            "fire": round(per_class["fire"] / total_h, 3),
             **{c: round(n / total_h, 3) for c, n in per_class.items()},
         },
         "false_triggers_by_source": {s: {"hours": round(hours[s], 3), **fa[s]} for s in sorted(fa)},
         "recall_at_10dB_or_more": headline,
         "recall_cells": cells,
         "glass_triggers": {
-            c: sum(c in r["triggered"] for r in glass_hits) for c in ("falls", "distress", "fires")
+            c: sum(c in r["triggered"] for r in glass_hits) for c in ("fall", "distress", "fire")
         },
         "ms_per_window_one_core": round(ms, 2),
         "positives": len(rows),
@@ -309,8 +309,8 @@ def _report(
         f"# eval audio: backend `{name}`",
         "",
         f"Negatives: {total_h:.2f} h of everyday audio; false triggers per hour: "
-        f"falls+distress {report['false_triggers_per_hour']['falls+distress']:.2f}, "
-        f"fires {report['false_triggers_per_hour']['fires']:.2f}.",
+        f"fall+distress {report['false_triggers_per_hour']['fall+distress']:.2f}, "
+        f"fires {report['false_triggers_per_hour']['fire']:.2f}.",
         "",
         "| class | recall (SNR >= 10 dB; alarms RT60 <= 0.8 s) |",
         "|---|---|",
@@ -340,8 +340,8 @@ def _report(
     ]
     for s in sorted(fa):
         md.append(
-            f"| {s} | {hours[s]:.2f} | {fa[s].get('falls', 0)} | "
-            f"{fa[s].get('distress', 0)} | {fa[s].get('fires', 0)} |"
+            f"| {s} | {hours[s]:.2f} | {fa[s].get('fall', 0)} | "
+            f"{fa[s].get('distress', 0)} | {fa[s].get('fire', 0)} |"
         )
     md += ["", f"Always-on path: {ms:.1f} ms CPU per 4 s window."]
     if args.out is not None:
@@ -395,7 +395,7 @@ def _pictures(
     names = sorted(src)
     fig, ax = plt.subplots(figsize=(7, 0.4 * len(names) + 1.5))
     left = np.zeros(len(names))
-    for c, colour in (("falls", "tab:orange"), ("distress", "tab:red"), ("fires", "tab:blue")):
+    for c, colour in (("fall", "tab:orange"), ("distress", "tab:red"), ("fire", "tab:blue")):
         v = np.array([src[n].get(c, 0) / max(src[n]["hours"], 1e-9) for n in names])
         ax.barh(names, v, left=left, color=colour, label=c)
         left += v

@@ -230,8 +230,10 @@ def run_pair(
     found = getattr(incident, "found", None)
     if found is None:
         found = getattr(getattr(incident, "report", None), "finding", None)
-    found = found if isinstance(found, dict) else {}
-    point = found.get("view_point")
+    # A typed record (VerifyResult, CouldNotVerify) or a plain dict: both name the point.
+    point = (
+        found.get("view_point") if isinstance(found, dict) else getattr(found, "view_point", None)
+    )
     result = result_from_world(
         w,
         "ours",

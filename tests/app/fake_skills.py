@@ -25,11 +25,18 @@ from behaviours.settings import TreeSettings
 from interfaces.action import ActionServer, GoalContext, SkillFailure
 from interfaces.keys import Keys
 from interfaces.messages import (
+    ALERT,
+    LISTEN,
+    NAVIGATE,
+    SCAN,
+    VERIFY,
     AudioEvent,
+    EmergencyClass,
+    Message,
     Outcome,
     Pose,
     Posterior,
-    SkillGoal,
+    SkillSpec,
     WorldRequest,
     decode,
 )
@@ -48,16 +55,16 @@ SETTINGS = TreeSettings(
 )
 
 
-def sound(seq: int, label: str = "Thump, thud", eclass: str = "falls") -> AudioEvent:
+def sound(seq: int, label: str = "Thump, thud", eclass: str = "fall") -> AudioEvent:
     return AudioEvent(
         label=label,
         score=0.9,
-        emergency_class=eclass,
+        emergency_class=EmergencyClass.parse(eclass),
         t=float(seq),
         window_start=float(seq) - 4.0,
         direction=0.5,
         direction_sigma=0.2,
-        robot_pose=Pose(0.0, 0.0, 0.0, step=seq),
+        robot_pose=Pose(x=0.0, y=0.0, yaw=0.0, step=seq),
         seq=seq,
     )
 
@@ -75,7 +82,14 @@ def seen(eclass: str = "fall", room: str = "office", confidence: float = 0.9) ->
     }
 
 
-NOTHING: dict[str, Any] = {"outcome": "no_emergency", "reasoning": "nothing"}
+NOTHING: dict[str, Any] = {
+    "outcome": "no_emergency",
+    "reasoning": "nothing",
+    "view_point": [3.0, 0.0],
+    "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+}
+
+SPECS: dict[str, SkillSpec[Any, Any]] = {s.name: s for s in (LISTEN, NAVIGATE, SCAN, VERIFY, ALERT)}
 
 
 @dataclass
@@ -94,8 +108,8 @@ class ScriptedSkills:
 
     DEFAULTS: dict[str, Reply] = {
         "listen": {"event": None},
-        "navigate": {"arrived": True, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}},
-        "scan": {},
+        "navigate": {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}},
+        "scan": {"turns": 1},
         "verify": NOTHING,
         "alert": {"alert_id": "alert-1"},
     }
@@ -114,12 +128,17 @@ class ScriptedSkills:
         self._lock = threading.Lock()
         self._event_pub = session.declare_publisher(keys.audio_event, encoding=JSON)
         self._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
-        self.servers = {s: ActionServer(session, keys, s, self._handler(s)) for s in self.DEFAULTS}
+        self.servers = {
+            s: ActionServer(session, keys, SPECS[s], self._handler(s)) for s in self.DEFAULTS
+        }
 
-    def _handler(self, skill: str) -> Callable[[SkillGoal, GoalContext], dict[str, Any]]:
-        def execute(goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def _handler(self, skill: str) -> Callable[[Message, GoalContext], Message]:
+        result_type = SPECS[skill].result
+
+        def execute(goal: Message, ctx: GoalContext) -> Message:
             with self._lock:
-                self.sent.append(Sent(skill, dict(goal.params)))
+                # Recorded as the wire sees it (JSON), so tests read plain values.
+                self.sent.append(Sent(skill, goal.model_dump(mode="json", exclude={"schema_"})))
                 reply = self.script[skill].pop(0) if self.script[skill] else self.DEFAULTS[skill]
                 self.step += 1
                 step = self.step
@@ -136,14 +155,18 @@ class ScriptedSkills:
                     self.cancelled.append(skill)
                 raise
             # Like a backend: the pose after the step, then (perception) the sound heard.
-            self._pose_pub.put(Pose(0.0, 0.0, 0.0, step=step).encode())
+            self._pose_pub.put(Pose(x=0.0, y=0.0, yaw=0.0, step=step).encode())
             if isinstance(reply, SkillFailure):
                 raise reply
             event = reply.get("event")
             if isinstance(event, AudioEvent):
                 self._event_pub.put(event.encode())
-                reply = {**reply, "event": event.to_dict()}
-            return reply
+                reply = {**reply, "event": event.model_dump(mode="json")}
+            default = self.DEFAULTS[skill]
+            # A scripted reply names what it changes; the rest is the skill's default.
+            base = default if isinstance(default, dict) else {}
+            result: Message = result_type.model_validate({**base, **reply}, strict=False)
+            return result
 
         return execute
 

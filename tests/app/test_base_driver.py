@@ -14,7 +14,7 @@ from interfaces.action import SkillFailure
 from interfaces.backend import ZenohBackend
 from interfaces.base_driver import BaseDriverClient
 from interfaces.keys import Keys
-from interfaces.messages import SkillGoal
+from interfaces.messages import NavigateGoal, NavigateResult, ScanGoal
 from robot_app.explore import exploration_episode
 from sim_backend.kinematic_base import KinematicBase
 from sim_backend.scene import Scene
@@ -79,22 +79,21 @@ def test_navigate_follows_its_path_through_the_continuous_base(
     world, base, backend = robot
     nav = NavigateSkill(backend, follower=backend.follower)
     target = open_spot(backend, "office")
-    goal = SkillGoal("g1", "navigate", time.time() + 120, {"target": list(target)})
+    goal = NavigateGoal(target=target, max_steps=12)
     t0 = time.monotonic()
-    result = {"arrived": False}
+    result = None
     for _ in range(20):  # legs, as the tree drives them
-        goal.params["max_steps"] = 12
         result = nav.execute(goal, _Ctx())  # type: ignore[arg-type]
-        if result["arrived"]:
+        if result.arrived:
             break
-    assert result["arrived"], result
+    assert result is not None and result.arrived, result
     assert math.dist((world.x, world.y), target) < 0.5
     assert base.bumps == 0
     assert time.monotonic() - t0 < 90
     # A 90° scan turns the robot by 90° (closed-loop on odometry).
     yaw0 = world.yaw
     ScanSkill(backend, backend.follower).execute(
-        SkillGoal("g2", "scan", time.time() + 30, {"degrees": 90}),
+        ScanGoal(degrees=90),
         _Ctx(),  # type: ignore[arg-type]
     )
     assert abs(math.degrees(math.remainder(world.yaw - yaw0, 2 * math.pi)) - 90) < 4
@@ -137,3 +136,11 @@ def test_driving_into_a_wall_presses_the_bumper_and_forward_is_refused(
     with pytest.raises(SkillFailure) as failure:
         backend.follower.turn(math.pi / 2, _Ctx())
     assert failure.value.code == "COLLISION"
+    # A navigate leg that fails on the base still says how far it got, typed.
+    nav = NavigateSkill(backend, follower=backend.follower)
+    with pytest.raises(SkillFailure) as nav_failure:
+        nav.execute(NavigateGoal(target=open_spot(backend, "office"), max_steps=12), _Ctx())  # type: ignore[arg-type]
+    partial = nav_failure.value.partial
+    assert nav_failure.value.code in ("COLLISION", "PLAN_FAILED"), nav_failure.value
+    assert isinstance(partial, NavigateResult) and not partial.arrived
+    assert math.dist((partial.pose.x, partial.pose.y), (world.x, world.y)) < 0.05

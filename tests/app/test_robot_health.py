@@ -47,7 +47,12 @@ def test_only_hearing_makes_the_tree_deaf(example_scene) -> None:
         for component, state in (("camera", "dead"), ("base", "dead"), ("vlm", "degraded")):
             s.put(
                 k.health(component),
-                Health(component, state, time.time(), "gone").encode(),
+                Health(
+                    component=component,
+                    state=state,  # type: ignore[arg-type]
+                    t=time.time(),
+                    message="gone",
+                ).encode(),
                 encoding=JSON,
             )
 
@@ -64,7 +69,9 @@ def test_only_hearing_makes_the_tree_deaf(example_scene) -> None:
         assert not deaf_within(1.0), seen
         s.put(
             k.health("microphone"),
-            Health("microphone", "dead", time.time(), "unplugged").encode(),
+            Health(
+                component="microphone", state="dead", t=time.time(), message="unplugged"
+            ).encode(),
             encoding=JSON,
         )
         assert deaf_within(10.0)

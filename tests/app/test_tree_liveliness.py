@@ -12,7 +12,7 @@ import pytest
 import zenoh
 
 from interfaces.action import ActionServer
-from interfaces.messages import Health, decode
+from interfaces.messages import LISTEN, Health, decode
 from interfaces.session import JSON, payload_bytes
 from robot_app.runner import TreeRunner
 from tests.app.fake_skills import SETTINGS, Rig, sound
@@ -110,7 +110,7 @@ def test_perception_dying_while_idle_is_reported_within_two_seconds(rigs: list[R
     # Perception restarts: the tree says so and listens again.
     skills = rig.skills
     skills.servers["listen"] = ActionServer(
-        rig.session, rig.keys, "listen", skills._handler("listen")
+        rig.session, rig.keys, LISTEN, skills._handler("listen")
     )
     rig.tick_until(lambda: len(rig.skills.goals("listen")) > before, timeout_s=3.0)
     rig.tick_until(lambda: (h := health.last()) is not None and h.state == "ok", timeout_s=3.0)
@@ -121,7 +121,7 @@ def test_a_single_deaf_report_expires(rigs: list[Rig]) -> None:
     health = HealthLog(rig)
     rig.session.put(
         rig.keys.health("microphone"),
-        Health("microphone", "deaf", time.time(), "forged").encode(),
+        Health(component="microphone", state="deaf", t=time.time(), message="forged").encode(),
         encoding=JSON,
     )
     rig.tick_until(lambda: (h := health.last()) is not None and h.state == "degraded")

@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AlertAck, decode
+from interfaces.messages import Alert, AlertAck, EmergencyClass, decode
 from interfaces.session import payload_bytes
 from robot_app.integrations import (
     AlertForwarder,
@@ -39,7 +39,7 @@ def _alert(alert_id: str = "a1", cls: str = "fall") -> Alert:
     return Alert(
         alert_id=alert_id,
         robot_id="robot",
-        emergency_class=cls,
+        emergency_class=EmergencyClass(cls),
         room="office",
         position=(7.4, 2.6),
         confidence=0.9,

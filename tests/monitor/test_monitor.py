@@ -16,6 +16,7 @@ import zenoh
 from interfaces.action import ActionClient, ActionServer
 from interfaces.files import atomic_write_bytes
 from interfaces.keys import Keys
+from interfaces.messages import ALERT, AlertGoal, EmergencyClass
 from robot_app.config import load_config
 from robot_app.demo import demo_episode, example_scene_path
 from robot_app.launch import run_episode
@@ -85,13 +86,13 @@ def test_a_resent_alert_is_shown_once(
     keys = Keys()
     outbox = Outbox(":memory:")
     skill = AlertSkill(session, keys, outbox, resend_s=0.05)
-    server = ActionServer(session, keys, "alert", skill.execute)
+    server = ActionServer(session, keys, ALERT, skill.execute)
     monitor = Monitor(session, keys)  # no --ack: the robot keeps resending
     monitor.state.on_entry = LinePrinter(monitor.state, as_json=False)
-    client = ActionClient(session, keys, "alert")
+    client = ActionClient(session, keys, ALERT)
     try:
         assert client.wait_for_server(2.0)
-        goal = {"emergency_class": "fall", "room": "office", "position": [7.4, 2.6]}
+        goal = AlertGoal(emergency_class=EmergencyClass.FALL, room="office", position=(7.4, 2.6))
         client.wait(client.send(goal, 5.0))
         _until("three copies", lambda: any(v.received >= 3 for v in monitor.state.alerts.values()))
         lines = capsys.readouterr().out.splitlines()

@@ -287,11 +287,20 @@ def test_monitor_web_on_a_port_in_use_is_one_line(tmp_path: Path) -> None:
 
 def test_a_replayed_alert_keeps_its_signature_attachment(tmp_path: Path) -> None:
     """Signed alerts stay verifiable after a replay: the attachment comes back with it."""
-    from interfaces.messages import Alert
+    from interfaces.messages import Alert, EmergencyClass
     from interfaces.session import attachment_bytes, payload_bytes, undeclare
 
     keys = Keys()
-    alert = Alert("s1", "robot", "fall", "office", (1.0, 2.0), 0.9, "Yes.", time.time())
+    alert = Alert(
+        alert_id="s1",
+        robot_id="robot",
+        emergency_class=EmergencyClass.FALL,
+        room="office",
+        position=(1.0, 2.0),
+        confidence=0.9,
+        reasoning="Yes.",
+        t=time.time(),
+    )
     out = tmp_path / "signed.mcap"
     with open_session(ZenohSettings()) as session:
         recorder = Recorder(session, keys, out, info=False, liveliness=False)

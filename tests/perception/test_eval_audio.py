@@ -27,8 +27,8 @@ def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert rc == 0
     report = json.loads((tmp_path / "audio_eval.json").read_text())
     assert set(report) == {
-        "falls",
-        "fires",
+        "fall",
+        "fire",
         "distress",
         "false_alarms_per_hour",
         "ms_per_window",
@@ -36,15 +36,15 @@ def test_tiny_eval_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixtu
         "false_triggers_by_source",
     }
     # The picture's data: recall by class × level, false triggers by source, with n.
-    assert report["recall_by_class_and_level"]["fires"]["30"]["rate"] == 1.0
+    assert report["recall_by_class_and_level"]["fire"]["30"]["rate"] == 1.0
     assert all(v["n"] > 0 for v in report["false_triggers_by_source"].values())
     assert (tmp_path / "audio_eval.png").read_bytes()[:4] == b"\x89PNG"
-    for cls in ("falls", "fires", "distress"):
+    for cls in ("fall", "fire", "distress"):
         assert set(report[cls]) == {"precision", "recall"}
         assert 0.0 <= report[cls]["precision"] <= 1.0
         assert 0.0 <= report[cls]["recall"] <= 1.0
     # Rendered alarms are found at every level, and nothing else is called a fire.
-    assert report["fires"] == {"precision": 1.0, "recall": 1.0}
+    assert report["fire"] == {"precision": 1.0, "recall": 1.0}
     assert report["false_alarms_per_hour"] >= 0.0
     assert set(report["ms_per_window"]) == {"detectors"}
     assert report["ms_per_window"]["detectors"] > 0.0

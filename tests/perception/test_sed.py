@@ -65,7 +65,7 @@ def test_co_alarm_starts_the_fire_response(clf: sed.LearnedClassifier) -> None:
     rules = TriggerRules(TriggerSettings.from_dict(yaml.safe_load(CONFIG.read_text())["triggers"]))
     labels = clf.classify(_window("co_alarm_t4", 0, at=0.2), RATE)
     hit = rules.match(labels, 10.0)
-    assert hit is not None and hit[0] == "fires", labels[:3]
+    assert hit is not None and hit[0] == "fire", labels[:3]
 
 
 def test_quiet_room_and_speech_start_nothing(clf: sed.LearnedClassifier) -> None:

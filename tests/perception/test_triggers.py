@@ -17,15 +17,31 @@ CONFIG = Path(__file__).resolve().parents[2] / "config" / "triggers.yaml"
 
 def test_defaults_are_the_paper_lists_plus_co_and_calls_for_help() -> None:
     rules = TriggerRules()
-    assert rules.labels_for("falls") == ("Thump, thud", "Thunk")
-    assert rules.labels_for("fires") == (
+    assert rules.labels_for("fall") == ("Thump, thud", "Thunk")
+    assert rules.labels_for("fire") == (
         "Smoke detector, smoke alarm",
         "Fire alarm",
         "Carbon monoxide detector",
     )
+    # The plural names of older configs and episode files mean the same classes.
+    assert rules.labels_for("falls") == rules.labels_for("fall")
     assert rules.labels_for("distress") == ("Screaming", "Shout", "Yell", "Call for help")
     with pytest.raises(ValueError, match="unknown emergency class 'flood'"):
         rules.labels_for("flood")
+
+
+def test_an_older_config_with_plural_class_names_still_loads() -> None:
+    """``falls``/``fires`` (configs written before the one vocabulary) set the same classes,
+    and the file schema accepts them too."""
+    import jsonschema
+
+    doc = {"classes": {"falls": {"threshold": 0.3}, "fires": {"labels": ["Fire alarm"]}}}
+    settings = TriggerSettings.from_mapping(doc)
+    assert settings.classes.fall.threshold == 0.3
+    assert settings.classes.fall.labels == ("Thump, thud", "Thunk")  # kept from the defaults
+    assert settings.classes.fire.labels == ("Fire alarm",)
+    whole = {"classes": {"falls": {"labels": ["Thunk"], "threshold": 0.3}}}
+    jsonschema.validate(whole, TriggerSettings.model_json_schema())
 
 
 def test_config_file_holds_the_default_lists_and_asks_for_two_windows() -> None:
@@ -42,7 +58,7 @@ def test_config_file_holds_the_default_lists_and_asks_for_two_windows() -> None:
 
 def test_consecutive_windows_rule() -> None:
     two = TriggerClass(labels=("Thump, thud",), threshold=0.5, min_windows=2)
-    rules = TriggerRules(TriggerSettings(classes=TriggerClasses(falls=two)))
+    rules = TriggerRules(TriggerSettings(classes=TriggerClasses(fall=two)))
     quiet = [("Speech", 0.9)]
     thud = [("Thump, thud", 0.8)]
     # A stream at a 1 s hop: one stray window over threshold is not enough.
@@ -50,28 +66,28 @@ def test_consecutive_windows_rule() -> None:
     assert rules.match(thud, 5.0) is None
     assert rules.match(quiet, 6.0) is None
     assert rules.match(thud, 7.0) is None
-    assert rules.match(thud, 8.0) == ("falls", "Thump, thud", 0.8)
+    assert rules.match(thud, 8.0) == ("fall", "Thump, thud", 0.8)
     # An isolated window (no window in the last max_hop_s) is judged on its own.
-    assert rules.match(thud, 20.0) == ("falls", "Thump, thud", 0.8)
+    assert rules.match(thud, 20.0) == ("fall", "Thump, thud", 0.8)
 
 
 def test_best_label_over_threshold_wins() -> None:
     rules = TriggerRules()
     assert rules.match([("Speech", 0.9), ("Thunk", 0.4)], 0.0) is None
     hit = rules.match([("Speech", 0.9), ("Thunk", 0.6), ("Fire alarm", 0.8)], 1.0)
-    assert hit == ("fires", "Fire alarm", 0.8)
+    assert hit == ("fire", "Fire alarm", 0.8)
 
 
 def test_debounce_per_class() -> None:
     rules = TriggerRules(TriggerSettings(debounce_s=3.0))
-    assert rules.match([("Thump, thud", 0.9)], 10.0) == ("falls", "Thump, thud", 0.9)
+    assert rules.match([("Thump, thud", 0.9)], 10.0) == ("fall", "Thump, thud", 0.9)
     # The same fall heard in the next overlapping windows: no second trigger.
     assert rules.match([("Thump, thud", 0.95)], 11.0) is None
     assert rules.match([("Thunk", 0.99)], 13.0) is None
     # Another class is not held back by the fall.
     assert rules.match([("Screaming", 0.7)], 12.0) == ("distress", "Screaming", 0.7)
     # After the debounce a new label fires again.
-    assert rules.match([("Thunk", 0.8)], 13.1) == ("falls", "Thunk", 0.8)
+    assert rules.match([("Thunk", 0.8)], 13.1) == ("fall", "Thunk", 0.8)
 
 
 def test_time_going_backwards_starts_a_new_clock() -> None:
@@ -88,17 +104,18 @@ def test_nan_scores_are_ignored() -> None:
 
 def test_custom_classes_and_thresholds() -> None:
     settings = TriggerSettings(
-        classes=TriggerClasses(fires=TriggerClass(labels=("Fire alarm", "Alarm"), threshold=0.3))
+        classes=TriggerClasses(fire=TriggerClass(labels=("Fire alarm", "Alarm"), threshold=0.3))
     )
     rules = TriggerRules(settings)
-    assert rules.match([("Alarm", 0.35)], 0.0) == ("fires", "Alarm", 0.35)
+    assert rules.match([("Alarm", 0.35)], 0.0) == ("fire", "Alarm", 0.35)
 
 
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
         ({"classes": {"flood": {"labels": ["Water"]}}}, "flood: unknown key"),
-        ({"classes": {"falls": {"labels": "Thunk"}}}, "falls"),
+        ({"classes": {"falls": {"labels": "Thunk"}}}, "classes.fall.labels"),
+        ({"classes": {"fall": {}, "falls": {}}}, "given twice"),
         ({"classes": {"falls": {"labels": []}}}, "at least one"),
         ({"classes": {"fires": {"threshold": 1.5}}}, "threshold"),
         ({"debounce_s": -1}, "debounce_s"),
@@ -130,7 +147,7 @@ def test_a_fall_in_a_stream_of_windows_triggers_once() -> None:
         hit = rules.match(bank.classify(w, rate), float(start + 4))
         if hit:
             hits.append(hit)
-    assert [h[0] for h in hits] == ["falls"]
+    assert [h[0] for h in hits] == ["fall"]
 
 
 def test_from_dict_accepts_an_empty_section() -> None:

@@ -125,7 +125,14 @@ while not os.path.exists(stop_file):
             "status": "succeeded",
             "code": "OK",
             "message": "",
-            "data": {"outcome": "no_emergency", "emergency_class": "", "confidence": 1.0},
+            "data": {
+                "schema": "verify_result/1",
+                "outcome": "no_emergency",
+                "emergency_class": None,
+                "confidence": 1.0,
+                "pose": {"schema": "pose/1", "x": 0.0, "y": 0.0, "yaw": 0.0},
+                "view_point": [0.0, 0.0],
+            },
         },
     )
     put(
@@ -176,7 +183,7 @@ while not os.path.exists(stop_file):
         "goal_id": f"rogue{rounds}",
         "skill": "navigate",
         "deadline": now() + 60,
-        "params": {"target": [9.0, 9.0]},
+        "params": {"schema": "navigate_goal/1", "target": [9.0, 9.0]},
     }
     bump("rogue_goal_replies", replies("skill/navigate/goal", json.dumps(goal).encode()))
     bump("capture_replies", replies("backend/capture"))

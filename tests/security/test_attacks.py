@@ -201,6 +201,7 @@ def test_the_monitor_certificate_may_only_read_alerts_and_acknowledge(
 @pytest.mark.slow
 def test_monitor_command_acknowledges_the_signed_alert_over_mtls(pki: Pki) -> None:
     from interfaces.action import ActionClient
+    from interfaces.messages import ALERT, AlertGoal, EmergencyClass
 
     cfg = load_config(overrides={"alert.resend_s": 0.5})
     stack = new_stack(ZenohSettings(config_file=str(pki.config("robot"))))
@@ -212,10 +213,10 @@ def test_monitor_command_acknowledges_the_signed_alert_over_mtls(pki: Pki) -> No
         stderr=subprocess.PIPE,
         text=True,
     )
-    client = ActionClient(stack.session, stack.keys, "alert")
+    client = ActionClient(stack.session, stack.keys, ALERT)
     try:
         assert client.wait_for_server(5.0)
-        goal = {"emergency_class": "fall", "room": "office", "position": [7.4, 2.6]}
+        goal = AlertGoal(emergency_class=EmergencyClass.FALL, room="office", position=(7.4, 2.6))
         assert client.wait(client.send(goal, 5.0)).status == "succeeded"
         assert stack.outbox is not None
         end = time.monotonic() + 30

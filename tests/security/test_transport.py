@@ -21,7 +21,27 @@ from behaviours.state import event_id
 from interfaces.action import ActionClient, ActionServer, GoalContext
 from interfaces.backend import BackendError
 from interfaces.keys import Keys
-from interfaces.messages import Alert, AudioEvent, ErrorCode, SkillCancel, SkillGoal, SkillResult
+from interfaces.messages import (
+    ALERT,
+    NAVIGATE,
+    SCAN,
+    VERIFY,
+    Alert,
+    AlertGoal,
+    AudioEvent,
+    EmergencyClass,
+    ErrorCode,
+    Message,
+    NavigateGoal,
+    NavigateResult,
+    ScanGoal,
+    ScanResult,
+    SkillCancel,
+    SkillResult,
+    VerifyGoal,
+    VerifyResult,
+    result_type,
+)
 from interfaces.messages import decode as decode_msg
 from interfaces.security import (
     ACL_MESSAGES,
@@ -177,13 +197,23 @@ def test_monitor_acks_only_alerts_it_verified(
     skill = AlertSkill(session, keys, outbox, resend_s=0.1, signer=signer, ack_role="monitor")
     verifier = AlertVerifier.from_file(certs / "ca.crt")
     monitor = Monitor(session, keys, ack=True, as_json=False, name="nurse", verify=verifier.check)
-    forged = Alert("forged", "robot", "fire", "kitchen", (0.0, 0.0), 1.0, "forged", time.time())
+    forged = Alert(
+        alert_id="forged",
+        robot_id="robot",
+        emergency_class=EmergencyClass.FIRE,
+        room="kitchen",
+        position=(0.0, 0.0),
+        confidence=1.0,
+        reasoning="forged",
+        t=time.time(),
+    )
     session.put(keys.alert, forged.encode(), encoding=JSON)
     assert _wait(lambda: monitor.unverified >= 1)
-    server = ActionServer(session, keys, "alert", skill.execute)
-    client = ActionClient(session, keys, "alert")
+    server = ActionServer(session, keys, ALERT, skill.execute)
+    client = ActionClient(session, keys, ALERT)
     assert client.wait_for_server(2.0)
-    client.wait(client.send({"emergency_class": "fall", "room": "office", "position": [1, 2]}, 5))
+    goal = AlertGoal(emergency_class=EmergencyClass.FALL, room="office", position=(1.0, 2.0))
+    client.wait(client.send(goal, 5))
     assert _wait(lambda: not outbox.pending())
     (entry,) = outbox.all()
     assert entry["acked_role"] == "monitor" and entry["acked_by"] == "nurse"
@@ -199,17 +229,20 @@ class _Slow:
     def __init__(self) -> None:
         self.started = threading.Event()
 
-    def execute(self, goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(self, goal: Message, ctx: GoalContext) -> ScanResult:
         self.started.set()
         while True:
             ctx.check()
             time.sleep(0.01)
 
 
-def _results(session: zenoh.Session, keys: Keys, skill: str) -> tuple[list[SkillResult], Any]:
-    got: list[SkillResult] = []
+def _results(
+    session: zenoh.Session, keys: Keys, skill: str, result: type[Message]
+) -> tuple[list[SkillResult[Any]], Any]:
+    got: list[SkillResult[Any]] = []
     sub = session.declare_subscriber(
-        keys.skill_result(skill), lambda s: got.append(decode_msg(SkillResult, payload_bytes(s)))
+        keys.skill_result(skill),
+        lambda s: got.append(decode_msg(result_type(result), payload_bytes(s))),
     )
     return got, sub
 
@@ -217,14 +250,14 @@ def _results(session: zenoh.Session, keys: Keys, skill: str) -> tuple[list[Skill
 def test_only_the_goals_sender_can_cancel_it(session: zenoh.Session) -> None:
     keys = Keys()
     slow = _Slow()
-    server = ActionServer(session, keys, "scan", slow.execute)
-    client = ActionClient(session, keys, "scan")
-    got, sub = _results(session, keys, "scan")
+    server = ActionServer(session, keys, SCAN, slow.execute)
+    client = ActionClient(session, keys, SCAN)
+    got, sub = _results(session, keys, "scan", ScanResult)
     assert client.wait_for_server(2.0)
-    handle = client.send({}, 30.0)
+    handle = client.send(ScanGoal(), 30.0)
     assert slow.started.wait(2.0)
     # Someone who read the goal id off the wire cancels it: ignored.
-    session.put(keys.skill_cancel("scan"), SkillCancel(handle.goal.goal_id).encode())
+    session.put(keys.skill_cancel("scan"), SkillCancel(goal_id=handle.goal.goal_id).encode())
     assert not _wait(lambda: bool(got), 0.3)
     client.cancel(handle)
     assert _wait(lambda: bool(got))
@@ -237,11 +270,11 @@ def test_only_the_goals_sender_can_cancel_it(session: zenoh.Session) -> None:
 def test_a_goal_stops_when_its_client_goes(session: zenoh.Session) -> None:
     keys = Keys()
     slow = _Slow()
-    server = ActionServer(session, keys, "navigate", slow.execute)
-    client = ActionClient(session, keys, "navigate")
-    got, sub = _results(session, keys, "navigate")
+    server = ActionServer(session, keys, NAVIGATE, slow.execute)  # type: ignore[arg-type]
+    client = ActionClient(session, keys, NAVIGATE)
+    got, sub = _results(session, keys, "navigate", NavigateResult)
     assert client.wait_for_server(2.0)
-    client.send({}, 30.0)
+    client.send(NavigateGoal(target=(1.0, 1.0)), 30.0)
     assert slow.started.wait(2.0)
     t0 = time.monotonic()
     client.close()  # its liveliness token goes, as when its process is killed
@@ -256,14 +289,14 @@ def test_a_dead_backend_is_one_typed_failure_not_tracebacks(
 ) -> None:
     keys = Keys()
 
-    def execute(goal: SkillGoal, ctx: GoalContext) -> dict[str, Any]:
+    def execute(goal: VerifyGoal, ctx: GoalContext) -> VerifyResult:
         raise BackendError("backend/step: no backend answered within 5.0 s")
 
-    server = ActionServer(session, keys, "verify", execute)
-    client = ActionClient(session, keys, "verify")
+    server = ActionServer(session, keys, VERIFY, execute)
+    client = ActionClient(session, keys, VERIFY)
     assert client.wait_for_server(2.0)
     with caplog.at_level(logging.WARNING):
-        codes = [client.wait(client.send({}, 5.0)).code for _ in range(3)]
+        codes = [client.wait(client.send(VerifyGoal(), 5.0)).code for _ in range(3)]
     assert codes == [ErrorCode.BACKEND_ERROR] * 3
     warnings = [r for r in caplog.records if "backend unavailable" in r.getMessage()]
     assert len(warnings) == 1 and not any(r.exc_info for r in caplog.records)
@@ -273,7 +306,13 @@ def test_a_dead_backend_is_one_typed_failure_not_tracebacks(
 
 def _event(seq: int, epoch: str) -> AudioEvent:
     return AudioEvent(
-        "Thump, thud", 1.0, "fall", time.time(), time.time() - 4, seq=seq, epoch=epoch
+        label="Thump, thud",
+        score=1.0,
+        emergency_class=EmergencyClass.FALL,
+        t=time.time(),
+        window_start=time.time() - 4,
+        seq=seq,
+        epoch=epoch,
     )
 
 
@@ -282,8 +321,9 @@ def test_a_restarted_or_forged_sequence_does_not_hide_later_sounds() -> None:
     assert not new_sound(_event(41, "a"), heard)  # the same event seen again
     # Perception (or the microphone) restarted: seq from 1 again, in a new epoch.
     assert new_sound(_event(1, "b"), heard)
-    # One forged event with seq 2**62 is taken once; the next real one is still new.
-    heard = event_id(_event(2**62, "a"))
+    # One forged event with a huge seq (2**62 does not even decode: integers are
+    # bounded by 2**53) is taken once; the next real one is still new.
+    heard = event_id(_event(2**53, "a"))
     assert new_sound(_event(42, "a"), heard)
 
 

@@ -6,7 +6,7 @@ import sqlite3
 import time
 from pathlib import Path
 
-from interfaces.messages import Alert
+from interfaces.messages import Alert, EmergencyClass
 from robot_app.cli import main as cli_main
 from skills.alert import Outbox
 from world_model.routine import RoutineModel
@@ -16,14 +16,14 @@ ROOMS = ("kitchen", "office")
 
 def _alert(i: int) -> Alert:
     return Alert(
-        f"a{i}",
-        "robot",
-        "falls",
-        "office",
-        (1.0, 2.0),
-        0.9,
-        "a person",
-        time.time(),
+        alert_id=f"a{i}",
+        robot_id="robot",
+        emergency_class=EmergencyClass.FALL,
+        room="office",
+        position=(1.0, 2.0),
+        confidence=0.9,
+        reasoning="a person",
+        t=time.time(),
         image_jpeg_b64="/9j/" + "A" * 5000,
     )
 
