@@ -8,4 +8,5 @@ episodes: {generate: 1152, seed: 0}
 grid:
   - {inference: [paper, no-direction, no-label], agents: [ours]}
   - {periodic_falls: [true], inference: [paper], agents: [ours]}
-  - {heatmap_sigma: [0.15, 1.0], inference: [paper], agents: [ours]}
+  # the given sigma 0.05 plus an extra 0.05, 0.15 or 1.0
+  - {heatmap_sigma: [0.10, 0.20, 1.05], inference: [paper], agents: [ours]}
