@@ -128,11 +128,13 @@ def test_a_zenoh_file_is_honoured_and_command_line_endpoints_only_add(tmp_path: 
 def test_listening_beyond_loopback_without_tls_is_warned_about(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
+    # Configs are only built here, never opened: no socket is bound. 192.0.2.10 is a
+    # documentation address (RFC 5737) standing for "a LAN interface".
     with caplog.at_level(logging.WARNING, logger="interfaces.session"):
-        build_config(ZenohSettings(listen=("tcp/127.0.0.1:7447", "tls/0.0.0.0:7448")))
+        build_config(ZenohSettings(listen=("tcp/127.0.0.1:7447", "tls/192.0.2.10:7448")))
         assert not caplog.records
-        build_config(ZenohSettings(listen=("tcp/0.0.0.0:7447",)))
-    assert any("tcp/0.0.0.0:7447 without TLS" in r.getMessage() for r in caplog.records)
+        build_config(ZenohSettings(listen=("tcp/192.0.2.10:7447",)))
+    assert any("tcp/192.0.2.10:7447 without TLS" in r.getMessage() for r in caplog.records)
 
 
 def test_the_systemd_unit_is_hardened_and_verifies(tmp_path: Path) -> None:
