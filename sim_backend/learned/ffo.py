@@ -13,7 +13,6 @@ and listens again.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import pickle
 import time
@@ -25,6 +24,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import nn
+
+from sim_backend.learned import write_log
 
 MAX_LAG = 16  # samples each side: the 10 cm array spans under 5 samples at 16 kHz
 POSITION_SCALE = 10.0  # metres per unit of the network's output
@@ -181,14 +182,7 @@ def train(out: Path, s: FFOSettings, progress: bool = True) -> Path:
 
 
 def _write_log(rows: list[dict[str, float]], out: Path) -> None:
-    with (out / "ffo_log.csv").open("w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = write_log(rows, out / "ffo_log.csv")
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     ep = [r["epoch"] for r in rows]

@@ -8,7 +8,6 @@ steps with a progress bar, writes checkpoints, a CSV log and learning curves.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim_backend.learned import TRAIN_HOME_SEED
+from sim_backend.learned import TRAIN_HOME_SEED, write_log
 
 
 @dataclass(frozen=True)
@@ -210,14 +209,7 @@ def train(out: Path, s: PPOSettings, progress: bool = True) -> Path:
 
 
 def _write_log(rows: list[dict[str, float]], out: Path) -> None:
-    with (out / "ppo_log.csv").open("w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = write_log(rows, out / "ppo_log.csv")
 
     steps = [r["steps"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
