@@ -511,12 +511,20 @@ def _trace(
     extra_items: Sequence[Item],
     cam: CameraModel,
     scene_geometry: bool,
+    pixels: NDArray[np.intp] | None = None,
 ) -> _Trace:
+    """Cast the frame's pixel rays; with ``pixels``, only those (flat indices), in order."""
     if isinstance(pose, Pose):
         ox, oy, yaw = pose.x, pose.y, pose.yaw
     else:
         ox, oy, yaw = (float(v) for v in pose)
     rays = _pixel_rays(cam)
+    if pixels is None:
+        bin_azimuth, bin_of_pixel = rays.bin_azimuth, rays.bin_of_pixel
+    else:
+        # Cast only the azimuth bins the chosen pixels use.
+        used, bin_of_pixel = np.unique(rays.bin_of_pixel[pixels], return_inverse=True)
+        bin_azimuth = rays.bin_azimuth[used]
     prepared = CameraScene.prepare(scene)
     extras = _Boxes.build(list(extra_items))
     boxes = prepared.objects.concat(extras) if scene_geometry else extras
@@ -528,12 +536,12 @@ def _trace(
         taken = set(extras.ids)
         replaced[: len(prepared.objects)] = [i in taken for i in prepared.objects.ids]
 
-    az = yaw + rays.bin_azimuth
+    az = yaw + bin_azimuth
     bdx, bdy = np.cos(az), np.sin(az)
     t_wall_bin, wall_idx = cast_walls(walls, ox, oy, bdx, bdy)
-    t_wall = t_wall_bin[rays.bin_of_pixel]
+    t_wall = t_wall_bin[bin_of_pixel]
     h = cam.eye_height
-    slope = rays.slope
+    slope = rays.slope if pixels is None else rays.slope[pixels]
     with np.errstate(divide="ignore"):
         t_floor = np.where(slope < 0, -h / slope, np.inf)
         t_ceil = (
@@ -557,8 +565,8 @@ def _trace(
         # Cull boxes no ray reaches before a wall.
         seen = np.nonzero(np.any(near_bin < t_wall_bin[:, None], axis=0) & ~replaced)[0]
         if seen.size:
-            tn = near_bin[:, seen][rays.bin_of_pixel]
-            tf = far_bin[:, seen][rays.bin_of_pixel]
+            tn = near_bin[:, seen][bin_of_pixel]
+            tf = far_bin[:, seen][bin_of_pixel]
             s = slope[:, None]
             with np.errstate(divide="ignore", invalid="ignore"):
                 ta = (boxes.base[seen] - h) / s
@@ -581,12 +589,12 @@ def _trace(
         sem,
         t_best,
         top_face,
-        wall_idx[rays.bin_of_pixel],
+        wall_idx[bin_of_pixel],
         walls,
         boxes,
         replaced,
-        bdx[rays.bin_of_pixel],
-        bdy[rays.bin_of_pixel],
+        bdx[bin_of_pixel],
+        bdy[bin_of_pixel],
     )
 
 
@@ -604,9 +612,54 @@ def item_pixels(
     so the frame's outside mask, depth and colours would not change it.
     """
     cam = camera or CameraModel()
-    trace = _trace(scene, pose, extra_items, cam, scene_geometry)
+    pixels = _pixels_that_can_show(pose, extra_items[-1], cam) if extra_items else None
+    if pixels is not None and pixels.size == 0:
+        return 0
+    trace = _trace(scene, pose, extra_items, cam, scene_geometry, pixels)
     sid = FIRST_ITEM_ID + len(trace.boxes) - 1
     return int(np.count_nonzero(trace.sem == sid))
+
+
+def _pixels_that_can_show(
+    pose: PoseLike | Pose, item: Item, cam: CameraModel
+) -> NDArray[np.intp] | None:
+    """Flat indices of the pixels whose rays could meet ``item`` (None: all of them).
+
+    A ray meets the box only if its azimuth lies within the footprint's angular span
+    and its slope within the heights the box covers over the footprint's distances,
+    so tracing just these pixels counts the item exactly, at a fraction of the cost.
+    """
+    if isinstance(pose, Pose):
+        ox, oy, yaw = pose.x, pose.y, pose.yaw
+    else:
+        ox, oy, yaw = (float(v) for v in pose)
+    near = footprint_distance(item, ox, oy)
+    if near <= 1e-6:
+        return None
+    c, s = math.cos(item.yaw), math.sin(item.yaw)
+    hx, hy = item.size[0] / 2.0, item.size[1] / 2.0
+    centre = math.atan2(item.position[1] - oy, item.position[0] - ox)
+    bearings, far = [], 0.0
+    for sx, sy in ((hx, hy), (hx, -hy), (-hx, hy), (-hx, -hy)):
+        cx = item.position[0] + c * sx - s * sy - ox
+        cy = item.position[1] + s * sx + c * sy - oy
+        far = max(far, math.hypot(cx, cy))
+        b = math.atan2(cy, cx) - centre
+        bearings.append(math.atan2(math.sin(b), math.cos(b)))
+    # The camera is outside the convex footprint, so its span is under half a turn.
+    lo_az = centre + min(bearings) - yaw
+    hi_az = centre + max(bearings) - yaw
+    rays = _pixel_rays(cam)
+    rel = rays.bin_azimuth - lo_az
+    rel = np.arctan2(np.sin(rel), np.cos(rel))
+    span = hi_az - lo_az
+    bins_ok = (rel >= -1e-9) & (rel <= span + 1e-9)
+    h = cam.eye_height
+    low, top = item.base - h, item.base + item.height - h
+    s_lo = low / near if low < 0 else low / far
+    s_hi = top / near if top > 0 else top / far
+    ok = bins_ok[rays.bin_of_pixel] & (rays.slope >= s_lo - 1e-9) & (rays.slope <= s_hi + 1e-9)
+    return np.flatnonzero(ok)
 
 
 def render(

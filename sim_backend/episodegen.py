@@ -7,8 +7,11 @@ routine gives at a random hour; fall negatives drop a box or suitcase anywhere.
 Fires burn at an object that can catch fire; fire negatives sound an alarm with
 no fire. Alarms are periodic, aperiodic or semi-periodic in equal thirds.
 Each home has one household; households cycle through the routine profiles.
-Every episode draws from its own seed, derived from the run's seed and its id,
-so the same arguments always give byte-identical files.
+An episode is kept only if some reachable pose has a good view of its source (the
+view that success requires); otherwise it is drawn again from a derived seed, so no
+episode is one that no agent could succeed at. Every episode draws from its own
+seed, derived from the run's seed and its id, so the same arguments always give
+byte-identical files.
 
 CLI (mounted under ``home-emergency``)::
 
@@ -90,6 +93,8 @@ _FALL_NEGATIVES = {
 }
 # A portable alarm unit on the floor (what the camera must find for a fire negative).
 _ALARM_SIZE = ((0.35, 0.35), 0.35)
+# Draws of an episode before giving up on finding a source some pose views well.
+_VIEW_ATTEMPTS = 50
 
 
 class _Home:
@@ -125,6 +130,32 @@ class _Home:
         self.fire_objects = [o for o in scene.objects if o.category in FIRE_SOURCES]
         if self.start_cells.size == 0 or self.source_cells.size == 0:
             raise ValueError(f"{path}: no free floor to place the robot or a source")
+        self._view_grid: GridMap | None = None
+
+    def viewable(self, episode: Episode) -> bool:
+        """Whether a pose reachable from the start sees the source as success requires,
+        judged with the simulator's own map, camera and thresholds."""
+        from sim_backend import camera
+        from sim_backend.metrics import nearest_view
+        from sim_backend.world import SimSettings
+
+        sim = SimSettings()
+        if self._view_grid is None:
+            self._view_grid = rasterize(self.scene, sim.map_resolution)
+        cam = camera.CameraModel(
+            width=sim.image_width, height=sim.image_height, hfov_deg=sim.hfov_deg
+        )
+        goal = nearest_view(
+            self.scene,
+            self._view_grid,
+            episode,
+            sim.robot_radius,
+            cam,
+            sim.success_min_fraction,
+            sim.success_max_distance,
+            sim.turn_deg,
+        )
+        return goal is not None
 
     def spot(self, cells: NDArray[np.int64], rng: np.random.Generator) -> tuple[float, float]:
         row, col = cells[int(rng.integers(len(cells)))]
@@ -200,8 +231,19 @@ def generate_episodes(
         eclass, positive = CELLS[c]
         home = homes[h]
         eid = f"{home.scene.name}-{_ID_SET[eclass]}-{'pos' if positive else 'neg'}-{k:04d}"
-        ep_seed = derive_seed(seed, "episode", eid)
-        out.append(_episode(home, eid, ep_seed, eclass, positive, pattern, sigma, periodic_falls))
+        base_seed = derive_seed(seed, "episode", eid)
+        for attempt in range(_VIEW_ATTEMPTS):
+            # The first draw keeps the id's own seed, so viewable episodes are unchanged.
+            ep_seed = base_seed if attempt == 0 else derive_seed(base_seed, "redraw", attempt)
+            ep = _episode(home, eid, ep_seed, eclass, positive, pattern, sigma, periodic_falls)
+            if home.viewable(ep):
+                break
+        else:
+            raise ValueError(
+                f"{home.path}: no {eclass.value} episode with a good view of its source "
+                f"in {_VIEW_ATTEMPTS} draws"
+            )
+        out.append(ep)
     return out
 
 

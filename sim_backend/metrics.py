@@ -93,7 +93,7 @@ class ViewGoal:
     steps: int
 
 
-_VIEW_CACHE: dict[tuple[str, int, float], ViewGoal | None] = {}
+_VIEW_CACHE: dict[tuple[object, ...], ViewGoal | None] = {}
 
 
 def _quantised_yaw(start_yaw: float, bearing: float, turn: float) -> float:
@@ -155,7 +155,14 @@ def nearest_view(
     headings the robot can reach (start yaw plus whole turns) nearest the source's
     bearing. None only when no candidate pose has a good view. Cached per episode.
     """
-    key = (episode.id, episode.seed, round(radius, 4))
+    # The source and start are in the key: the generator tries several draws of one id.
+    key = (
+        episode.id,
+        episode.seed,
+        episode.source.position,
+        tuple(episode.start),
+        round(radius, 4),
+    )
     if key in _VIEW_CACHE:
         return _VIEW_CACHE[key]
     cam = cam or camera.CameraModel()

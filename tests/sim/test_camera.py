@@ -19,6 +19,7 @@ from sim_backend.camera import (
     count_wall_crossings,
     encode_jpeg,
     item_in_view,
+    item_pixels,
     render,
     visible_fraction,
     wall_segments,
@@ -298,3 +299,28 @@ def test_an_extra_item_with_an_object_id_stands_in_for_it() -> None:
         visible_fraction(frame, "clothes_pile_0") == visible_fraction(frame, FIRST_ITEM_ID + 1) > 0
     )
     assert item_in_view(scene, None, (2.5, 5.0, 0.0), as_item).fraction > 0.0
+
+
+def test_counting_only_the_pixels_that_can_show_an_item_is_exact() -> None:
+    """The visibility test traces only rays that could meet the item; it must count
+    exactly what the whole rendered frame shows, from every side and distance."""
+    from sim_backend.homegen import generate_home
+
+    scene = generate_home(7)
+    rng = np.random.default_rng(3)
+    checked = seen = 0
+    for obj in scene.objects[:12]:
+        for base in (0.0, 0.9):
+            item = Item("target", "fire", obj.position, (0.6, 0.4), 0.5, obj.yaw, base)
+            for _ in range(12):
+                r, a = rng.uniform(0.2, 5.0), rng.uniform(-math.pi, math.pi)
+                x = obj.position[0] + r * math.cos(a)
+                y = obj.position[1] + r * math.sin(a)
+                yaw = math.atan2(obj.position[1] - y, obj.position[0] - x) + rng.normal(0, 0.8)
+                for cam in (CameraModel(), CameraModel(width=64, height=48)):
+                    frame = render(scene, None, (x, y, yaw), [item], cam)
+                    full = int(np.count_nonzero(frame.semantic == frame.id_of("target")))
+                    assert item_pixels(scene, (x, y, yaw), [item], cam) == full
+                    checked += 1
+                    seen += full > 0
+    assert checked == 576 and seen > 100

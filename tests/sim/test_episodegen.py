@@ -220,3 +220,31 @@ def test_bad_arguments_are_refused(scenes: list[tuple[str, Scene]]) -> None:
         EpisodeSettings(distractor_p=1.5)
     eps = generate_episodes(scenes[:1], 4, seed=1, settings=EpisodeSettings(step_budget=300))
     assert {e.step_budget for e in eps} == {300}
+
+
+def test_every_episode_has_a_good_view_of_its_source(
+    scenes: list[tuple[str, Scene]], episodes: list[Episode]
+) -> None:
+    """No episode is one no agent could succeed at: some reachable pose sees the source
+    well (success's 4 % of the frame within 3 m)."""
+    from sim_backend.metrics import nearest_view
+
+    by_path = dict(scenes)
+    grids = {path: rasterize(scene, 0.05) for path, scene in scenes}
+    for e in episodes:
+        assert nearest_view(by_path[e.scene], grids[e.scene], e) is not None, e.id
+
+
+def test_a_source_no_pose_can_see_is_not_kept(
+    scenes: list[tuple[str, Scene]], episodes: list[Episode]
+) -> None:
+    from sim_backend.episodegen import EpisodeSettings, _Home
+    from sim_backend.routine import Household
+
+    path, scene = scenes[0]
+    home = _Home(path, scene, Household.sample(1), EpisodeSettings())
+    ep = next(e for e in episodes if e.scene == path and e.emergency_class == "fall")
+    assert home.viewable(ep)
+    # Far outside the walls: no reachable pose has it within 3 m in line of sight.
+    lost = dataclasses.replace(ep, source=dataclasses.replace(ep.source, position=(-40.0, -40.0)))
+    assert not home.viewable(lost)
