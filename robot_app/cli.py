@@ -365,6 +365,11 @@ def _add_schemas(sc: argparse.ArgumentParser) -> None:
 def _add_sweep(sw: argparse.ArgumentParser) -> None:
     sw.add_argument("file", type=Path, help="sweep file (YAML)")
     sw.add_argument("--out", type=Path, default=None, help="results folder (overrides the file's)")
+    sw.add_argument(
+        "--executor",
+        default=None,
+        help="local, dask-local or tcp://HOST:PORT (overrides the file's)",
+    )
     sw.set_defaults(func=cmd_sweep)
 
 

@@ -136,7 +136,7 @@ class _Home:
         """Whether a pose reachable from the start sees the source as success requires,
         judged with the simulator's own map, camera and thresholds."""
         from sim_backend import camera
-        from sim_backend.metrics import nearest_view
+        from sim_backend.metrics import view_exists
         from sim_backend.world import SimSettings
 
         sim = SimSettings()
@@ -145,7 +145,7 @@ class _Home:
         cam = camera.CameraModel(
             width=sim.image_width, height=sim.image_height, hfov_deg=sim.hfov_deg
         )
-        goal = nearest_view(
+        return view_exists(
             self.scene,
             self._view_grid,
             episode,
@@ -155,7 +155,6 @@ class _Home:
             sim.success_max_distance,
             sim.turn_deg,
         )
-        return goal is not None
 
     def spot(self, cells: NDArray[np.int64], rng: np.random.Generator) -> tuple[float, float]:
         row, col = cells[int(rng.integers(len(cells)))]

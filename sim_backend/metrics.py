@@ -155,7 +155,6 @@ def nearest_view(
     headings the robot can reach (start yaw plus whole turns) nearest the source's
     bearing. None only when no candidate pose has a good view. Cached per episode.
     """
-    # The source and start are in the key: the generator tries several draws of one id.
     key = (
         episode.id,
         episode.seed,
@@ -165,51 +164,123 @@ def nearest_view(
     )
     if key in _VIEW_CACHE:
         return _VIEW_CACHE[key]
-    cam = cam or camera.CameraModel()
-    item = camera.Item.from_source(episode.source, scene)
-    dist, pred = grid.distance_field(episode.start[0], episode.start[1], radius)
-    sx, sy = item.position
-    rows, cols = np.nonzero(np.isfinite(dist))
-    xs = grid.origin[0] + (cols + 0.5) * grid.resolution
-    ys = grid.origin[1] + (rows + 0.5) * grid.resolution
-    reach = max_distance + 0.5 * math.hypot(*item.size)
-    near = (xs - sx) ** 2 + (ys - sy) ** 2 <= reach**2
-    order = np.argsort(dist[rows[near], cols[near]], kind="stable")
-    cand_x, cand_y = xs[near][order], ys[near][order]
-    cand_r, cand_c = rows[near][order], cols[near][order]
-    walls = camera.CameraScene.prepare(scene).walls
-    clear = camera.wall_crossings(walls, np.stack([cand_x, cand_y], axis=-1), (sx, sy)) == 0
-    cand_x, cand_y, cand_r, cand_c = cand_x[clear], cand_y[clear], cand_r[clear], cand_c[clear]
-    coarse = camera.coarse_model(cam)
-    turn = math.radians(turn_deg)
-    taken: set[tuple[int, int]] = set()
-    cell = max(1, int(round(spacing / grid.resolution)))
     found: ViewGoal | None = None
-    for x, y, r, c in zip(
-        cand_x.tolist(), cand_y.tolist(), cand_r.tolist(), cand_c.tolist(), strict=True
-    ):
-        bucket = (r // cell, c // cell)
-        if bucket in taken:
-            continue
-        taken.add(bucket)
-        if camera.footprint_distance(item, x, y) > max_distance:
-            continue
-        base = _quantised_yaw(episode.start[2], math.atan2(sy - y, sx - x), turn)
-        for k in (0, -1, 1):
-            yaw = base + k * turn
-            if camera.item_visible(
-                scene, (x, y, yaw), item, cam, min_fraction, max_distance, coarse=coarse
-            ):
-                path = grid.path_from_field(pred, radius, (int(r), int(c)))
-                steps = path_actions(grid, path, episode.start[2], yaw, radius)
-                found = ViewGoal(x, y, yaw, float(dist[r, c]), steps)
-                break
-        if found is not None:
+    views = _ViewSearch(
+        scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg, spacing
+    )
+    for i in range(len(views.x)):
+        yaw = views.good_yaw(i)
+        if yaw is not None:
+            found = views.goal(i, yaw)
             break
     _VIEW_CACHE[key] = found
     if len(_VIEW_CACHE) > 4096:
         _VIEW_CACHE.pop(next(iter(_VIEW_CACHE)))
     return found
+
+
+def view_exists(
+    scene: Scene,
+    grid: GridMap,
+    episode: Episode,
+    radius: float = 0.25,
+    cam: camera.CameraModel | None = None,
+    min_fraction: float = 0.04,
+    max_distance: float = 3.0,
+    turn_deg: float = 15.0,
+) -> bool:
+    """Whether :func:`nearest_view` finds a pose, usually far sooner: the same
+    candidates, tried from those at a comfortable viewing distance outwards."""
+    key = (
+        episode.id,
+        episode.seed,
+        episode.source.position,
+        tuple(episode.start),
+        round(radius, 4),
+    )
+    if key in _VIEW_CACHE:
+        return _VIEW_CACHE[key] is not None
+    views = _ViewSearch(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
+    return any(views.good_yaw(i) is not None for i in views.likely_first())
+
+
+class _ViewSearch:
+    """The candidate poses of a good-view search, one per ``spacing`` m bucket, in
+    order of geodesic distance from the start."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        grid: GridMap,
+        episode: Episode,
+        radius: float,
+        cam: camera.CameraModel | None,
+        min_fraction: float,
+        max_distance: float,
+        turn_deg: float,
+        spacing: float = 0.15,
+    ) -> None:
+        self.scene, self.grid, self.episode, self.radius = scene, grid, episode, radius
+        self.cam = cam or camera.CameraModel()
+        self.coarse = camera.coarse_model(self.cam)
+        self.min_fraction, self.max_distance = min_fraction, max_distance
+        self.turn = math.radians(turn_deg)
+        self.item = camera.Item.from_source(episode.source, scene)
+        dist, self.pred = grid.distance_field(episode.start[0], episode.start[1], radius)
+        sx, sy = self.item.position
+        rows, cols = np.nonzero(np.isfinite(dist))
+        xs = grid.origin[0] + (cols + 0.5) * grid.resolution
+        ys = grid.origin[1] + (rows + 0.5) * grid.resolution
+        reach = max_distance + 0.5 * math.hypot(*self.item.size)
+        near = (xs - sx) ** 2 + (ys - sy) ** 2 <= reach**2
+        order = np.argsort(dist[rows[near], cols[near]], kind="stable")
+        cx, cy = xs[near][order], ys[near][order]
+        cr, cc = rows[near][order], cols[near][order]
+        walls = camera.CameraScene.prepare(scene).walls
+        clear = camera.wall_crossings(walls, np.stack([cx, cy], axis=-1), (sx, sy)) == 0
+        cx, cy, cr, cc = cx[clear], cy[clear], cr[clear], cc[clear]
+        # The first cell of each bucket (in geodesic order) stands for the bucket.
+        cell = max(1, int(round(spacing / grid.resolution)))
+        _, first = np.unique((cr // cell) * 1_000_003 + cc // cell, return_index=True)
+        keep = np.sort(first)
+        self.x, self.y = cx[keep].tolist(), cy[keep].tolist()
+        self.r, self.c = cr[keep].tolist(), cc[keep].tolist()
+        self.dist = dist
+
+    def good_yaw(self, i: int) -> float | None:
+        """A reachable heading from candidate ``i`` with a good view, if any."""
+        x, y = self.x[i], self.y[i]
+        if camera.footprint_distance(self.item, x, y) > self.max_distance:
+            return None
+        sx, sy = self.item.position
+        base = _quantised_yaw(self.episode.start[2], math.atan2(sy - y, sx - x), self.turn)
+        for k in (0, -1, 1):
+            yaw = base + k * self.turn
+            if camera.item_visible(
+                self.scene,
+                (x, y, yaw),
+                self.item,
+                self.cam,
+                self.min_fraction,
+                self.max_distance,
+                coarse=self.coarse,
+            ):
+                return yaw
+        return None
+
+    def goal(self, i: int, yaw: float) -> ViewGoal:
+        r, c = self.r[i], self.c[i]
+        path = self.grid.path_from_field(self.pred, self.radius, (int(r), int(c)))
+        steps = path_actions(self.grid, path, self.episode.start[2], yaw, self.radius)
+        return ViewGoal(self.x[i], self.y[i], yaw, float(self.dist[r, c]), steps)
+
+    def likely_first(self) -> list[int]:
+        """Candidate indices, those about 1.5 m from the source first."""
+        d = [
+            abs(camera.footprint_distance(self.item, x, y) - 1.5)
+            for x, y in zip(self.x, self.y, strict=True)
+        ]
+        return sorted(range(len(d)), key=d.__getitem__)
 
 
 def shortest_view_path(

@@ -283,4 +283,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: runner.OursRunner | None = No
     if out is None:
         print("error: --out: required (or `out:` in the sweep file)", file=sys.stderr)
         return 2
+    executor = getattr(args, "executor", None)
+    if executor is not None:
+        sweep = sweep.model_copy(update={"executor": executor})
     return run_sweep(sweep, out, cfg, ours)

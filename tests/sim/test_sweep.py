@@ -75,6 +75,18 @@ def test_unknown_executor_is_a_user_error(
     assert "--executor" in capsys.readouterr().err
 
 
+def test_the_command_line_executor_overrides_the_sweep_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = _write(
+        tmp_path / "s.yaml",
+        "executor: local\nepisodes: {generate: 1}\ngrid: {agents: [random]}\n",
+    )
+    argv = ["sweep", str(f), "--out", str(tmp_path / "o"), "--executor", "ray://x"]
+    assert cli_main(argv) == 2
+    assert "--executor" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_dask_cluster_on_loopback_gives_the_local_results(tmp_path: Path) -> None:
     p = argparse.ArgumentParser()
