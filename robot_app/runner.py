@@ -95,7 +95,15 @@ class TreeRunner:
 
         Then the tree's own liveliness token: monitors (and skills' deadmen) see it go.
         """
-        self.tree.setup(timeout=self.context.settings.setup_timeout_s * 4, context=self.context)
+        # py_trees enforces its timeout with a signal, which only the main thread may
+        # install; elsewhere (a Dask worker's task thread) every node's own setup is
+        # bounded by setup_timeout_s anyway.
+        timeout = (
+            self.context.settings.setup_timeout_s * 4
+            if threading.current_thread() is threading.main_thread()
+            else py_trees.common.Duration.INFINITE
+        )
+        self.tree.setup(timeout=timeout, context=self.context)
         self._token = self.context.session.liveliness().declare_token(
             self.context.keys.alive("tree")
         )

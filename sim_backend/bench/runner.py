@@ -259,18 +259,28 @@ def _pair(agent: str, doc: dict[str, Any], scene_path: str) -> dict[str, Any]:
 
     episode = parse_episode(doc)
     t0 = time.perf_counter()
-    # A stuck pair is stopped where it is, recorded with its stack, and the run goes on.
+    # A stuck pair is stopped where it is, recorded with its stack, and the run goes on:
+    # by SIGALRM in a worker's main thread, else (a Dask task thread) by an exception
+    # a timer raises in the pair's thread.
     use_alarm = threading.current_thread() is threading.main_thread()
+    timer: threading.Timer | None = None
     if use_alarm:
         old = signal.signal(signal.SIGALRM, _on_alarm)
         signal.setitimer(signal.ITIMER_REAL, PAIR_LIMIT_S)
+    else:
+        timer = threading.Timer(PAIR_LIMIT_S, _interrupt, (threading.get_ident(),))
+        timer.daemon = True
+        timer.start()
     try:
         result, _ = run_pair(agent, _scene(scene_path), episode, _CFG, _OURS, _SIM, _BASELINE)
         # The pair's whole cost, metrics included, is what throughput should count.
         result = replace(result, wall_s=round(time.perf_counter() - t0, 4))
     except Exception as exc:  # one broken episode must not stop the benchmark
+        why = str(exc) or (
+            f"pair ran past {PAIR_LIMIT_S:.0f} s" if isinstance(exc, PairTimeout) else ""
+        )
         return {
-            "error": f"{agent} {episode.id}: {type(exc).__name__}: {exc}",
+            "error": f"{agent} {episode.id}: {type(exc).__name__}: {why}",
             "stack": traceback.format_exc(limit=30),
             "agent": agent,
             "episode_id": episode.id,
@@ -280,7 +290,18 @@ def _pair(agent: str, doc: dict[str, Any], scene_path: str) -> dict[str, Any]:
         if use_alarm:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
             signal.signal(signal.SIGALRM, old)
+        elif timer is not None:
+            timer.cancel()
     return result.to_json()
+
+
+def _interrupt(thread_id: int) -> None:
+    """Raise PairTimeout in thread ``thread_id`` at its next Python instruction."""
+    import ctypes
+
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(
+        ctypes.c_ulong(thread_id), ctypes.py_object(PairTimeout)
+    )
 
 
 # --- the command -------------------------------------------------------------------------

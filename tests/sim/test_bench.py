@@ -124,6 +124,35 @@ def test_a_stuck_pair_is_recorded_with_its_stack_and_the_run_goes_on(
     assert [d["agent"] for d in docs if "error" not in d] == ["random"]
 
 
+def test_a_stuck_pair_in_a_task_thread_is_stopped_too(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Dask runs pairs in a worker's task thread, where no signal can be set: the
+    limit must still stop the pair and record it."""
+    import threading
+
+    import sim_backend.agents as agents
+
+    def stuck(name: str, *a: object, **kw: object) -> object:
+        while True:
+            pass
+
+    out = tmp_path / "gen"
+    assert bench.main(_args(out, generate=1, agents="random", workers=1), load_config(None)) == 0
+    doc = json.loads((out / bench.GENERATED_FILE).read_text().splitlines()[0])
+    scene = str((out / bench.GENERATED_FILE).parent / doc["scene"])
+    monkeypatch.setattr(agents, "run_baseline", stuck)
+    monkeypatch.setattr(bench, "PAIR_LIMIT_S", 2.0)
+    bench._init_worker(load_config(None), None)
+    got: list[dict[str, object]] = []
+    worker = threading.Thread(target=lambda: got.append(bench._pair("df", doc, scene)))
+    worker.start()
+    worker.join(30.0)
+    assert not worker.is_alive()
+    assert "PairTimeout: pair ran past 2 s" in str(got[0]["error"])
+    assert "in stuck" in str(got[0]["stack"])
+
+
 def test_bad_episode_file_names_the_line_and_field(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -11,6 +11,7 @@ import pytest
 
 from robot_app.cli import main as cli_main
 from robot_app.config import load_config
+from robot_app.launch import run_episode
 from sim_backend.bench import runner, sweep
 from sim_backend.metrics import EpisodeResult
 
@@ -93,15 +94,19 @@ def test_dask_cluster_on_loopback_gives_the_local_results(tmp_path: Path) -> Non
     runner.add_arguments(p)
     cfg = load_config(None)
     local = tmp_path / "local"
-    base = ["--agents", "df,random", "--workers", "1"]
-    assert runner.main(p.parse_args(["--generate", "3", "--out", str(local), *base]), cfg) == 0
+    # ours too: a Dask task runs in a worker thread, where py_trees cannot set signals.
+    base = ["--agents", "ours,df,random", "--workers", "1"]
+    args = p.parse_args(["--generate", "3", "--out", str(local), *base])
+    assert runner.main(args, cfg, ours=run_episode) == 0
     eps = str(local / runner.GENERATED_FILE)
     dask = tmp_path / "dask"
-    argv = ["--episodes", eps, "--out", str(dask), "--agents", "df,random", "--workers", "2"]
-    assert runner.main(p.parse_args([*argv, "--executor", "dask-local"]), cfg) == 0
+    argv = ["--episodes", eps, "--out", str(dask), "--agents", "ours,df,random", "--workers", "2"]
+    assert (
+        runner.main(p.parse_args([*argv, "--executor", "dask-local"]), cfg, ours=run_episode) == 0
+    )
     a = _stable(runner.read_results(local / runner.RESULTS_FILE))
     b = _stable(runner.read_results(dask / runner.RESULTS_FILE))
-    assert a == b and len(a) == 6
+    assert a == b and len(a) == 9
 
 
 def test_unreadable_sweep_file_is_one_line(
