@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,13 +87,27 @@ class OmplPlanner:
             grid.origin[0] + cols * grid.resolution,
             grid.origin[1] + rows * grid.resolution,
         )
+        self._valid = self._validity_check()
+
+    def _validity_check(self) -> Callable[[float, float], bool]:
+        """The state check OMPL calls thousands of times a plan: a closure over plain
+        values, without attribute lookups or numpy scalar indexing."""
+        x0, y0 = self._bounds[0], self._bounds[1]
+        res = self.grid.resolution
+        rows, cols = self._free.shape
+        free = self._free.astype(np.uint8).tobytes()
+        floor = math.floor
+
+        def valid(x: float, y: float) -> bool:
+            col = floor((x - x0) / res)
+            row = floor((y - y0) / res)
+            # A plain bool: OMPL's bindings raise std::bad_cast on numpy.bool_.
+            return 0 <= row < rows and 0 <= col < cols and free[row * cols + col] == 1
+
+        return valid
 
     def valid(self, x: float, y: float) -> bool:
-        col = int(math.floor((x - self._bounds[0]) / self.grid.resolution))
-        row = int(math.floor((y - self._bounds[1]) / self.grid.resolution))
-        rows, cols = self._free.shape
-        # OMPL's bindings need a plain bool (numpy.bool_ raises std::bad_cast).
-        return bool(0 <= row < rows and 0 <= col < cols and self._free[row, col])
+        return self._valid(x, y)
 
     def snap(self, x: float, y: float) -> tuple[float, float] | None:
         """The nearest point where the robot fits (None if the map has none)."""
@@ -146,7 +161,8 @@ class OmplPlanner:
         bounds.setHigh(1, y1)
         space.setBounds(bounds)
         ss = og.SimpleSetup(space)
-        ss.setStateValidityChecker(lambda s: self.valid(s[0], s[1]))
+        valid = self._valid
+        ss.setStateValidityChecker(lambda s: valid(s[0], s[1]))
         si = ss.getSpaceInformation()
         # OMPL checks motions every 1 % of the extent by default (~0.2 m): that clips
         # wall corners, so check at the cell size instead.
