@@ -92,7 +92,7 @@ def _episode_set(out: Path, seed: int, sigma: float, periodic: bool, n: int) -> 
     from sim_backend.homegen import generate_homes
     from sim_backend.scene import load_scene
 
-    folder = out / "episodes" / f"seed{seed}-sigma{sigma:g}{'-periodic' if periodic else ''}"
+    folder = out / "episodes" / _set_tag(seed, sigma, periodic)
     target = folder / runner.GENERATED_FILE
     if target.exists():
         return target
@@ -141,11 +141,7 @@ def _grid_cells(sweep: SweepFile, g: Grid) -> list[dict[str, Any]]:
     others = [a for a in g.agents if a != "ours"]
     out = []
     for seed, sigma, periodic in sets:
-        tag = (
-            f"seed{seed}-sigma{sigma:g}{'-periodic' if periodic else ''}"
-            if gen
-            else Path(str(sweep.episodes.file)).stem
-        )
+        tag = _set_tag(seed, sigma, periodic) if gen else Path(str(sweep.episodes.file)).stem
         if "ours" in g.agents:
             for preset in g.inference:
                 out.append(
@@ -175,6 +171,11 @@ def run_sweep(sweep: SweepFile, out: Path, cfg: Any, ours: runner.OursRunner | N
         else:
             ep_file = Path(str(sweep.episodes.file))
         print(f"[{k}/{len(todo)}] {cell['name']}", file=sys.stderr)
+        reused = _reuse_pairs(out, cell, ep_file, todo[: k - 1])
+        if reused:
+            print(
+                f"  {reused} pairs on identical episodes copied from earlier cells", file=sys.stderr
+            )
         kw: dict[str, Any] = {
             "episodes": ep_file,
             "agents": ",".join(cell["agents"]),
@@ -203,6 +204,59 @@ def run_sweep(sweep: SweepFile, out: Path, cfg: Any, ours: runner.OursRunner | N
             )
     _write(out, rows)
     return status
+
+
+def _episode_lines(path: Path) -> dict[str, str]:
+    """Episode id -> its line, canonicalised (key order and spacing do not matter)."""
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            doc = json.loads(line)
+            out[str(doc["id"])] = json.dumps(doc, sort_keys=True)
+    return out
+
+
+def _reuse_pairs(
+    out: Path, cell: dict[str, Any], ep_file: Path, earlier: list[dict[str, Any]]
+) -> int:
+    """Copy into ``cell``'s results the pairs an earlier cell ran on byte-identical
+    episodes with the same agent and preset: every run is deterministic, so running
+    them again would only cost time (a periodic-falls set differs from the plain set
+    in its fall positives alone)."""
+    mine = _episode_lines(ep_file)
+    target = out / cell["name"] / runner.RESULTS_FILE
+    have = {(r.agent, r.episode_id) for r in runner.read_results(target)}
+    copied: list[str] = []
+    for prev in earlier:
+        if prev.get("inference") != cell.get("inference"):
+            continue
+        agents = set(prev["agents"]) & set(cell["agents"])
+        prev_file = out / prev["name"] / runner.RESULTS_FILE
+        if not agents or not prev_file.exists():
+            continue
+        theirs = _episode_lines(_episode_set_path(out, prev["set"], ep_file))
+        same = {i for i, line in mine.items() if theirs.get(i) == line}
+        for r in runner.read_results(prev_file):
+            key = (r.agent, r.episode_id)
+            if r.agent in agents and r.episode_id in same and key not in have:
+                copied.append(json.dumps(r.to_json()))
+                have.add(key)
+    if copied:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with target.open("a", encoding="utf-8") as f:
+            f.write("\n".join(copied) + "\n")
+    return len(copied)
+
+
+def _episode_set_path(out: Path, episode_set: tuple[Any, ...], fallback: Path) -> Path:
+    seed, sigma, periodic = episode_set
+    if sigma is None:
+        return fallback
+    return out / "episodes" / _set_tag(seed, sigma, periodic) / runner.GENERATED_FILE
+
+
+def _set_tag(seed: int, sigma: float, periodic: bool) -> str:
+    return f"seed{seed}-sigma{sigma:g}{'-periodic' if periodic else ''}"
 
 
 def table(rows: list[dict[str, Any]]) -> str:

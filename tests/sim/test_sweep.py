@@ -54,6 +54,31 @@ def test_sweep_runs_every_cell_once_into_one_table(tmp_path: Path) -> None:
     assert done["_run"]["pairs_run"] == 0
 
 
+def test_pairs_on_identical_episodes_are_copied_not_rerun(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The periodic-falls set differs from the plain one in its fall positives only;
+    the other pairs are copied, and the cell's results are what a fresh run gives."""
+    both = _write(
+        tmp_path / "both.yaml",
+        "workers: 1\nepisodes: {generate: 4, seed: 0}\n"
+        "grid:\n  - {agents: [df]}\n  - {periodic_falls: [true], agents: [df]}\n",
+    )
+    alone = _write(
+        tmp_path / "alone.yaml",
+        "workers: 1\nepisodes: {generate: 4, seed: 0}\n"
+        "grid:\n  - {periodic_falls: [true], agents: [df]}\n",
+    )
+    cfg = load_config(None)
+    assert sweep.main(argparse.Namespace(file=both, out=tmp_path / "a"), cfg) == 0
+    assert "3 pairs on identical episodes copied" in capsys.readouterr().err
+    assert sweep.main(argparse.Namespace(file=alone, out=tmp_path / "b"), cfg) == 0
+    cell = "seed0-sigma0.05-periodic-baselines"
+    reused = _stable(runner.read_results(tmp_path / "a" / cell / runner.RESULTS_FILE))
+    fresh = _stable(runner.read_results(tmp_path / "b" / cell / runner.RESULTS_FILE))
+    assert reused == fresh and len(fresh) == 4
+
+
 def test_bad_sweep_file_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
