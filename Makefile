@@ -3,6 +3,8 @@ VENV   ?= .venv
 PYTHON ?= python3
 BIN    := $(VENV)/bin
 APT    := libportaudio2 espeak-ng mosquitto chromium chromium-driver graphviz tmux systemd
+# mypy --strict covers the tests too: a helper typed wrong misleads every test using it.
+TYPED  := interfaces robot_app behaviours skills perception world_model sim_backend tests
 
 .PHONY: demo test test-fast bench lint typecheck clean system-deps
 
@@ -40,6 +42,7 @@ demo: $(VENV)/.core
 
 test: $(VENV)/.dev system-deps
 	$(BIN)/lint-imports
+	$(BIN)/mypy $(TYPED)
 	$(BIN)/pytest -q
 
 test-fast: $(VENV)/.dev
@@ -53,7 +56,7 @@ lint: $(VENV)/.dev
 	$(BIN)/lint-imports
 
 typecheck: $(VENV)/.dev
-	$(BIN)/mypy interfaces robot_app behaviours skills perception world_model sim_backend tests
+	$(BIN)/mypy $(TYPED)
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -33,7 +33,8 @@ def rasterize(scene: Scene, resolution: float = 0.05) -> GridMap:
     def px(points: tuple[Point, ...] | list[Point]) -> NDArray[np.int32]:
         # Sub-pixel shift of 4 bits keeps edges where they belong at fine resolutions.
         arr = np.array(
-            [[(x - origin[0]) / resolution, (y - origin[1]) / resolution] for x, y in points]
+            [[(x - origin[0]) / resolution, (y - origin[1]) / resolution] for x, y in points],
+            dtype=np.float64,
         )
         return np.round((arr - 0.5) * 16).astype(np.int32)
 

@@ -33,9 +33,8 @@ def example_scene() -> Scene:
 @pytest.fixture
 def session() -> Iterator[zenoh.Session]:
     """An embedded session: no sockets, scouting off."""
-    s = open_session(ZenohSettings())
-    yield s
-    s.close()
+    with open_session(ZenohSettings()) as s:
+        yield s
 
 
 def free_port() -> int:

@@ -121,7 +121,7 @@ def test_driving_into_a_wall_presses_the_bumper_and_forward_is_refused(
     world, base, backend = robot
     client = backend.base
     end = time.monotonic() + 30
-    while not (client.safety() and client.safety().bumper) and time.monotonic() < end:  # type: ignore[union-attr]
+    while not ((now := client.safety()) and now.bumper) and time.monotonic() < end:
         client.send(0.4, 0.0)  # straight ahead, whatever is there
         time.sleep(0.05)
     safety = client.safety()

@@ -13,11 +13,12 @@ from interfaces.session import payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
 from robot_app.launch import run_episode
+from sim_backend.scene import Scene
 from sim_backend.world import SimSettings
 
 
 def test_fallen_person_raises_an_alert_in_the_right_room(
-    example_scene, session: zenoh.Session
+    example_scene: Scene, session: zenoh.Session
 ) -> None:
     alerts: list[Alert] = []
     got = threading.Event()
@@ -30,7 +31,7 @@ def test_fallen_person_raises_an_alert_in_the_right_room(
     run = run_episode(example_scene, demo_episode(positive=True), load_config(), session=session)
     # The subscriber's callback runs on a Zenoh thread: wait for it before undeclaring.
     got.wait(5.0)
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
     assert run.outcome is not None and run.outcome.outcome == "alert"
     assert run.outcome.alert_room == "office" == run.world.episode.source.room
     assert run.world.collisions == 0
@@ -39,7 +40,7 @@ def test_fallen_person_raises_an_alert_in_the_right_room(
     assert alerts[0].image_jpeg_b64, "the alert carries the image that was verified"
 
 
-def test_fallen_box_clears_every_room_without_an_alert(example_scene) -> None:
+def test_fallen_box_clears_every_room_without_an_alert(example_scene: Scene) -> None:
     episode = dataclasses.replace(demo_episode(positive=False), step_budget=2500)
     # The exact pseudo-truth: with the benchmark's default SRP-PHAT-sized direction
     # error the tree does not clear this home in 2500 steps (a known gap, measured).
@@ -50,7 +51,7 @@ def test_fallen_box_clears_every_room_without_an_alert(example_scene) -> None:
     assert run.world.collisions == 0
 
 
-def test_same_seed_gives_the_same_trajectory(example_scene) -> None:
+def test_same_seed_gives_the_same_trajectory(example_scene: Scene) -> None:
     cfg = load_config()
     a = run_episode(example_scene, demo_episode(positive=True), cfg)
     b = run_episode(example_scene, demo_episode(positive=True), cfg)
@@ -58,7 +59,7 @@ def test_same_seed_gives_the_same_trajectory(example_scene) -> None:
     assert a.world.trajectory == b.world.trajectory
 
 
-def test_clearing_a_house_is_the_same_every_time(example_scene) -> None:
+def test_clearing_a_house_is_the_same_every_time(example_scene: Scene) -> None:
     # Many arrivals and scans: a look started and then cut short at a moment set by
     # thread timing would change the step count or the verifier's draws between runs.
     cfg = load_config()

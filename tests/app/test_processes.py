@@ -27,6 +27,7 @@ from robot_app.launch import (
 )
 from robot_app.runner import TreeRunner
 from sim_backend.episode import save_episodes
+from sim_backend.scene import Scene
 from tests.conftest import EXAMPLE_HOME, free_port
 
 CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run", "--set", "robot.backend=sim"]
@@ -103,7 +104,7 @@ def test_positive_episode_across_processes(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_killed_skill_process_fails_the_tree_within_two_seconds(
-    example_scene, tmp_path: Path
+    example_scene: Scene, tmp_path: Path
 ) -> None:
     cfg = load_config()
     hub = f"tcp/127.0.0.1:{free_port()}"
@@ -143,7 +144,7 @@ def test_killed_skill_process_fails_the_tree_within_two_seconds(
 
 @pytest.mark.slow
 def test_tree_process_stop_cancels_its_goal_and_a_restart_resumes_the_incident(
-    example_scene, tmp_path: Path
+    example_scene: Scene, tmp_path: Path
 ) -> None:
     cfg = load_config()
     hub = f"tcp/127.0.0.1:{free_port()}"
@@ -195,5 +196,5 @@ def test_tree_process_stop_cancels_its_goal_and_a_restart_resumes_the_incident(
     finally:
         if tree is not None:
             _stop([tree])
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
         stack.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from typing import Literal
 
 import zenoh
 
@@ -22,9 +23,10 @@ from robot_app.launch import (
 )
 from robot_app.runner import TreeRunner
 from sim_backend.episode import AudioSpec
+from sim_backend.scene import Scene
 
 
-def test_only_hearing_makes_the_tree_deaf(example_scene) -> None:
+def test_only_hearing_makes_the_tree_deaf(example_scene: Scene) -> None:
     cfg = load_config()
     stack = new_stack()
     s, k = stack.session, stack.keys
@@ -44,15 +46,15 @@ def test_only_hearing_makes_the_tree_deaf(example_scene) -> None:
         start_world_model(stack, cfg, example_scene)
         runner = TreeRunner(TreeContext(s, k, cfg.tree))
         runner.setup()
-        for component, state in (("camera", "dead"), ("base", "dead"), ("vlm", "degraded")):
+        broken: tuple[tuple[str, Literal["dead", "degraded"]], ...] = (
+            ("camera", "dead"),
+            ("base", "dead"),
+            ("vlm", "degraded"),
+        )
+        for component, state in broken:
             s.put(
                 k.health(component),
-                Health(
-                    component=component,
-                    state=state,  # type: ignore[arg-type]
-                    t=time.time(),
-                    message="gone",
-                ).encode(),
+                Health(component=component, state=state, t=time.time(), message="gone").encode(),
                 encoding=JSON,
             )
 
@@ -77,5 +79,5 @@ def test_only_hearing_makes_the_tree_deaf(example_scene) -> None:
         assert deaf_within(10.0)
         runner.shutdown()
     finally:
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
         stack.close()

@@ -256,7 +256,7 @@ class Robot:
 class Deployment:
     tmp: Path
     port: int
-    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    procs: list[subprocess.Popen[bytes] | subprocess.Popen[str]] = field(default_factory=list)
 
     @property
     def endpoint(self) -> str:
@@ -321,7 +321,7 @@ class Deployment:
             cwd=self.tmp,  # nothing of the project on its path
             env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
         )
-        self.procs.append(proc)  # type: ignore[arg-type]
+        self.procs.append(proc)
         return proc
 
     def client(self) -> zenoh.Session:
@@ -456,7 +456,7 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         (home.files / "drill.wav").unlink()
         again = deployment.start_robot(home.state, hardware(home, vlm.base_url), "again")
         assert again.notify.wait_for(lambda m: m == "STATUS=listening", 90), again.text()
-        listener.close()
+        listener.close()  # type: ignore[no-untyped-call]
         listener = deployment.client()
         graph = _world_graph(listener)
         assert len(graph["objects"]) == len(home.graph.objects) > 0
@@ -471,7 +471,7 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         assert shown.returncode == 0, shown.stderr
         assert f"({learned} sightings learned" in shown.stdout
         assert again.stop() == 0
-    listener.close()
+    listener.close()  # type: ignore[no-untyped-call]
 
 
 @_INTERMITTENT
@@ -542,5 +542,5 @@ def test_missing_pieces_give_one_line_and_a_health_state_each(
     assert "Traceback" not in text
     for what in ("no microphone", "no camera", "VLM endpoint", "waiting for an explored home"):
         assert sum(what in line for line in text.splitlines()) == 1, (what, text)
-    sub.undeclare()
-    listener.close()
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    listener.close()  # type: ignore[no-untyped-call]

@@ -8,7 +8,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
 import pytest
 import zenoh
@@ -129,11 +129,11 @@ def test_a_dead_server_fails_the_goal(session: zenoh.Session) -> None:
     keys = Keys()
     hold = threading.Event()
 
-    def hang(goal: NavigateGoal, ctx: GoalContext) -> ScanResult:
+    def hang(goal: NavigateGoal, ctx: GoalContext) -> NoReturn:
         hold.wait(10)
         raise SkillFailure(ErrorCode.CANCELLED, "released")
 
-    server = ActionServer(session, keys, NAVIGATE, hang)  # type: ignore[arg-type]
+    server = ActionServer(session, keys, NAVIGATE, hang)
     client = ActionClient(session, keys, NAVIGATE)
     assert client.wait_for_server(2.0)
     handle = client.send(NavigateGoal(target=(1.0, 1.0)), 30.0)

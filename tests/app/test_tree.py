@@ -7,6 +7,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import py_trees
 import zenoh
@@ -27,6 +28,7 @@ from robot_app.launch import (
 )
 from robot_app.runner import TreeRunner
 from sim_backend.episode import AudioSpec
+from sim_backend.scene import Scene
 
 
 def test_tree_renders_without_zenoh() -> None:
@@ -46,7 +48,7 @@ def test_tree_renders_without_zenoh() -> None:
     assert "Skip unreachable room" in dot
 
 
-def test_tree_command_writes_dot(tmp_path) -> None:
+def test_tree_command_writes_dot(tmp_path: Path) -> None:
     out = tmp_path / "tree.dot"
     proc = subprocess.run(
         [sys.executable, "-m", "robot_app.cli", "tree", "--dot", str(out)],
@@ -58,7 +60,7 @@ def test_tree_command_writes_dot(tmp_path) -> None:
     assert "Respond" in proc.stdout and out.read_text().startswith("digraph")
 
 
-def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None:
+def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene: Scene) -> None:
     cfg = load_config()
     stack = new_stack()
     s, k = stack.session, stack.keys
@@ -107,5 +109,5 @@ def test_deaf_microphone_is_reported_and_recovery_noticed(example_scene) -> None
         assert wait_for("ok").message == "hearing again"
         runner.shutdown()
     finally:
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
         stack.close()

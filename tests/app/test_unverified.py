@@ -13,14 +13,15 @@ from interfaces.messages import Alert, decode
 from interfaces.session import payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
-from robot_app.launch import run_episode
+from robot_app.launch import EpisodeRun, run_episode
+from sim_backend.scene import Scene
 from sim_backend.world import SimSettings
 from tests.perception.vlm_server import Behaviour, ScriptedVlmServer, unused_port
 
 
 def _run_with_vlm(
-    example_scene, session: zenoh.Session, base_url: str
-) -> tuple[list[Alert], float, object]:
+    example_scene: Scene, session: zenoh.Session, base_url: str
+) -> tuple[list[Alert], float, EpisodeRun]:
     alerts: list[Alert] = []
     got = threading.Event()
     t_alert: list[float] = []
@@ -39,18 +40,18 @@ def _run_with_vlm(
     exact = SimSettings(direction="exact")
     run = run_episode(example_scene, demo_episode(positive=True), cfg, exact, session=session)
     got.wait(5.0)
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
     return alerts, (t_alert[0] - t0) if t_alert else float("inf"), run
 
 
 def test_vlm_down_ends_with_a_could_not_verify_alert_within_60_s(
-    example_scene, session: zenoh.Session
+    example_scene: Scene, session: zenoh.Session
 ) -> None:
     alerts, after_s, run = _run_with_vlm(
         example_scene, session, f"http://127.0.0.1:{unused_port()}"
     )
-    assert run.outcome is not None and run.outcome.outcome == "alert"  # type: ignore[attr-defined]
-    assert "could not verify" in run.outcome.message  # type: ignore[attr-defined]
+    assert run.outcome is not None and run.outcome.outcome == "alert"
+    assert "could not verify" in run.outcome.message
     assert alerts, "no alert at all"
     alert = alerts[0]
     assert alert.kind == "could_not_verify"
@@ -65,9 +66,9 @@ def test_vlm_down_ends_with_a_could_not_verify_alert_within_60_s(
     ids=["nonsense", "server-error"],
 )
 def test_a_vlm_talking_nonsense_or_failing_is_never_a_no(
-    example_scene, session: zenoh.Session, behaviour: Behaviour
+    example_scene: Scene, session: zenoh.Session, behaviour: Behaviour
 ) -> None:
     with ScriptedVlmServer(behaviour) as server:
         alerts, _, run = _run_with_vlm(example_scene, session, server.base_url)
-    assert run.outcome.outcome == "alert"  # type: ignore[attr-defined]
+    assert run.outcome is not None and run.outcome.outcome == "alert"
     assert alerts and alerts[0].kind == "could_not_verify"

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from interfaces.angles import wrap
 from perception.doa import (
     MicArrayGeometry,
     angular_error,
     estimate,
     gcc_phat_doa,
     loudest_mic,
-    wrap,
 )
 
 RATE = 16000

@@ -78,7 +78,7 @@ def on_goal(query: zenoh.Query) -> None:
         body = {"schema": "skill_ack/1", "goal_id": gid, "accepted": False, "code": "REJECTED"}
         query.reply(query.key_expr, json.dumps(body).encode())
     finally:
-        query.drop()
+        query.drop()  # type: ignore[no-untyped-call]
 
 
 def on_alert(sample: zenoh.Sample) -> None:
@@ -195,4 +195,4 @@ while not os.path.exists(stop_file):
 
 report.update(counts, rounds=rounds)
 print(json.dumps(report), flush=True)
-session.close()
+session.close()  # type: ignore[no-untyped-call]

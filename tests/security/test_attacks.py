@@ -10,11 +10,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
 
 from behaviours.context import TreeContext
+from interfaces.messages import Outcome
 from interfaces.session import ZenohSettings, payload_bytes
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
@@ -77,7 +79,9 @@ class Spy:
             return sum(marker in s for s in self.samples.get(key, []))
 
 
-def run_attacked_episode(pki: Pki, role: str, tmp_path: Path) -> tuple[dict, object, dict]:
+def run_attacked_episode(
+    pki: Pki, role: str, tmp_path: Path
+) -> tuple[dict[str, Any], Outcome | None, dict[str, Any]]:
     """One fall episode on the secured robot while the attacker runs; its report and outcome."""
     cfg = load_config()
     stack = new_stack(ZenohSettings(config_file=str(pki.config("robot"))))
@@ -149,7 +153,7 @@ def run_attacked_episode(pki: Pki, role: str, tmp_path: Path) -> tuple[dict, obj
         if attacker.poll() is None:
             attacker.kill()
         for s in subs:
-            s.undeclare()
+            s.undeclare()  # type: ignore[no-untyped-call]
         stack.close()
 
 
@@ -167,8 +171,8 @@ NOTHING_REACHED = {
 def test_a_client_without_a_certificate_cannot_even_connect(pki: Pki, tmp_path: Path) -> None:
     report, outcome, robot = run_attacked_episode(pki, "none", tmp_path)
     assert report["connected"] is False
-    assert outcome is not None and outcome.outcome == "alert"  # type: ignore[attr-defined]
-    assert outcome.alert_room == "office"  # type: ignore[attr-defined]
+    assert outcome is not None and outcome.outcome == "alert"
+    assert outcome.alert_room == "office"
     assert {k: robot[k] for k in NOTHING_REACHED} == NOTHING_REACHED
     assert robot["outbox"][0]["acked_at"] is None  # nobody could acknowledge it
 
@@ -180,8 +184,8 @@ def test_the_monitor_certificate_may_only_read_alerts_and_acknowledge(
     report, outcome, robot = run_attacked_episode(pki, "monitor", tmp_path)
     assert report["connected"] is True and report["rounds"] > 0
     # Every attack of the issue failed: the episode went as without the attacker.
-    assert outcome is not None and outcome.outcome == "alert"  # type: ignore[attr-defined]
-    assert outcome.alert_room == "office"  # type: ignore[attr-defined]
+    assert outcome is not None and outcome.outcome == "alert"
+    assert outcome.alert_room == "office"
     assert {k: robot[k] for k in NOTHING_REACHED} == NOTHING_REACHED
     # It read no goal ids, camera JPEGs, audio or world state, and served no goal.
     assert report["feedback_seen"] == 0

@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import pytest
 import zenoh
@@ -231,7 +231,7 @@ class _Slow:
     def __init__(self) -> None:
         self.started = threading.Event()
 
-    def execute(self, goal: Message, ctx: GoalContext) -> ScanResult:
+    def execute(self, goal: Message, ctx: GoalContext) -> NoReturn:
         self.started.set()
         while True:
             ctx.check()
@@ -240,7 +240,7 @@ class _Slow:
 
 def _results(
     session: zenoh.Session, keys: Keys, skill: str, result: type[Message]
-) -> tuple[list[SkillResult[Any]], Any]:
+) -> tuple[list[SkillResult[Any]], zenoh.Subscriber[None]]:
     got: list[SkillResult[Any]] = []
     sub = session.declare_subscriber(
         keys.skill_result(skill),
@@ -265,14 +265,15 @@ def test_only_the_goals_sender_can_cancel_it(session: zenoh.Session) -> None:
     assert _wait(lambda: bool(got))
     assert got[0].status == "cancelled" and got[0].goal_id == handle.goal.goal_id
     assert server.dropped.dropped == 1
-    for part in (client, server, sub):
-        part.close() if hasattr(part, "close") else part.undeclare()
+    client.close()
+    server.close()
+    sub.undeclare()  # type: ignore[no-untyped-call]
 
 
 def test_a_goal_stops_when_its_client_goes(session: zenoh.Session) -> None:
     keys = Keys()
     slow = _Slow()
-    server = ActionServer(session, keys, NAVIGATE, slow.execute)  # type: ignore[arg-type]
+    server = ActionServer(session, keys, NAVIGATE, slow.execute)
     client = ActionClient(session, keys, NAVIGATE)
     got, sub = _results(session, keys, "navigate", NavigateResult)
     assert client.wait_for_server(2.0)
@@ -283,7 +284,7 @@ def test_a_goal_stops_when_its_client_goes(session: zenoh.Session) -> None:
     assert _wait(lambda: bool(got), 2.0)
     assert got[0].status == "cancelled" and time.monotonic() - t0 < 1.0
     server.close()
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
 
 
 def test_a_dead_backend_is_one_typed_failure_not_tracebacks(

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from sim_backend.episode import Episode, EpisodeError, load_episodes, save_episodes
-from sim_backend.episodegen import FIRE_SOURCES, generate_episodes, main, split_counts
+from sim_backend.episodegen import generate_episodes, main, split_counts
 from sim_backend.homegen import generate_home
 from sim_backend.raster import rasterize
-from sim_backend.scene import Scene
+from sim_backend.scene import FIRE_SOURCES, Scene
 
 
 @pytest.fixture(scope="module")

@@ -15,9 +15,10 @@ from sim_backend.homegen import (
     derive_seed,
     generate_home,
     generate_homes,
+    home_stats,
 )
 from sim_backend.raster import MIN_BLOCKING_HEIGHT, rasterize
-from sim_backend.scene import OUTSIDE, Scene, load_scene
+from sim_backend.scene import OUTSIDE, Scene, SceneObject, load_scene
 
 SEEDS = range(6)
 
@@ -27,8 +28,8 @@ def homes() -> list[Scene]:
     return [generate_home(s) for s in SEEDS]
 
 
-def _aabb(obj: object) -> tuple[float, float, float, float]:
-    pts = obj.footprint()  # type: ignore[attr-defined]
+def _aabb(obj: SceneObject) -> tuple[float, float, float, float]:
+    pts = obj.footprint()
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
     return (min(xs), min(ys), max(xs), max(ys))
 
@@ -76,20 +77,14 @@ def test_doors_fit_their_walls_and_one_leads_outside(homes: list[Scene]) -> None
                     assert gap >= DOOR_CORNER_GAP - 1e-6, (home.name, door.id, rid)
 
 
-def _graph_stats(home: Scene) -> dict[str, object]:
-    from sim_backend.homegen import home_stats
-
-    return home_stats(home)
-
-
 def test_room_graphs_are_like_real_floor_plans() -> None:
     """Over many homes: rooms reached only through other rooms, dead ends, rooms with
     two doors, wide openings, open plans and homes with two corridors, doors 0.7–1.0 m."""
     homes = [generate_home(s) for s in range(200, 224)]
-    stats = [_graph_stats(h) for h in homes]
-    assert max(int(s["depth"]) for s in stats) >= 3  # type: ignore[call-overload]
-    assert all(int(s["dead_ends"]) >= 1 for s in stats)  # type: ignore[call-overload]
-    assert sum(int(s["two_door_rooms"]) >= 1 for s in stats) >= len(homes) // 2  # type: ignore[call-overload]
+    stats = [home_stats(h) for h in homes]
+    assert max(int(s["depth"]) for s in stats) >= 3
+    assert all(int(s["dead_ends"]) >= 1 for s in stats)
+    assert sum(int(s["two_door_rooms"]) >= 1 for s in stats) >= len(homes) // 2
     halls = [sum(r.type == "hallway" for r in h.rooms) for h in homes]
     assert 0 in halls and 2 in halls and 1 in halls
     doors = [d for h in homes for d in h.doors]
@@ -97,7 +92,7 @@ def test_room_graphs_are_like_real_floor_plans() -> None:
     narrow = [d.width for d in doors if d.width <= 1.0]
     assert min(narrow) < 0.8 and max(narrow) > 0.9
     # Some rooms are not reached from the corridor or the entrance room directly.
-    behind = sum(int(s["rooms_behind"]) for s in stats)  # type: ignore[call-overload]
+    behind = sum(int(s["rooms_behind"]) for s in stats)
     assert behind >= len(homes) // 2
     mean_rooms = float(np.mean([len(h.rooms) for h in homes]))
     assert 6.0 <= mean_rooms <= 8.0

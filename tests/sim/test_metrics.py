@@ -8,6 +8,7 @@ from dataclasses import replace
 import pytest
 
 from robot_app.demo import demo_episode, example_scene_path
+from sim_backend.episode import Episode
 from sim_backend.metrics import (
     EpisodeResult,
     aggregate,
@@ -17,8 +18,9 @@ from sim_backend.metrics import (
     wilson,
 )
 from sim_backend.raster import rasterize
-from sim_backend.scene import load_scene
+from sim_backend.scene import Scene, load_scene
 from sim_backend.world import SimWorld
+from world_model.maps import GridMap
 
 
 def _result(
@@ -131,12 +133,12 @@ def test_result_round_trips_through_json() -> None:
 
 
 @pytest.fixture(scope="module")
-def home():  # type: ignore[no-untyped-def]
+def home() -> tuple[Scene, GridMap]:
     scene = load_scene(example_scene_path())
     return scene, rasterize(scene, 0.05)
 
 
-def _good_view_start(scene, grid, ep):  # type: ignore[no-untyped-def]
+def _good_view_start(scene: Scene, grid: GridMap, ep: Episode) -> Episode | None:
     """A start about 1.3 m from the person, facing it, with a good view of it."""
     sx, sy = ep.source.position
     for k in range(16):
@@ -149,7 +151,7 @@ def _good_view_start(scene, grid, ep):  # type: ignore[no-untyped-def]
     return None
 
 
-def test_shortest_view_path_is_zero_when_seen_from_the_start(home) -> None:  # type: ignore[no-untyped-def]
+def test_shortest_view_path_is_zero_when_seen_from_the_start(home: tuple[Scene, GridMap]) -> None:
     scene, grid = home
     near = _good_view_start(scene, grid, demo_episode(positive=True))
     assert near is not None
@@ -158,7 +160,7 @@ def test_shortest_view_path_is_zero_when_seen_from_the_start(home) -> None:  # t
     assert SimWorld(scene, near, grid=grid).seen_step is None
 
 
-def test_nearest_view_is_a_good_view_within_three_metres(home) -> None:  # type: ignore[no-untyped-def]
+def test_nearest_view_is_a_good_view_within_three_metres(home: tuple[Scene, GridMap]) -> None:
     from sim_backend import camera
     from sim_backend.metrics import nearest_view
 
@@ -171,7 +173,9 @@ def test_nearest_view_is_a_good_view_within_three_metres(home) -> None:  # type:
     assert camera.footprint_distance(w.source_item, goal.x, goal.y) <= 3.0
 
 
-def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(home) -> None:  # type: ignore[no-untyped-def]
+def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(
+    home: tuple[Scene, GridMap],
+) -> None:
     scene, grid = home
     ep = demo_episode(positive=True)  # living room start, person in the office
     d = shortest_view_path(scene, grid, ep)
@@ -181,7 +185,7 @@ def test_shortest_view_path_is_at_least_the_gap_to_the_view_range(home) -> None:
     assert straight - 3.0 - 1.0 <= d <= 3 * straight
 
 
-def test_spl_from_a_world_uses_the_path_until_first_seen(home) -> None:  # type: ignore[no-untyped-def]
+def test_spl_from_a_world_uses_the_path_until_first_seen(home: tuple[Scene, GridMap]) -> None:
     from sim_backend.metrics import ViewGoal
 
     scene, grid = home

@@ -7,6 +7,7 @@ import pytest
 
 from robot_app.launch import default_traits, scene_objects
 from sim_backend.raster import rasterize
+from sim_backend.scene import Scene
 from world_model.coverage import room_coverage, view_blockers
 from world_model.inference import SourceInference
 from world_model.inference_options import preset
@@ -53,8 +54,11 @@ def test_bad_arguments_are_named() -> None:
         room_coverage(grid, "room", (1.0, 1.0), max_range_m=0.0)
 
 
+EngineParts = tuple[GridMap, SceneGraph, PlacesGraph]
+
+
 @pytest.fixture(scope="module")
-def engine_parts(example_scene):
+def engine_parts(example_scene: Scene) -> EngineParts:
     grid = rasterize(example_scene, RES)
     places = PlacesGraph.build(grid, 0.25)
     objects = scene_objects(example_scene, default_traits())
@@ -62,7 +66,9 @@ def engine_parts(example_scene):
     return grid, graph, places
 
 
-def test_a_scan_from_the_doorway_lowers_a_room_less_than_one_from_inside(engine_parts) -> None:
+def test_a_scan_from_the_doorway_lowers_a_room_less_than_one_from_inside(
+    engine_parts: EngineParts,
+) -> None:
     grid, graph, places = engine_parts
 
     def free_spot_in(room: str) -> tuple[float, float]:
@@ -97,7 +103,9 @@ def test_a_scan_from_the_doorway_lowers_a_room_less_than_one_from_inside(engine_
     assert paper.prior[paper.room_ids.index("kitchen")] == pytest.approx(0.1 / (0.1 + n - 1))
 
 
-def test_a_glimpse_leaves_the_room_open_with_a_better_spot_to_look_from(engine_parts) -> None:
+def test_a_glimpse_leaves_the_room_open_with_a_better_spot_to_look_from(
+    engine_parts: EngineParts,
+) -> None:
     grid, graph, places = engine_parts
     hall = grid.room_mask("hallway")
     rows, cols = np.nonzero(hall)

@@ -6,6 +6,8 @@ import sqlite3
 import time
 from pathlib import Path
 
+import pytest
+
 from interfaces.messages import Alert, EmergencyClass
 from robot_app.cli import main as cli_main
 from skills.alert import Outbox
@@ -51,7 +53,9 @@ def _rows(path: Path, sql: str) -> int:
         return int(db.execute(sql).fetchone()[0])
 
 
-def test_forget_older_than_keeps_the_recent_and_the_unacknowledged(tmp_path: Path, capsys) -> None:
+def test_forget_older_than_keeps_the_recent_and_the_unacknowledged(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     state = _state(tmp_path)
     assert cli_main(["forget", "--state-dir", str(state), "--older-than-days", "90"]) == 0
     assert "forgot 1 routine observations and 1 acknowledged alerts" in capsys.readouterr().out
@@ -72,6 +76,8 @@ def test_forget_everything_leaves_only_alerts_nobody_has_seen(tmp_path: Path) ->
         assert routine.sightings() == 0
 
 
-def test_forget_without_a_state_dir_is_one_line(tmp_path: Path, capsys) -> None:
+def test_forget_without_a_state_dir_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert cli_main(["forget", "--state-dir", str(tmp_path / "nothing")]) == 2
     assert "no state directory" in capsys.readouterr().err

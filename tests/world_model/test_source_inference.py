@@ -10,6 +10,7 @@ import pytest
 from interfaces.messages import EmergencyClass
 from robot_app.launch import default_traits, scene_objects
 from sim_backend.raster import rasterize
+from sim_backend.scene import Scene
 from world_model.inference import AudioObservation, SourceInference
 from world_model.inference_options import preset
 from world_model.pdsg import SceneGraph
@@ -25,9 +26,11 @@ HEAT = {
     "bathroom": 0.1,
 }
 
+EngineParts = tuple[SceneGraph, PlacesGraph]
+
 
 @pytest.fixture(scope="module")
-def engine_parts(example_scene):
+def engine_parts(example_scene: Scene) -> EngineParts:
     grid = rasterize(example_scene, 0.05)
     places = PlacesGraph.build(grid, 0.25)
     graph = SceneGraph.build(
@@ -40,7 +43,7 @@ def engine_parts(example_scene):
     return graph, places
 
 
-def test_fall_heard_from_the_east_matches_the_paper_update(engine_parts) -> None:
+def test_fall_heard_from_the_east_matches_the_paper_update(engine_parts: EngineParts) -> None:
     graph, places = engine_parts
     inf = SourceInference(graph, places, preset("paper"))
     robot = (1.5, 1.5)  # living room; its door to the hallway is to the east
@@ -69,7 +72,7 @@ def test_fall_heard_from_the_east_matches_the_paper_update(engine_parts) -> None
     assert inf.next_room(robot) == "office"
 
 
-def test_a_checked_room_is_lowered_and_the_search_moves_on(engine_parts) -> None:
+def test_a_checked_room_is_lowered_and_the_search_moves_on(engine_parts: EngineParts) -> None:
     graph, places = engine_parts
     inf = SourceInference(graph, places, preset("paper"))
     robot = (1.5, 1.5)
@@ -90,7 +93,7 @@ def test_a_checked_room_is_lowered_and_the_search_moves_on(engine_parts) -> None
     assert inf.next_room(robot) is None  # every room cleared: the tree reports all clear
 
 
-def test_ablations_and_object_grounding(engine_parts) -> None:
+def test_ablations_and_object_grounding(engine_parts: EngineParts) -> None:
     graph, places = engine_parts
     robot = (1.5, 1.5)
     east = math.radians(20)
@@ -121,10 +124,10 @@ def test_ablations_and_object_grounding(engine_parts) -> None:
         )
     )
     # The kitchen holds the stove, toaster, skillet, kettle and microwave.
-    assert max(p, key=p.get) == "kitchen" and fire.grounding == "objects:fire"
+    assert max(p, key=p.__getitem__) == "kitchen" and fire.grounding == "objects:fire"
 
 
-def test_an_uncertain_direction_widens_the_step(engine_parts) -> None:
+def test_an_uncertain_direction_widens_the_step(engine_parts: EngineParts) -> None:
     graph, places = engine_parts
     robot = (1.5, 1.5)
     north = math.radians(90)  # towards the kitchen door, 70° from the hallway door
