@@ -68,6 +68,7 @@ from interfaces.messages import (
 )
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 from interfaces.validation import clip
+from world_model.confirmation import ConfirmationPolicy
 
 
 class Listen(SkillAction[ListenGoal, ListenResult]):
@@ -125,12 +126,12 @@ def _candidate_points(cand: Candidate) -> tuple[Pose, Point]:
     return cand.last_pose or cand.view.pose, cand.view.view_point
 
 
-def far_from_candidate(cand: Candidate | None) -> bool:
+def far_from_candidate(cand: Candidate | None, policy: ConfirmationPolicy) -> bool:
     """Whether there is room to step closer to what the candidate view looked at."""
     if cand is None:
         return False
     pose, point = _candidate_points(cand)
-    return math.dist((pose.x, pose.y), point) > 1.5
+    return policy.should_approach((pose.x, pose.y), point)
 
 
 class ApproachCandidate(SkillAction[NavigateGoal, NavigateResult]):
@@ -139,18 +140,19 @@ class ApproachCandidate(SkillAction[NavigateGoal, NavigateResult]):
 
     skill = NAVIGATE
 
-    def __init__(self, name: str = "Approach", steps: int = 4) -> None:
+    def __init__(self, policy: ConfirmationPolicy, name: str = "Approach", steps: int = 4) -> None:
         super().__init__(name, reads=(CANDIDATE,))
+        self.policy = policy
         self.steps = steps
 
     def goal(self) -> NavigateGoal:
-        # Straight ahead, where the camera was looking, stopping a metre short of
-        # what it looked at (a person on the floor is not an obstacle on the map).
+        # Straight ahead, where the camera was looking, stopping short of what it
+        # looked at (a person on the floor is not an obstacle on the map).
         cand: Candidate | None = self.get_or(CANDIDATE)
         assert cand is not None, "Approach needs a candidate"
         pose, point = _candidate_points(cand)
         x, y, yaw = pose.x, pose.y, pose.yaw
-        ahead = max(0.0, min(0.6, math.dist((x, y), point) - 1.0))
+        ahead = self.policy.approach_distance((x, y), point)
         return NavigateGoal(
             target=(x + ahead * math.cos(yaw), y + ahead * math.sin(yaw)), max_steps=self.steps
         )
@@ -178,7 +180,8 @@ class Turn(SkillAction[ScanGoal, ScanResult]):
         super().setup(**kwargs)
         settings = kwargs["context"].settings
         if self.degrees is None:
-            self._deg = settings.scan_leg_deg if self.counts_for_scan else settings.confirm_turn_deg
+            confirming = settings.confirmation.turn_deg
+            self._deg = settings.scan_leg_deg if self.counts_for_scan else confirming
 
     def goal(self) -> ScanGoal:
         return ScanGoal(degrees=self._deg, direction=self.direction)  # type: ignore[arg-type]
@@ -267,12 +270,21 @@ class NoteUnverified(RecordBehaviour):
         return Status.SUCCESS
 
 
+def confirmed(cand: Candidate | None, policy: ConfirmationPolicy) -> bool:
+    """Whether the candidate has the agreeing views the policy asks for."""
+    return cand is not None and policy.confirmed(cand.confirmations)
+
+
 def unverifiable(
-    report: Report, search: Search, cand: Candidate | None, confirm_views: int, limit: int
+    report: Report,
+    search: Search,
+    cand: Candidate | None,
+    policy: ConfirmationPolicy,
+    limit: int,
 ) -> bool:
     """Nothing confirmed, and views could not be verified: too many of them, or the search
     is ending. A robot that heard trouble and cannot verify it must tell someone."""
-    if (cand is not None and cand.confirmations >= confirm_views) or report.unverified == 0:
+    if confirmed(cand, policy) or report.unverified == 0:
         return False
     return report.unverified >= limit or search.all_cleared or report.budget_exhausted
 
@@ -324,13 +336,13 @@ def positive(view: VerifyResult | None) -> bool:
     return view is not None and view.outcome == "emergency"
 
 
-def agrees(view: VerifyResult | None, cand: Candidate | None) -> bool:
-    """Whether a positive verdict names the candidate's class (only those confirm it)."""
+def agrees(view: VerifyResult | None, cand: Candidate | None, policy: ConfirmationPolicy) -> bool:
+    """Whether a positive verdict confirms the candidate (the policy: same class)."""
     return (
         positive(view)
         and cand is not None
         and view is not None
-        and view.emergency_class == cand.emergency_class
+        and policy.agrees(cand.emergency_class, view.emergency_class)
     )
 
 
@@ -769,6 +781,7 @@ __all__ = [
     "Weigh",
     "agrees",
     "confirm_candidate",
+    "confirmed",
     "positive",
     "ApproachCandidate",
     "HearSound",

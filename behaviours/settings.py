@@ -40,5 +40,6 @@ class TreeSettings(Document):
 
     @property
     def confirmation(self) -> ConfirmationPolicy:
-        """The confirmation policy's parameters as the tree uses them (the baselines share them)."""
+        """The policy every confirmation decision of the tree goes through; the benchmark
+        gives its baselines the same one."""
         return ConfirmationPolicy(views=self.confirm_views, turn_deg=self.confirm_turn_deg)

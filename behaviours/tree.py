@@ -31,7 +31,7 @@ decorator. ``home-emergency tree`` prints it.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -59,6 +59,7 @@ from behaviours.actions import (
     agrees,
     cannot_hear,
     confirm_candidate,
+    confirmed,
     far_from_candidate,
     new_sound,
     positive,
@@ -86,19 +87,25 @@ from behaviours.state import (
     skill_code_key,
 )
 from interfaces.messages import ErrorCode
+from world_model.confirmation import ConfirmationPolicy
 
 # Navigation errors that backing off and planning again can cure.
 RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
 
 
-def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
+def _weigh_view(context_label: str, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     """What a verdict means for the candidate: only agreeing views confirm each other."""
     branches: list[py_trees.behaviour.Behaviour] = [
         Sequence(
             "Agreeing view",
             memory=True,
             children=[
-                Condition("Agrees with the candidate?", agrees, VIEW, CANDIDATE),
+                Condition(
+                    "Agrees with the candidate?",
+                    lambda v, c: agrees(v, c, policy),
+                    VIEW,
+                    CANDIDATE,
+                ),
                 Weigh("Count the confirmation", confirm_candidate),
             ],
         ),
@@ -151,7 +158,9 @@ def _weigh_view(context_label: str) -> py_trees.behaviour.Behaviour:
     return Selector("Weigh the view", memory=False, children=branches)
 
 
-def _look(name: str, context_label: str) -> py_trees.behaviour.Behaviour:
+def _look(
+    name: str, context_label: str, policy: ConfirmationPolicy
+) -> py_trees.behaviour.Behaviour:
     """Verify the current view and weigh the verdict; a view that could not be verified
     is counted (never taken as "no"), and a candidate that cannot be confirmed is dropped."""
     unverified: list[py_trees.behaviour.Behaviour] = [
@@ -173,7 +182,7 @@ def _look(name: str, context_label: str) -> py_trees.behaviour.Behaviour:
                 memory=True,
                 children=[
                     VerifyView(f"Verify ({context_label})", context_label),
-                    _weigh_view(context_label),
+                    _weigh_view(context_label, policy),
                 ],
             ),
             Sequence("Unverified view", memory=True, children=unverified),
@@ -181,7 +190,7 @@ def _look(name: str, context_label: str) -> py_trees.behaviour.Behaviour:
     )
 
 
-def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+def _go_to_room(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     back_off = Sequence(
         "Back off and replan",
         memory=True,
@@ -245,7 +254,7 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                     memory=True,
                     children=[
                         Condition("Still driving?", lambda s: not s.arrived, SEARCH),
-                        _look("Look while driving", "navigate"),
+                        _look("Look while driving", "navigate", policy),
                     ],
                 ),
             ),
@@ -262,7 +271,7 @@ def _go_to_room(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     )
 
 
-def _scan_room() -> py_trees.behaviour.Behaviour:
+def _scan_room(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     turn = Turn("Turn slice")
     # The slice counts once its look is done: counted at the turn, "Scanned 360°?"
     # would cut the last look short at a moment set by thread timing.
@@ -271,7 +280,7 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             turn,
-            FailureIsSuccess("Look (optional)", _look("Look around", "scan")),
+            FailureIsSuccess("Look (optional)", _look("Look around", "scan", policy)),
             Step(
                 "Slice done",
                 SEARCH,
@@ -289,14 +298,14 @@ def _scan_room() -> py_trees.behaviour.Behaviour:
     )
 
 
-def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
+def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     check = Sequence(
         "Check room",
         memory=True,
         children=[
             Condition("Way in?", lambda s: s.target is not None and not s.no_way_in, SEARCH),
-            _go_to_room(settings),
-            _scan_room(),
+            _go_to_room(settings, policy),
+            _scan_room(policy),
             ReportRoom("Mark room checked", "room_checked"),
         ],
     )
@@ -336,12 +345,9 @@ def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     )
 
 
-def _confirmed(settings: TreeSettings) -> Callable[[Candidate | None], bool]:
-    return lambda c: c is not None and c.confirmations >= settings.confirm_views
-
-
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
-    confirmed = _confirmed(settings)
+    # Every confirmation decision below goes through the policy the baselines use.
+    policy = settings.confirmation
     branches = Selector(
         "Response",
         memory=False,
@@ -358,7 +364,7 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 "Emergency found",
                 memory=True,
                 children=[
-                    Condition("Confirmed?", confirmed, CANDIDATE),
+                    Condition("Confirmed?", lambda c: confirmed(c, policy), CANDIDATE),
                     Retry(
                         "Retry alert", RaiseAlert(), num_failures=max(1, settings.skill_retries + 1)
                     ),
@@ -372,7 +378,7 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                     Condition(
                         "Unverifiable?",
                         lambda r, s, c: unverifiable(
-                            r, s, c, settings.confirm_views, settings.unverified_alert_views
+                            r, s, c, policy, settings.unverified_alert_views
                         ),
                         REPORT,
                         SEARCH,
@@ -400,7 +406,9 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                 memory=True,
                 children=[
                     Condition(
-                        "Candidate?", lambda c: c is not None and not confirmed(c), CANDIDATE
+                        "Candidate?",
+                        lambda c: c is not None and not confirmed(c, policy),
+                        CANDIDATE,
                     ),
                     Selector(
                         "New viewpoint",
@@ -410,17 +418,21 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                                 "Closer",
                                 memory=True,
                                 children=[
-                                    Condition("Far from it?", far_from_candidate, CANDIDATE),
-                                    ApproachCandidate(),
+                                    Condition(
+                                        "Far from it?",
+                                        lambda c: far_from_candidate(c, policy),
+                                        CANDIDATE,
+                                    ),
+                                    ApproachCandidate(policy),
                                 ],
                             ),
                             Turn("Turn a little", counts_for_scan=False),
                         ],
                     ),
-                    _look("Look again", "confirm"),
+                    _look("Look again", "confirm", policy),
                 ],
             ),
-            _search(settings),
+            _search(settings, policy),
         ],
     )
     return Sequence(

@@ -406,13 +406,14 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
     cfg = _with_preset(cfg, args.inference)
     policy = ConfirmationPolicy(views=args.confirm_views)
     if hasattr(cfg, "tree"):
-        # The tree confirms as the baselines do: one policy for every agent.
+        # One policy for every agent: the tree's, which the baselines then use too.
         tree = validate(
             type(cfg.tree),
             {**cfg.tree.model_dump(), "confirm_views": policy.views},
             "--confirm-views",
         )
         cfg = cfg.model_copy(update={"tree": tree})
+        policy = tree.confirmation
     sim = SimSettings(direction=args.direction)
     baseline = BaselineSettings(policy=policy, learned_weights=str(args.learned_weights or ""))
     results_path = out / RESULTS_FILE

@@ -16,7 +16,7 @@ from behaviours.tree import create_root
 from interfaces.action import SkillFailure
 from interfaces.messages import ErrorCode, TreeSnapshot, decode
 from interfaces.session import on_zenoh_thread, payload_bytes
-from tests.app.fake_skills import NOTHING, Rig, seen, sound
+from tests.app.fake_skills import NOTHING, SETTINGS, Rig, seen, sound
 
 
 @pytest.fixture
@@ -118,6 +118,28 @@ def test_a_candidate_not_seen_again_is_rejected_and_the_search_goes_on(rigs: lis
     assert rig.skills.goals("alert") == []
     contexts = [g.params["context"] for g in rig.skills.goals("verify")]
     assert contexts[:2] == ["scan", "confirm"]  # seen while scanning, then looked at again
+
+
+def test_a_candidate_is_approached_then_turned_to_as_the_shared_policy_says(
+    rigs: list[Rig],
+) -> None:
+    # The policy the benchmark's baselines confirm with: the same steps for the same views.
+    settings = SETTINGS.model_copy(update={"confirm_views": 3, "confirm_turn_deg": 20.0})
+    policy = settings.confirmation
+    rig = rig_for(rigs, ["office"], settings=settings)
+    # Seen from 3 m: step closer; the next view is from 1 m: turn a little instead.
+    near = {**seen("fall"), "pose": {"x": 2.0, "y": 0.0, "yaw": 0.0}}
+    rig.skills.script["verify"] = [seen("fall"), near, seen("fall")]
+    open_incident(rig)
+    assert rig.outcome().outcome == "alert"
+    assert policy.should_approach((0.0, 0.0), (3.0, 0.0))
+    assert not policy.should_approach((2.0, 0.0), (3.0, 0.0))
+    closer = [g.params for g in rig.skills.goals("navigate") if g.params["room"] is None]
+    ahead = policy.approach_distance((0.0, 0.0), (3.0, 0.0))
+    assert [c["target"] for c in closer] == [[pytest.approx(ahead), pytest.approx(0.0)]]
+    turns = [g.params["degrees"] for g in rig.skills.goals("scan")]
+    assert turns[-1] == policy.turn_deg == 20.0 and turns.count(20.0) == 1
+    assert [g.params["context"] for g in rig.skills.goals("verify")][-2:] == ["confirm"] * 2
 
 
 def test_an_unverified_view_is_counted_not_taken_as_no(rigs: list[Rig]) -> None:
