@@ -141,7 +141,11 @@ def _grid_cells(sweep: SweepFile, g: Grid) -> list[dict[str, Any]]:
     others = [a for a in g.agents if a != "ours"]
     out = []
     for seed, sigma, periodic in sets:
-        tag = _set_tag(seed, sigma, periodic) if gen else Path(str(sweep.episodes.file)).stem
+        tag = (
+            _set_tag(seed, sigma, bool(periodic))
+            if sigma is not None
+            else Path(str(sweep.episodes.file)).stem
+        )
         if "ours" in g.agents:
             for preset in g.inference:
                 out.append(
