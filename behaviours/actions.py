@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -12,7 +13,7 @@ from typing import Any
 import zenoh
 from py_trees.common import Status
 
-from behaviours.base import RecordBehaviour, SkillAction
+from behaviours.base import GONE_CODES, RecordBehaviour, SkillAction
 from behaviours.context import Liveliness, TreeContext
 from behaviours.state import (
     CANDIDATE,
@@ -30,6 +31,7 @@ from behaviours.state import (
     Candidate,
     CouldNotVerify,
     Fault,
+    Outage,
     Report,
     Search,
     Timeline,
@@ -69,6 +71,8 @@ from interfaces.messages import (
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 from interfaces.validation import clip
 
+log = logging.getLogger(__name__)
+
 
 class Listen(SkillAction[ListenGoal, ListenResult]):
     """Collect audio; a triggering event goes to ``/sensors/audio_event`` (its only route)."""
@@ -86,6 +90,14 @@ class Listen(SkillAction[ListenGoal, ListenResult]):
         if data.event is not None:
             self.set(SENSORS_AUDIO_EVENT, data.event)
         return Status.SUCCESS
+
+    def on_failure(self, result: SkillResult[ListenResult]) -> Status:
+        if result.code in (*GONE_CODES, ErrorCode.BACKEND_ERROR):
+            # Not the response's fault or outage: idle, "Cannot hear" holds the tree;
+            # searching, the robot goes on looking without listening.
+            self.feedback_message = f"{result.code}: {result.message}"
+            return Status.FAILURE
+        return super().on_failure(result)
 
 
 class NavigateLeg(SkillAction[NavigateGoal, NavigateResult]):
@@ -424,6 +436,7 @@ class WorldQuery(RecordBehaviour):
         self._sent = 0.0
         self._wake: threading.Event | None = None
         self._alive: Liveliness | None = None
+        self._generation = 0
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
@@ -455,8 +468,10 @@ class WorldQuery(RecordBehaviour):
         with self._lock:
             self._reply = None
         self._sent = time.monotonic()
-        if self._alive is not None and not self._alive.alive:
-            return  # update() reports it
+        if self._alive is not None:
+            self._generation = self._alive.generation
+            if not self._alive.alive:
+                return  # update() reports it
 
         def on_reply(reply: zenoh.Reply) -> None:
             try:
@@ -486,12 +501,22 @@ class WorldQuery(RecordBehaviour):
         self.feedback_message = f"{code}: {message}"
         return Status.FAILURE
 
+    def _wait(self, code: str, message: str) -> Status:
+        """The world model went away: an outage the response waits out."""
+        report: Report = self.get(REPORT)
+        if report.down is None and report.fault is None:
+            outage = Outage("world_model", code, message, time.time(), self._generation)
+            self.set(REPORT, replace(report, down=outage))
+        self.log("world_error", message=f"{code}: {message}")
+        self.feedback_message = f"{code}: {message}"
+        return Status.FAILURE
+
     def update(self) -> Status:
         with self._lock:
             reply = self._reply
         if reply is None:
             if self._alive is not None and not self._alive.alive:
-                return self._fail(ErrorCode.SERVER_DIED, "the world model went away")
+                return self._wait(ErrorCode.SERVER_DIED, "the world model went away")
             if time.monotonic() - self._sent > self.timeout_s:
                 return self._fail(ErrorCode.TIMEOUT, "the world model did not answer")
             return Status.RUNNING
@@ -636,10 +661,55 @@ class StartIncident(WorldQuery):
         self.set(HEARD, event_id(event))
         self.log("heard", **heard_entry(event))
         super().initialise()
+        # The world model this reset goes to knows the incident from its start.
+        self.set(SEARCH, Search(world_generation=self._generation))
 
     def request(self) -> WorldRequest:
         epoch, seq = self.get(HEARD)
         return WorldRequest(op="reset", robot=self.robot(), audio_seq=seq, audio_epoch=epoch)
+
+
+class RetellWorld(WorldQuery):
+    """The world model is new to the open incident (it restarted, or the tree did):
+    reset it with the incident's sounds and what the search found out, so it does
+    not send the robot back to rooms already checked, or forget what was heard."""
+
+    def __init__(self, name: str = "Tell the world model the incident") -> None:
+        super().__init__(name, reads=(TRIGGER, SENSORS_AUDIO_EVENT, HEARD), writes=(SEARCH,))
+
+    def request(self) -> WorldRequest:
+        trigger: Trigger = self.get(TRIGGER)
+        search: Search = self.get(SEARCH)
+        sounds = [trigger.event]
+        latest: AudioEvent | None = self.get_or(SENSORS_AUDIO_EVENT)
+        heard = self.get_or(HEARD)
+        if latest is not None and event_id(latest) == heard and heard != event_id(trigger.event):
+            sounds.append(latest)
+        now = time.time()
+        observations = [
+            Observation(kind="room_checked", room=r, t=now) for r in search.rooms_checked
+        ]
+        observations += [
+            Observation(kind="room_unreachable", room=r, t=now) for r in search.rooms_skipped
+        ]
+        return WorldRequest(
+            op="reset",
+            robot=self.robot(),
+            audio_seq=trigger.event.seq,
+            audio_epoch=trigger.event.epoch,
+            sounds=sounds,
+            observations=observations,
+        )
+
+    def use(self, posterior: Posterior) -> Status:
+        search: Search = self.get(SEARCH)
+        self.set(SEARCH, replace(search, world_generation=self._generation))
+        self.log("world_retold", rooms_checked=list(search.rooms_checked))
+        log.info(
+            "told the world model the open incident (%d rooms done)",
+            len(search.rooms_checked) + len(search.rooms_skipped),
+        )
+        return Status.SUCCESS
 
 
 class ReportOutcome(RecordBehaviour):
@@ -701,7 +771,8 @@ class ReportOutcome(RecordBehaviour):
 
 
 def cannot_hear(health: dict[str, Health] | None, alive: dict[str, bool] | None) -> list[str]:
-    """Why the robot cannot hear: deaf or dead microphones, a perception that is gone."""
+    """Why the robot cannot hear: deaf or dead microphones, a perception that is gone,
+    or (in the simulator, where the sound comes from it) a backend that is gone."""
     why = [
         f"{c} {h.state} ({h.message})"
         for c, h in sorted((health or {}).items())
@@ -710,56 +781,150 @@ def cannot_hear(health: dict[str, Health] | None, alive: dict[str, bool] | None)
     ]
     if alive is not None and alive.get("listen") is False:
         why.append("perception not running (no liveliness token)")
+    if alive is not None and alive.get("backend") is False:
+        why.append("backend not running (no liveliness token)")
     return why
 
 
-class ReportDeaf(RecordBehaviour):
-    """The robot cannot hear: say so on ``health/tree`` (once per change) and hold.
+def not_running(alive: dict[str, bool] | None) -> list[str]:
+    """Components seen once whose token is gone now, other than those that stop the hearing."""
+    return sorted(c for c, up in (alive or {}).items() if not up and c not in HEARING)
 
-    While it cannot hear there is nothing to listen for; the tree keeps this
-    branch RUNNING, so an operator watching health sees why the robot is idle.
+
+HEARING = ("listen", "backend")  # their loss is "cannot hear"
+
+
+class HoldDeaf(RecordBehaviour):
+    """The robot cannot hear: hold, RUNNING, so no listen is retried at the tick rate.
+
+    "Report health" says why on ``health/tree``, so an operator sees why the robot is idle.
     """
 
-    def __init__(self, name: str = "Report deaf") -> None:
+    def __init__(self, name: str = "Hold while deaf") -> None:
         super().__init__(name, reads=(SENSORS_HEALTH, SENSORS_ALIVE))
+
+    def update(self) -> Status:
+        why = cannot_hear(self.get_or(SENSORS_HEALTH), self.get_or(SENSORS_ALIVE))
+        self.feedback_message = "cannot hear: " + ", ".join(why)
+        return Status.RUNNING
+
+
+class WaitForComponent(RecordBehaviour):
+    """A component the response needs went away (``/incident/report`` names it): hold
+    until its token is back, then let the response go on where it was.
+
+    Back means a later generation of its token: a hung component whose token had
+    not yet expired when its goal failed is not taken for back. Not back within
+    ``tree.component_wait_s``, it becomes the incident's fault: ``failed``.
+    """
+
+    def __init__(self, name: str = "Wait for it to come back") -> None:
+        super().__init__(name, writes=(REPORT,), logs=True)
+        self.context: TreeContext | None = None
+        self.wait_s = 60.0
+
+    def setup(self, **kwargs: Any) -> None:
+        self.context = kwargs["context"]
+        self.wait_s = self.context.settings.component_wait_s
+
+    def initialise(self) -> None:
+        down: Outage | None = self.get(REPORT).down
+        if down is not None:
+            self.log("waiting", component=down.component, code=down.code, message=down.message)
+            log.warning(
+                "waiting for %s to come back (%s: %s)",
+                down.component,
+                down.code,
+                clip(down.message),
+            )
+
+    def update(self) -> Status:
+        assert self.context is not None, f"{self.name}: setup() was not called"
+        report: Report = self.get(REPORT)
+        down = report.down
+        if down is None:
+            return Status.SUCCESS
+        watch = self.context.watch(down.component)
+        waited = time.time() - down.since
+        if watch.alive and watch.generation > down.generation:
+            self.set(REPORT, replace(report, down=None))
+            self.log("resumed", component=down.component, after_s=round(waited, 2))
+            log.info("%s is back after %.1f s: the response goes on", down.component, waited)
+            return Status.SUCCESS
+        if waited > self.wait_s:
+            fault = Fault(
+                down.component, down.code, f"{down.message}; not back within {self.wait_s:g} s"
+            )
+            self.set(REPORT, replace(report, down=None, fault=fault))
+            return Status.FAILURE
+        self.feedback_message = f"waiting for {down.component} ({down.code})"
+        return Status.RUNNING
+
+
+class ReportHealth(RecordBehaviour):
+    """The tree's own health on ``health/tree``: ``degraded`` while it cannot hear, a
+    component it uses is gone, or the response waits for one; ``ok`` once it is over.
+
+    Said on every change and repeated every ``repeat_s`` while degraded, so a monitor
+    that joins late (or a network that was down) hears it too. Never fails: it only
+    reports; the decisions are the branches' (``Cannot hear``, ``Component down``).
+    """
+
+    def __init__(self, name: str = "Report health", repeat_s: float = 2.0) -> None:
+        super().__init__(name, reads=(SENSORS_HEALTH, SENSORS_ALIVE, REPORT, TRIGGER))
+        self.repeat_s = repeat_s
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
-        self._reported = ""
+        self._reported: list[str] = []
+        self._said_at = 0.0
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
         self.session = context.session
         self.keys = context.keys
 
-    def initialise(self) -> None:
-        self._reported = ""
-
-    def _put(self, state: str, message: str) -> None:
-        if self.session is not None and self.keys is not None:
-            self.session.put(
-                self.keys.health("tree"),
-                Health(
-                    component="tree",
-                    state=state,  # type: ignore[arg-type]
-                    t=time.time(),
-                    message=clip(message),
-                ).encode(),
-                encoding=JSON,
-            )
+    def problems(self) -> list[str]:
+        alive: dict[str, bool] | None = self.get_or(SENSORS_ALIVE)
+        found = []
+        deaf = cannot_hear(self.get_or(SENSORS_HEALTH), alive)
+        if deaf:
+            found.append("cannot hear: " + ", ".join(deaf))
+        gone = not_running(alive)
+        if gone:
+            found.append("not running: " + ", ".join(gone))
+        report: Report | None = self.get_or(REPORT)
+        if self.get_or(TRIGGER) is not None and report is not None and report.down is not None:
+            d = report.down
+            found.append(f"waiting for {d.component} ({d.code}: {d.message})")
+        return found
 
     def update(self) -> Status:
-        why = cannot_hear(self.get_or(SENSORS_HEALTH), self.get_or(SENSORS_ALIVE))
-        message = "cannot hear: " + ", ".join(why)
-        if message != self._reported:
-            self._put("degraded", message)
-            self._reported = message
-        self.feedback_message = message
-        return Status.RUNNING
+        found = self.problems()
+        now = time.monotonic()
+        if found:
+            if found != self._reported or now - self._said_at > self.repeat_s:
+                self._put("degraded", "; ".join(found))
+                self._reported, self._said_at = found, now
+        elif self._reported:
+            deaf_only = len(self._reported) == 1 and self._reported[0].startswith("cannot hear")
+            self._put("ok", "hearing again" if deaf_only else "every component running")
+            self._reported = []
+        self.feedback_message = "; ".join(self._reported) or "ok"
+        return Status.SUCCESS
 
-    def terminate(self, new_status: Status) -> None:
-        if self._reported and new_status == Status.INVALID:
-            self._put("ok", "hearing again")
-        self._reported = ""
+    def _put(self, state: str, message: str) -> None:
+        if self.session is None or self.keys is None:
+            return
+        health = Health(
+            component="tree",
+            state=state,  # type: ignore[arg-type]
+            t=time.time(),
+            message=clip(message),
+        )
+        try:
+            self.session.put(self.keys.health("tree"), health.encode(), encoding=JSON)
+        except zenoh.ZError:
+            log.debug("health/tree not published: session closing")
 
 
 __all__ = [
@@ -776,8 +941,11 @@ __all__ = [
     "Listen",
     "NavigateLeg",
     "RaiseAlert",
-    "ReportDeaf",
+    "HoldDeaf",
+    "ReportHealth",
+    "WaitForComponent",
     "ReportOutcome",
+    "RetellWorld",
     "ReportRoom",
     "StartIncident",
     "Turn",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
 from typing import Any, ClassVar, Generic, TypeVar
@@ -10,8 +11,8 @@ from typing import Any, ClassVar, Generic, TypeVar
 import py_trees
 from py_trees.common import Access, Status
 
-from behaviours.context import TreeContext
-from behaviours.state import REPORT, TIMELINE, Fault, Report, Timeline, skill_code_key
+from behaviours.context import Liveliness, TreeContext
+from behaviours.state import REPORT, TIMELINE, Fault, Outage, Report, Timeline, skill_code_key
 from interfaces.action import ActionClient, GoalHandle
 from interfaces.messages import ErrorCode, Message, SkillResult, SkillSpec
 from interfaces.validation import clip
@@ -28,6 +29,9 @@ FATAL_CODES = (
     ErrorCode.TIMEOUT,
     ErrorCode.INTERNAL,
 )
+# Of those, the ones that mean the skill went away: while its token is gone the
+# response waits for it (an outage) instead of ending the incident.
+GONE_CODES = (ErrorCode.SERVER_DIED, ErrorCode.SERVER_UNAVAILABLE)
 
 
 class RecordBehaviour(py_trees.behaviour.Behaviour):
@@ -120,8 +124,9 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
     ``initialise`` sends the goal, ``update`` polls without blocking, and
     ``terminate`` cancels the goal when the behaviour is pre-empted. Every
     finished goal leaves its typed code on ``/skills/<skill>/code`` for the
-    recovery branches; a fatal code or an exhausted step budget goes into the
-    report, where the priority branches act on it.
+    recovery branches; a fatal code, an outage (the skill, or the backend it
+    acts through, went away) or an exhausted step budget goes into the report,
+    where the priority branches act on it.
     """
 
     skill: ClassVar[SkillSpec[Any, Any]]
@@ -142,11 +147,17 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
         self.client: ActionClient[G, R] | None = None
         self.handle: GoalHandle[G, R] | None = None
         self.timeout_s = 30.0
+        self._server: Liveliness | None = None
+        self._backend: Liveliness | None = None
+        # The tokens' generations when the goal was sent: an outage lasts until a later one.
+        self._generations = (0, 0)
 
     def setup(self, **kwargs: Any) -> None:
         context: TreeContext = kwargs["context"]
         self.client = context.client(self.skill)
         self.timeout_s = context.settings.skill_timeout_s
+        self._server = context.watch(self.skill.name)
+        self._backend = context.watch("backend")
         if not self.client.wait_for_server(context.settings.setup_timeout_s):
             raise RuntimeError(
                 f"{self.name}: skill {self.skill.name!r} is not running "
@@ -158,6 +169,8 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
 
     def initialise(self) -> None:
         assert self.client is not None, f"{self.name}: setup() was not called"
+        if self._server is not None and self._backend is not None:
+            self._generations = (self._server.generation, self._backend.generation)
         self.handle = self.client.send(self.goal(), self.timeout_s)
 
     def update(self) -> Status:
@@ -174,11 +187,33 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
     def on_success(self, data: R) -> Status:
         return Status.SUCCESS
 
+    def outage(self, result: SkillResult[R]) -> Outage | None:
+        """The component this failure waits for, if it went away: the skill, or (its
+        goal failing with ``BACKEND_ERROR`` while the backend's token is gone) the backend."""
+        now = time.time()
+        if result.code in GONE_CODES:
+            return Outage(self.skill.name, result.code, result.message, now, self._generations[0])
+        backend, before = self._backend, self._generations[1]
+        if (
+            result.code == ErrorCode.BACKEND_ERROR
+            and backend is not None
+            # gone, or gone and back since the goal was sent
+            and (backend.gone or 0 < before < backend.generation)
+        ):
+            # Only where a backend holds a token (the simulator): a robot's skills act
+            # through their own process, and their BACKEND_ERROR is the skill's to handle.
+            return Outage("backend", result.code, result.message, now, self._generations[1])
+        return None
+
     def on_failure(self, result: SkillResult[R]) -> Status:
         self.feedback_message = f"{result.code}: {result.message}"
         report: Report = self.get(REPORT)
+        outage = self.outage(result)
         if result.code == ErrorCode.BUDGET_EXHAUSTED:
             self.set(REPORT, replace(report, budget_exhausted=True))
+        elif outage is not None:
+            if report.down is None and report.fault is None:
+                self.set(REPORT, replace(report, down=outage))
         elif result.code in FATAL_CODES and report.fault is None:
             self.set(
                 REPORT, replace(report, fault=Fault(self.skill.name, result.code, result.message))

@@ -60,7 +60,8 @@ class Liveliness:
     """Whether a component's liveliness token is there, kept up to date by Zenoh.
 
     A killed process's token goes within milliseconds, a hung one's when its
-    lease expires; either change wakes the tick loop at once.
+    lease expires; either change wakes the tick loop at once. ``generation``
+    counts the token's appearances: a restarted component is a later generation.
     """
 
     def __init__(
@@ -69,6 +70,7 @@ class Liveliness:
         self.component = component
         self._alive = threading.Event()
         self._wake = wake
+        self._generation = 0
         self._sub = session.liveliness().declare_subscriber(
             keys.alive(component), on_zenoh_thread(self._on_sample), history=True
         )
@@ -77,11 +79,23 @@ class Liveliness:
     def alive(self) -> bool:
         return self._alive.is_set()
 
+    @property
+    def generation(self) -> int:
+        """How often the token appeared (0: never seen since the tree started)."""
+        return self._generation
+
+    @property
+    def gone(self) -> bool:
+        """Seen once, and not there now: the component died or hung."""
+        return self._generation > 0 and not self._alive.is_set()
+
     def wait(self, timeout_s: float) -> bool:
         return self._alive.wait(timeout_s)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
+            # Counted before it shows as alive: a reader seeing it alive sees the new generation.
+            self._generation += 1
             self._alive.set()
         else:
             self._alive.clear()

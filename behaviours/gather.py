@@ -18,7 +18,7 @@ import zenoh
 from py_trees.common import Access, Status
 
 from behaviours.context import Liveliness, TreeContext
-from behaviours.state import SENSORS_ALIVE, SENSORS_HEALTH, SENSORS_POSE
+from behaviours.state import SENSORS_ALIVE, SENSORS_GENERATIONS, SENSORS_HEALTH, SENSORS_POSE
 from interfaces.keys import Keys
 from interfaces.messages import Health, Message, Pose, decode
 from interfaces.session import (
@@ -157,19 +157,25 @@ class HealthToBlackboard(py_trees.behaviour.Behaviour):
             self._sub = None
 
 
+# Components the tree uses: perception (``listen``), the skills, the world model, and
+# the backend where one holds a token (the simulator; a robot's skills drive its base).
+WATCHED = ("listen", "navigate", "scan", "verify", "alert", "world_model", "backend")
+
+
 class AliveToBlackboard(py_trees.behaviour.Behaviour):
-    """Whether each watched component holds its liveliness token: ``{component: bool}``.
+    """Whether each watched component holds its liveliness token: ``{component: bool}``,
+    for those seen since the tree started (a robot has no ``backend`` token); and how
+    often each token appeared (``{component: int}``: a restart is a later generation).
 
     ``listen`` is perception's token: while it is gone the robot cannot hear.
     """
 
-    def __init__(
-        self, name: str = "Alive2BB", components: tuple[str, ...] = ("listen", "world_model")
-    ) -> None:
+    def __init__(self, name: str = "Alive2BB", components: tuple[str, ...] = WATCHED) -> None:
         super().__init__(name)
         self.components = components
         self.bb = self.attach_blackboard_client(name=name)
         self.bb.register_key(key=SENSORS_ALIVE, access=Access.WRITE)
+        self.bb.register_key(key=SENSORS_GENERATIONS, access=Access.WRITE)
         self._watches: list[Liveliness] = []
 
     def setup(self, **kwargs: Any) -> None:
@@ -177,7 +183,9 @@ class AliveToBlackboard(py_trees.behaviour.Behaviour):
         self._watches = [context.watch(c) for c in self.components]
 
     def update(self) -> Status:
-        self.bb.set(SENSORS_ALIVE, {w.component: w.alive for w in self._watches})
+        seen = [w for w in self._watches if w.generation > 0]
+        self.bb.set(SENSORS_ALIVE, {w.component: w.alive for w in seen})
+        self.bb.set(SENSORS_GENERATIONS, {w.component: w.generation for w in seen})
         return Status.SUCCESS
 
 

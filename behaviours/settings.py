@@ -35,6 +35,10 @@ class TreeSettings(Document):
     """Back off and replan this often before skipping a room."""
     skill_retries: StrictInt = Field(default=1, ge=0, le=100)
     """Extra attempts of a failed alert."""
+    component_wait_s: StrictFloat = Field(default=60.0, ge=0, le=86_400)
+    """A skill, the world model or the backend that went away (its liveliness token gone)
+    mid-incident is waited for this long, the response held; back in time, the response
+    goes on where it was, else the incident ends "failed"."""
     health_expiry_s: StrictFloat = Field(default=6.0, gt=0, le=3600)
     """A component's health state is forgotten this long after it arrived (they repeat it)."""
 

@@ -9,7 +9,8 @@ one reason:
 - ``/incident/trigger``: the sound that opened the incident (None when idle);
 - ``/incident/search``: the room being searched and the progress there;
 - ``/incident/candidate``: a positive view waiting for confirmation;
-- ``/incident/report``: what the outcome will say (counts, the fault, the alert id);
+- ``/incident/report``: what the outcome will say (counts, the fault, the alert id),
+  and the component the response waits for (an outage);
 - ``/incident/outcome`` and ``/incident/timeline``: what happened, for people.
 
 Records are frozen: a behaviour writes a new record with ``dataclasses.replace``,
@@ -31,6 +32,7 @@ SENSORS_POSE = "/sensors/pose"
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
 SENSORS_ALIVE = "/sensors/alive"
+SENSORS_GENERATIONS = "/sensors/generations"  # how often each component's token appeared
 VIEW = "/incident/view"  # the latest verify verdict, weighed by the look's branches
 
 # /incident: the response under way
@@ -85,6 +87,9 @@ class Search:
     inferred: EventId | None = None
     rooms_checked: tuple[str, ...] = ()
     rooms_skipped: tuple[str, ...] = ()
+    # The world model told about this incident, by its token's generation: a later one
+    # (it restarted, or the tree did) is told again. Not kept on disk.
+    world_generation: int = 0
 
     def next_room(self, room: str | None, target: tuple[float, float] | None) -> Search:
         """The same search, aimed at a new room with nothing done there yet."""
@@ -95,6 +100,7 @@ class Search:
             inferred=self.inferred,
             rooms_checked=self.rooms_checked,
             rooms_skipped=self.rooms_skipped,
+            world_generation=self.world_generation,
         )
 
 
@@ -137,6 +143,22 @@ class Fault:
 
 
 @dataclass(frozen=True)
+class Outage:
+    """A component the response needs went away (its liveliness token went): the
+    response waits for it to come back rather than ending the incident.
+
+    ``generation``: how often its token had appeared when the failed goal or query
+    started; it is back once the token appears again (a later generation).
+    """
+
+    component: str
+    code: str
+    message: str
+    since: float  # wall time (time.time()) the outage was noticed
+    generation: int
+
+
+@dataclass(frozen=True)
 class Report:
     """What the outcome will say."""
 
@@ -147,6 +169,7 @@ class Report:
     # A "could not verify" finding: the robot heard trouble and cannot verify it.
     finding: CouldNotVerify | None = None
     fault: Fault | None = None  # the first fatal skill error
+    down: Outage | None = None  # waiting for a component to come back (not kept on disk)
     budget_exhausted: bool = False
     alert_id: str = ""
     reported: bool = False

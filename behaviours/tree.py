@@ -3,10 +3,15 @@
 ::
 
     HomeEmergency (parallel)
-    ├── Gather: Zenoh → blackboard (pose, health, liveliness of perception and world model)
+    ├── Gather: Zenoh → blackboard (pose, health, liveliness of the components)
+    ├── Report health: health/tree says what is wrong (cannot hear, a component gone,
+    │                  waiting for one), and when it is over
     └── Tasks (priority)
         ├── Respond                while an incident is open
-        │   ├── Failed             a skill or the world model died or hung → "failed"
+        │   ├── Component down     a skill, the world model or the backend went away:
+        │   │                      wait for it (tree.component_wait_s), then go on
+        │   ├── Failed             a skill or the world model hung, or never came back → "failed"
+        │   ├── World model new    it restarted (or the tree did): tell it the incident
         │   ├── Emergency found    confirmed → alert (retried) → "alert"
         │   ├── Could not verify   views unverifiable (VLM down) → "could not verify" alert
         │   ├── Out of steps       → "budget_exhausted"
@@ -18,7 +23,7 @@
         │       │                          → scan 360° → mark checked
         │       └── Skip unreachable room  no way in, or the drive gave up → mark it
         ├── Out of steps (idle)
-        ├── Cannot hear            microphone deaf or perception gone → health/tree, hold
+        ├── Cannot hear            microphone deaf, perception or backend gone → hold
         ├── Listen for trouble     listen → a new sound? → open an incident
         └── Idle
 
@@ -44,17 +49,20 @@ from behaviours.actions import (
     ApproachCandidate,
     FindUnverified,
     HearSound,
+    HoldDeaf,
     InferRoom,
     Listen,
     NavigateLeg,
     NoteUnverified,
     RaiseAlert,
-    ReportDeaf,
+    ReportHealth,
     ReportOutcome,
     ReportRoom,
+    RetellWorld,
     StartIncident,
     Turn,
     VerifyView,
+    WaitForComponent,
     Weigh,
     agrees,
     cannot_hear,
@@ -75,6 +83,7 @@ from behaviours.state import (
     SEARCH,
     SENSORS_ALIVE,
     SENSORS_AUDIO_EVENT,
+    SENSORS_GENERATIONS,
     SENSORS_HEALTH,
     TIMELINE,
     TRIGGER,
@@ -304,11 +313,15 @@ def _search(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         "Skip unreachable room",
         memory=True,
         children=[
-            # Not after a fault or an exhausted budget: those end the incident instead.
+            # Not after a fault, an outage or an exhausted budget: those end the
+            # incident, or hold it, instead.
             Condition(
                 "Nothing else wrong?",
                 lambda r, s: (
-                    r.fault is None and not r.budget_exhausted and s.target_room is not None
+                    r.fault is None
+                    and r.down is None
+                    and not r.budget_exhausted
+                    and s.target_room is not None
                 ),
                 REPORT,
                 SEARCH,
@@ -347,11 +360,32 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
         memory=False,
         children=[
             Sequence(
+                "Component down",
+                memory=True,
+                children=[
+                    Condition("A component gone?", lambda r: r.down is not None, REPORT),
+                    WaitForComponent(),
+                ],
+            ),
+            Sequence(
                 "Failed",
                 memory=True,
                 children=[
                     Condition("Fatal error?", lambda r: r.fault is not None, REPORT),
                     ReportOutcome("Report failure", "failed"),
+                ],
+            ),
+            Sequence(
+                "World model new to it",
+                memory=True,
+                children=[
+                    Condition(
+                        "World model restarted?",
+                        lambda g, s: (g or {}).get("world_model", 0) > s.world_generation,
+                        SENSORS_GENERATIONS,
+                        SEARCH,
+                    ),
+                    RetellWorld(),
                 ],
             ),
             Sequence(
@@ -459,12 +493,12 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
                 memory=False,
                 children=[
                     Condition(
-                        "Deaf, or perception gone?",
+                        "Deaf, or perception or backend gone?",
                         lambda h, a: bool(cannot_hear(h, a)),
                         SENSORS_HEALTH,
                         SENSORS_ALIVE,
                     ),
-                    ReportDeaf(),
+                    HoldDeaf(),
                 ],
             ),
             Sequence(
@@ -482,7 +516,9 @@ def create_root(settings: TreeSettings | None = None) -> py_trees.behaviour.Beha
     return Root(
         "HomeEmergency",
         policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=False),
-        children=[create_gather(), tasks],
+        # Health before the tasks: the runner reads the last child's tip to tell whether
+        # the tree waits on the world.
+        children=[create_gather(), ReportHealth(), tasks],
     )
 
 

@@ -502,6 +502,10 @@ class WorldRequest(Message):
     # reset: the incident's trigger (epoch, seq); sounds heard before it are forgotten.
     audio_seq: Count | None = None
     audio_epoch: Annotated[str, Field(max_length=64)] = ""
+    # reset, to a world model new to an open incident (it restarted): the incident's
+    # sounds it may not have heard, and what the search found out so far.
+    sounds: Annotated[list[AudioEvent], Field(max_length=64)] = []
+    observations: Annotated[list[Observation], Field(max_length=256)] = []
 
 
 class Posterior(Message):

@@ -131,6 +131,10 @@ def print_timeline(run: EpisodeRun, file: TextIO = sys.stdout) -> None:
             p(f"  recover  {e['action']} after {e['code']} (attempt {e['attempt']})")
         elif kind == "skill_failed":
             p(f"  failed   {e['skill']}: {e['code']} {e['message']}")
+        elif kind == "waiting":
+            p(f"  waiting  for {e['component']} ({e['code']}: {e['message']})")
+        elif kind == "resumed":
+            p(f"  resumed  {e['component']} back after {e['after_s']:.1f} s")
         elif kind == "outcome":
             room = f" in the {e['room']}" if e.get("room") else ""
             p(f"  OUTCOME  {e['outcome'].upper()}{room} {e.get('message') or ''}".rstrip())

@@ -25,7 +25,7 @@ from typing import Any
 import py_trees
 import zenoh
 
-from behaviours.actions import ReportDeaf, WorldQuery
+from behaviours.actions import HoldDeaf, WaitForComponent, WorldQuery
 from behaviours.base import SkillAction
 from behaviours.context import TreeContext
 from behaviours.persist import IncidentStore
@@ -176,7 +176,8 @@ class TreeRunner:
             return True
         # py_trees' tip follows a composite's last child even when it has finished.
         return tip.status == py_trees.common.Status.RUNNING and isinstance(
-            tip, (SkillAction, WorldQuery, ReportDeaf, py_trees.behaviours.Running)
+            tip,
+            (SkillAction, WorldQuery, HoldDeaf, WaitForComponent, py_trees.behaviours.Running),
         )
 
     def run(

@@ -9,8 +9,12 @@ per process on loopback TCP, e.g.::
     home-emergency run --only perception --connect tcp/127.0.0.1:7447
     home-emergency run --only tree       --connect tcp/127.0.0.1:7447 --json
 
+``--only hub --listen EP`` runs no component, only the session the others connect
+to: the components can then die and restart without taking the network down.
+
 With ``--service`` it runs until SIGTERM, tells systemd when it is ready
-(``READY=1``) and alive (``WATCHDOG=1``), and shuts down cleanly.
+(``READY=1``) and alive (``WATCHDOG=1``: only while every component of the
+composition is alive, wherever it runs), and shuts down cleanly.
 """
 
 from __future__ import annotations
@@ -91,7 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--only",
         default=None,
         help=f"components to run here, comma-separated from {', '.join(COMPONENTS)} "
-        "(or sim_base: the simulator serving only the base driver contract) "
+        "(or sim_base: the simulator serving only the base driver contract; "
+        "or hub: no component, only the session the others connect to, with --listen) "
         "(the simulator composition; with robot.backend: robot and no --scene, "
         "the robot composition runs: skills, world model, perception and tree, no simulator)",
     )
@@ -144,10 +149,15 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
     if cfg.robot.backend == "robot" and not sim_inputs:
         return run_robot(args, cfg)
     parts = [c.strip() for c in (args.only or ",".join(COMPONENTS)).split(",") if c.strip()]
-    unknown = [c for c in parts if c not in (*COMPONENTS, "sim_base")]
+    unknown = [c for c in parts if c not in (*COMPONENTS, "sim_base", "hub")]
     if unknown:
         raise ConfigError(
-            f"--only: unknown component(s) {', '.join(unknown)}; expected {', '.join(COMPONENTS)}"
+            f"--only: unknown component(s) {', '.join(unknown)}; "
+            f"expected {', '.join(COMPONENTS)} (or sim_base, hub)"
+        )
+    if "hub" in parts and not (args.listen or args.zenoh):
+        raise ConfigError(
+            "--only hub: a hub is what the others connect to: give --listen (or a --zenoh file)"
         )
     if args.robot_id:  # the same rule as the config's robot.robot_id: one key chunk
         validate(RobotSettings, {"robot_id": args.robot_id}, "--robot-id")
@@ -235,15 +245,16 @@ def run_command(args: argparse.Namespace, cfg: AppConfig) -> int:
             )
             return 0 if outcome is not None else 1
         last_dog = 0.0
-        watch = AliveWatch(stack, parts) if notifier.watchdog_s else None
+        watch = AliveWatch(stack, composition(parts)) if notifier.watchdog_s else None
         while not stop.is_set():
             if runner is not None:
                 runner.tick()
                 stop.wait(1.0 / cfg.tree.tick_hz)
             else:
                 stop.wait(0.5)
-            # Fed only while every component here is alive: systemd restarts the
-            # service when one died or hung, even if the tick loop goes on.
+            # Fed only while every component of the composition is alive, here or in
+            # another process: systemd restarts the service when one died or hung and
+            # did not come back within WatchdogSec, even if this loop goes on.
             due = time.monotonic() - last_dog > notifier.watchdog_s / 2
             if watch is not None and due and watch.ok():
                 notifier.notify("WATCHDOG=1")
@@ -278,12 +289,25 @@ COMPONENT_TOKENS = {
     "skills": ROBOT_SKILLS,
     "perception": ("listen",),
     "world_model": ("world_model",),
+    "tree": ("tree",),
+    "sim_base": ("base",),
 }
 
 
+def composition(parts: list[str]) -> list[str]:
+    """The components of the composition a process with ``parts`` belongs to: the
+    simulator composition's five, wherever each runs (a hub serves them all); a
+    ``sim_base`` process stands in for a robot's base and answers for itself."""
+    if any(p in COMPONENTS or p == "hub" for p in parts):
+        return [*COMPONENTS, *(p for p in parts if p not in COMPONENTS and p != "hub")]
+    return list(parts)
+
+
 class AliveWatch:
-    """Whether every component this process runs is alive: its liveliness token is
-    declared and its worker threads run."""
+    """Whether every component of the composition is alive: its liveliness token is
+    up (heard over the network for those in other processes: a killed one's token
+    goes at once, a hung one's when its lease expires) and, for those in this
+    process, its worker threads run."""
 
     def __init__(self, stack: Stack, parts: list[str]) -> None:
         self.stack = stack
@@ -482,7 +506,9 @@ def run_robot(args: argparse.Namespace, cfg: AppConfig) -> int:
         runner = TreeRunner(context)
         runner.setup()
         if notifier.watchdog_s:
-            watch = AliveWatch(stack, ["skills", "perception", "world_model"])
+            # The whole composition runs here; the base driver is another program, whose
+            # absence is reported on health/base: restarting this one cannot bring it back.
+            watch = AliveWatch(stack, ["skills", "perception", "world_model", "tree"])
         if not ready:
             notifier.notify("READY=1")
         notifier.status("listening")

@@ -11,7 +11,9 @@ of the posterior is published on ``world/posterior`` while a monitor listens.
 Audio events are applied as they arrive, in order. ``reset`` (a new incident)
 starts again from the prior and re-applies the incident's trigger (named by
 ``audio_epoch`` and ``audio_seq``) and what arrived after it: they came in
-before the tree could ask.
+before the tree could ask. A world model started again mid-incident heard none
+of it: the tree's reset then carries the incident's ``sounds`` and
+``observations`` (rooms checked, unreachable), and it goes on from there.
 """
 
 from __future__ import annotations
@@ -170,13 +172,20 @@ class WorldModelService:
             if req.op == "reset":
                 self._refresh_prior()
                 self.inference.reset()
+                # Sounds of the incident this world model did not hear (it restarted since)
+                # came before everything it did hear.
+                heard = {(e.epoch, e.seq) for e in self._audio}
+                told = [e for e in req.sounds if (e.epoch, e.seq) not in heard]
+                audio = [*told, *self._audio]
                 # By arrival from the trigger on: seqs restart with a new epoch.
-                ids = [(e.epoch, e.seq) for e in self._audio]
+                ids = [(e.epoch, e.seq) for e in audio]
                 trigger = (req.audio_epoch, req.audio_seq)
-                kept = list(self._audio)[ids.index(trigger) :] if trigger in ids else []
+                kept = audio[ids.index(trigger) :] if trigger in ids else []
                 self._audio = deque(kept, maxlen=AUDIO_KEPT)
                 for ev in kept:
                     self._observe_audio(ev)
+                for obs in req.observations:
+                    self._apply(obs, record=False)  # recorded when they first happened
             elif req.op == "observe":
                 if req.observation is None:
                     raise SchemaError("world_request/1: observation: required for observe")
@@ -210,10 +219,10 @@ class WorldModelService:
             person.room_probs = {r: float(probs.get(r, 0.0)) for r in person.room_probs}
             person.normalise()
 
-    def _apply(self, obs: Observation) -> None:
+    def _apply(self, obs: Observation, record: bool = True) -> None:
         if obs.room not in self.inference.room_ids:
             raise SchemaError(f"world_observation/1: room: unknown room {excerpt(obs.room)}")
-        if self._on_observation_hook is not None:
+        if record and self._on_observation_hook is not None:
             try:
                 self._on_observation_hook(obs)
             except Exception as exc:  # recording must not change the response

@@ -254,6 +254,13 @@ class ScriptedWorld:
             self.token.undeclare()  # type: ignore[no-untyped-call]
             self.token = None
 
+    def come_back(self) -> None:
+        """Restarted: a new token, queries answered again."""
+        with self._lock:
+            self.silent = False
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(self.keys.alive("world_model"))
+
     def close(self) -> None:
         self.vanish()
         for e in self._entities:

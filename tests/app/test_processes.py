@@ -1,4 +1,7 @@
-"""Components in separate processes over loopback TCP, and a skill process dying mid-goal."""
+"""Components in separate processes over loopback TCP, and the tree stopped and restarted.
+
+Every process killed or hung, idle and mid-episode: ``tests/security/test_fault_matrix.py``.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,6 @@ from pathlib import Path
 
 import pytest
 
-from behaviours.context import TreeContext
 from interfaces.messages import Outcome, decode
 from interfaces.session import ZenohSettings, payload_bytes
 from robot_app.config import load_config
@@ -25,7 +27,6 @@ from robot_app.launch import (
     start_skills,
     start_world_model,
 )
-from robot_app.runner import TreeRunner
 from sim_backend.episode import save_episodes
 from tests.conftest import EXAMPLE_HOME, free_port
 
@@ -99,46 +100,6 @@ def test_positive_episode_across_processes(tmp_path: Path) -> None:
         assert outcome["alert_room"] == "office"
     finally:
         _stop(procs)
-
-
-@pytest.mark.slow
-def test_killed_skill_process_fails_the_tree_within_two_seconds(
-    example_scene, tmp_path: Path
-) -> None:
-    cfg = load_config()
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    stack = new_stack(ZenohSettings(listen=(hub,)))
-    skills = _spawn(["--only", "skills", "--connect", hub], tmp_path / "skills.log")
-    try:
-        world = start_backend(stack, example_scene, demo_episode(positive=True))
-        start_perception(stack, cfg)
-        start_world_model(stack, cfg, example_scene)
-        context = TreeContext(stack.session, stack.keys, cfg.tree)
-        runner = TreeRunner(context)
-        runner.setup()  # waits for the skills process's liveliness tokens
-        killed_at: list[float] = []
-
-        def kill_mid_goal() -> bool:
-            # Kill the skills process while it drives: SIGKILL, no goodbye.
-            if not killed_at and world.path_length > 0.5:
-                os.killpg(skills.pid, signal.SIGKILL)
-                killed_at.append(time.monotonic())
-            return False
-
-        outcome = runner.run(
-            until=lambda r: r.outcome is not None, max_wall_s=60, stop=kill_mid_goal
-        )
-        noticed = time.monotonic() - killed_at[0]
-        runner.shutdown()
-        context.close()
-        assert outcome is not None and outcome.outcome == "failed"
-        assert "SERVER_DIED" in outcome.message or "SERVER_UNAVAILABLE" in outcome.message, (
-            outcome.message
-        )
-        assert noticed < 2.0, f"took {noticed:.2f} s to notice"
-    finally:
-        _stop([skills])
-        stack.close()
 
 
 @pytest.mark.slow

@@ -18,13 +18,11 @@ import json
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +40,7 @@ from perception.wav_source import write_wav
 from robot_app.explore import exploration_episode
 from sim_backend.bench.latency import render_timeline
 from sim_backend.scene import Scene
+from tests.app.systemd_notify import NotifySocket
 from tests.conftest import EXAMPLE_HOME, ROOT, free_port
 from tests.perception.vlm_server import Behaviour, ScriptedVlmServer, unused_port
 from world_model.home_map import load_home_map
@@ -83,54 +82,6 @@ def unit_command(zenoh_file: Path, extra: list[str]) -> list[str]:
         else:
             out.append(word)
     return out
-
-
-class NotifySocket:
-    """What systemd receives from ``sd_notify``: every datagram, in order."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.messages: list[str] = []
-        self._cond = threading.Condition()
-        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self._sock.bind(str(path))
-        self._sock.settimeout(0.2)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self._sock.recv(4096)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            with self._cond:
-                self.messages.extend(data.decode().splitlines())
-                self._cond.notify_all()
-
-    def wait_for(self, pred: Callable[[str], bool], timeout_s: float) -> str | None:
-        end = time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                for m in self.messages:
-                    if pred(m):
-                        return m
-                left = end - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-
-    def statuses(self) -> list[str]:
-        with self._cond:
-            return [m.removeprefix("STATUS=") for m in self.messages if m.startswith("STATUS=")]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._sock.close()
-        self._thread.join(timeout=2.0)
 
 
 CAREGIVER = textwrap.dedent(

@@ -12,7 +12,7 @@ import pytest
 import zenoh
 
 from interfaces.action import ActionServer
-from interfaces.messages import LISTEN, Health, decode
+from interfaces.messages import LISTEN, NAVIGATE, Health, decode
 from interfaces.session import JSON, payload_bytes
 from robot_app.runner import TreeRunner
 from tests.app.fake_skills import SETTINGS, Rig, sound
@@ -75,16 +75,65 @@ def test_stopping_the_tree_cancels_the_goal_in_flight(rigs: list[Rig]) -> None:
     rig.runner = TreeRunner(rig.context)
 
 
-def test_a_vanished_world_model_fails_the_incident_at_once(rigs: list[Rig]) -> None:
+def test_a_vanished_world_model_holds_the_incident_until_it_is_back(rigs: list[Rig]) -> None:
     rig = new_rig(rigs, ["kitchen"])
+    health = HealthLog(rig)
     rig.skills.script["listen"] = [{"event": sound(1)}]
     rig.world.silent = True  # hung: the reset is never answered ...
     rig.tick_until(lambda: rig.runner.active)
     t0 = time.monotonic()
     rig.world.vanish()  # ... then its process is gone
-    out = rig.outcome(timeout_s=3.0)
+
+    def waiting() -> bool:
+        h = health.last()
+        return h is not None and h.state == "degraded" and "waiting for world_model" in h.message
+
+    rig.tick_until(waiting, timeout_s=2.0)
     assert time.monotonic() - t0 < 1.0  # not the 5 s query timeout
+    for _ in range(20):  # held: no outcome, no goal sent meanwhile
+        rig.runner.tick()
+    assert rig.runner.outcome is None and not rig.skills.goals("navigate")
+    rig.world.come_back()  # restarted
+    out = rig.outcome(timeout_s=5.0)
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen"]
+    assert rig.kinds().count("waiting") == 1 and "resumed" in rig.kinds()
+    rig.tick_until(lambda: (h := health.last()) is not None and h.state == "ok", timeout_s=3.0)
+
+
+def test_a_world_model_not_back_in_time_fails_the_incident(rigs: list[Rig]) -> None:
+    rig = new_rig(rigs, ["kitchen"], settings=SETTINGS.model_copy(update={"component_wait_s": 0.3}))
+    rig.skills.script["listen"] = [{"event": sound(1)}]
+    rig.world.silent = True
+    rig.tick_until(lambda: rig.runner.active)
+    rig.world.vanish()
+    out = rig.outcome(timeout_s=3.0)
     assert out.outcome == "failed" and "world_model: SERVER_DIED" in out.message
+    assert "not back within 0.3 s" in out.message
+
+
+def test_a_skill_dying_mid_goal_holds_the_incident_and_its_restart_resumes_it(
+    rigs: list[Rig],
+) -> None:
+    rig = new_rig(rigs, ["kitchen", "office"])
+    health = HealthLog(rig)
+    rig.skills.script["listen"] = [{"event": sound(1)}]
+    rig.skills.hold["navigate"] = threading.Event()
+    rig.tick_until(lambda: bool(rig.skills.goals("navigate")))
+    skills = rig.skills
+    skills.servers["navigate"].close()  # the skills process dies mid-goal
+    rig.tick_until(
+        lambda: (h := health.last()) is not None and "waiting for navigate" in h.message,
+        timeout_s=2.0,
+    )
+    assert rig.runner.outcome is None
+    assert not rig.world.observations("room_unreachable")  # not taken for a room with no way in
+    del skills.hold["navigate"]
+    skills.servers["navigate"] = ActionServer(
+        rig.session, rig.keys, NAVIGATE, skills._handler("navigate")
+    )
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen", "office"]
+    assert len(rig.skills.goals("navigate")) >= 3  # the interrupted leg sent again
 
 
 def test_perception_dying_while_idle_is_reported_within_two_seconds(rigs: list[Rig]) -> None:
@@ -156,3 +205,19 @@ def test_a_corrupt_incident_file_is_set_aside(rigs: list[Rig], tmp_path: Path) -
     rig = new_rig(rigs, ["kitchen"], state_dir=tmp_path)
     assert not rig.runner.resumed and not rig.runner.active
     assert (tmp_path / "incident.json.bad").exists()
+
+
+def test_a_restarted_world_model_is_told_the_open_incident(rigs: list[Rig]) -> None:
+    rig = new_rig(rigs, ["kitchen", "office"])
+    rig.skills.script["listen"] = [{"event": sound(1)}]
+    rig.tick_until(lambda: bool(rig.world.observations("room_checked")))
+    rig.world.vanish()  # its process restarts: a new token, and it knows nothing
+    rig.world.come_back()
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen", "office"]
+    told = [r for r in rig.world.requests if r.op == "reset" and r.observations]
+    assert len(told) == 1, rig.world.requests
+    assert [o.room for o in told[0].observations] == ["kitchen"]
+    assert [(s.seq, s.label) for s in told[0].sounds] == [(1, "Thump, thud")]
+    assert (told[0].audio_seq, told[0].audio_epoch) == (1, "")
+    assert rig.world.observations("room_checked") == ["kitchen", "office"]  # not checked again

@@ -150,38 +150,48 @@ def test_a_goal_stops_when_its_sender_dies(
 
 
 @pytest.mark.slow
-def test_a_stopped_skills_process_is_noticed_within_its_lease(
+def test_a_stopped_skills_process_is_waited_for_and_the_incident_goes_on(
     pki: Pki, example_scene: Scene, tmp_path: Path
 ) -> None:
+    """Hung mid-goal, the skills process is noticed when its lease expires and the
+    response waits; continued, it joins again over mTLS and the incident ends as it should."""
     cfg = load_config()
     stack, world = _hub(pki, example_scene, ())
     skills = _spawn(pki, "skills", [], tmp_path / "skills.log")
     try:
-        context = TreeContext(stack.session, stack.keys, cfg.tree)
+        # The skills process takes its time to start on a busy machine.
+        settings = cfg.tree.model_copy(update={"setup_timeout_s": 60.0})
+        context = TreeContext(stack.session, stack.keys, settings)
         runner = TreeRunner(context)
         runner.setup()
         stopped_at: list[float] = []
+        noticed_at: list[float] = []
 
         def stop_mid_goal() -> bool:
             if not stopped_at and world.path_length > 0.5:
                 os.killpg(skills.pid, signal.SIGSTOP)  # hung, not dead: only the lease tells
                 stopped_at.append(time.monotonic())
+            elif stopped_at and not noticed_at and runner.incident.report.down is not None:
+                noticed_at.append(time.monotonic())
+                os.killpg(skills.pid, signal.SIGCONT)
             return False
 
         outcome = runner.run(
-            until=lambda r: r.outcome is not None, max_wall_s=60, stop=stop_mid_goal
+            until=lambda r: r.outcome is not None, max_wall_s=90, stop=stop_mid_goal
         )
-        noticed = time.monotonic() - stopped_at[0]
+        timeline = runner.incident.timeline
         runner.shutdown()
         context.close()
-        assert outcome is not None and outcome.outcome == "failed", outcome
-        # SERVER_DIED when its lease expires mid-goal; SERVER_UNAVAILABLE for a goal
-        # sent to it while hung (no ack within 2 s).
-        assert any(c in outcome.message for c in ("SERVER_DIED", "SERVER_UNAVAILABLE")), (
-            outcome.message
-        )
-        print(f"[measured] SIGSTOP of skills noticed in {noticed:.2f} s: {outcome.message}")
+        log = (tmp_path / "skills.log").read_text(errors="replace")[-2000:]
+        assert noticed_at, (outcome, log)
+        noticed = noticed_at[0] - stopped_at[0]
+        print(f"[measured] SIGSTOP of skills noticed in {noticed:.2f} s (mTLS)")
         assert noticed < LEASE_S + 1.0, f"took {noticed:.2f} s to notice"
+        assert outcome is not None, log
+        assert (outcome.outcome, outcome.alert_room) == ("alert", "office"), outcome
+        waited = [e for e in timeline if e["kind"] == "waiting"]
+        assert waited and waited[0]["code"] in ("SERVER_DIED", "SERVER_UNAVAILABLE")
+        assert any(e["kind"] == "resumed" for e in timeline)
     finally:
         _end(skills)
         stack.close()

@@ -51,7 +51,7 @@ from interfaces.security import (
     access_control,
     roles,
 )
-from interfaces.session import JSON, ZenohSettings, build_config, payload_bytes
+from interfaces.session import JSON, ZenohSettings, build_config, payload_bytes, undeclare
 from robot_app.certs import deploy_examples
 from robot_app.cli import main as cli_main
 from skills.alert import AlertSkill, Outbox
@@ -343,6 +343,30 @@ def test_the_watchdog_is_fed_only_while_every_component_is_alive() -> None:
         scan.close()  # the scan skill dies: its token and its worker go
         assert _wait(lambda: not watch.ok())
         assert _wait(lambda: watch.missing() == ["scan", "scan worker"])
+        watch.close()
+    finally:
+        stack.close()
+
+
+def test_the_watchdog_waits_for_the_components_in_other_processes() -> None:
+    from robot_app.config import load_config
+    from robot_app.launch import COMPONENTS, new_stack, start_skills
+    from robot_app.service import AliveWatch, composition
+
+    assert composition(["skills"]) == composition(["hub"]) == list(COMPONENTS)
+    assert composition(["sim_base"]) == ["sim_base"]  # a robot's base stand-in answers for itself
+    stack = new_stack()
+    try:
+        start_skills(stack, load_config())
+        watch = AliveWatch(stack, composition(["skills"]))
+        others = ["backend", "listen", "tree", "world_model"]
+        assert _wait(lambda: watch.missing() == others)
+        # The other processes' tokens, as they reach this one over the network.
+        tokens = [stack.session.liveliness().declare_token(stack.keys.alive(t)) for t in others]
+        assert _wait(watch.ok)
+        undeclare(tokens.pop(others.index("tree")))  # the tree's process dies
+        assert _wait(lambda: watch.missing() == ["tree"])
+        undeclare(*tokens)
         watch.close()
     finally:
         stack.close()
