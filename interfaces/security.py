@@ -118,6 +118,8 @@ def roles(keys: Keys) -> dict[str, Role]:
             publish=(k.pose, k.audio),
             serve=backend_queryables,
             tokens=(k.alive("backend"),),
+            # As a service, its watchdog waits for every component of the composition.
+            watch=(k.alive_all,),
         ),
         # A real robot's base driver (interfaces/base_driver.py), or the sim's kinematic base.
         Role(
@@ -147,7 +149,7 @@ def roles(keys: Keys) -> dict[str, Role]:
             serve=tuple(k.skill_goal(s) for s in ROBOT_SKILLS),
             query=(*backend_queryables, k.base_info),
             tokens=tuple(k.alive(s) for s in ROBOT_SKILLS),
-            watch=(k.client_alive_all,),
+            watch=(k.client_alive_all, k.alive_all),
         ),
         Role(
             "perception",
@@ -165,7 +167,7 @@ def roles(keys: Keys) -> dict[str, Role]:
             serve=(k.skill_goal("listen"),),
             query=(k.backend_step, k.backend_pose),
             tokens=(k.alive("listen"),),
-            watch=(k.client_alive_all,),
+            watch=(k.client_alive_all, k.alive_all),
         ),
         Role(
             "world_model",
@@ -176,6 +178,7 @@ def roles(keys: Keys) -> dict[str, Role]:
             serve=(k.world_query,),
             query=(k.backend_info,),
             tokens=(k.alive("world_model"),),
+            watch=(k.alive_all,),
         ),
         Role(
             "tree",

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from behaviours.context import TreeContext
-from interfaces.session import ZenohSettings
+from interfaces.session import ZenohSettings, undeclare
 from robot_app.config import load_config
 from robot_app.demo import demo_episode
 from robot_app.launch import (
@@ -30,6 +30,7 @@ from robot_app.launch import (
 from robot_app.runner import TreeRunner
 from sim_backend.scene import Scene
 from sim_backend.world import SimWorld
+from tests.app.systemd_notify import NotifySocket
 from tests.security.test_attacks import Pki, make_pki
 
 CLI = [sys.executable, "-m", "robot_app.cli", "-v", "run"]
@@ -42,13 +43,16 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
     return make_pki(tmp_path_factory.mktemp("pki"))
 
 
-def _spawn(pki: Pki, role: str, args: list[str], log: Path) -> subprocess.Popen[bytes]:
+def _spawn(
+    pki: Pki, role: str, args: list[str], log: Path, env: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     fh = log.open("wb")
     return subprocess.Popen(
         CLI + ["--only", role, "--zenoh", str(pki.config(role)), *args],
         stdout=fh,
         stderr=subprocess.STDOUT,
         start_new_session=True,
+        env={**os.environ, **(env or {})},
     )
 
 
@@ -194,4 +198,39 @@ def test_a_stopped_skills_process_is_waited_for_and_the_incident_goes_on(
         assert any(e["kind"] == "resumed" for e in timeline)
     finally:
         _end(skills)
+        stack.close()
+
+
+@pytest.mark.slow
+def test_a_component_service_watchdog_hears_the_others_through_the_access_control(
+    pki: Pki, example_scene: Scene, tmp_path: Path
+) -> None:
+    """The skills process as a service, with its role's certificate: its watchdog is fed
+    only while the components in other processes are alive, as the hub lets it see."""
+    stack, _ = _hub(pki, example_scene, ())
+    notify = NotifySocket(tmp_path / "skills.notify")
+    env = {"NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": "1000000"}
+    skills = _spawn(pki, "skills", ["--service"], tmp_path / "skills.log", env)
+    tree = stack.session.liveliness().declare_token(stack.keys.alive("tree"))  # a tree elsewhere
+    try:
+        log = tmp_path / "skills.log"
+        fed = notify.wait_for(lambda m: m == "WATCHDOG=1", 90)
+        assert fed, log.read_text(errors="replace")[-2000:]
+        undeclare(tree)  # the tree's process is gone
+        end = time.monotonic() + 10
+        while "not feeding the systemd watchdog: tree not alive" not in log.read_text():
+            assert time.monotonic() < end, log.read_text(errors="replace")[-2000:]
+            time.sleep(0.05)
+        count = notify.count("WATCHDOG=1")
+        time.sleep(1.5)  # two watchdog periods: nothing may come
+        assert notify.count("WATCHDOG=1") == count
+        tree = stack.session.liveliness().declare_token(stack.keys.alive("tree"))
+        end = time.monotonic() + 10
+        while notify.count("WATCHDOG=1") == count:
+            assert time.monotonic() < end, "the watchdog was not fed again"
+            time.sleep(0.05)
+    finally:
+        undeclare(tree)
+        _end(skills)
+        notify.close()
         stack.close()
