@@ -699,7 +699,8 @@ class ListenGoal(Message):
     """Collect (step mode) or wait for (stream mode) one window of audio."""
 
     schema_: Literal["listen_goal/1"] = version("listen_goal/1")
-    # Stream mode: how long to wait for a new event (step mode collects one window).
+    # Stream mode: how long to wait for an event when none is waiting (an event heard since
+    # the last listen returned one comes back at once); step mode collects one window.
     wait_s: Annotated[float, Field(ge=0.0, le=60.0)] = 1.0
 
 

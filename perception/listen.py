@@ -7,7 +7,8 @@ Two ways in, one pipeline:
   ``sensor/audio`` and classifies it;
 - *stream* (a microphone publishing continuously): every window of the
   stream is classified as it completes, and the listen skill returns the
-  newest event.
+  newest event not yet returned, also one heard while no listen goal ran
+  (between two goals, or while the tree drove, looked or turned).
 
 Events that match a trigger rule go out on ``event/audio`` either way.
 """
@@ -178,6 +179,9 @@ class ListenSkill:
         self._log = RateLimitedLog(log)
         self._latest_event: AudioEvent | None = None
         self._event_count = 0
+        # Stream mode: _event_count when a listen goal last took an event. A fall is one
+        # event (debounce), so one that completes while no goal waits must wait for the next.
+        self._taken = 0
         self._windower: Windower | None = None
         self._window_settings = window or WindowSettings()
         self._event_pub = session.declare_publisher(keys.audio_event, encoding=JSON)
@@ -287,14 +291,20 @@ class ListenSkill:
         return ListenResult(event=event, pose=header.robot_pose)
 
     def _execute_stream(self, goal: ListenGoal, ctx: GoalContext) -> ListenResult:
-        wait_s = goal.wait_s
+        """The newest event no goal has taken yet: at once when one came since the last
+        goal took one, else the first within ``wait_s``."""
+        end = time.monotonic() + goal.wait_s
         with self._cond:
-            start = self._event_count
-            end = time.monotonic() + wait_s
-            while self._event_count == start and time.monotonic() < end and not ctx.cancelled:
-                self._cond.wait(min(0.1, max(0.0, end - time.monotonic())))
-            event = self._latest_event if self._event_count > start else None
-        return ListenResult(event=event)
+            while self._event_count == self._taken and not ctx.cancelled:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(min(0.1, left))
+            # A pre-empted goal's result is not read: its event stays for the next goal.
+            if ctx.cancelled or self._event_count == self._taken:
+                return ListenResult(event=None)
+            self._taken = self._event_count
+            return ListenResult(event=self._latest_event)
 
     def close(self) -> None:
         undeclare(*(e for e in (self._sub, self._event_pub, self._pose_sub) if e is not None))

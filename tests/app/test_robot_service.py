@@ -6,7 +6,8 @@
 - the base: the simulator serving only the base driver contract, in another
   process (``run --only sim_base``);
 - the microphone: a WAV file through the real microphone code path
-  (``microphone.device: wav:FILE``), written once the robot says it is listening;
+  (``microphone.device: wav:FILE``), written once the robot says it is listening and
+  the base's odometry arrives;
 - the camera: a video file through the real camera code path;
 - the VLM: a scripted OpenAI-compatible server over real HTTP on 127.0.0.1;
 - the caregiver: a plain Zenoh client in its own process, no project imports.
@@ -154,11 +155,14 @@ CAREGIVER = textwrap.dedent(
         print(json.dumps(doc), flush=True)
         got.set()
 
-    for attempt in range(150):  # the robot may still be starting: retry like any client
+    deadline = time.monotonic() + timeout
+    while True:  # the robot may still be starting (slowly on a busy machine): retry like any client
         try:
             session = zenoh.open(conf)
             break
         except zenoh.ZError:
+            if time.monotonic() > deadline:
+                sys.exit("the robot never answered on " + endpoint)
             time.sleep(0.2)
     with session:
         sub = session.declare_subscriber(key, on_alert)
@@ -257,6 +261,8 @@ class Deployment:
     tmp: Path
     port: int
     procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    # Closed at the end even when an assertion fails: an open session keeps pytest from exiting.
+    sessions: list[zenoh.Session] = field(default_factory=list)
 
     @property
     def endpoint(self) -> str:
@@ -325,9 +331,24 @@ class Deployment:
         return proc
 
     def client(self) -> zenoh.Session:
-        return open_session(ZenohSettings(mode="client", connect=(self.endpoint,)))
+        session = open_session(ZenohSettings(mode="client", connect=(self.endpoint,)))
+        self.sessions.append(session)
+        return session
+
+    def base_drives(self, timeout_s: float) -> bool:
+        """Whether the sim base's odometry arrives within ``timeout_s`` (it starts slowly
+        on a busy machine)."""
+        odom = threading.Event()
+        with self.client() as session:
+            sub = session.declare_subscriber(Keys().base_odom, lambda _: odom.set())
+            try:
+                return odom.wait(timeout_s)
+            finally:
+                sub.undeclare()  # type: ignore[no-untyped-call]
 
     def close(self) -> None:
+        for s in self.sessions:
+            s.close()  # type: ignore[no-untyped-call]
         for p in self.procs:
             if p.poll() is None:
                 p.kill()
@@ -380,10 +401,13 @@ class PoseWatch:
         return None if self.odom is None else self.grid.room_at(self.odom.x, self.odom.y)
 
 
-def _play_fall(robot: Robot, scene: Scene, home: Home) -> float:
-    """Wait until the robot listens, then 'plug in' the recording; when the thud plays."""
+def _play_fall(deployment: Deployment, robot: Robot, scene: Scene, home: Home) -> float:
+    """Wait until the robot listens and its base drives, then 'plug in' the recording;
+    when the thud plays. (A fall heard before any base answers is another story: the
+    robot cannot search.)"""
     assert robot.notify.wait_for(lambda m: m == "READY=1", 90), robot.text()
     assert robot.notify.wait_for(lambda m: m == "STATUS=listening", 60), robot.text()
+    assert deployment.base_drives(90), "the sim base sent no odometry"
     tmp = home.files / "drill.tmp.wav"
     write_wav(tmp, _fall_recording(scene, home), 16000)
     tmp.rename(home.files / "drill.wav")
@@ -411,15 +435,6 @@ def test_the_unit_runs_the_robot_composition_with_the_shipped_config() -> None:
     assert "Type=notify" in text and "StateDirectory=home-emergency" in text
 
 
-# Intermittent: in about half of the runs on this machine the deployed robot never
-# raises the alert after the WAV fall is played (seen in fresh clones and in place);
-# the cause is not found yet. The tests still run and report XPASS when they pass.
-_INTERMITTENT = pytest.mark.xfail(
-    strict=False, reason="intermittent: the played fall is sometimes not acted on"
-)
-
-
-@_INTERMITTENT
 def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
     deployment: Deployment, home: Home, example_scene: Scene
 ) -> None:
@@ -435,7 +450,7 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         deployment.start_sim_base()
         caregiver = deployment.start_caregiver(timeout_s=240)
         assert caregiver.stdout is not None and caregiver.stdout.readline().strip() == "ready"
-        _play_fall(robot, example_scene, home)
+        _play_fall(deployment, robot, example_scene, home)
         line = caregiver.stdout.readline()
         assert line, f"no alert reached the caregiver\n{robot.text()[-3000:]}"
         alert = json.loads(line)
@@ -456,7 +471,7 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         (home.files / "drill.wav").unlink()
         again = deployment.start_robot(home.state, hardware(home, vlm.base_url), "again")
         assert again.notify.wait_for(lambda m: m == "STATUS=listening", 90), again.text()
-        listener.close()
+        listener.close()  # type: ignore[no-untyped-call]
         listener = deployment.client()
         graph = _world_graph(listener)
         assert len(graph["objects"]) == len(home.graph.objects) > 0
@@ -471,10 +486,9 @@ def test_fall_heard_driven_to_verified_and_alerted_then_kept_across_a_restart(
         assert shown.returncode == 0, shown.stderr
         assert f"({learned} sightings learned" in shown.stdout
         assert again.stop() == 0
-    listener.close()
+    listener.close()  # type: ignore[no-untyped-call]
 
 
-@_INTERMITTENT
 def test_vlm_down_on_the_robot_raises_could_not_verify_within_60_s(
     deployment: Deployment, home: Home, example_scene: Scene
 ) -> None:
@@ -482,7 +496,7 @@ def test_vlm_down_on_the_robot_raises_could_not_verify_within_60_s(
     deployment.start_sim_base()
     caregiver = deployment.start_caregiver(timeout_s=180)
     assert caregiver.stdout is not None and caregiver.stdout.readline().strip() == "ready"
-    thud = _play_fall(robot, example_scene, home)
+    thud = _play_fall(deployment, robot, example_scene, home)
     line = caregiver.stdout.readline()
     after = time.monotonic() - thud
     print(f"could-not-verify alert {after:.1f} s after the thud")  # the figure the docs quote
@@ -542,5 +556,5 @@ def test_missing_pieces_give_one_line_and_a_health_state_each(
     assert "Traceback" not in text
     for what in ("no microphone", "no camera", "VLM endpoint", "waiting for an explored home"):
         assert sum(what in line for line in text.splitlines()) == 1, (what, text)
-    sub.undeclare()
-    listener.close()
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    listener.close()  # type: ignore[no-untyped-call]
