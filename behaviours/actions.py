@@ -295,10 +295,20 @@ def unverifiable(
     limit: int,
 ) -> bool:
     """Nothing confirmed, and views could not be verified: too many of them, or the search
-    is ending. A robot that heard trouble and cannot verify it must tell someone."""
-    if confirmed(cand, policy) or report.unverified == 0:
+    is ending; or the search ended without reaching a single room (a base that does not
+    drive). A robot that heard trouble and cannot verify it must tell someone."""
+    if confirmed(cand, policy):
+        return False
+    if searched_nothing(search):
+        return True
+    if report.unverified == 0:
         return False
     return report.unverified >= limit or search.all_cleared or report.budget_exhausted
+
+
+def searched_nothing(search: Search) -> bool:
+    """Every room was skipped as unreachable and none was checked."""
+    return search.all_cleared and not search.rooms_checked and bool(search.rooms_skipped)
 
 
 class FindUnverified(RecordBehaviour):
@@ -334,8 +344,18 @@ class FindUnverified(RecordBehaviour):
             emergency_class=trigger.emergency_class if trigger is not None else None,
             view_room=room or "unknown",
             view_point=point,
-            reasoning=f"heard {label} from the {room or 'home'}, could not verify",
-            why=(view.reasoning if view is not None else "") or "the verifier did not answer",
+            reasoning=f"heard {label} from the {room or 'home'}, "
+            + (
+                "could not reach any room to look"
+                if searched_nothing(search)
+                else "could not verify"
+            ),
+            why=(view.reasoning if view is not None else "")
+            or (
+                f"could not reach any room to look ({len(search.rooms_skipped)} unreachable)"
+                if searched_nothing(search)
+                else "the verifier did not answer"
+            ),
             image_jpeg_b64=view.image_jpeg_b64 if view is not None else "",
         )
         self.set(REPORT, replace(report, finding=finding))
@@ -942,6 +962,7 @@ class ReportHealth(RecordBehaviour):
 __all__ = [
     "FindUnverified",
     "NoteUnverified",
+    "searched_nothing",
     "unverifiable",
     "Weigh",
     "agrees",

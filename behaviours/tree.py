@@ -71,6 +71,7 @@ from behaviours.actions import (
     far_from_candidate,
     new_sound,
     positive,
+    searched_nothing,
     unverifiable,
 )
 from behaviours.base import Condition, Step
@@ -343,8 +344,10 @@ def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.beha
         memory=True,
         children=[
             Condition("All rooms cleared?", lambda s: s.all_cleared, SEARCH),
-            # Views left unverified: "Could not verify" tells someone instead.
+            # Views left unverified, or no room reached at all: "Could not verify"
+            # tells someone instead.
             Condition("Every view verified?", lambda r: r.unverified == 0, REPORT),
+            Condition("Any room searched?", lambda s: not searched_nothing(s), SEARCH),
             ReportOutcome("Report all clear", "all_clear"),
         ],
     )

@@ -96,6 +96,25 @@ def test_room_the_drive_gives_up_on_is_skipped(rigs: list[Rig]) -> None:
     ]
 
 
+def test_a_search_that_reaches_no_room_tells_someone_instead_of_all_clear(
+    rigs: list[Rig],
+) -> None:
+    """A robot that heard a fall but could drive nowhere (a base that does not move, a
+    blocked doorway) must not report "all clear" with nothing checked."""
+    rig = rig_for(rigs, ["pantry", "kitchen"])
+    failed = SkillFailure(ErrorCode.PLAN_FAILED, "no plan")
+    rig.skills.script["navigate"] = [failed] * 4  # each room: the leg and the replan
+    open_incident(rig)
+    out = rig.outcome()
+    assert rig.world.observations("room_unreachable") == ["pantry", "kitchen"]
+    assert out.outcome == "alert" and out.rooms_checked == []
+    alerts = rig.skills.goals("alert")
+    assert [a.params["kind"] for a in alerts] == ["could_not_verify"]
+    assert alerts[0].params["reasoning"] == (
+        "heard Thump, thud from the pantry, could not reach any room to look"
+    )
+
+
 def test_a_disagreeing_view_replaces_the_candidate(rigs: list[Rig]) -> None:
     rig = rig_for(rigs, ["office"])
     # Driving: a fall; confirming: flames instead, then flames again (confirmed).
