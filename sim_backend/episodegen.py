@@ -136,16 +136,18 @@ class _Home:
         """Whether a pose reachable from the start sees the source as success requires,
         judged with the simulator's own map, camera and thresholds."""
         from sim_backend import camera
-        from sim_backend.metrics import view_exists
+        from sim_backend.metrics import nearest_view
         from sim_backend.world import SimSettings
 
         sim = SimSettings()
         if self._view_grid is None:
-            self._view_grid = rasterize(self.scene, sim.map_resolution)
+            # The placement map already is the simulator's map at the default resolution.
+            same = math.isclose(self.settings.resolution, sim.map_resolution)
+            self._view_grid = self.grid if same else rasterize(self.scene, sim.map_resolution)
         cam = camera.CameraModel(
             width=sim.image_width, height=sim.image_height, hfov_deg=sim.hfov_deg
         )
-        return view_exists(
+        goal = nearest_view(
             self.scene,
             self._view_grid,
             episode,
@@ -155,6 +157,7 @@ class _Home:
             sim.success_max_distance,
             sim.turn_deg,
         )
+        return goal is not None
 
     def spot(self, cells: NDArray[np.int64], rng: np.random.Generator) -> tuple[float, float]:
         row, col = cells[int(rng.integers(len(cells)))]

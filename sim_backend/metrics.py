@@ -179,31 +179,6 @@ def nearest_view(
     return found
 
 
-def view_exists(
-    scene: Scene,
-    grid: GridMap,
-    episode: Episode,
-    radius: float = 0.25,
-    cam: camera.CameraModel | None = None,
-    min_fraction: float = 0.04,
-    max_distance: float = 3.0,
-    turn_deg: float = 15.0,
-) -> bool:
-    """Whether :func:`nearest_view` finds a pose, usually far sooner: the same
-    candidates, tried from those at a comfortable viewing distance outwards."""
-    key = (
-        episode.id,
-        episode.seed,
-        episode.source.position,
-        tuple(episode.start),
-        round(radius, 4),
-    )
-    if key in _VIEW_CACHE:
-        return _VIEW_CACHE[key] is not None
-    views = _ViewSearch(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
-    return any(views.good_yaw(i) is not None for i in views.likely_first())
-
-
 class _ViewSearch:
     """The candidate poses of a good-view search, one per ``spacing`` m bucket, in
     order of geodesic distance from the start."""
@@ -273,14 +248,6 @@ class _ViewSearch:
         path = self.grid.path_from_field(self.pred, self.radius, (int(r), int(c)))
         steps = path_actions(self.grid, path, self.episode.start[2], yaw, self.radius)
         return ViewGoal(self.x[i], self.y[i], yaw, float(self.dist[r, c]), steps)
-
-    def likely_first(self) -> list[int]:
-        """Candidate indices, those about 1.5 m from the source first."""
-        d = [
-            abs(camera.footprint_distance(self.item, x, y) - 1.5)
-            for x, y in zip(self.x, self.y, strict=True)
-        ]
-        return sorted(range(len(d)), key=d.__getitem__)
 
 
 def shortest_view_path(
