@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -56,6 +56,10 @@ class EpisodeResult:
     outcome: str
     verify_calls: int
     wall_s: float
+    # First verifier call with the source in view, and first "yes" to it (None:
+    # never). Absent from results written before they were recorded.
+    looked_step: int | None = None
+    yes_step: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -63,10 +67,11 @@ class EpisodeResult:
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> EpisodeResult:
         names = {f.name for f in fields(cls)}
-        missing = names - set(doc)
+        required = {f.name for f in fields(cls) if f.default is MISSING}
+        missing = required - set(doc)
         if missing:
             raise ValueError(f"episode result: missing field(s) {', '.join(sorted(missing))}")
-        return cls(**{k: doc[k] for k in names})
+        return cls(**{k: doc[k] for k in names if k in doc})
 
 
 def spl(success: bool, shortest: float, taken: float) -> float:
@@ -403,4 +408,73 @@ def result_from_world(
         outcome=outcome,
         verify_calls=int(world.verify_calls),
         wall_s=round(wall_s, 4),
+        looked_step=world.looked_step,
+        yes_step=world.yes_step,
     )
+
+
+# --- why emergencies were missed ------------------------------------------------------
+
+# Causes of a missed emergency, in the order a search meets them.
+MISS_CAUSES = (
+    ("unheard", "never heard: no search started"),
+    ("never_in_view_budget", "never in view: the step budget ran out first"),
+    ("never_in_view_ended", "never in view: the search ended without it"),
+    ("verifier", "in view, but the verifier never said yes"),
+    ("not_confirmed", "a yes that confirmation did not follow"),
+    ("alert_elsewhere", "alert raised elsewhere"),
+)
+_CLASS_NAMES: dict[str, str] = {EmergencyClass.FALL: "falls", EmergencyClass.FIRE: "fires"}
+
+
+def miss_cause(r: EpisodeResult) -> str | None:
+    """Why a positive episode ended without an alert at the source; None if it had one
+    (or is a negative)."""
+    if not r.positive or r.detected:
+        return None
+    if r.reported:
+        return "alert_elsewhere"
+    if r.outcome == "failed":
+        return "unheard"
+    if r.looked_step is None:
+        return "never_in_view_budget" if r.outcome == "budget_exhausted" else "never_in_view_ended"
+    if r.yes_step is None:
+        return "verifier"
+    return "not_confirmed"
+
+
+def failure_breakdown(results: Sequence[EpisodeResult]) -> dict[str, dict[str, dict[str, int]]]:
+    """Missed emergencies per agent and class, counted by :func:`miss_cause`."""
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for r in results:
+        cause = miss_cause(r)
+        if cause is None:
+            continue
+        cls = out.setdefault(r.agent, {}).setdefault(
+            _CLASS_NAMES.get(r.emergency_class, r.emergency_class),
+            {c: 0 for c, _ in MISS_CAUSES},
+        )
+        cls[cause] += 1
+    return out
+
+
+def breakdown_table(results: Sequence[EpisodeResult]) -> str:
+    """A Markdown table: one row per agent and class, one column per cause."""
+    counts = failure_breakdown(results)
+    positives: dict[tuple[str, str], int] = {}
+    for r in results:
+        if r.positive:
+            key = (r.agent, _CLASS_NAMES.get(r.emergency_class, r.emergency_class))
+            positives[key] = positives.get(key, 0) + 1
+    head = ["agent", "class", "positives", "missed", *[label for _, label in MISS_CAUSES]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for agent in sorted({a for a, _ in positives}):
+        for cls in ("falls", "fires"):
+            n = positives.get((agent, cls), 0)
+            if not n:
+                continue
+            row = counts.get(agent, {}).get(cls, {c: 0 for c, _ in MISS_CAUSES})
+            cells = [agent, cls, str(n), str(sum(row.values()))]
+            cells += [str(row[c]) for c, _ in MISS_CAUSES]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -172,6 +172,10 @@ class SimWorld:
         self.seen_step: int | None = None
         self.seen_path_length: float | None = None
         self.verify_calls = 0
+        # For the failure breakdown: the first verifier call with the source in view
+        # (however small) and the first that said "yes" to it.
+        self.looked_step: int | None = None
+        self.yes_step: int | None = None
         self.reported: list[tuple[int, EmergencyClass | None]] = []
         self.source_item = camera.Item.from_source(episode.source, scene)
         self._decoys = [
@@ -510,8 +514,12 @@ class SimWorld:
             else (not src.is_emergency and self.is_visible(self.source_item))
         )
         if src.is_emergency and view is not None and view.visible:
+            if self.looked_step is None:
+                self.looked_step = self.steps
             p_miss = m.p_miss(view.fraction, view.distance, view.occluded_fraction)
             if _unit(self.episode.seed, "miss", call) >= p_miss:
+                if self.yes_step is None:
+                    self.yes_step = self.steps
                 cls = EmergencyClass.FALL if src.kind == "person" else EmergencyClass.FIRE
                 what = (
                     "A person is lying on the floor"

@@ -42,6 +42,7 @@ from sim_backend.metrics import (
     CLASSES,
     EpisodeResult,
     aggregate,
+    breakdown_table,
     nearest_view,
     result_from_world,
 )
@@ -66,6 +67,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="print one table of earlier runs' results (e.g. one per --inference) and exit; "
         "with --out, also draw them as a forest plot (compare.png)",
+    )
+    src.add_argument(
+        "--breakdown",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="print why each earlier run's agents missed emergencies (never heard, never in "
+        "view, verifier, not confirmed, alert elsewhere) and exit",
     )
     src.add_argument(
         "--generate",
@@ -380,7 +389,30 @@ def compare_table(dirs: Sequence[Path], agent: str = "ours") -> str:
     return "\n".join(lines)
 
 
+def breakdown_report(dirs: Sequence[Path]) -> str:
+    """The miss-cause table of each run directory's ``episodes.jsonl``."""
+    parts = []
+    for d in dirs:
+        path = d / "episodes.jsonl"
+        if not path.exists():
+            raise ValueError(f"{path}: no such results file")
+        text = path.read_text(encoding="utf-8")
+        if text.strip() and '"yes_step"' not in text:
+            raise ValueError(
+                f"{path}: recorded before the verifier's looks were kept; run the bench again"
+            )
+        parts += [f"## {d}", "", breakdown_table(read_results(path)), ""]
+    return "\n".join(parts)
+
+
 def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> int:
+    if getattr(args, "breakdown", None):
+        try:
+            print(breakdown_report(args.breakdown))
+        except ValueError as exc:
+            print(f"home-emergency: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     if args.compare:
         try:
             print(compare_table(args.compare))
@@ -642,6 +674,10 @@ def write_outputs(
         "AG SR / AG SPL: navigated to a good view of the source (≥ 4 % of the frame, ≤ 3 m, "
         "line of sight), oracle stopping; EDFNR: positives with no alert at the source; "
         "EDFPR: negatives reported. Brackets: 95 % intervals.",
+        "",
+        "## Why emergencies were missed",
+        "",
+        breakdown_table(results),
         "",
     ]
     atomic_write_text(out / "results.md", "\n".join(md))

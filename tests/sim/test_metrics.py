@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -208,3 +210,60 @@ def test_spl_from_a_world_uses_the_path_until_first_seen(home: tuple[Scene, Grid
     # No good view at all: no SPL of 1 by default.
     r4 = result_from_world(w, "x", "alert", True, "office", 0.1, None)
     assert r4.spl == 0.0 and r4.step_spl == 0.0
+
+
+def test_missed_emergencies_are_counted_by_cause(tmp_path: Path) -> None:
+    from sim_backend.bench.runner import breakdown_report
+    from sim_backend.metrics import breakdown_table, failure_breakdown, miss_cause
+
+    found = _result("fall", True, True, True)
+    elsewhere = _result("fall", True, True, True, detected=False)
+    unheard = replace(_result("fall", True, False, False), outcome="failed")
+    out_of_time = replace(_result("fall", True, False, False), outcome="budget_exhausted")
+    ended = _result("fall", True, False, False)
+    missed_by_vlm = replace(_result("fire", True, True, False), looked_step=30)
+    dropped = replace(_result("fire", True, True, False), looked_step=30, yes_step=31)
+    negative = _result("fall", False, False, False)
+    rs = [found, elsewhere, unheard, out_of_time, ended, missed_by_vlm, dropped, negative]
+    assert [miss_cause(r) for r in rs] == [
+        None,
+        "alert_elsewhere",
+        "unheard",
+        "never_in_view_budget",
+        "never_in_view_ended",
+        "verifier",
+        "not_confirmed",
+        None,
+    ]
+    counts = failure_breakdown(rs)["a"]
+    assert sum(counts["falls"].values()) == 4 and sum(counts["fires"].values()) == 2
+    table = breakdown_table(rs)
+    assert "| a | falls | 5 | 4 | 1 | 1 | 1 | 0 | 0 | 1 |" in table
+    assert "| a | fires | 2 | 2 | 0 | 0 | 0 | 1 | 1 | 0 |" in table
+    # From a run folder; one written before the looks were recorded is refused.
+    (tmp_path / "episodes.jsonl").write_text(
+        "".join(json.dumps(r.to_json()) + "\n" for r in rs), encoding="utf-8"
+    )
+    assert "| a | fires | 2 | 2 |" in breakdown_report([tmp_path])
+    old = tmp_path / "old"
+    old.mkdir()
+    doc = found.to_json()
+    del doc["looked_step"], doc["yes_step"]
+    (old / "episodes.jsonl").write_text(json.dumps(doc) + "\n", encoding="utf-8")
+    assert EpisodeResult.from_json(doc).yes_step is None  # old results still load
+    with pytest.raises(ValueError, match="run the bench again"):
+        breakdown_report([old])
+
+
+def test_the_world_records_when_the_verifier_first_saw_the_source_and_said_yes(
+    home: tuple[Scene, GridMap],
+) -> None:
+    scene, grid = home
+    ep = _good_view_start(scene, grid, demo_episode(positive=True))
+    assert ep is not None
+    w = SimWorld(scene, ep, grid=grid)
+    assert w.looked_step is None and w.yes_step is None
+    w.step("turn_left")  # the source is still in view: the first look is at step 1
+    calls = [w.verify().emergency for _ in range(5)]
+    assert w.looked_step == 1
+    assert any(calls) and w.yes_step == 1
