@@ -17,7 +17,7 @@ from interfaces.angles import wrap
 from interfaces.backend import Backend, BackendError
 from interfaces.messages import ErrorCode, NavigateFeedback, NavigateGoal, NavigateResult, Pose
 from skills.path_follower import PathFollower
-from skills.planning import OmplPlanner, PlanningError
+from skills.planning import OmplPlanner, Plan, PlanningError
 from world_model.maps import grid_from_info
 
 
@@ -35,6 +35,8 @@ class _Cache:
     # The last path followed: the next leg towards the same target picks it up.
     target: tuple[float, float] | None = None
     waypoints: list[tuple[float, float]] | None = None
+    # Made on the first drive the margin rules out (see NavigateSkill._squeeze).
+    bare: OmplPlanner | None = None
 
 
 class NavigateSkill:
@@ -235,12 +237,39 @@ class NavigateSkill:
             # after leg (see _resume), so its quality matters more than one plan's cost.
             plan = planner.plan((pose.x, pose.y), target, seed=seed, tries=3 if attempt == 0 else 1)
         except PlanningError as exc:
+            squeezed = self._squeeze(planner, pose, target, seed)
+            if squeezed is not None:
+                return self._keep(target, list(squeezed.waypoints))
             raise SkillFailure(
                 ErrorCode.PLAN_FAILED,
                 str(exc),
                 NavigateResult(arrived=False, steps=0, pose=pose, replans=attempt),
             ) from exc
-        waypoints = list(plan.waypoints)
+        return self._keep(target, list(plan.waypoints))
+
+    def _keep(
+        self, target: tuple[float, float], waypoints: list[tuple[float, float]]
+    ) -> list[tuple[float, float]]:
         if self._cache is not None:
             self._cache.target, self._cache.waypoints = target, waypoints
         return waypoints
+
+    def _squeeze(
+        self, planner: OmplPlanner, pose: Pose, target: tuple[float, float], seed: int
+    ) -> Plan | None:
+        """A plan at the bare robot radius when the clearance margin leaves no way.
+
+        Furniture by a door can leave a gap the robot fits through only without the
+        margin (0.5-0.6 m for a 0.5 m robot); refusing it would leave a whole room
+        unsearched. The bumper still guards the squeeze.
+        """
+        radius = self.backend.info().robot_radius
+        cache = self._cache
+        if cache is None or planner.radius <= radius:
+            return None
+        if cache.bare is None:
+            cache.bare = OmplPlanner(planner.grid, radius, self.planner_name, self.plan_iterations)
+        try:
+            return cache.bare.plan((pose.x, pose.y), target, seed=seed)
+        except PlanningError:
+            return None

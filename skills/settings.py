@@ -18,7 +18,8 @@ class NavigationSettings(Document):
     """Planner iterations per plan: a bound that does not depend on the machine's load, so
     the same episode plans the same path on any machine."""
     clearance_margin: StrictFloat = Field(default=0.05, ge=0, le=1, json_schema_extra={"unit": "m"})
-    """Plan on the map inflated by the robot radius plus this margin."""
+    """Plan on the map inflated by the robot radius plus this margin (at the bare radius
+    where the margin leaves no way: a gap the robot fits through only just)."""
     seed: StrictInt = Field(default=1, ge=0, le=2**31 - 1)
     """The planner's random seed."""
 

@@ -296,3 +296,36 @@ def test_navigate_legs_follow_one_plan_to_the_target(example_scene: Scene) -> No
         assert r.status == "succeeded" and stack.navigate.plans == 2
     finally:
         stack.close()
+
+
+def test_navigate_squeezes_through_a_gap_the_clearance_margin_rules_out(
+    tmp_path: Path,
+) -> None:
+    """A 0.58 m office door: the 0.5 m robot fits, its 0.05 m planning margin does not."""
+    from robot_app.config import load_config
+    from robot_app.demo import example_scene_path
+    from robot_app.launch import start_skills
+    from sim_backend.scene import load_scene
+
+    doc = json.loads(example_scene_path().read_text(encoding="utf-8"))
+    for door in doc["doors"]:
+        if door["id"] == "d_office_hall":
+            door["segment"] = [[7.0, 4.5], [7.58, 4.5]]
+    path = tmp_path / "narrow.json"
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    stack = new_stack()
+    try:
+        world = start_backend(stack, load_scene(path), demo_episode())
+        start_skills(stack, load_config())
+        c = ActionClient(stack.session, stack.keys, NAVIGATE)
+        assert c.wait_for_server(2.0)
+        office = (7.4, 3.4)
+        for _ in range(40):
+            r = c.wait(c.send(NavigateGoal(target=office, max_steps=8), 20.0))
+            assert r.status == "succeeded" and r.data is not None, r
+            if r.data.arrived:
+                break
+        assert r.data is not None and r.data.arrived
+        assert world.collisions == 0 and world.grid.room_at(world.x, world.y) == "office"
+    finally:
+        stack.close()
