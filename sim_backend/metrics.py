@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -60,9 +60,13 @@ class EpisodeResult:
     # never). Absent from results written before they were recorded.
     looked_step: int | None = None
     yes_step: int | None = None
+    # False for a result read from before they were recorded: its misses have no cause.
+    looks_recorded: bool = field(default=True, compare=False, repr=False)
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        doc = asdict(self)
+        del doc["looks_recorded"]
+        return doc
 
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> EpisodeResult:
@@ -71,7 +75,8 @@ class EpisodeResult:
         missing = required - set(doc)
         if missing:
             raise ValueError(f"episode result: missing field(s) {', '.join(sorted(missing))}")
-        return cls(**{k: doc[k] for k in names if k in doc})
+        kept = {k: doc[k] for k in names if k in doc and k != "looks_recorded"}
+        return cls(**kept, looks_recorded="yes_step" in doc)
 
 
 def spl(success: bool, shortest: float, taken: float) -> float:
@@ -447,7 +452,7 @@ def failure_breakdown(results: Sequence[EpisodeResult]) -> dict[str, dict[str, d
     """Missed emergencies per agent and class, counted by :func:`miss_cause`."""
     out: dict[str, dict[str, dict[str, int]]] = {}
     for r in results:
-        cause = miss_cause(r)
+        cause = miss_cause(r) if r.looks_recorded else None
         if cause is None:
             continue
         cls = out.setdefault(r.agent, {}).setdefault(
@@ -462,10 +467,13 @@ def breakdown_table(results: Sequence[EpisodeResult]) -> str:
     """A Markdown table: one row per agent and class, one column per cause."""
     counts = failure_breakdown(results)
     positives: dict[tuple[str, str], int] = {}
+    unrecorded: set[tuple[str, str]] = set()
     for r in results:
         if r.positive:
             key = (r.agent, _CLASS_NAMES.get(r.emergency_class, r.emergency_class))
             positives[key] = positives.get(key, 0) + 1
+            if not r.looks_recorded:
+                unrecorded.add(key)
     head = ["agent", "class", "positives", "missed", *[label for _, label in MISS_CAUSES]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for agent in sorted({a for a, _ in positives}):
@@ -475,6 +483,10 @@ def breakdown_table(results: Sequence[EpisodeResult]) -> str:
                 continue
             row = counts.get(agent, {}).get(cls, {c: 0 for c, _ in MISS_CAUSES})
             cells = [agent, cls, str(n), str(sum(row.values()))]
-            cells += [str(row[c]) for c, _ in MISS_CAUSES]
+            if (agent, cls) in unrecorded:
+                cells[3] = "not recorded"
+                cells += ["–"] * len(MISS_CAUSES)
+            else:
+                cells += [str(row[c]) for c, _ in MISS_CAUSES]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

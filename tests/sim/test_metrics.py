@@ -250,9 +250,14 @@ def test_missed_emergencies_are_counted_by_cause(tmp_path: Path) -> None:
     doc = found.to_json()
     del doc["looked_step"], doc["yes_step"]
     (old / "episodes.jsonl").write_text(json.dumps(doc) + "\n", encoding="utf-8")
-    assert EpisodeResult.from_json(doc).yes_step is None  # old results still load
+    old_result = EpisodeResult.from_json(doc)  # old results still load ...
+    assert old_result.yes_step is None and not old_result.looks_recorded
     with pytest.raises(ValueError, match="run the bench again"):
         breakdown_report([old])
+    # ... and, mixed with new ones, their misses are not given a cause.
+    missed_before = replace(old_result, detected=False, reported=False, agent="b")
+    assert "| b | falls | 1 | not recorded | – |" in breakdown_table([*rs, missed_before])
+    assert "looks_recorded" not in found.to_json()
 
 
 def test_the_world_records_when_the_verifier_first_saw_the_source_and_said_yes(
