@@ -636,6 +636,56 @@ class ReportRoom(WorldQuery):
         return Status.SUCCESS
 
 
+def saw_nothing(view: VerifyResult | None) -> bool:
+    """Whether a verdict is a clear "nothing here" (not an emergency, not unverified)."""
+    return view is not None and view.outcome not in ("emergency", "unverified")
+
+
+class ReportView(WorldQuery):
+    """Tell the world model what a look that found nothing had in view (where the robot
+    stood, which way it faced): a glimpse through a door counts as coverage of that room."""
+
+    def __init__(self, name: str = "Note what it saw") -> None:
+        super().__init__(name, reads=(SEARCH,))
+
+    def request(self) -> WorldRequest:
+        search: Search = self.get(SEARCH)
+        pose: Pose | None = self.get_or(SENSORS_POSE)
+        assert search.target_room is not None and pose is not None
+        obs = Observation(
+            kind="viewed",
+            room=search.target_room,
+            t=time.time(),
+            position=(pose.x, pose.y),
+            yaw=pose.yaw,
+        )
+        return WorldRequest(op="observe", observation=obs, robot=self.robot())
+
+
+class PlanScan(WorldQuery):
+    """Ask the world model how far to turn in the room just reached: only the headings
+    that show floor of it not yet seen (the ``partial_scan`` inference option), else 360°."""
+
+    def __init__(self, name: str = "Plan the scan") -> None:
+        super().__init__(name, writes=(SEARCH,))
+
+    def request(self) -> WorldRequest:
+        pose: Pose | None = self.get_or(SENSORS_POSE)
+        return WorldRequest(
+            op="scan", robot=self.robot(), yaw=pose.yaw if pose is not None else None
+        )
+
+    def use(self, posterior: Posterior) -> Status:
+        search: Search = self.get(SEARCH)
+        goal = 360.0 if posterior.scan_deg is None else posterior.scan_deg
+        if posterior.best != search.target_room:
+            goal = 360.0  # planned for another room (new audio moved the target): look fully
+        self.set(SEARCH, replace(search, scan_goal_deg=goal, scan_planned=True))
+        if goal < 360.0:
+            self.log("scan_planned", room=search.target_room, degrees=goal)
+        return Status.SUCCESS
+
+
 def heard_entry(event: AudioEvent) -> dict[str, Any]:
     """A sound in the timeline: what, how sure, which way, and from where it was heard."""
     pose = event.robot_pose
@@ -981,6 +1031,9 @@ __all__ = [
     "ReportOutcome",
     "RetellWorld",
     "ReportRoom",
+    "ReportView",
+    "PlanScan",
+    "saw_nothing",
     "StartIncident",
     "Turn",
     "VerifyView",

@@ -81,6 +81,9 @@ class Search:
     all_cleared: bool = False
     arrived: bool = False
     scan_done_deg: float = 0.0
+    # How far the scan of the target room turns (the world model's plan on arrival).
+    scan_goal_deg: float = 360.0
+    scan_planned: bool = False
     legs: int = 0
     nav_failures: int = 0
     # The newest audio event the last inference included (its posterior is logged once).

@@ -20,7 +20,8 @@
         │       ├── All clear              nothing left to search → "all_clear"
         │       ├── Check room             go there in legs (drive, look, listen;
         │       │                          back off and replan; new audio re-infers)
-        │       │                          → scan 360° → mark checked
+        │       │                          → scan (360°, or only what is unseen)
+        │       │                          → mark checked
         │       └── Skip unreachable room  no way in, or the drive gave up → mark it
         ├── Out of steps (idle)
         ├── Cannot hear            microphone deaf, perception or backend gone → hold
@@ -54,10 +55,12 @@ from behaviours.actions import (
     Listen,
     NavigateLeg,
     NoteUnverified,
+    PlanScan,
     RaiseAlert,
     ReportHealth,
     ReportOutcome,
     ReportRoom,
+    ReportView,
     RetellWorld,
     StartIncident,
     Turn,
@@ -71,6 +74,7 @@ from behaviours.actions import (
     far_from_candidate,
     new_sound,
     positive,
+    saw_nothing,
     searched_nothing,
     unverifiable,
 )
@@ -200,6 +204,25 @@ def _look(
     )
 
 
+def _look_and_note(
+    name: str, context_label: str, policy: ConfirmationPolicy
+) -> py_trees.behaviour.Behaviour:
+    """A search look; one that saw nothing tells the world model what it had in view."""
+    note = Sequence(
+        "Note an empty view",
+        memory=True,
+        children=[Condition("Saw nothing?", saw_nothing, VIEW), ReportView()],
+    )
+    return Sequence(
+        name,
+        memory=True,
+        children=[
+            _look(f"{name} (verify)", context_label, policy),
+            FailureIsSuccess("Note (optional)", note),
+        ],
+    )
+
+
 def _go_to_room(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     back_off = Sequence(
         "Back off and replan",
@@ -264,7 +287,7 @@ def _go_to_room(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.
                     memory=True,
                     children=[
                         Condition("Still driving?", lambda s: not s.arrived, SEARCH),
-                        _look("Look while driving", "navigate", policy),
+                        _look_and_note("Look while driving", "navigate", policy),
                     ],
                 ),
             ),
@@ -290,7 +313,7 @@ def _scan_room(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             turn,
-            FailureIsSuccess("Look (optional)", _look("Look around", "scan", policy)),
+            FailureIsSuccess("Look (optional)", _look_and_note("Look around", "scan", policy)),
             Step(
                 "Slice done",
                 SEARCH,
@@ -298,14 +321,26 @@ def _scan_room(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
             ),
         ],
     )
-    return Selector(
-        "Scan 360°",
+    scan = Selector(
+        "Scan around",
         memory=False,
         children=[
-            Condition("Scanned 360°?", lambda s: s.scan_done_deg >= 360.0 - 1e-6, SEARCH),
+            Condition(
+                "Scanned enough?", lambda s: s.scan_done_deg >= s.scan_goal_deg - 1e-6, SEARCH
+            ),
             SuccessIsRunning("Keep scanning", slice_),
         ],
     )
+    # A full turn, or (partial_scan) only the headings showing floor not yet seen.
+    plan = Selector(
+        "Scan planned",
+        memory=False,
+        children=[
+            Condition("Planned?", lambda s: s.scan_planned, SEARCH),
+            FailureIsSuccess("Plan (optional)", PlanScan()),
+        ],
+    )
+    return Sequence("Scan the room", memory=True, children=[plan, scan])
 
 
 def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:

@@ -485,20 +485,26 @@ class Observation(Message):
     """Something the robot found out about a room, for the world model."""
 
     schema_: Literal["world_observation/1"] = version("world_observation/1")
-    kind: Literal["room_checked", "person_seen", "room_unreachable"]
+    # "viewed": a look (at ``position``, facing ``yaw``) that found nothing; ``room`` is
+    # where the robot was.
+    kind: Literal["room_checked", "person_seen", "room_unreachable", "viewed"]
     room: Name
     t: float
     coverage: Unit = 1.0
     position: Point | None = None
+    yaw: float | None = Field(default=None, allow_inf_nan=False)
 
 
 class WorldRequest(Message):
     """A query to the world model service."""
 
     schema_: Literal["world_request/1"] = version("world_request/1")
-    op: Literal["posterior", "observe", "reset", "graph", "paths"]
+    # "scan": the posterior, with how far the scan of its best room should turn from the
+    # robot's pose (``robot`` and ``yaw``).
+    op: Literal["posterior", "observe", "reset", "graph", "paths", "scan"]
     observation: Observation | None = None
     robot: Point | None = None
+    yaw: float | None = Field(default=None, allow_inf_nan=False)
     # reset: the incident's trigger (epoch, seq); sounds heard before it are forgotten.
     audio_seq: Count | None = None
     audio_epoch: Annotated[str, Field(max_length=64)] = ""
@@ -522,6 +528,8 @@ class Posterior(Message):
     mode: Name = ""
     # Where to go to search ``best``: its viewpoint place.
     target: Point | None = None
+    # op "scan": degrees the scan there should turn left (None: a full turn).
+    scan_deg: float | None = Field(default=None, ge=0, le=360)
 
 
 AlertKind = Literal["emergency", "could_not_verify"]

@@ -60,10 +60,39 @@ def seen_cells(
         raise ValueError(f"max_range_m: expected > 0, got {max_range_m}")
     if n_rays < 8:
         raise ValueError(f"n_rays: expected at least 8, got {n_rays}")
+    angles = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
+    return _cast(grid, xy, angles, max_range_m, blockers)
+
+
+def seen_in_view(
+    grid: GridMap,
+    xy: tuple[float, float],
+    yaw: float,
+    hfov_deg: float = 90.0,
+    max_range_m: float = 5.0,
+    blockers: NDArray[np.bool_] | None = None,
+) -> NDArray[np.bool_]:
+    """Cells one camera view (heading ``yaw``, field of view ``hfov_deg``) has in sight."""
+    if max_range_m <= 0:
+        raise ValueError(f"max_range_m: expected > 0, got {max_range_m}")
+    if not 0.0 < hfov_deg <= 360.0:
+        raise ValueError(f"hfov_deg: expected 0–360, got {hfov_deg}")
+    half = math.radians(hfov_deg) / 2.0
+    # The 360° turn's ray density (720 rays), over the field of view.
+    angles = yaw + np.linspace(-half, half, max(8, round(720 * hfov_deg / 360.0)))
+    return _cast(grid, xy, angles, max_range_m, blockers)
+
+
+def _cast(
+    grid: GridMap,
+    xy: tuple[float, float],
+    angles: NDArray[np.float64],
+    max_range_m: float,
+    blockers: NDArray[np.bool_] | None,
+) -> NDArray[np.bool_]:
     res = grid.resolution
     # Half-cell steps so a ray cannot skip a blocked cell diagonally.
     r = np.arange(0.5 * res, max_range_m + 1e-9, 0.5 * res)
-    angles = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
     xs = xy[0] + np.cos(angles)[:, None] * r
     ys = xy[1] + np.sin(angles)[:, None] * r
     cols = np.floor((xs - grid.origin[0]) / res).astype(np.int64)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from interfaces.messages import EmergencyClass
 from world_model import search_order
-from world_model.coverage import room_floor, seen_cells, view_blockers
+from world_model.coverage import room_floor, seen_cells, seen_in_view, view_blockers
 from world_model.inference_options import (
     DirectionObservation,
     InferenceOptions,
@@ -66,6 +66,11 @@ class SourceInference:
     _views: dict[str, int] = field(init=False, default_factory=dict, repr=False)
     _coverage: dict[str, float] = field(init=False, default_factory=dict, repr=False)
     _next_view: dict[str, tuple[float, float]] = field(init=False, default_factory=dict, repr=False)
+    # Views reported by the looks (glimpses, scan slices), and cached step costs.
+    _viewed: dict[str, int] = field(init=False, default_factory=dict, repr=False)
+    _floors: dict[str, NDArray[np.bool_]] = field(init=False, default_factory=dict, repr=False)
+    _between_turns: NDArray[np.float64] | None = field(init=False, default=None, repr=False)
+    _scan_turns: dict[str, tuple[int, float]] = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         self.room_ids = self.graph.room_ids
@@ -81,6 +86,7 @@ class SourceInference:
         self.directions = []
         self.grounding = ""
         self._seen, self._views, self._coverage, self._next_view = {}, {}, {}, {}
+        self._viewed, self._scan_turns = {}, {}
 
     # --- likelihoods ------------------------------------------------------------
 
@@ -172,19 +178,20 @@ class SourceInference:
         o = self.options
         room = self.room_ids[i]
         grid = self.places.grid
-        if self._blockers is None:
-            self._blockers = view_blockers(grid, self.graph.objects)
-        floor = room_floor(grid, room)
+        floor = self._floor(room)
         n_floor = max(1, int(np.count_nonzero(floor)))
         before = self._seen.get(room, np.zeros(grid.shape, dtype=np.bool_))
-        seen = before | (seen_cells(grid, xy, o.view_range_m, blockers=self._blockers) & floor)
+        if o.tracks_views and self._viewed.get(room, 0) > 0:
+            # The looks said what they saw (a partial scan turns less than 360°).
+            seen, share = before, 1.0
+        else:
+            seen = before | (seen_cells(grid, xy, o.view_range_m, blockers=self._blocks()) & floor)
+            share = sweep
         self._seen[room] = seen
         self._views[room] = self._views.get(room, 0) + 1
         c_old = self._coverage.get(room, 0.0)
-        c_new = max(c_old, min(1.0, sweep * np.count_nonzero(seen) / n_floor))
-        self._coverage[room] = c_new
-        factor = (1.0 - o.p_detect * c_new) / (1.0 - o.p_detect * c_old)
-        self.prior = paper_lower_checked(self.prior, i, min(1.0, factor), None)
+        c_new = max(c_old, min(1.0, share * np.count_nonzero(seen) / n_floor))
+        self._credit(i, c_new)
         self._next_view.pop(room, None)
         if c_new < o.close_coverage and self._views[room] < o.max_views:
             spot = self._best_view(room, xy, floor & ~seen, n_floor)
@@ -193,6 +200,87 @@ class SourceInference:
                 return self.posterior()
         self.checked[i] = True
         return self.posterior()
+
+    def _blocks(self) -> NDArray[np.bool_]:
+        if self._blockers is None:
+            self._blockers = view_blockers(self.places.grid, self.graph.objects)
+        return self._blockers
+
+    def _floor(self, room: str) -> NDArray[np.bool_]:
+        if room not in self._floors:
+            self._floors[room] = room_floor(self.places.grid, room)
+        return self._floors[room]
+
+    def _credit(self, i: int, c_new: float) -> None:
+        """Lower room ``i`` to a miss probability of 1 − p_detect·c_new (from its last credit)."""
+        room = self.room_ids[i]
+        c_old = self._coverage.get(room, 0.0)
+        if c_new <= c_old:
+            return
+        self._coverage[room] = c_new
+        p = self.options.p_detect
+        factor = (1.0 - p * c_new) / (1.0 - p * c_old)
+        self.prior = paper_lower_checked(self.prior, i, min(1.0, factor), None)
+
+    def view_seen(self, xy: tuple[float, float], yaw: float) -> NDArray[np.float64]:
+        """One look (camera at ``xy`` facing ``yaw``) that found nothing.
+
+        With ``glimpses`` or ``partial_scan`` the floor it had in view is remembered per
+        room; with ``glimpses`` every room it saw into (through a door, too) is lowered
+        at once by the share of its floor seen, so a room glimpsed empty on the way
+        waits behind one not yet seen. Checked rooms stay as they are.
+        """
+        o = self.options
+        if not o.tracks_views:
+            return self.posterior()
+        cone = seen_in_view(
+            self.places.grid, xy, yaw, o.hfov_deg, o.look_range_m, blockers=self._blocks()
+        )
+        for i, room in enumerate(self.room_ids):
+            floor = self._floor(room)
+            new = cone & floor
+            if not new.any():
+                continue
+            before = self._seen.get(room)
+            seen = new if before is None else before | new
+            self._seen[room] = seen
+            self._viewed[room] = self._viewed.get(room, 0) + 1
+            if o.glimpses and not self.checked[i]:
+                n_floor = max(1, int(np.count_nonzero(floor)))
+                self._credit(i, min(1.0, np.count_nonzero(seen) / n_floor))
+        return self.posterior()
+
+    def _slice_gains(
+        self, room: str, xy: tuple[float, float], yaw: float, slices: int, slice_deg: float
+    ) -> list[float]:
+        """Share of ``room``'s floor not yet seen that each slice of a left turn would show."""
+        o = self.options
+        floor = self._floor(room)
+        n_floor = max(1, int(np.count_nonzero(floor)))
+        unseen = floor & ~self._seen.get(room, np.zeros_like(floor))
+        gains = []
+        for k in range(1, slices + 1):
+            heading = yaw + math.radians(slice_deg * k)
+            view = seen_in_view(
+                self.places.grid, xy, heading, o.hfov_deg, o.look_range_m, self._blocks()
+            )
+            gain = np.count_nonzero(view & unseen) / n_floor
+            gains.append(float(gain))
+            unseen &= ~view
+        return gains
+
+    def scan_plan(
+        self, room: str, xy: tuple[float, float], yaw: float, slice_deg: float = 45.0
+    ) -> float:
+        """How far (degrees, turning left in ``slice_deg`` slices, a look after each) the
+        scan of ``room`` from here should turn: 360 without ``partial_scan``; with it, to
+        the last slice that shows a real share of the floor not yet seen (0: none does)."""
+        if not self.options.partial_scan or room not in self.room_ids:
+            return 360.0
+        slices = max(1, math.ceil(360.0 / slice_deg - 1e-9))
+        gains = self._slice_gains(room, xy, yaw, slices, slice_deg)
+        worth = [k + 1 for k, g in enumerate(gains) if g >= self.options.slice_min_gain]
+        return min(360.0, slice_deg * worth[-1]) if worth else 0.0
 
     def _best_view(
         self,
@@ -238,7 +326,9 @@ class SourceInference:
     def open_rooms(self) -> NDArray[np.bool_]:
         return ~(self.checked | self.unreachable)
 
-    def next_room(self, robot_xy: tuple[float, float] | None) -> str | None:
+    def next_room(
+        self, robot_xy: tuple[float, float] | None, robot_yaw: float | None = None
+    ) -> str | None:
         """The room to search next, or None when every reachable room is cleared."""
         open_mask = self.open_rooms()
         if not open_mask.any():
@@ -253,13 +343,96 @@ class SourceInference:
             cb = self.places.travel_cost_matrix(ids)
             order = search_order.expected_time_order(post[idx], c0, cb, self.scan_cost_m)
             return ids[order[0]]
+        if self.options.order == "expected_steps" and idx.size > 1:
+            c0, cb, scan = self.step_costs(robot_xy, [int(i) for i in idx], robot_yaw)
+            order = search_order.expected_time_order(post[idx], c0, cb, scan)
+            return self.room_ids[int(idx[order[0]])]
         # Ties (a uniform posterior) go to the nearest room rather than the first listed.
         costs = self.places.costs_from(robot_xy[0], robot_xy[1], [self.room_ids[i] for i in idx])
         best = max(range(idx.size), key=lambda k: (round(float(post[idx[k]]), 9), -float(costs[k])))
         return self.room_ids[int(idx[best])]
+
+    def step_costs(
+        self, robot_xy: tuple[float, float], rooms: list[int], robot_yaw: float | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Base steps to reach each room (forward steps and turns), between rooms, and to
+        scan each (its turns): what ``expected_steps`` orders the rooms by.
+
+        A drive costs its length in forward steps plus a turn step per ``turn_deg`` of
+        heading change along the path; a scan a full turn, or with ``partial_scan``
+        only the slices that would show floor not yet seen from the room's viewpoint.
+        """
+        o = self.options
+        ids = [self.room_ids[i] for i in rooms]
+        paths = self.places.paths_to_rooms(*robot_xy)
+        c0 = np.full(len(rooms), np.inf)
+        for k, r in enumerate(ids):
+            p = paths.get(r)
+            if p is not None:
+                c0[k] = p.length / o.forward_m + _turns(p.waypoints, robot_yaw, o.turn_deg)
+        lengths = self.places.travel_cost_matrix(ids)
+        turns = self._turns_between()[np.ix_(rooms, rooms)]
+        cb = lengths / o.forward_m + turns
+        full = 360.0 / o.turn_deg
+        scan = np.full(len(rooms), full)
+        if o.partial_scan:
+            for k, r in enumerate(ids):
+                scan[k] = self._scan_steps(r, full)
+        return c0, cb, scan
+
+    def _turns_between(self) -> NDArray[np.float64]:
+        """Turn steps along the path between every two rooms' viewpoints (fixed: cached)."""
+        if self._between_turns is None:
+            n = len(self.room_ids)
+            out = np.zeros((n, n))
+            for i, r in enumerate(self.room_ids):
+                vp = self.places.viewpoints.get(r)
+                if vp is None:
+                    continue
+                place = self.places.places[vp]
+                paths = self.places.paths_to_rooms(place.x, place.y)
+                for j, q in enumerate(self.room_ids):
+                    if q in paths and j != i:
+                        out[i, j] = _turns(paths[q].waypoints, None, self.options.turn_deg)
+            self._between_turns = out
+        return self._between_turns
+
+    def _scan_steps(self, room: str, full: float) -> float:
+        """Turn steps a partial scan from the room's viewpoint would take (cached per view)."""
+        seen = self._seen.get(room)
+        key = 0 if seen is None else int(np.count_nonzero(seen))
+        cached = self._scan_turns.get(room)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        vp = self.places.viewpoints.get(room)
+        if vp is None or key == 0:
+            steps = full
+        else:
+            place = self.places.places[vp]
+            # Arrival heading unknown: the slices of a whole turn that show floor unseen.
+            gains = self._slice_gains(room, (place.x, place.y), 0.0, 8, 45.0)
+            worth = sum(1 for g in gains if g >= self.options.slice_min_gain)
+            steps = full * worth / 8.0
+        self._scan_turns[room] = (key, steps)
+        return steps
 
     def target_of(self, room: str, robot_xy: tuple[float, float]) -> tuple[float, float] | None:
         if room in self._next_view:
             return self._next_view[room]
         path = self.places.paths_to_rooms(*robot_xy).get(room)
         return path.waypoints[-1] if path is not None else None
+
+
+def _turns(
+    waypoints: list[tuple[float, float]], start_yaw: float | None, turn_deg: float
+) -> float:
+    """Turn steps to follow ``waypoints`` (from ``start_yaw`` when known)."""
+    total, heading = 0.0, start_yaw
+    for (x0, y0), (x1, y1) in zip(waypoints, waypoints[1:], strict=False):
+        if math.hypot(x1 - x0, y1 - y0) < 1e-6:
+            continue
+        h = math.atan2(y1 - y0, x1 - x0)
+        if heading is not None:
+            total += abs((h - heading + math.pi) % (2.0 * math.pi) - math.pi)
+        heading = h
+    return math.degrees(total) / turn_deg

@@ -241,7 +241,7 @@ class InferenceOptions:
     direction: Literal["step", "von_mises", "none"] = "step"
     label: Literal["use", "none"] = "use"
     negative: Literal["fixed", "coverage"] = "fixed"
-    order: Literal["greedy", "expected_time"] = "greedy"
+    order: Literal["greedy", "expected_time", "expected_steps"] = "greedy"
     fuse_directions: bool = False
     step_threshold_deg: float = 45.0
     step_hit: float = 0.99
@@ -255,13 +255,27 @@ class InferenceOptions:
     view_range_m: float = 5.0
     close_coverage: float = 0.85
     max_views: int = 2
+    # Views (what each look saw, reported by the tree) as coverage: ``glimpses`` lowers
+    # a room by what looks through its door saw, before it is searched; ``partial_scan``
+    # turns only through the headings that show floor of the room not yet seen.
+    glimpses: bool = False
+    partial_scan: bool = False
+    hfov_deg: float = 90.0
+    # How far a single look counts as seeing the floor: the verifier is reliable only
+    # near (its misses grow with distance), so less than a 360° scan's view_range_m.
+    look_range_m: float = 3.0
+    # A scan slice is worth its turns when it shows this share of the room's floor unseen.
+    slice_min_gain: float = 0.03
+    # expected_steps: the base's step (a turn of turn_deg, a forward step of forward_m).
+    turn_deg: float = 15.0
+    forward_m: float = 0.15
 
     def __post_init__(self) -> None:
         choices = {
             "direction": ("step", "von_mises", "none"),
             "label": ("use", "none"),
             "negative": ("fixed", "coverage"),
-            "order": ("greedy", "expected_time"),
+            "order": ("greedy", "expected_time", "expected_steps"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -277,6 +291,7 @@ class InferenceOptions:
             "lower_factor",
             "p_detect",
             "close_coverage",
+            "slice_min_gain",
         ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: expected 0–1, got {getattr(self, name)}")
@@ -286,10 +301,23 @@ class InferenceOptions:
             )
         if not 0.0 < self.von_mises_sigma_deg <= 180.0:
             raise ValueError(f"von_mises_sigma_deg: expected 0–180, got {self.von_mises_sigma_deg}")
+        if not self.look_range_m > 0.0:
+            raise ValueError(f"look_range_m: expected > 0, got {self.look_range_m}")
         if not self.view_range_m > 0.0:
             raise ValueError(f"view_range_m: expected > 0, got {self.view_range_m}")
         if self.max_views < 1:
             raise ValueError(f"max_views: expected at least 1, got {self.max_views}")
+        if not 0.0 < self.hfov_deg <= 360.0:
+            raise ValueError(f"hfov_deg: expected 0–360, got {self.hfov_deg}")
+        if not 0.0 < self.turn_deg <= 180.0:
+            raise ValueError(f"turn_deg: expected 0–180, got {self.turn_deg}")
+        if not self.forward_m > 0.0:
+            raise ValueError(f"forward_m: expected > 0, got {self.forward_m}")
+
+    @property
+    def tracks_views(self) -> bool:
+        """Whether the looks' views count as coverage (glimpses or partial scans)."""
+        return self.glimpses or self.partial_scan
 
     def direction_likelihood(
         self, bearings: Array, observed: float, sigma: float | None = None
@@ -375,7 +403,14 @@ PRESETS: dict[str, InferenceOptions] = {
         order="expected_time",
         fuse_directions=True,
     ),
+    # Search that spends steps where the emergency is likely (each alone, then together).
+    "expected-steps": replace(_PAPER, order="expected_steps"),
+    "partial-scan": replace(_PAPER, negative="coverage", partial_scan=True),
+    "glimpses": replace(_PAPER, negative="coverage", glimpses=True),
 }
+PRESETS["search"] = replace(
+    PRESETS["all"], order="expected_steps", partial_scan=True, glimpses=True
+)
 # What ships: whichever measures best on the benchmark. On the 1152 episodes
 # "all" misses the fewest emergencies (EDFNR 0.24 / 0.41 against the paper's
 # 0.28 / 0.48) at equal AG SR (docs/world_model.md).

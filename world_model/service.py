@@ -74,6 +74,7 @@ class WorldModelService:
         self._log = RateLimitedLog(log)
         self._lock = threading.Lock()
         self._robot: tuple[float, float] | None = None
+        self._yaw: float | None = None
         self._audio: deque[AudioEvent] = deque(maxlen=AUDIO_KEPT)
         # P(Ag | r) learned from the routine, taken afresh when an incident starts.
         self._person_prior = person_prior
@@ -121,13 +122,18 @@ class WorldModelService:
             self._pub,
         ]
 
-    def posterior_message(self) -> Posterior:
+    def posterior_message(self, scan: bool = False) -> Posterior:
         inf = self.inference
         post = inf.posterior()
-        best = inf.next_room(self._robot)
+        best = inf.next_room(self._robot, self._yaw)
         target = (
             inf.target_of(best, self._robot)
             if best is not None and self._robot is not None
+            else None
+        )
+        scan_deg = (
+            inf.scan_plan(best, self._robot, self._yaw)
+            if scan and best is not None and self._robot is not None and self._yaw is not None
             else None
         )
         return Posterior(
@@ -139,11 +145,13 @@ class WorldModelService:
             grounding=inf.grounding,
             mode=self.mode,
             target=target,
+            scan_deg=scan_deg,
         )
 
     def _on_pose(self, pose: Pose) -> None:
         with self._lock:
             self._robot = (pose.x, pose.y)
+            self._yaw = pose.yaw
 
     def _on_audio(self, event: AudioEvent) -> None:
         with self._lock:
@@ -168,7 +176,10 @@ class WorldModelService:
             if self._robot is None and req.robot is not None:
                 # Before the first pose arrives (the backend started after us).
                 self._robot = (req.robot[0], req.robot[1])
-            changed = req.op != "posterior"
+            if req.op == "scan" and req.robot is not None and req.yaw is not None:
+                # The pose the scan starts from, as the tree saw it.
+                self._robot, self._yaw = (req.robot[0], req.robot[1]), req.yaw
+            changed = req.op not in ("posterior", "scan")
             if req.op == "reset":
                 self._refresh_prior()
                 self.inference.reset()
@@ -190,7 +201,7 @@ class WorldModelService:
                 if req.observation is None:
                     raise SchemaError("world_request/1: observation: required for observe")
                 self._apply(req.observation)
-            msg = self.posterior_message()
+            msg = self.posterior_message(scan=req.op == "scan")
         if changed and self._watched():
             self._publish(msg)
         return msg
@@ -231,6 +242,8 @@ class WorldModelService:
             self.inference.room_checked(obs.room, obs.coverage, self._robot)
         elif obs.kind == "room_unreachable":
             self.inference.room_unreachable(obs.room)
+        elif obs.kind == "viewed" and obs.position is not None and obs.yaw is not None:
+            self.inference.view_seen((obs.position[0], obs.position[1]), obs.yaw)
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:

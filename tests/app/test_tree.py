@@ -39,7 +39,7 @@ def test_tree_renders_without_zenoh() -> None:
         "Respond",
         "Search next room",
         "Back off and replan",
-        "Scan 360°",
+        "Scan around",
         "Confirm candidate",
         "Listen for trouble",
     ):
