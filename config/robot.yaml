@@ -23,7 +23,7 @@ tree:
   health_expiry_s: 6.0    # a component's health state is forgotten this long after it arrived
 
 inference:
-  preset: default         # default (= all, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all
+  preset: default         # default (= all, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all | expected-steps | partial-scan | glimpses | search
   options: {}             # override any field of the preset, e.g. {step_threshold_deg: 30}
 
 navigation:

@@ -423,9 +423,7 @@ class SourceInference:
         return path.waypoints[-1] if path is not None else None
 
 
-def _turns(
-    waypoints: list[tuple[float, float]], start_yaw: float | None, turn_deg: float
-) -> float:
+def _turns(waypoints: list[tuple[float, float]], start_yaw: float | None, turn_deg: float) -> float:
     """Turn steps to follow ``waypoints`` (from ``start_yaw`` when known)."""
     total, heading = 0.0, start_yaw
     for (x0, y0), (x1, y1) in zip(waypoints, waypoints[1:], strict=False):

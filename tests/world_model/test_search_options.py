@@ -99,9 +99,9 @@ def test_the_order_counts_what_a_scan_costs() -> None:
     assert search_order.expected_time_order(probs, c0, cb, scan) == [0, 1]
     # A constant scan cost (expected_time's 3 m) sends it to the likelier room first.
     assert search_order.expected_time_order(probs, c0, cb, 3.0) == [1, 0]
-    assert search_order.expected_time(
-        [0, 1], probs, c0, cb, scan
-    ) < search_order.expected_time([1, 0], probs, c0, cb, scan)
+    assert search_order.expected_time([0, 1], probs, c0, cb, scan) < search_order.expected_time(
+        [1, 0], probs, c0, cb, scan
+    )
 
 
 def test_step_costs_count_turns_and_what_is_left_to_scan(engine_parts: EngineParts) -> None:
