@@ -80,7 +80,8 @@ def seen_in_view(
     half = math.radians(hfov_deg) / 2.0
     # The 360° turn's ray density (720 rays), over the field of view.
     angles = yaw + np.linspace(-half, half, max(8, round(720 * hfov_deg / 360.0)))
-    return _cast(grid, xy, angles, max_range_m, blockers)
+    # The surface a ray stops at (a cooker, a bed's side) is in view too.
+    return _cast(grid, xy, angles, max_range_m, blockers, surfaces=True)
 
 
 def _cast(
@@ -89,6 +90,7 @@ def _cast(
     angles: NDArray[np.float64],
     max_range_m: float,
     blockers: NDArray[np.bool_] | None,
+    surfaces: bool = False,
 ) -> NDArray[np.bool_]:
     res = grid.resolution
     # Half-cell steps so a ray cannot skip a blocked cell diagonally.
@@ -103,7 +105,10 @@ def _cast(
     stop = grid.occupied if blockers is None else blockers
     blocked[inside] = stop[rows[inside], cols[inside]]
     # Everything beyond a ray's first blocked sample is hidden.
-    visible = np.cumsum(blocked, axis=1) == 0
+    hits = np.cumsum(blocked, axis=1)
+    visible = hits == 0
+    if surfaces:
+        visible |= (hits == 1) & blocked & inside
     seen = np.zeros(grid.shape, dtype=bool)
     seen[rows[visible], cols[visible]] = True
     return seen

@@ -207,8 +207,13 @@ class SourceInference:
         return self._blockers
 
     def _floor(self, room: str) -> NDArray[np.bool_]:
+        """Where the source can be: the free floor, and with views also furniture (a fire
+        is on the cooker, not the floor), which a look sees by its surface."""
         if room not in self._floors:
-            self._floors[room] = room_floor(self.places.grid, room)
+            grid = self.places.grid
+            self._floors[room] = (
+                grid.room_mask(room) if self.options.tracks_views else room_floor(grid, room)
+            )
         return self._floors[room]
 
     def _credit(self, i: int, c_new: float) -> None:
@@ -276,6 +281,9 @@ class SourceInference:
         scan of ``room`` from here should turn: 360 without ``partial_scan``; with it, to
         the last slice that shows a real share of the floor not yet seen (0: none does)."""
         if not self.options.partial_scan or room not in self.room_ids:
+            return 360.0
+        if self._views.get(room, 0) > 0:
+            # Back in a room already scanned (the sound still points there): look fully.
             return 360.0
         slices = max(1, math.ceil(360.0 / slice_deg - 1e-9))
         gains = self._slice_gains(room, xy, yaw, slices, slice_deg)

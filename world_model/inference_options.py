@@ -260,7 +260,9 @@ class InferenceOptions:
     # turns only through the headings that show floor of the room not yet seen.
     glimpses: bool = False
     partial_scan: bool = False
-    hfov_deg: float = 90.0
+    # The part of the camera's view a look counts as seen: the central 60° of the
+    # simulator's 90° (at the frame's edges a source is cut off and missed).
+    hfov_deg: float = 60.0
     # How far a single look counts as seeing the floor: the verifier is reliable only
     # near (its misses grow with distance), so less than a 360° scan's view_range_m.
     look_range_m: float = 3.0
