@@ -201,6 +201,8 @@ class ScriptedWorld:
     heard: list[int] = field(default_factory=list)
     # A hung world model: queries arrive but are never answered.
     silent: bool = False
+    # The answer to a "scan" request: how far to turn (None: a full turn).
+    scan_deg: float | None = None
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
@@ -227,7 +229,10 @@ class ScriptedWorld:
                 return
             if req.op == "observe" and req.observation is not None:
                 obs = req.observation
-                (self.checked if obs.kind == "room_checked" else self.unreachable).append(obs.room)
+                if obs.kind == "room_checked":
+                    self.checked.append(obs.room)
+                elif obs.kind == "room_unreachable":
+                    self.unreachable.append(obs.room)
             open_rooms = [r for r in self.ranking if r not in self.checked + self.unreachable]
             best = open_rooms[0] if open_rooms else None
             post = Posterior(
@@ -237,6 +242,7 @@ class ScriptedWorld:
                 best=best,
                 t=time.time(),
                 target=self.targets.get(best) if best is not None else None,
+                scan_deg=self.scan_deg if req.op == "scan" else None,
             )
         query.reply(query.key_expr, post.encode(), encoding=JSON)
 

@@ -204,6 +204,25 @@ def test_a_failed_alert_is_retried(rigs: list[Rig]) -> None:
     assert rig.runner.incident.report.alert_id == "alert-1"
 
 
+def test_a_partial_scan_turns_only_as_far_as_the_world_model_says(rigs: list[Rig]) -> None:
+    rig = rig_for(rigs, ["kitchen", "office"])
+    # The floor still unseen lies within the first slice (180° in this rig's slices).
+    rig.world.scan_deg = 180.0
+    open_incident(rig)
+    out = rig.outcome()
+    assert out.outcome == "all_clear" and out.rooms_checked == ["kitchen", "office"]
+    assert [g.params["degrees"] for g in rig.skills.goals("scan")] == [180.0] * 2
+    assert sum(r.op == "scan" for r in rig.world.requests) == 2  # once per room, on arrival
+    # Each look that saw nothing told the world model what it had in view.
+    viewed = [
+        r.observation
+        for r in rig.world.requests
+        if r.op == "observe" and r.observation is not None and r.observation.kind == "viewed"
+    ]
+    assert [v.room for v in viewed] == ["kitchen", "office"]
+    assert all(v.position == (0.0, 0.0) and v.yaw == 0.0 for v in viewed)
+
+
 def test_new_audio_while_searching_re_infers_the_target(rigs: list[Rig]) -> None:
     rig = rig_for(rigs, ["kitchen", "office"])
     rig.world.after_audio = {7: ["office", "kitchen"]}
