@@ -77,6 +77,10 @@ PACKAGES: dict[str, str] = {
     "ri-li-data": "train",
     "granatier": "train",
     "sound-theme-freedesktop": "train",
+    # foley with real impacts (bodies landing, thuds), glass and screams
+    "lugaru-data": "train",
+    "minetest-data": "train",
+    "scorched3d-data": "train",
     # val: thresholds are chosen here
     "cube2-data": "val",
     "btanks-data": "val",
@@ -134,7 +138,9 @@ _RULES: tuple[tuple[str, str, str | None], ...] = (
     ("btanks", r"(kamikaze-scream|deadman)", "scream"),
     ("freedink", r"wscream", "scream"),
     ("warzone2100", r"scream", "scream"),
+    ("scorched3d", r"misc/scream", "scream"),
     # glass breaking
+    ("minetest", r"break_glass", "glass"),
     ("freedroidrpg", r"glass_break", "glass"),
     ("supertux", r"(crystallo-shatter|icecrash)", "glass"),
     ("ufoai", r"breakglass", "glass"),
@@ -147,6 +153,13 @@ _RULES: tuple[tuple[str, str, str | None], ...] = (
     ("ufoai", r"break(wood|metal)", "impact"),
     ("freedink", r"/(punch|bhit)\.", "impact"),
     ("extremetuxracer", r"tree_hit", "impact"),
+    ("lugaru", r"/(land\d?|thud|heavyimpact|staffbody)\.", "impact"),
+    ("scorched3d", r"explosions/(thud|bhit)\.", "impact"),
+    # animals, and block sounds that are half impact, half scrape
+    ("lugaru", r"/(bark|growl|rabbit|snarl|hawk|alarm)", None),
+    ("minetest", r"(_dig|_dug|_place|footstep|player_damage)", None),
+    ("scorched3d", r"misc/(cows|dog|moo|sheep|rooster|wolf|bats|bird|gull|frogs)", None),
+    ("scorched3d", r"explosions/bee", None),
     # shouts: war cries and taunts
     ("flare", r"warcry", "shout"),
     ("warzone2100", r"/taunts/", "shout"),

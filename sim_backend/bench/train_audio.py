@@ -12,7 +12,9 @@
 3. fit :func:`perception.sed.build_model` (multi-label, binary cross-entropy);
 4. choose each class's threshold on the validation packages: the lowest that gives
    at most ``--val-fph`` false triggers an hour (two consecutive windows, as the
-   trigger rules ask) on a stream of their everyday sounds; none for the alarms;
+   trigger rules ask) on a stream of their everyday sounds, none for the alarms, but
+   never above the threshold that keeps ``--recall-floor`` of the class's validation
+   events (:func:`pick_threshold`: a deaf class is worse than a few false triggers);
 5. write ``sed.npz`` and ``sed.json`` (classes, thresholds, what was trained on).
 
 Deterministic: one seed drives every draw; torch runs its deterministic kernels.
@@ -363,6 +365,16 @@ def stream_windows(audio: F32, hop: int = RATE) -> NDArray[np.float16]:
     )
 
 
+def _place(win: F32, x: F32, rng: np.random.Generator) -> F32:
+    """``x`` added at a random place in the window, about as loud as the window's peak."""
+    x = x[:WIN]
+    start = int(rng.integers(0, WIN - x.size + 1))
+    out = win.copy()
+    peak = float(np.max(np.abs(win))) + 1e-9
+    out[start : start + x.size] += x * np.float32(peak / (float(np.max(np.abs(x))) + 1e-9))
+    return out
+
+
 def everyday_stream(pools: Pools, seconds: float, rng: np.random.Generator) -> F32:
     """Negative audio as a household hears it: speech, music and everyday sounds in turn,
     through rooms, over a quiet noise floor."""
@@ -398,6 +410,41 @@ def triggers_per_hour(
     return n / (len(p) / 3600.0)
 
 
+LOWEST_THRESHOLD = 0.3
+
+
+def pick_threshold(
+    negatives: NDArray[np.float64],
+    positives: NDArray[np.float64],
+    fph: float,
+    recall_floor: float,
+) -> float:
+    """One class's threshold from validation scores: the lowest giving at most ``fph``
+    false triggers an hour on the negative score track (1 s hop, two windows), capped
+    at the highest that still finds ``recall_floor`` of the positive events (their
+    best window's score), so the false-trigger target never makes the class deaf.
+    Never below :data:`LOWEST_THRESHOLD`."""
+    cands = np.unique(
+        np.concatenate(
+            [
+                np.quantile(negatives, [0.99, 0.999, 1.0]) if negatives.size else [],
+                np.linspace(LOWEST_THRESHOLD, 0.995, 140),
+            ]
+        )
+    )
+    cands = cands[(cands >= LOWEST_THRESHOLD) & (cands <= 0.995)]
+    chosen = 0.995
+    for t in cands:
+        if triggers_per_hour(negatives, float(t)) <= fph:
+            chosen = float(t)
+            break
+    if positives.size and recall_floor > 0:
+        # The score that the recall_floor share of events reaches or beats.
+        cap = float(np.quantile(positives, 1.0 - recall_floor, method="lower"))
+        chosen = min(chosen, max(cap, LOWEST_THRESHOLD))
+    return chosen
+
+
 def choose_thresholds(
     model: object,
     pools: Pools,
@@ -406,6 +453,7 @@ def choose_thresholds(
     seconds: float,
     fph: float,
     log: Callable[[str], None],
+    recall_floor: float = 0.0,
 ) -> tuple[dict[str, float], dict[str, object]]:
     """Per-class thresholds on the validation split (see the module docstring)."""
     neg = everyday_stream(pools, seconds, rng)
@@ -428,6 +476,19 @@ def choose_thresholds(
                     ]
                 )
             )
+        if cls == "impact":
+            # The simulator's rendered person falls must be heard (`make demo`).
+            for _ in range(20):
+                fall = synth.rendered("person_fall", rng)
+                win, _ = mix_window("other", pools, rirs, rng)
+                win = _place(win, fall, rng)
+                best.append(
+                    float(
+                        predict(
+                            model, sed.features(win.astype(np.float64))[None].astype(np.float16)
+                        )[0, idx[cls]]
+                    )
+                )
         pos[cls] = np.array(best)
     thresholds: dict[str, float] = {}
     report: dict[str, object] = {"val_negative_hours": round(len(pn) / 3600.0, 2)}
@@ -436,18 +497,10 @@ def choose_thresholds(
         if cls in BACKGROUND_CLASSES:
             thresholds[cls] = 0.5
             continue
-        cands = np.unique(
-            np.concatenate(
-                [[0.5], np.quantile(pn[:, c], [0.99, 0.999, 1.0]), np.linspace(0.5, 0.995, 100)]
-            )
-        )
         # Alarms: none at all on everyday sound.
         target = 0.0 if cls in ("smoke_alarm", "co_alarm") else fph
-        chosen = 0.995
-        for t in sorted(cands):
-            if t >= 0.5 and triggers_per_hour(pn[:, c], t) <= target:
-                chosen = float(t)
-                break
+        floor = recall_floor if cls not in ("smoke_alarm", "co_alarm") else 0.0
+        chosen = pick_threshold(pn[:, c], pos.get(cls, np.zeros(0)), target, floor)
         thresholds[cls] = round(chosen, 4)
         rec = float(np.mean(pos[cls] >= chosen)) if cls in pos and pos[cls].size else None
         report[cls] = {
@@ -494,6 +547,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.5,
         help="false triggers an hour allowed on validation, per class",
     )
+    ap.add_argument(
+        "--recall-floor",
+        type=float,
+        default=0.7,
+        help="share of validation events a threshold must keep (impact, glass, scream, shout)",
+    )
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--workers", type=int, default=2, help="processes mixing the windows")
     args = ap.parse_args(argv)
@@ -527,6 +586,7 @@ def main(argv: list[str] | None = None) -> int:
         args.val_seconds,
         args.val_fph,
         log,
+        args.recall_floor,
     )
     args.out.mkdir(parents=True, exist_ok=True)
     sed.save_weights(model.state_dict(), args.out / "sed.npz")  # type: ignore[attr-defined]
@@ -534,6 +594,8 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "examples": args.examples,
         "epochs": args.epochs,
+        "recall_floor": args.recall_floor,
+        "val_fph": args.val_fph,
         "train_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "train"),
         "val_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "val"),
         "test_packages": sorted(p for p, s in corpus.PACKAGES.items() if s == "test"),

@@ -35,6 +35,12 @@ def test_every_split_is_whole_packages() -> None:
         ("naev-data", "usr/share/games/naev/dat/snd/music/ambient1.ogg", "music"),
         ("klettres-data", "usr/share/klettres/data/en/alpha/a.ogg", "speech"),
         ("naev-data", "usr/share/games/naev/dat/snd/sounds/laser.ogg", "other"),
+        ("lugaru-data", "usr/share/games/lugaru/Sounds/Land1.ogg", "impact"),
+        ("lugaru-data", "usr/share/games/lugaru/Sounds/BarkGrowl.ogg", None),
+        ("minetest-data", "mods/default/sounds/default_break_glass.2.ogg", "glass"),
+        ("minetest-data", "mods/default/sounds/default_place_node_hard.1.ogg", None),
+        ("scorched3d-data", "data/wav/misc/scream3.wav", "scream"),
+        ("scorched3d-data", "data/wav/misc/cows.wav", None),
     ],
 )
 def test_labels_from_paths(pkg: str, path: str, cls: str | None) -> None:
@@ -79,3 +85,22 @@ def test_training_windows_are_deterministic() -> None:
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
     assert a[0].shape == (6, 2, 64, 200) and (a[1].sum(axis=1) > 0).all()
+
+
+def test_thresholds_keep_the_recall_floor() -> None:
+    # Negatives: everyday sound scoring up to 0.9 now and then (two windows in a row).
+    neg = np.full(3600, 0.1)
+    neg[100:102] = 0.9
+    neg[2000:2002] = 0.6
+    loud = np.linspace(0.95, 0.99, 50)  # events the model hears well
+    # The false-trigger target alone: above 0.9, where nothing triggers.
+    assert ta.pick_threshold(neg, loud, fph=0.5, recall_floor=0.7) > 0.9
+    # Events scoring 0.4-0.6: the floor caps the threshold so 70 % are still found,
+    # even though it lets the 0.6 stretch of everyday sound through.
+    quiet = np.linspace(0.4, 0.6, 50)
+    t = ta.pick_threshold(neg, quiet, fph=0.5, recall_floor=0.7)
+    assert np.mean(quiet >= t) >= 0.7
+    assert t <= 0.6
+    # Without a floor the class goes deaf (every event under the threshold).
+    assert np.mean(quiet >= ta.pick_threshold(neg, quiet, fph=0.5, recall_floor=0.0)) == 0.0
+    assert ta.pick_threshold(neg, np.full(10, 0.05), 0.5, 0.7) == ta.LOWEST_THRESHOLD
