@@ -411,6 +411,8 @@ def triggers_per_hour(
 
 
 LOWEST_THRESHOLD = 0.3
+# "A few false triggers" an hour on validation that the recall floor may cost, no more.
+MAX_FLOOR_FPH = 3.0
 
 
 def pick_threshold(
@@ -418,12 +420,14 @@ def pick_threshold(
     positives: NDArray[np.float64],
     fph: float,
     recall_floor: float,
+    max_fph: float = MAX_FLOOR_FPH,
 ) -> float:
-    """One class's threshold from validation scores: the lowest giving at most ``fph``
-    false triggers an hour on the negative score track (1 s hop, two windows), capped
-    at the highest that still finds ``recall_floor`` of the positive events (their
-    best window's score), so the false-trigger target never makes the class deaf.
-    Never below :data:`LOWEST_THRESHOLD`."""
+    """One class's threshold from validation scores: the lowest (>= 0.5) giving at most
+    ``fph`` false triggers an hour on the negative score track (1 s hop, two windows),
+    capped at the highest that still finds ``recall_floor`` of the positive events
+    (their window's score), so the false-trigger target never makes the class deaf;
+    the cap goes no lower than :data:`LOWEST_THRESHOLD` nor than the lowest threshold
+    giving at most ``max_fph`` false triggers an hour."""
     cands = np.unique(
         np.concatenate(
             [
@@ -433,15 +437,18 @@ def pick_threshold(
         )
     )
     cands = cands[(cands >= LOWEST_THRESHOLD) & (cands <= 0.995)]
-    chosen = 0.995
-    for t in cands:
-        if triggers_per_hour(negatives, float(t)) <= fph:
-            chosen = float(t)
-            break
+
+    def lowest(target: float, lo: float) -> float:
+        for t in cands:
+            if t >= lo and triggers_per_hour(negatives, float(t)) <= target:
+                return float(t)
+        return 0.995
+
+    chosen = lowest(fph, 0.5)
     if positives.size and recall_floor > 0:
         # The score that the recall_floor share of events reaches or beats.
         cap = float(np.quantile(positives, 1.0 - recall_floor, method="lower"))
-        chosen = min(chosen, max(cap, LOWEST_THRESHOLD))
+        chosen = min(chosen, max(cap, lowest(max_fph, LOWEST_THRESHOLD)))
     return chosen
 
 
@@ -515,6 +522,49 @@ def choose_thresholds(
     return thresholds, report
 
 
+def validation_pools(data_dir: Path, seed: int, log: Callable[[str], None]) -> Pools:
+    val = load_pools(data_dir, "val", log)
+    add_voices(val, np.random.default_rng(seed + 100), 20)
+    return val
+
+
+def rethreshold(args: argparse.Namespace, log: Callable[[str], None]) -> int:
+    """``--thresholds-only``: the weights in ``--out`` (the shipped model by default)
+    with thresholds chosen again on the validation split; ``sed.json`` is rewritten."""
+    import torch
+
+    weights = args.out / "sed.npz"
+    meta = sed.SedMetadata.read(args.out / "sed.json")
+    model = sed.build_model(len(meta.classes))
+    state = {k: torch.from_numpy(v) for k, v in sed.load_weights(weights).items()}
+    model.load_state_dict(state, strict=False)  # num_batches_tracked is not saved
+    model.eval()
+    corpus.fetch(args.data, [p for p, s in corpus.PACKAGES.items() if s == "val"], log)
+    val = validation_pools(args.data, args.seed, log)
+    rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
+    log("thresholds on the validation packages:")
+    thresholds, report = choose_thresholds(
+        model,
+        val,
+        rirs_val,
+        np.random.default_rng(args.seed + 300),
+        args.val_seconds,
+        args.val_fph,
+        log,
+        args.recall_floor,
+    )
+    info = {
+        **meta.info,
+        "validation": report,
+        "recall_floor": args.recall_floor,
+        "val_fph": args.val_fph,
+        "thresholds_rechosen": "train audio --thresholds-only",
+    }
+    sed.SedMetadata(meta.classes, thresholds, info).write(args.out / "sed.json")
+    log(f"wrote {args.out / 'sed.json'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="home-emergency train audio",
@@ -553,6 +603,11 @@ def main(argv: list[str] | None = None) -> int:
         default=0.7,
         help="share of validation events a threshold must keep (impact, glass, scream, shout)",
     )
+    ap.add_argument(
+        "--thresholds-only",
+        action="store_true",
+        help="keep the weights in --out (or the shipped ones) and choose the thresholds again",
+    )
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--workers", type=int, default=2, help="processes mixing the windows")
     args = ap.parse_args(argv)
@@ -565,13 +620,14 @@ def main(argv: list[str] | None = None) -> int:
     def log(line: str) -> None:
         tqdm.write(line)
 
+    if args.thresholds_only:
+        return rethreshold(args, log)
     log(f"corpus in {args.data}: fetching {len(corpus.PACKAGES)} Debian packages")
     corpus.fetch(args.data, corpus.PACKAGES, log)
     rng = np.random.default_rng(args.seed)
     train = load_pools(args.data, "train", log)
     add_voices(train, rng, 60)
-    val = load_pools(args.data, "val", log)
-    add_voices(val, np.random.default_rng(args.seed + 100), 20)
+    val = validation_pools(args.data, args.seed, log)
     rirs_train = room_bank(160, rng)
     rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
     X, Y = make_set(args.examples, train, rirs_train, args.seed, "mix train", args.workers)

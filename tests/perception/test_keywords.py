@@ -70,14 +70,13 @@ def test_help_me_is_heard_in_two_windows_and_triggers_once(spotter: KeywordSpott
     # Searched once, reported in the window that heard it and the next (the phrase is
     # still in it), so the two-window trigger rule fires once.
     assert clf.searched == 1 and clf.spotted == 1
-    assert sum(heard) == 2 and heard.index(True) + 1 == len(heard) - heard[::-1].index(True) - 1
-    rules = TriggerRules(TriggerSettings.from_mapping({"classes": {"distress": {"min_windows": 2}}}))
-    fired = [
-        rules.match(clf2_labels, float(k))
-        for k, clf2_labels in enumerate(
-            [[(CALL_FOR_HELP, 0.95)] if h else [("Speech", 0.9)] for h in heard]
-        )
-    ]
+    first = heard.index(True)
+    assert heard[first : first + 2] == [True, True] and sum(heard) == 2
+    rules = TriggerRules(
+        TriggerSettings.from_mapping({"classes": {"distress": {"min_windows": 2}}})
+    )
+    windows = [[(CALL_FOR_HELP, 0.95)] if h else [("Speech", 0.9)] for h in heard]
+    fired = [rules.match(labels, float(k)) for k, labels in enumerate(windows)]
     assert [m[0] for m in fired if m is not None] == ["distress"]
 
 

@@ -104,3 +104,13 @@ def test_thresholds_keep_the_recall_floor() -> None:
     # Without a floor the class goes deaf (every event under the threshold).
     assert np.mean(quiet >= ta.pick_threshold(neg, quiet, fph=0.5, recall_floor=0.0)) == 0.0
     assert ta.pick_threshold(neg, np.full(10, 0.05), 0.5, 0.7) == ta.LOWEST_THRESHOLD
+
+
+def test_the_recall_floor_costs_a_few_false_triggers_at_most() -> None:
+    neg = np.full(3600, 0.1)
+    for k in range(10):  # ten stretches an hour at 0.45: ten false triggers at 0.45
+        neg[300 * k + 50 : 300 * k + 52] = 0.45
+    events = np.linspace(0.35, 0.6, 50)
+    t = ta.pick_threshold(neg, events, fph=0.5, recall_floor=0.7, max_fph=3.0)
+    assert t > 0.45  # the floor would want ~0.42; three an hour is the most it may cost
+    assert ta.triggers_per_hour(neg, t) <= 3.0
