@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from interfaces.validation import Document, StrictFloat, StrictInt
@@ -23,11 +25,18 @@ class TreeSettings(Document):
     """A 360° scan looks every this many degrees."""
     listen_every_legs: StrictInt = Field(default=3, ge=1, le=10_000)
     """Listen again every this many legs while searching (periodic alarms, calls for help)."""
+    confirm_mode: Literal["count", "sequential"] = "count"
+    """How a candidate emergency is confirmed, the same for the tree and the benchmark's
+    baselines: ``count`` (``confirm_views`` agreeing views in a row, stepping closer or
+    turning ``confirm_turn_deg`` between them, a "no" drops it) or ``sequential`` (a
+    sequential test over the verifier's answers with its error rates as parameters:
+    accept, reject or look again from the standpoint that tells most, facing it; see
+    docs/benchmark.md)."""
     confirm_views: StrictInt = Field(default=4, ge=1, le=100)
-    """A candidate emergency is raised only after this many positive views from different
-    viewpoints."""
+    """``count``: a candidate emergency is raised only after this many positive views from
+    different viewpoints."""
     confirm_turn_deg: StrictFloat = Field(default=15.0, ge=0, le=360)
-    """Turn between confirming views."""
+    """``count``: turn between confirming views."""
     unverified_alert_views: StrictInt = Field(default=3, ge=1, le=1000)
     """Views that could not be verified (VLM down, timing out, talking nonsense) before the
     robot raises a "could not verify" alert with its best view."""
@@ -46,4 +55,6 @@ class TreeSettings(Document):
     def confirmation(self) -> ConfirmationPolicy:
         """The policy every confirmation decision of the tree goes through; the benchmark
         gives its baselines the same one."""
-        return ConfirmationPolicy(views=self.confirm_views, turn_deg=self.confirm_turn_deg)
+        return ConfirmationPolicy(
+            mode=self.confirm_mode, views=self.confirm_views, turn_deg=self.confirm_turn_deg
+        )

@@ -458,6 +458,7 @@ class SimVerdict(Message):
     emergency_class: EmergencyClass | None
     confidence: Unit
     reasoning: Text
+    where: Point | None = None  # the flagged thing's place, as a VLM's box would give it
 
 
 # --- perception, world, alerts --------------------------------------------------------------
@@ -776,6 +777,7 @@ class Verdict(Message):
     emergency_class: EmergencyClass | None = None
     confidence: Unit = 0.0
     reasoning: Text = ""
+    where: Point | None = None  # where the flagged thing is, when the verifier locates it
 
 
 class VerifyResult(Message):
@@ -791,6 +793,8 @@ class VerifyResult(Message):
     view_room: Name | None = None  # the room in front of the camera
     view_point: Point  # where the camera's heading meets a wall or its reach
     image_jpeg_b64: Blob = ""  # the view, for positives
+    where: Point | None = None  # where the verifier placed what it flagged, if it did
+    where_room: Name | None = None  # the room that place is in
 
     @classmethod
     def of(
@@ -800,6 +804,7 @@ class VerifyResult(Message):
         view_room: str | None,
         view_point: Point,
         image_jpeg_b64: str = "",
+        where_room: str | None = None,
     ) -> VerifyResult:
         """The one place a verify result is assembled."""
         return cls(
@@ -811,6 +816,8 @@ class VerifyResult(Message):
             view_room=view_room,
             view_point=view_point,
             image_jpeg_b64=image_jpeg_b64,
+            where=verdict.where,
+            where_room=where_room,
         )
 
 

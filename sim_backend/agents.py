@@ -35,8 +35,8 @@ from interfaces.angles import wrap
 from sim_backend.episode import Episode
 from sim_backend.metrics import EpisodeResult, nearest_view, result_from_world
 from sim_backend.scene import Scene
-from sim_backend.world import SimSettings, SimWorld
-from world_model.confirmation import ConfirmationPolicy, looking_at
+from sim_backend.world import SimSettings, SimWorld, ViewVerdict
+from world_model.confirmation import LOOK_AGAIN, REJECT, ConfirmationPolicy, looking_at
 from world_model.maps import GridMap
 
 AGENTS = ("df", "sweep", "random", "oracle", "ppo", "ffo")
@@ -161,6 +161,8 @@ class _Body:
         v = self.w.verify()
         if not v.emergency:
             return False
+        if self.policy.sequential:
+            return self._confirm_sequential(v)
         _, seen = looking_at(self.grid, self.w.x, self.w.y, self.w.yaw)
         agreeing = 1
         while not self.policy.confirmed(agreeing):
@@ -189,6 +191,40 @@ class _Body:
         self.confirmed_room, self.confirmed_point = looking_at(
             self.grid, self.w.x, self.w.y, self.w.yaw
         )
+        raise _Done
+
+    def _confirm_sequential(self, first: ViewVerdict) -> bool:
+        """The sequential test: go where the next look says most, face it, look again."""
+        p = self.policy
+        target = first.where or looking_at(self.grid, self.w.x, self.w.y, self.w.yaw)[1]
+        ev = p.start((self.w.x, self.w.y), target)
+        while (decision := p.decide(ev)) == LOOK_AGAIN:
+            stand = p.next_view(
+                ev, (self.w.x, self.w.y, self.w.yaw), self.grid, self.r, self.step_m, math.degrees(self.turn)
+            )
+            if math.dist(stand, (self.w.x, self.w.y)) > 0.1:
+                # Verify only at the standpoint: the test judges the views it chose.
+                moving, self.verify_while_moving = self.verify_while_moving, False
+                try:
+                    self.drive(self.field_to(*stand), tolerance=0.1)
+                finally:
+                    self.verify_while_moving = moving
+            self.face(p.facing((self.w.x, self.w.y), target))
+            self.since_verify = 0
+            again = self.w.verify()
+            agree = (
+                again.emergency
+                and p.agrees(first.emergency_class, again.emergency_class)
+                and p.same_place(target, again.where)
+            )
+            ev = p.update(ev, (self.w.x, self.w.y), self.w.yaw, agree)
+        if decision == REJECT:
+            return False
+        self.confirmed = True
+        self.confirmed_point = target
+        self.confirmed_room = self.grid.room_at(*target) or looking_at(
+            self.grid, self.w.x, self.w.y, self.w.yaw
+        )[0]
         raise _Done
 
     def maybe_verify(self) -> None:

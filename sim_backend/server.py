@@ -112,6 +112,7 @@ class SimBackendServer:
             emergency_class=v.emergency_class,
             confidence=v.confidence,
             reasoning=v.reasoning,
+            where=v.where,
         )
         query.reply(query.key_expr, msg.encode(), encoding=JSON)
 

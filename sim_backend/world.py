@@ -128,6 +128,10 @@ class ViewVerdict:
     confidence: float
     reasoning: str
     source_visible: bool
+    # Where on the floor the flagged thing is, as a VLM's box would place it (its
+    # column and ground contact row): the same for every agent; None for a "no" or
+    # a "yes" about nothing in particular.
+    where: tuple[float, float] | None = None
 
 
 def _unit(*parts: object) -> float:
@@ -525,6 +529,7 @@ class SimWorld:
                         1.0 - p_miss,
                         f"Yes. {what} about {view.distance:.1f} m ahead.",
                         True,
+                        self.source_item.position,
                     )
                 )
             return ViewVerdict(
@@ -541,7 +546,9 @@ class SimWorld:
                     "tv": "Yes. Flames are visible.",
                     "fireplace": "Yes. There is a fire in the room.",
                 }[decoy.category]
-                return self._report(ViewVerdict(True, cls, 0.6, text, src_visible))
+                return self._report(
+                    ViewVerdict(True, cls, 0.6, text, src_visible, decoy.position)
+                )
         if _unit(self.episode.seed, "false", call) < m.p_false_other:
             return self._report(
                 ViewVerdict(

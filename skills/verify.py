@@ -59,6 +59,7 @@ class SimVerifier:
                 emergency_class=v.emergency_class,
                 confidence=v.confidence,
                 reasoning=v.reasoning,
+                where=v.where,
             )
         return Verdict(
             outcome=VerifyOutcome.UNVERIFIED,
@@ -136,7 +137,10 @@ class VerifySkill:
                 image = base64.b64encode(jpeg).decode()
             except Exception as exc:  # no image is no reason to lose the verdict
                 log.warning("verify: no image for the result: %s", clip(str(exc)))
-        result = VerifyResult.of(verdict, pose, room, point, image)
+        where_room = None
+        if verdict.where is not None and self._grid is not None:
+            where_room = self._grid[1].room_at(*verdict.where)
+        result = VerifyResult.of(verdict, pose, room, point, image, where_room)
         if verdict.outcome == VerifyOutcome.UNVERIFIED:
             raise SkillFailure(
                 ErrorCode.VERIFY_UNAVAILABLE, verdict.reasoning or "could not verify", result

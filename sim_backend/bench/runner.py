@@ -47,7 +47,7 @@ from sim_backend.metrics import (
 )
 from sim_backend.scene import Scene, SceneError, load_scene
 from sim_backend.world import DIRECTION_MODES, SimSettings
-from world_model.confirmation import ConfirmationPolicy
+from world_model.confirmation import CONFIRMATION_MODES, ConfirmationPolicy
 
 ALL_AGENTS = ("ours", "df", "sweep", "random", "oracle", "ppo", "ffo")
 # A pair that runs longer than this is stopped and recorded as an error with its stack.
@@ -114,6 +114,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=ConfirmationPolicy().views,
         help="agreeing views before an alert, for every agent (1 = the first 'yes'; default 4)",
+    )
+    parser.add_argument(
+        "--confirm-mode",
+        choices=CONFIRMATION_MODES,
+        default=None,
+        help="confirmation for every agent: count (agreeing views in a row) or sequential "
+        "(a sequential test over the verifier's answers; default: the config's)",
     )
     parser.add_argument(
         "--direction",
@@ -425,12 +432,13 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
-    policy = ConfirmationPolicy(views=args.confirm_views)
+    policy = ConfirmationPolicy(mode=args.confirm_mode or "count", views=args.confirm_views)
     if hasattr(cfg, "tree"):
         # One policy for every agent: the tree's, which the baselines then use too.
+        mode = {"confirm_mode": args.confirm_mode} if args.confirm_mode else {}
         tree = validate(
             type(cfg.tree),
-            {**cfg.tree.model_dump(), "confirm_views": policy.views},
+            {**cfg.tree.model_dump(), "confirm_views": policy.views, **mode},
             "--confirm-views",
         )
         cfg = cfg.model_copy(update={"tree": tree})
@@ -463,6 +471,7 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         "errors": errors,
         "inference": args.inference or cfg.inference.preset,
         "confirm_views": policy.views,
+        "confirm_mode": policy.mode,
         "direction": sim.direction,
     }
     write_outputs(out, summary, results, agents)
