@@ -70,7 +70,7 @@ from interfaces.messages import (
 )
 from interfaces.session import JSON, on_zenoh_thread, payload_bytes
 from interfaces.validation import clip
-from world_model.confirmation import ConfirmationPolicy
+from world_model.confirmation import ACCEPT, REJECT, ConfirmationPolicy, Evidence
 
 log = logging.getLogger(__name__)
 
@@ -283,8 +283,13 @@ class NoteUnverified(RecordBehaviour):
 
 
 def confirmed(cand: Candidate | None, policy: ConfirmationPolicy) -> bool:
-    """Whether the candidate has the agreeing views the policy asks for."""
-    return cand is not None and policy.confirmed(cand.confirmations)
+    """Whether the candidate has the agreeing views the policy asks for (``count``), or
+    the sequential test accepted it (``sequential``)."""
+    if cand is None:
+        return False
+    if policy.sequential:
+        return cand.evidence is not None and policy.decide(cand.evidence) == ACCEPT
+    return policy.confirmed(cand.confirmations)
 
 
 def unverifiable(
@@ -388,6 +393,135 @@ def confirm_candidate(cand: Candidate | None, view: VerifyResult | None) -> Cand
         else cand.view
     )
     return Candidate(kept, cand.confirmations + 1, view.pose)
+
+
+def _detection(view: VerifyResult) -> VerifyResult:
+    """The view with the place the verifier flagged as its point and room (the alert's)."""
+    if view.where is None:
+        return view
+    return view.model_copy(
+        update={"view_point": view.where, "view_room": view.where_room or view.view_room}
+    )
+
+
+def _evidence(cand: Candidate, policy: ConfirmationPolicy) -> Evidence:
+    if cand.evidence is not None:
+        return cand.evidence
+    first = cand.view  # restored after a restart: the test starts again from it
+    return policy.start((first.pose.x, first.pose.y), first.view_point)
+
+
+def start_candidate(view: VerifyResult, policy: ConfirmationPolicy) -> Candidate:
+    """A first "yes" as a candidate; in ``sequential`` mode with the test's first evidence."""
+    if not policy.sequential:
+        return Candidate(view)
+    kept = _detection(view)
+    return Candidate(kept, evidence=policy.start((view.pose.x, view.pose.y), kept.view_point))
+
+
+def look_evidence(
+    cand: Candidate, view: VerifyResult | None, policy: ConfirmationPolicy
+) -> Evidence:
+    """The sequential test's evidence after this look: an agreeing "yes" (same class, same
+    place), or anything else, which the test weighs as a "no" where it was in view."""
+    ev = _evidence(cand, policy)
+    if view is None:
+        return ev
+    yes = (
+        positive(view)
+        and policy.agrees(cand.emergency_class, view.emergency_class)
+        and policy.same_place(ev.target, view.where)
+    )
+    return policy.update(ev, (view.pose.x, view.pose.y), view.pose.yaw, yes)
+
+
+def rejected(view: VerifyResult | None, cand: Candidate | None, policy: ConfirmationPolicy) -> bool:
+    """Whether the sequential test rejects the candidate after this look."""
+    return cand is not None and policy.decide(look_evidence(cand, view, policy)) == REJECT
+
+
+def weigh_look(
+    cand: Candidate | None, view: VerifyResult | None, policy: ConfirmationPolicy
+) -> Candidate | None:
+    """The candidate after one more look (``sequential``); its clearest "yes" kept."""
+    assert cand is not None
+    ev = look_evidence(cand, view, policy)
+    if view is not None and len(ev.yes_views) > len(_evidence(cand, policy).yes_views):
+        better = replace(confirm_candidate(cand, _detection(view)), evidence=ev)
+        return replace(better, view=better.view.model_copy(update={"view_point": ev.target}))
+    return replace(cand, evidence=ev)
+
+
+def facing_candidate(
+    pose: Pose | None, cand: Candidate | None, policy: ConfirmationPolicy, turn_deg: float
+) -> bool:
+    """Whether the robot faces the candidate to within half a turn (or cannot tell)."""
+    if pose is None or cand is None:
+        return True
+    target = _evidence(cand, policy).target
+    off = _wrap(policy.facing((pose.x, pose.y), target) - pose.yaw)
+    return abs(off) <= math.radians(turn_deg) / 2 + 1e-6
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
+    """Drive to where the next look tells most about the candidate (``sequential``): the
+    policy's fresh standpoint nearest in steps, on the backend's map."""
+
+    skill = NAVIGATE
+
+    def __init__(self, policy: ConfirmationPolicy, name: str = "Go to the next view") -> None:
+        super().__init__(name, reads=(SENSORS_POSE,), writes=(CANDIDATE,))
+        self.policy = policy
+        self._context: TreeContext | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self._context = kwargs["context"]
+
+    def goal(self) -> NavigateGoal:
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        assert cand is not None, "Go to the next view needs a candidate"
+        pose: Pose = self.get_or(SENSORS_POSE) or cand.last_pose or cand.view.pose
+        here = (pose.x, pose.y)
+        floor = self._context.floor() if self._context is not None else None
+        if floor is None:
+            return NavigateGoal(target=here, max_steps=1)  # no map: look from here
+        info, grid = floor
+        ev = _evidence(cand, self.policy)
+        stand = self.policy.next_view(
+            ev, (pose.x, pose.y, pose.yaw), grid, info.robot_radius, info.forward_m, info.turn_deg
+        )
+        if stand is None:
+            # Nowhere fresh to look from: this is the candidate's last look.
+            last = replace(ev, looks=max(ev.looks, self.policy.max_looks - 1))
+            self.set(CANDIDATE, replace(cand, evidence=last))
+            stand = here
+        return NavigateGoal(target=stand, max_steps=200)
+
+
+class FaceCandidate(SkillAction[ScanGoal, ScanResult]):
+    """Turn on the spot to face the candidate, the shorter way round."""
+
+    skill = SCAN
+
+    def __init__(self, policy: ConfirmationPolicy, name: str = "Face it") -> None:
+        super().__init__(name, reads=(CANDIDATE, SENSORS_POSE))
+        self.policy = policy
+
+    def goal(self) -> ScanGoal:
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        pose: Pose | None = self.get_or(SENSORS_POSE)
+        assert cand is not None and pose is not None, "Face it needs a candidate and a pose"
+        target = _evidence(cand, self.policy).target
+        off = _wrap(self.policy.facing((pose.x, pose.y), target) - pose.yaw)
+        # Whole turns of the policy's size (the scan skill rounds a part up to a turn).
+        step = self.policy.turn_deg or 15.0
+        turns = max(1, round(abs(math.degrees(off)) / step))
+        return ScanGoal(degrees=turns * step, direction="left" if off > 0 else "right")
 
 
 class Weigh(RecordBehaviour):
@@ -960,13 +1094,20 @@ class ReportHealth(RecordBehaviour):
 
 
 __all__ = [
+    "FaceCandidate",
     "FindUnverified",
+    "GoToNextView",
     "NoteUnverified",
     "searched_nothing",
     "unverifiable",
     "Weigh",
     "agrees",
     "confirm_candidate",
+    "facing_candidate",
+    "look_evidence",
+    "rejected",
+    "start_candidate",
+    "weigh_look",
     "confirmed",
     "positive",
     "ApproachCandidate",

@@ -16,8 +16,9 @@ import zenoh
 from behaviours.settings import TreeSettings
 from interfaces.action import ActionClient
 from interfaces.keys import Keys
-from interfaces.messages import Message, SkillSpec
-from interfaces.session import on_zenoh_thread, undeclare
+from interfaces.messages import BackendInfo, Message, SkillSpec, decode
+from interfaces.session import on_zenoh_thread, payload_bytes, undeclare
+from world_model.maps import GridMap, grid_from_info
 
 G = TypeVar("G", bound=Message)
 R = TypeVar("R", bound=Message)
@@ -32,7 +33,20 @@ class TreeContext:
     # wakes at once instead of sleeping out the tick period.
     wake: threading.Event = field(default_factory=threading.Event)
     _clients: dict[str, ActionClient[Any, Any]] = field(default_factory=dict)
+    _floor: tuple[str, BackendInfo, GridMap] | None = None
     _watches: dict[str, Liveliness] = field(default_factory=dict)
+
+    def floor(self, timeout_s: float = 5.0) -> tuple[BackendInfo, GridMap] | None:
+        """The backend's body and maps (decoded once an episode), for the confirming moves
+        that choose where to stand; None when the backend does not answer."""
+        for reply in self.session.get(self.keys.backend_info, timeout=timeout_s):
+            if reply.ok is None:
+                break
+            info = decode(BackendInfo, payload_bytes(reply.ok))
+            if self._floor is None or self._floor[0] != info.episode_id or not info.episode_id:
+                self._floor = (info.episode_id, info, grid_from_info(info))
+            return self._floor[1], self._floor[2]
+        return None
 
     def client(self, skill: SkillSpec[G, R]) -> ActionClient[G, R]:
         """The one client of ``skill`` that every behaviour using it shares."""

@@ -26,6 +26,7 @@ from typing import Any, Literal
 import pydantic
 
 from interfaces.messages import AudioEvent, EmergencyClass, Point, Pose, VerifyResult
+from world_model.confirmation import Evidence
 
 # /sensors: middleware data, copied once per tick
 SENSORS_POSE = "/sensors/pose"
@@ -111,6 +112,9 @@ class Candidate:
     view: VerifyResult  # the clearest positive verify result so far
     confirmations: int = 1
     last_pose: Pose | None = None  # where the latest agreeing view was taken
+    # The sequential test's evidence (tree.confirm_mode "sequential"); None in "count"
+    # mode, and after a restart (it starts again from the kept view).
+    evidence: Evidence | None = None
 
     @property
     def emergency_class(self) -> EmergencyClass | None:

@@ -47,7 +47,9 @@ from py_trees.decorators import FailureIsRunning, FailureIsSuccess, Retry, Succe
 
 from behaviours.actions import (
     ApproachCandidate,
+    FaceCandidate,
     FindUnverified,
+    GoToNextView,
     HearSound,
     HoldDeaf,
     InferRoom,
@@ -68,11 +70,15 @@ from behaviours.actions import (
     cannot_hear,
     confirm_candidate,
     confirmed,
+    facing_candidate,
     far_from_candidate,
     new_sound,
     positive,
+    rejected,
     searched_nothing,
+    start_candidate,
     unverifiable,
+    weigh_look,
 )
 from behaviours.base import Condition, Step
 from behaviours.gather import create_gather
@@ -87,10 +93,10 @@ from behaviours.state import (
     SENSORS_AUDIO_EVENT,
     SENSORS_GENERATIONS,
     SENSORS_HEALTH,
+    SENSORS_POSE,
     TIMELINE,
     TRIGGER,
     VIEW,
-    Candidate,
     Report,
     Search,
     Timeline,
@@ -105,6 +111,8 @@ RECOVERABLE = (ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION)
 
 def _weigh_view(context_label: str, policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     """What a verdict means for the candidate: only agreeing views confirm each other."""
+    if policy.sequential:
+        return _weigh_sequential(context_label, policy)
     branches: list[py_trees.behaviour.Behaviour] = [
         Sequence(
             "Agreeing view",
@@ -129,7 +137,7 @@ def _weigh_view(context_label: str, policy: ConfirmationPolicy) -> py_trees.beha
                 Weigh(
                     "Take it as the candidate",
                     # "Positive?" ran first: there is a view.
-                    lambda c, v: Candidate(v) if v is not None else c,
+                    lambda c, v: start_candidate(v, policy) if v is not None else c,
                     note=lambda c: (
                         None
                         if c is None
@@ -164,6 +172,59 @@ def _weigh_view(context_label: str, policy: ConfirmationPolicy) -> py_trees.beha
                 ],
             )
         )
+    branches.append(py_trees.behaviours.Success("Nothing to weigh"))
+    return Selector("Weigh the view", memory=False, children=branches)
+
+
+def _weigh_sequential(
+    context_label: str, policy: ConfirmationPolicy
+) -> py_trees.behaviour.Behaviour:
+    """What a verdict means under the sequential test: a first "yes" is a candidate; a look
+    at a candidate moves its evidence (accept, reject or look again)."""
+    branches: list[py_trees.behaviour.Behaviour] = [
+        Sequence(
+            "New candidate",
+            memory=True,
+            children=[
+                Condition(
+                    "First positive?", lambda v, c: c is None and positive(v), VIEW, CANDIDATE
+                ),
+                Weigh(
+                    "Take it as the candidate",
+                    lambda c, v: start_candidate(v, policy) if v is not None else c,
+                ),
+            ],
+        ),
+    ]
+    if context_label == "confirm":
+        branches += [
+            Sequence(
+                "Candidate rejected",
+                memory=True,
+                children=[
+                    Condition(
+                        "Test rejects it?", lambda v, c: rejected(v, c, policy), VIEW, CANDIDATE
+                    ),
+                    Weigh(
+                        "Drop the candidate",
+                        lambda c, v: None,
+                        note=lambda c: (
+                            None
+                            if c is None
+                            else {"kind": "candidate_rejected", "reasoning": c.view.reasoning}
+                        ),
+                    ),
+                ],
+            ),
+            Sequence(
+                "Weigh the look",
+                memory=True,
+                children=[
+                    Condition("Candidate?", lambda c: c is not None, CANDIDATE),
+                    Weigh("Add it to the evidence", lambda c, v: weigh_look(c, v, policy)),
+                ],
+            ),
+        ]
     branches.append(py_trees.behaviours.Success("Nothing to weigh"))
     return Selector("Weigh the view", memory=False, children=branches)
 
@@ -361,6 +422,57 @@ def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.beha
     )
 
 
+def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
+    """The move before a confirming look: ``count`` steps closer while far, else turns a
+    little; ``sequential`` drives to the standpoint that tells most and faces the
+    detection (a drive that fails still looks, from where it got to)."""
+    if policy.sequential:
+        return Sequence(
+            "New viewpoint",
+            memory=True,
+            children=[
+                Selector(
+                    "Stand where it tells most",
+                    memory=True,
+                    children=[GoToNextView(policy), py_trees.behaviours.Success("Look from here")],
+                ),
+                Selector(
+                    "Face it",
+                    memory=True,
+                    children=[
+                        Condition(
+                            "Facing it?",
+                            lambda p, c: facing_candidate(p, c, policy, policy.turn_deg),
+                            SENSORS_POSE,
+                            CANDIDATE,
+                        ),
+                        FaceCandidate(policy),
+                        py_trees.behaviours.Success("Look anyway"),
+                    ],
+                ),
+            ],
+        )
+    return Selector(
+        "New viewpoint",
+        memory=True,
+        children=[
+            Sequence(
+                "Closer",
+                memory=True,
+                children=[
+                    Condition(
+                        "Far from it?",
+                        lambda c: far_from_candidate(c, policy),
+                        CANDIDATE,
+                    ),
+                    ApproachCandidate(policy),
+                ],
+            ),
+            Turn("Turn a little", counts_for_scan=False),
+        ],
+    )
+
+
 def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
     # Every confirmation decision below goes through the policy the baselines use.
     policy = settings.confirmation
@@ -447,25 +559,7 @@ def _respond(settings: TreeSettings) -> py_trees.behaviour.Behaviour:
                         lambda c: c is not None and not confirmed(c, policy),
                         CANDIDATE,
                     ),
-                    Selector(
-                        "New viewpoint",
-                        memory=True,
-                        children=[
-                            Sequence(
-                                "Closer",
-                                memory=True,
-                                children=[
-                                    Condition(
-                                        "Far from it?",
-                                        lambda c: far_from_candidate(c, policy),
-                                        CANDIDATE,
-                                    ),
-                                    ApproachCandidate(policy),
-                                ],
-                            ),
-                            Turn("Turn a little", counts_for_scan=False),
-                        ],
-                    ),
+                    _new_viewpoint(policy),
                     _look("Look again", "confirm", policy),
                 ],
             ),

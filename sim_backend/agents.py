@@ -200,8 +200,15 @@ class _Body:
         ev = p.start((self.w.x, self.w.y), target)
         while (decision := p.decide(ev)) == LOOK_AGAIN:
             stand = p.next_view(
-                ev, (self.w.x, self.w.y, self.w.yaw), self.grid, self.r, self.step_m, math.degrees(self.turn)
+                ev,
+                (self.w.x, self.w.y, self.w.yaw),
+                self.grid,
+                self.r,
+                self.step_m,
+                math.degrees(self.turn),
             )
+            if stand is None:
+                return False  # nowhere fresh to look from: it cannot be confirmed
             if math.dist(stand, (self.w.x, self.w.y)) > 0.1:
                 # Verify only at the standpoint: the test judges the views it chose.
                 moving, self.verify_while_moving = self.verify_while_moving, False
@@ -222,9 +229,9 @@ class _Body:
             return False
         self.confirmed = True
         self.confirmed_point = target
-        self.confirmed_room = self.grid.room_at(*target) or looking_at(
-            self.grid, self.w.x, self.w.y, self.w.yaw
-        )[0]
+        self.confirmed_room = (
+            self.grid.room_at(*target) or looking_at(self.grid, self.w.x, self.w.y, self.w.yaw)[0]
+        )
         raise _Done
 
     def maybe_verify(self) -> None:

@@ -546,9 +546,7 @@ class SimWorld:
                     "tv": "Yes. Flames are visible.",
                     "fireplace": "Yes. There is a fire in the room.",
                 }[decoy.category]
-                return self._report(
-                    ViewVerdict(True, cls, 0.6, text, src_visible, decoy.position)
-                )
+                return self._report(ViewVerdict(True, cls, 0.6, text, src_visible, decoy.position))
         if _unit(self.episode.seed, "false", call) < m.p_false_other:
             return self._report(
                 ViewVerdict(

@@ -77,12 +77,14 @@ class VerifierRates:
 @dataclass(frozen=True)
 class Evidence:
     """What the looks at one candidate say: its place, the posterior log-odds of a real
-    emergency, and the viewpoints (bearing from it, distance) that said "yes"."""
+    emergency, the viewpoints (bearing from it, distance) that said "yes", and those of
+    every look (the next one is taken from none of them)."""
 
     target: tuple[float, float]
     log_odds: float
     yes_views: tuple[tuple[float, float], ...]
     looks: int = 1
+    views: tuple[tuple[float, float], ...] = ()
 
     @property
     def p_real(self) -> float:
@@ -155,9 +157,7 @@ class ConfirmationPolicy:
 
     # --- sequential ------------------------------------------------------------------
 
-    def same_place(
-        self, target: tuple[float, float], where: tuple[float, float] | None
-    ) -> bool:
+    def same_place(self, target: tuple[float, float], where: tuple[float, float] | None) -> bool:
         """Whether a "yes" located at ``where`` is about the candidate (no location: yes)."""
         return where is None or math.dist(target, where) <= SAME_PLACE_M
 
@@ -166,30 +166,32 @@ class ConfirmationPolicy:
         r = self.rates
         bearing, dist = _viewpoint(robot, target)
         llr = math.log(self.prior_odds) + math.log((1.0 - r.p_miss(dist)) / r.p_decoy)
-        return Evidence(target, llr, ((bearing, dist),))
+        return Evidence(target, llr, ((bearing, dist),), 1, ((bearing, dist),))
 
-    def in_view(
-        self, ev: Evidence, robot: tuple[float, float], yaw: float
-    ) -> bool:
+    def in_view(self, ev: Evidence, robot: tuple[float, float], yaw: float) -> bool:
         """Whether the detection is in the camera's field of view from this pose."""
         r = self.rates
         bearing = math.atan2(ev.target[1] - robot[1], ev.target[0] - robot[0])
         near = math.dist(robot, ev.target) <= r.view_max_distance
         return near and abs(_wrap(bearing - yaw)) <= math.radians(r.hfov_deg) / 2
 
-    def fresh(self, ev: Evidence, robot: tuple[float, float]) -> bool:
-        """Whether a look from here is independent of every "yes" so far against a decoy:
-        a clearly different side or a much closer (or farther) view than each of them."""
+    def fresh(
+        self,
+        ev: Evidence,
+        robot: tuple[float, float],
+        of: tuple[tuple[float, float], ...] | None = None,
+    ) -> bool:
+        """Whether a look from here is independent of the views ``of`` (default: every "yes"
+        so far) against a decoy: a clearly different side or a much closer (or farther)
+        view than each of them."""
         r = self.rates
         bearing, dist = _viewpoint(robot, ev.target)
         return all(
             abs(_wrap(bearing - b)) > r.same_side_rad or abs(dist - d) > r.same_range_m
-            for b, d in ev.yes_views
+            for b, d in (ev.yes_views if of is None else of)
         )
 
-    def update(
-        self, ev: Evidence, robot: tuple[float, float], yaw: float, yes: bool
-    ) -> Evidence:
+    def update(self, ev: Evidence, robot: tuple[float, float], yaw: float, yes: bool) -> Evidence:
         """The evidence after one more look from ``(robot, yaw)``: ``yes`` an agreeing
         "yes" (same class, same place), else a "no" (or a "yes" about something else)."""
         r = self.rates
@@ -205,7 +207,13 @@ class ConfirmationPolicy:
             views = ev.yes_views
         else:
             llr, views = 0.0, ev.yes_views  # it was not in view: no evidence either way
-        return replace(ev, log_odds=ev.log_odds + llr, yes_views=views, looks=ev.looks + 1)
+        return replace(
+            ev,
+            log_odds=ev.log_odds + llr,
+            yes_views=views,
+            looks=ev.looks + 1,
+            views=(*ev.views, (bearing, dist)),
+        )
 
     def decide(self, ev: Evidence) -> str:
         """Wald's test: accept, reject, or look again (dropped after ``max_looks``)."""
@@ -223,36 +231,42 @@ class ConfirmationPolicy:
         radius: float,
         forward_m: float = 0.15,
         turn_step_deg: float = 15.0,
-    ) -> tuple[float, float]:
+    ) -> tuple[float, float] | None:
         """Where to look from next: the free standpoint with a clear line to the detection,
-        fresh against a decoy (much nearer or farther, or a clearly different side) and
+        fresh against every look so far (much nearer or farther, or a clearly different side) and
         within a good view of it, that costs the fewest steps from ``robot`` (x, y, yaw):
-        the turns to set off, the forward steps, the turns to face it. Where there is
-        none, the robot's own place (it then only turns to face the detection)."""
+        the turns to set off, the forward steps, the turns to face it. None where there
+        is none: another look from a side already seen cannot tell a decoy from a real
+        emergency, so the candidate cannot be confirmed (the callers drop it)."""
         r = self.rates
         tx, ty = ev.target
         here = (robot[0], robot[1])
         b0, d0 = _viewpoint(here, ev.target)
         turn = math.radians(turn_step_deg)
+        room = grid.room_at(tx, ty)
         good = min(r.good_distance, max(self.closest_m, d0))
         options: list[tuple[float, float]] = []
         near = d0 - r.same_range_m - 0.2
         far = d0 + r.same_range_m + 0.2
-        for dist in (near, good, 0.7 * good + 0.3 * self.closest_m, far):
+        for dist in (near, good, 0.7 * good + 0.3 * self.closest_m, 0.5 * (good + far), far):
             if not self.closest_m <= dist <= r.good_distance + 0.5:
                 continue
             options.append((b0, dist))
-            for k in range(1, 8):
+            for k in range(1, 12):
                 for sign in (1.0, -1.0):
-                    options.append((b0 + sign * math.radians(25.0 * k), dist))
+                    options.append((b0 + sign * math.radians(15.0 * k), dist))
         best: tuple[float, tuple[float, float]] | None = None
         for bearing, dist in options:
             x, y = tx + dist * math.cos(bearing), ty + dist * math.sin(bearing)
-            if not self.fresh(ev, (x, y)) or not grid.is_free(x, y, radius):
+            # Fresh against every look, not only the "yes" ones: a verifier asked twice
+            # about one view is not two independent answers.
+            if not self.fresh(ev, (x, y), ev.views) or not grid.is_free(x, y, radius):
                 continue
-            # The line of sight ends short of the detection: it may lie on something.
-            sx, sy = tx + 0.3 * math.cos(bearing), ty + 0.3 * math.sin(bearing)
-            if not grid.segment_clear((x, y), (sx, sy)):
+            # A line of sight: the map's obstacles include furniture the camera sees over
+            # and what the detection lies on, so the last metre may cross them in its room.
+            short = min(dist, 1.0 if grid.room_at(x, y) == room else 0.3)
+            sx, sy = tx + short * math.cos(bearing), ty + short * math.sin(bearing)
+            if dist > short and not grid.segment_clear((x, y), (sx, sy)):
                 continue
             length = math.dist(here, (x, y))
             heading = math.atan2(y - robot[1], x - robot[0])
@@ -263,7 +277,7 @@ class ConfirmationPolicy:
                 cost *= 2.0  # a way round: likely longer
             if best is None or cost < best[0] - 1e-9:
                 best = (cost, (x, y))
-        return best[1] if best is not None else here
+        return best[1] if best is not None else None
 
     def facing(self, robot: tuple[float, float], target: tuple[float, float]) -> float:
         """The heading that faces the detection from ``robot``."""
