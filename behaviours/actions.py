@@ -38,6 +38,7 @@ from behaviours.state import (
     Trigger,
     event_id,
 )
+from interfaces.angles import wrap
 from interfaces.keys import Keys
 from interfaces.messages import (
     ALERT,
@@ -459,12 +460,8 @@ def facing_candidate(
     if pose is None or cand is None:
         return True
     target = _evidence(cand, policy).target
-    off = _wrap(policy.facing((pose.x, pose.y), target) - pose.yaw)
+    off = wrap(policy.facing((pose.x, pose.y), target) - pose.yaw)
     return abs(off) <= math.radians(turn_deg) / 2 + 1e-6
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
@@ -517,7 +514,7 @@ class FaceCandidate(SkillAction[ScanGoal, ScanResult]):
         pose: Pose | None = self.get_or(SENSORS_POSE)
         assert cand is not None and pose is not None, "Face it needs a candidate and a pose"
         target = _evidence(cand, self.policy).target
-        off = _wrap(self.policy.facing((pose.x, pose.y), target) - pose.yaw)
+        off = wrap(self.policy.facing((pose.x, pose.y), target) - pose.yaw)
         # Whole turns of the policy's size (the scan skill rounds a part up to a turn).
         step = self.policy.turn_deg or 15.0
         turns = max(1, round(abs(math.degrees(off)) / step))

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from interfaces.angles import wrap
 from world_model.maps import GridMap
 
 # How far along the heading the place of what was seen is taken: a look's reach.
@@ -94,10 +95,6 @@ class Evidence:
 def _viewpoint(robot: tuple[float, float], target: tuple[float, float]) -> tuple[float, float]:
     dx, dy = robot[0] - target[0], robot[1] - target[1]
     return math.atan2(dy, dx), math.hypot(dx, dy)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -173,7 +170,7 @@ class ConfirmationPolicy:
         r = self.rates
         bearing = math.atan2(ev.target[1] - robot[1], ev.target[0] - robot[0])
         near = math.dist(robot, ev.target) <= r.view_max_distance
-        return near and abs(_wrap(bearing - yaw)) <= math.radians(r.hfov_deg) / 2
+        return near and abs(wrap(bearing - yaw)) <= math.radians(r.hfov_deg) / 2
 
     def fresh(
         self,
@@ -187,7 +184,7 @@ class ConfirmationPolicy:
         r = self.rates
         bearing, dist = _viewpoint(robot, ev.target)
         return all(
-            abs(_wrap(bearing - b)) > r.same_side_rad or abs(dist - d) > r.same_range_m
+            abs(wrap(bearing - b)) > r.same_side_rad or abs(dist - d) > r.same_range_m
             for b, d in (ev.yes_views if of is None else of)
         )
 
@@ -271,7 +268,7 @@ class ConfirmationPolicy:
             length = math.dist(here, (x, y))
             heading = math.atan2(y - robot[1], x - robot[0])
             face = math.atan2(ty - y, tx - x)
-            turns = (abs(_wrap(heading - robot[2])) + abs(_wrap(face - heading))) / turn
+            turns = (abs(wrap(heading - robot[2])) + abs(wrap(face - heading))) / turn
             cost = turns + length / forward_m
             if not grid.segment_clear(here, (x, y), radius):
                 cost *= 2.0  # a way round: likely longer

@@ -247,3 +247,49 @@ def test_the_cached_walk_is_the_tree() -> None:
     walked = [n.name for n in root.iterate()]
     assert walked == [n.name for n in py_trees.composites.Parallel.iterate(root)]
     assert len(walked) > 100 and walked[-1] == "HomeEmergency"
+
+
+def _at(view: dict[str, object], x: float, y: float, yaw: float) -> dict[str, object]:
+    """A verdict located at (3, 0), as the simulator's verifier places what it flagged."""
+    return {**view, "pose": {"x": x, "y": y, "yaw": yaw}, "where": [3.0, 0.0]}
+
+
+def test_sequential_confirmation_accepts_two_independent_views_and_is_the_shared_policy(
+    rigs: list[Rig],
+) -> None:
+    settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
+    policy = settings.confirmation
+    # The tree's confirming leaves hold the policy the bench hands the baselines.
+    leaves = [
+        b for b in create_root(settings).iterate() if hasattr(b, "skill") and hasattr(b, "policy")
+    ]
+    assert leaves and all(b.policy == policy for b in leaves) and policy.sequential
+    rig = rig_for(rigs, ["office"], settings=settings)
+    # Seen from the west, missed once (in view: weighed, not the end of it), then seen
+    # from the north and the south of it: accepted.
+    rig.skills.script["verify"] = [
+        _at(seen("fall"), 0.0, 0.0, 0.0),
+        _at(NOTHING, 1.5, 0.0, 0.0),
+        _at(seen("fall"), 3.0, 2.0, -1.5708),
+        _at(seen("fall"), 3.0, -2.0, 1.5708),
+    ]
+    open_incident(rig)
+    assert rig.outcome().outcome == "alert"
+    assert "candidate_rejected" not in rig.kinds()
+    assert [g.params["context"] for g in rig.skills.goals("verify")][-2:] == ["confirm"] * 2
+    # The alert names the place the verifier flagged, not the end of the camera's ray.
+    assert rig.skills.goals("alert")[-1].params["position"] == [3.0, 0.0]
+
+
+def test_sequential_confirmation_rejects_on_good_view_noes(rigs: list[Rig]) -> None:
+    settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
+    rig = rig_for(rigs, ["office"], settings=settings)
+    rig.skills.script["verify"] = [
+        _at(seen("fall"), 0.0, 0.0, 0.0),
+        _at(NOTHING, 3.0, 2.0, -1.5708),
+        _at(NOTHING, 3.0, -2.0, 1.5708),
+    ]
+    open_incident(rig)
+    assert rig.outcome().outcome == "all_clear"
+    assert "candidate_rejected" in rig.kinds()
+    assert rig.skills.goals("alert") == []

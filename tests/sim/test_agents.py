@@ -182,3 +182,16 @@ def test_every_agent_ends_on_homes_with_wide_open_boundaries(name: str) -> None:
         assert r.steps <= ep.step_budget
         assert r.outcome in ("alert", "all_clear", "budget_exhausted")
         assert w.collisions == 0
+
+
+def test_sequential_confirmation_for_a_baseline(home: tuple[Scene, GridMap]) -> None:
+    from world_model.confirmation import SEQUENTIAL
+
+    scene, grid = home
+    ep = demo_episode(True, 7)
+    r, w = run_baseline(
+        "oracle", scene, ep, grid=grid, settings=BaselineSettings(policy=SEQUENTIAL)
+    )
+    # Confirmed from independent views, and the alert is where the person is.
+    assert r.outcome == "alert" and r.detected and not r.false_alert
+    assert len(w.reported) >= 2
