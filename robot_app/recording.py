@@ -433,7 +433,9 @@ def summary(path: Path) -> str:
 # --- the application's uses: a recorded episode, the benchmark, the commands ---------
 
 
-def record_episode(scene: Any, episode: Any, cfg: Any, out: Path, audio: bool = False) -> Any:
+def record_episode(
+    scene: Any, episode: Any, cfg: Any, out: Path, audio: bool = False, sim: Any = None
+) -> Any:
     """Run one simulated episode in this process and record it (``demo --record``)."""
     from interfaces.session import ZenohSettings, open_session
     from robot_app.launch import run_episode
@@ -443,7 +445,7 @@ def record_episode(scene: Any, episode: Any, cfg: Any, out: Path, audio: bool = 
         recorder = Recorder(session, keys, out, audio=audio)
         try:
             # The backend answers the recorder's info query as soon as it is up.
-            run = run_episode(scene, episode, cfg, session=session)
+            run = run_episode(scene, episode, cfg, sim, session=session)
         finally:
             recorder.close()
     return run
@@ -459,13 +461,15 @@ class RecordingRunner:
         self.out_dir = Path(out_dir)
         self.ids = frozenset(i.strip() for i in episode_ids.split(",") if i.strip())
 
-    def __call__(self, scene: Any, episode: Any, cfg: Any) -> Any:
+    def __call__(self, scene: Any, episode: Any, cfg: Any, sim: Any = None) -> Any:
         from robot_app.launch import run_episode
 
+        # ``sim``: the benchmark's simulator settings (its direction noise), as for
+        # the plain runner.
         if self.ids and episode.id not in self.ids:
-            return run_episode(scene, episode, cfg)
+            return run_episode(scene, episode, cfg, sim)
         name = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(episode.id))
-        return record_episode(scene, episode, cfg, self.out_dir / f"{name}.mcap")
+        return record_episode(scene, episode, cfg, self.out_dir / f"{name}.mcap", sim=sim)
 
 
 def add_record_arguments(p: Any) -> None:

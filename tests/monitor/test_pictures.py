@@ -12,7 +12,9 @@ import pytest
 from robot_app.config import load_config
 from robot_app.demo import demo_episode, example_scene_path, search_order_note, visit_order
 from robot_app.recording import RecordingRunner, read_recording
+from sim_backend.bench.runner import run_pair
 from sim_backend.scene import load_scene
+from sim_backend.world import SimSettings
 
 CLI = [sys.executable, "-m", "robot_app.cli"]
 
@@ -45,7 +47,9 @@ def test_bench_records_only_the_chosen_episodes(
     chosen, other = demo_episode(), demo_episode(positive=False)
     runner = RecordingRunner(tmp_path, f"{chosen.id},not-in-this-run")
     run = runner(scene, chosen, load_config())
-    runner(scene, other, load_config())
+    # As the benchmark calls it: with its simulator settings.
+    result, _ = run_pair("ours", scene, other, load_config(), ours=runner, sim=SimSettings())
+    assert not result.reported  # the dropped box: no alert
     assert [p.name for p in tmp_path.glob("*.mcap")] == [f"{chosen.id}.mcap"]
     _, messages = read_recording(tmp_path / f"{chosen.id}.mcap")
     assert [m.topic for m in messages if m.topic == "tree/outcome"] == ["tree/outcome"]
