@@ -64,6 +64,10 @@ G = TypeVar("G", bound=Message)
 R = TypeVar("R", bound=Message)
 
 
+# How long a goal waits for a server's token that is about to be heard (s).
+APPEAR_GRACE_S = 0.25
+
+
 class SkillFailure(Exception):
     """Raised inside a skill to end its goal with a typed error code.
 
@@ -438,7 +442,10 @@ class ActionClient(Generic[G, R]):
         handle: GoalHandle[G, R] = GoalHandle(goal, time.time(), self._client_token.new_origin())
         with self._lock:
             self._handles[goal.goal_id] = handle
-        if not self.server_alive:
+        # Another subscriber (the tree's component watch) may hear a restarted server's
+        # token a moment before this client does: give it that moment before calling
+        # the server gone, or the goal fails against a server that is back.
+        if not self.server_alive and not self._alive.wait(APPEAR_GRACE_S):
             with self._lock:
                 self._finish(
                     handle, ErrorCode.SERVER_UNAVAILABLE, f"skill {self.name!r} is not running"

@@ -125,6 +125,34 @@ def test_goal_result_cancel_and_deadline(session: zenoh.Session) -> None:
             srv.close()
 
 
+def test_a_goal_sent_as_its_server_comes_back_is_taken(session: zenoh.Session) -> None:
+    """A restarted skill's token can reach the tree's watch a moment before the client:
+    a goal sent in that moment goes to the server instead of failing as not running."""
+    keys = Keys()
+
+    def quick(goal: EchoGoal, ctx: GoalContext) -> EchoResult:
+        return EchoResult(echo=goal.x)
+
+    client = ActionClient(session, keys, ECHO)
+    assert not client.server_alive
+    # No server at all: the goal still fails, after at most the short grace.
+    t0 = time.monotonic()
+    gone = client.wait(client.send(EchoGoal(x=1), 5.0))
+    assert gone.code == ErrorCode.SERVER_UNAVAILABLE and time.monotonic() - t0 < 2.0
+    servers: list[ActionServer[Any, Any]] = []
+    starter = threading.Timer(
+        0.05, lambda: servers.append(ActionServer(session, keys, ECHO, quick))
+    )
+    starter.start()
+    try:
+        result = client.wait(client.send(EchoGoal(x=5), 5.0))
+        assert result.status == "succeeded" and result.data == EchoResult(echo=5), result
+    finally:
+        starter.join()
+        for srv in servers:
+            srv.close()
+
+
 def test_a_dead_server_fails_the_goal(session: zenoh.Session) -> None:
     keys = Keys()
     hold = threading.Event()
