@@ -403,12 +403,12 @@ def breakdown_report(dirs: Sequence[Path]) -> str:
         path = d / "episodes.jsonl"
         if not path.exists():
             raise ValueError(f"{path}: no such results file")
-        text = path.read_text(encoding="utf-8")
-        if text.strip() and '"yes_step"' not in text:
+        results = read_results(path)
+        if results and not any(r.looks_recorded for r in results):
             raise ValueError(
                 f"{path}: recorded before the verifier's looks were kept; run the bench again"
             )
-        parts += [f"## {d}", "", breakdown_table(read_results(path)), ""]
+        parts += [f"## {d}", "", breakdown_table(results), ""]
     return "\n".join(parts)
 
 

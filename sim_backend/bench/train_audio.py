@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -528,6 +529,24 @@ def validation_pools(data_dir: Path, seed: int, log: Callable[[str], None]) -> P
     return val
 
 
+def _validation_thresholds(model: Any, args: argparse.Namespace, log: Any) -> Any:
+    """Per-class thresholds streamed over the validation packages (own seeds, so the
+    result does not depend on what ran before)."""
+    val = validation_pools(args.data, args.seed, log)
+    rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
+    log("thresholds on the validation packages:")
+    return choose_thresholds(
+        model,
+        val,
+        rirs_val,
+        np.random.default_rng(args.seed + 300),
+        args.val_seconds,
+        args.val_fph,
+        log,
+        args.recall_floor,
+    )
+
+
 def rethreshold(args: argparse.Namespace, log: Callable[[str], None]) -> int:
     """``--thresholds-only``: the weights in ``--out`` (the shipped model by default)
     with thresholds chosen again on the validation split; ``sed.json`` is rewritten."""
@@ -540,19 +559,7 @@ def rethreshold(args: argparse.Namespace, log: Callable[[str], None]) -> int:
     model.load_state_dict(state, strict=False)  # num_batches_tracked is not saved
     model.eval()
     corpus.fetch(args.data, [p for p, s in corpus.PACKAGES.items() if s == "val"], log)
-    val = validation_pools(args.data, args.seed, log)
-    rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
-    log("thresholds on the validation packages:")
-    thresholds, report = choose_thresholds(
-        model,
-        val,
-        rirs_val,
-        np.random.default_rng(args.seed + 300),
-        args.val_seconds,
-        args.val_fph,
-        log,
-        args.recall_floor,
-    )
+    thresholds, report = _validation_thresholds(model, args, log)
     info = {
         **meta.info,
         "validation": report,
@@ -627,23 +634,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     train = load_pools(args.data, "train", log)
     add_voices(train, rng, 60)
-    val = validation_pools(args.data, args.seed, log)
     rirs_train = room_bank(160, rng)
-    rirs_val = room_bank(40, np.random.default_rng(args.seed + 200))
     X, Y = make_set(args.examples, train, rirs_train, args.seed, "mix train", args.workers)
     model = fit(X, Y, args.epochs, args.seed)
     del X, Y
-    log("thresholds on the validation packages:")
-    thresholds, report = choose_thresholds(
-        model,
-        val,
-        rirs_val,
-        np.random.default_rng(args.seed + 300),
-        args.val_seconds,
-        args.val_fph,
-        log,
-        args.recall_floor,
-    )
+    thresholds, report = _validation_thresholds(model, args, log)
     args.out.mkdir(parents=True, exist_ok=True)
     sed.save_weights(model.state_dict(), args.out / "sed.npz")  # type: ignore[attr-defined]
     info = {
