@@ -19,6 +19,7 @@ from behaviours.state import (
     CANDIDATE,
     HEARD,
     OUTCOME,
+    POSE_KEYS,
     REPORT,
     SEARCH,
     SENSORS_ALIVE,
@@ -471,9 +472,10 @@ class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
     skill = NAVIGATE
 
     def __init__(self, policy: ConfirmationPolicy, name: str = "Go to the next view") -> None:
-        super().__init__(name, reads=(SENSORS_POSE,), writes=(CANDIDATE,))
+        super().__init__(name, reads=POSE_KEYS, writes=(CANDIDATE,))
         self.policy = policy
         self._context: TreeContext | None = None
+        self._stand: tuple[float, float] | None = None
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
@@ -482,7 +484,7 @@ class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
     def goal(self) -> NavigateGoal:
         cand: Candidate | None = self.get_or(CANDIDATE)
         assert cand is not None, "Go to the next view needs a candidate"
-        pose: Pose = self.get_or(SENSORS_POSE) or cand.last_pose or cand.view.pose
+        pose: Pose = self.pose_now() or cand.last_pose or cand.view.pose
         here = (pose.x, pose.y)
         floor = self._context.floor() if self._context is not None else None
         if floor is None:
@@ -497,7 +499,17 @@ class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
             last = replace(ev, looks=max(ev.looks, self.policy.max_looks - 1))
             self.set(CANDIDATE, replace(cand, evidence=last))
             stand = here
+        self._stand = stand if stand != here else None
         return NavigateGoal(target=stand, max_steps=200)
+
+    def on_failure(self, result: SkillResult[NavigateResult]) -> Status:
+        # Not reached: the next choice (the tree tries once more) avoids that standpoint.
+        cand: Candidate | None = self.get_or(CANDIDATE)
+        if cand is not None and self._stand is not None:
+            ev = _evidence(cand, self.policy)
+            blocked = replace(ev, blocked=(*ev.blocked, self._stand))
+            self.set(CANDIDATE, replace(cand, evidence=blocked))
+        return super().on_failure(result)
 
 
 class FaceCandidate(SkillAction[ScanGoal, ScanResult]):
@@ -506,12 +518,12 @@ class FaceCandidate(SkillAction[ScanGoal, ScanResult]):
     skill = SCAN
 
     def __init__(self, policy: ConfirmationPolicy, name: str = "Face it") -> None:
-        super().__init__(name, reads=(CANDIDATE, SENSORS_POSE))
+        super().__init__(name, reads=(CANDIDATE, *POSE_KEYS))
         self.policy = policy
 
     def goal(self) -> ScanGoal:
         cand: Candidate | None = self.get_or(CANDIDATE)
-        pose: Pose | None = self.get_or(SENSORS_POSE)
+        pose = self.pose_now()
         assert cand is not None and pose is not None, "Face it needs a candidate and a pose"
         target = _evidence(cand, self.policy).target
         off = wrap(self.policy.facing((pose.x, pose.y), target) - pose.yaw)
@@ -590,7 +602,7 @@ class WorldQuery(RecordBehaviour):
     def __init__(
         self, name: str, reads: tuple[str, ...] = (), writes: tuple[str, ...] = ()
     ) -> None:
-        super().__init__(name, reads=(SENSORS_POSE, *reads), writes=(REPORT, *writes), logs=True)
+        super().__init__(name, reads=(*POSE_KEYS, *reads), writes=(REPORT, *writes), logs=True)
         self.session: zenoh.Session | None = None
         self.keys: Keys | None = None
         self.timeout_s = 5.0
@@ -615,7 +627,7 @@ class WorldQuery(RecordBehaviour):
             )
 
     def robot(self) -> tuple[float, float] | None:
-        pose: Pose | None = self.get_or(SENSORS_POSE)
+        pose = self.pose_now()
         return (pose.x, pose.y) if pose is not None else None
 
     def request(self) -> WorldRequest:
@@ -708,6 +720,8 @@ class InferRoom(WorldQuery):
 
     def use(self, posterior: Posterior) -> Status:
         search: Search = self.get(SEARCH)
+        if search.tracks_views != posterior.tracks_views:
+            search = replace(search, tracks_views=posterior.tracks_views)
         heard: tuple[str, int] | None = self.get_or(HEARD)
         if heard is not None and heard != search.inferred:
             search = replace(search, inferred=heard)
@@ -781,7 +795,7 @@ class ReportView(WorldQuery):
 
     def request(self) -> WorldRequest:
         search: Search = self.get(SEARCH)
-        pose: Pose | None = self.get_or(SENSORS_POSE)
+        pose = self.pose_now()
         assert search.target_room is not None and pose is not None
         obs = Observation(
             kind="viewed",
@@ -801,7 +815,7 @@ class PlanScan(WorldQuery):
         super().__init__(name, writes=(SEARCH,))
 
     def request(self) -> WorldRequest:
-        pose: Pose | None = self.get_or(SENSORS_POSE)
+        pose = self.pose_now()
         return WorldRequest(
             op="scan", robot=self.robot(), yaw=pose.yaw if pose is not None else None
         )

@@ -12,9 +12,19 @@ import py_trees
 from py_trees.common import Access, Status
 
 from behaviours.context import Liveliness, TreeContext
-from behaviours.state import REPORT, TIMELINE, Fault, Outage, Report, Timeline, skill_code_key
+from behaviours.state import (
+    REPORT,
+    SENSORS_POSE,
+    SKILL_POSE,
+    TIMELINE,
+    Fault,
+    Outage,
+    Report,
+    Timeline,
+    skill_code_key,
+)
 from interfaces.action import ActionClient, GoalHandle
-from interfaces.messages import ErrorCode, Message, SkillResult, SkillSpec
+from interfaces.messages import ErrorCode, Message, Pose, SkillResult, SkillSpec
 from interfaces.validation import clip
 
 log = logging.getLogger(__name__)
@@ -67,6 +77,12 @@ class RecordBehaviour(py_trees.behaviour.Behaviour):
 
     def set(self, key: str, value: Any) -> None:
         self.bb.set(key, value)
+
+    def pose_now(self) -> Pose | None:
+        """The robot's pose between goals: the latest skill result's, else the sensors'
+        (the behaviour reads ``POSE_KEYS``)."""
+        pose: Pose | None = self.get_or(SKILL_POSE) or self.get_or(SENSORS_POSE)
+        return pose
 
     def log(self, kind: str, **data: Any) -> None:
         timeline: Timeline = self.bb.get(TIMELINE)
@@ -141,7 +157,7 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
         super().__init__(
             name,
             reads=reads,
-            writes=(*writes, REPORT, skill_code_key(self.skill.name)),
+            writes=(*writes, REPORT, SKILL_POSE, skill_code_key(self.skill.name)),
             logs=logs,
         )
         self.client: ActionClient[G, R] | None = None
@@ -180,6 +196,8 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
             return Status.RUNNING
         self.handle = None
         self.set(skill_code_key(self.skill.name), result.code)
+        done = result.status == "succeeded" and result.data is not None
+        self.set(SKILL_POSE, getattr(result.data, "pose", None) if done else None)
         if result.status == "succeeded" and result.data is not None:
             return self.on_success(result.data)
         return self.on_failure(result)

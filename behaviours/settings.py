@@ -25,7 +25,7 @@ class TreeSettings(Document):
     """A 360° scan looks every this many degrees."""
     listen_every_legs: StrictInt = Field(default=3, ge=1, le=10_000)
     """Listen again every this many legs while searching (periodic alarms, calls for help)."""
-    confirm_mode: Literal["count", "sequential"] = "count"
+    confirm_mode: Literal["count", "sequential"] = "sequential"
     """How a candidate emergency is confirmed, the same for the tree and the benchmark's
     baselines: ``count`` (``confirm_views`` agreeing views in a row, stepping closer or
     turning ``confirm_turn_deg`` between them, a "no" drops it) or ``sequential`` (a

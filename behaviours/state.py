@@ -30,6 +30,10 @@ from world_model.confirmation import Evidence
 
 # /sensors: middleware data, copied once per tick
 SENSORS_POSE = "/sensors/pose"
+# The pose the latest finished skill goal reported (None if it reported none): exact
+# between goals, where the subscription's copy may still be a step behind.
+SKILL_POSE = "/skills/pose"
+POSE_KEYS = (SKILL_POSE, SENSORS_POSE)
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
 SENSORS_ALIVE = "/sensors/alive"
@@ -94,6 +98,8 @@ class Search:
     # The world model told about this incident, by its token's generation: a later one
     # (it restarted, or the tree did) is told again. Not kept on disk.
     world_generation: int = 0
+    # The world model's last answer says it uses the empty looks' views (see ReportView).
+    tracks_views: bool = True
 
     def next_room(self, room: str | None, target: tuple[float, float] | None) -> Search:
         """The same search, aimed at a new room with nothing done there yet."""
@@ -105,6 +111,7 @@ class Search:
             rooms_checked=self.rooms_checked,
             rooms_skipped=self.rooms_skipped,
             world_generation=self.world_generation,
+            tracks_views=self.tracks_views,
         )
 
 

@@ -91,13 +91,13 @@ from behaviours.state import (
     CANDIDATE,
     HEARD,
     OUTCOME,
+    POSE_KEYS,
     REPORT,
     SEARCH,
     SENSORS_ALIVE,
     SENSORS_AUDIO_EVENT,
     SENSORS_GENERATIONS,
     SENSORS_HEALTH,
-    SENSORS_POSE,
     TIMELINE,
     TRIGGER,
     VIEW,
@@ -272,7 +272,15 @@ def _look_and_note(
     note = Sequence(
         "Note an empty view",
         memory=True,
-        children=[Condition("Saw nothing?", saw_nothing, VIEW), ReportView()],
+        children=[
+            Condition(
+                "Saw nothing the world model tracks?",
+                lambda view, search: saw_nothing(view) and search.tracks_views,
+                VIEW,
+                SEARCH,
+            ),
+            ReportView(),
+        ],
     )
     return Sequence(
         name,
@@ -460,7 +468,8 @@ def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.beha
 def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     """The move before a confirming look: ``count`` steps closer while far, else turns a
     little; ``sequential`` drives to the standpoint that tells most and faces the
-    detection (a drive that fails still looks, from where it got to)."""
+    detection (a standpoint not reached is avoided by a second choice; a second drive
+    that fails still looks, from where it got to)."""
     if policy.sequential:
         return Sequence(
             "New viewpoint",
@@ -469,7 +478,11 @@ def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
                 Selector(
                     "Stand where it tells most",
                     memory=True,
-                    children=[GoToNextView(policy), py_trees.behaviours.Success("Look from here")],
+                    children=[
+                        GoToNextView(policy),
+                        GoToNextView(policy, "Go to another view"),
+                        py_trees.behaviours.Success("Look from here"),
+                    ],
                 ),
                 Selector(
                     "Face it",
@@ -477,8 +490,10 @@ def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
                     children=[
                         Condition(
                             "Facing it?",
-                            lambda p, c: facing_candidate(p, c, policy, policy.turn_deg),
-                            SENSORS_POSE,
+                            lambda done, p, c: facing_candidate(
+                                done or p, c, policy, policy.turn_deg
+                            ),
+                            *POSE_KEYS,
                             CANDIDATE,
                         ),
                         FaceCandidate(policy),

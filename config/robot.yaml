@@ -16,7 +16,7 @@ tree:
   leg_steps: 12           # steps driven between looks (verification while moving)
   scan_leg_deg: 45.0      # a 360° scan looks every this many degrees
   listen_every_legs: 3    # listen again while searching (alarms, calls for help)
-  confirm_mode: count     # count (agreeing views in a row) | sequential (a sequential test)
+  confirm_mode: sequential  # sequential (a sequential test, measured best) | count (agreeing views in a row)
   confirm_views: 4        # count: agreeing positive views, from different viewpoints, before alerting
   confirm_turn_deg: 15.0
   navigate_retries: 2     # back off and replan this often before skipping a room

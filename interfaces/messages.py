@@ -531,6 +531,9 @@ class Posterior(Message):
     target: Point | None = None
     # op "scan": degrees the scan there should turn left (None: a full turn).
     scan_deg: float | None = Field(default=None, ge=0, le=360)
+    # Whether the world model uses the looks' views (glimpses, partial scans): when not,
+    # the tree need not tell it what each empty look had in view.
+    tracks_views: bool = True
 
 
 AlertKind = Literal["emergency", "could_not_verify"]

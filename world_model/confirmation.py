@@ -86,6 +86,8 @@ class Evidence:
     yes_views: tuple[tuple[float, float], ...]
     looks: int = 1
     views: tuple[tuple[float, float], ...] = ()
+    # Standpoints a drive could not reach (a tighter planner than the map's free test).
+    blocked: tuple[tuple[float, float], ...] = ()
 
     @property
     def p_real(self) -> float:
@@ -97,9 +99,13 @@ def _viewpoint(robot: tuple[float, float], target: tuple[float, float]) -> tuple
     return math.atan2(dy, dx), math.hypot(dx, dy)
 
 
+# A standpoint this near one a drive could not reach is taken as unreachable too.
+BLOCKED_NEAR_M = 0.3
+
+
 @dataclass(frozen=True)
 class ConfirmationPolicy:
-    mode: str = "count"  # "count" | "sequential"
+    mode: str = "sequential"  # "sequential" | "count"
     views: int = 4  # count: agreeing views, the first included; 1 = report the first "yes"
     approach_when_beyond_m: float = 1.5  # count: step closer while farther than this from it
     approach_step_m: float = 0.6  # count: at most this much closer per confirming move ...
@@ -259,6 +265,8 @@ class ConfirmationPolicy:
             # about one view is not two independent answers.
             if not self.fresh(ev, (x, y), ev.views) or not grid.is_free(x, y, radius):
                 continue
+            if any(math.dist((x, y), b) < BLOCKED_NEAR_M for b in ev.blocked):
+                continue
             # A line of sight: the map's obstacles include furniture the camera sees over
             # and what the detection lies on, so the last metre may cross them in its room.
             short = min(dist, 1.0 if grid.room_at(x, y) == room else 0.3)
@@ -281,7 +289,7 @@ class ConfirmationPolicy:
         return math.atan2(target[1] - robot[1], target[0] - robot[0])
 
 
-FIRST_YES = ConfirmationPolicy(views=1)
+FIRST_YES = ConfirmationPolicy(mode="count", views=1)
 SEQUENTIAL = ConfirmationPolicy(mode="sequential")
 
 

@@ -146,6 +146,7 @@ class WorldModelService:
             mode=self.mode,
             target=target,
             scan_deg=scan_deg,
+            tracks_views=inf.options.tracks_views,
         )
 
     def _on_pose(self, pose: Pose) -> None:

@@ -350,7 +350,9 @@ def _generate(
         raise ValueError(f"--generate: expected at least 1 episode, got {n}")
     paths = generate_homes(max(1, n // 32), seed, out / "homes")
     scenes = [(p.relative_to(out).as_posix(), load_scene(p)) for p in paths]
-    episodes = generate_episodes(scenes, n, seed, sigma=sigma, periodic_falls=periodic_falls)
+    episodes = generate_episodes(
+        scenes, n, seed, sigma=sigma, periodic_falls=periodic_falls, progress=True
+    )
     target = out / GENERATED_FILE
     save_episodes(episodes, target)
     return target
@@ -464,7 +466,9 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
-    policy = ConfirmationPolicy(mode=args.confirm_mode or "count", views=args.confirm_views)
+    policy = ConfirmationPolicy(
+        mode=args.confirm_mode or ConfirmationPolicy.mode, views=args.confirm_views
+    )
     if hasattr(cfg, "tree"):
         # One policy for every agent: the tree's, which the baselines then use too.
         mode = {"confirm_mode": args.confirm_mode} if args.confirm_mode else {}

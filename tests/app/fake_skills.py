@@ -31,6 +31,7 @@ from interfaces.messages import (
     SCAN,
     VERIFY,
     AudioEvent,
+    BackendInfo,
     EmergencyClass,
     Message,
     Outcome,
@@ -42,6 +43,7 @@ from interfaces.messages import (
 )
 from interfaces.session import JSON, ZenohSettings, on_zenoh_thread, open_session, payload_bytes
 from robot_app.runner import TreeRunner
+from world_model.maps import GridMap, encode_grid
 
 Reply = dict[str, Any] | SkillFailure
 
@@ -51,6 +53,7 @@ SETTINGS = TreeSettings(
     leg_steps=10,
     scan_leg_deg=180.0,  # two slices per room: short scripts
     listen_every_legs=1,
+    confirm_mode="count",  # two agreeing views: short scripts (sequential has its tests)
     confirm_views=2,
 )
 
@@ -203,6 +206,8 @@ class ScriptedWorld:
     silent: bool = False
     # The answer to a "scan" request: how far to turn (None: a full turn).
     scan_deg: float | None = None
+    # Whether it says it uses the empty looks' views (glimpses, partial scans).
+    tracks_views: bool = True
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
@@ -243,6 +248,7 @@ class ScriptedWorld:
                 t=time.time(),
                 target=self.targets.get(best) if best is not None else None,
                 scan_deg=self.scan_deg if req.op == "scan" else None,
+                tracks_views=self.tracks_views,
             )
         query.reply(query.key_expr, post.encode(), encoding=JSON)
 
@@ -282,10 +288,32 @@ class Rig:
         targets: dict[str, tuple[float, float] | None] | None = None,
         settings: TreeSettings = SETTINGS,
         state_dir: Any = None,
+        floor: GridMap | None = None,
     ) -> None:
         py_trees.blackboard.Blackboard.clear()
         self.session = open_session(ZenohSettings())
         self.keys = Keys()
+        # The backend's body and map, for the confirming moves that choose where to stand.
+        self._info: zenoh.Queryable[None] | None = None
+        if floor is not None:
+            info = BackendInfo(
+                kind="sim",
+                robot_radius=0.25,
+                turn_deg=15.0,
+                forward_m=0.15,
+                hfov_deg=90.0,
+                step_budget=500,
+                room_types=list(floor.room_ids),
+                episode_id="rig",
+                **encode_grid(floor),  # type: ignore[arg-type]
+            ).encode()
+
+            def answer(query: zenoh.Query) -> None:
+                query.reply(query.key_expr, info, encoding=JSON)
+
+            self._info = self.session.declare_queryable(
+                self.keys.backend_info, on_zenoh_thread(answer)
+            )
         self.skills = ScriptedSkills(self.session, self.keys)
         self.world = ScriptedWorld(
             self.session,
@@ -333,4 +361,6 @@ class Rig:
         self.context.close()
         self.skills.close()
         self.world.close()
+        if self._info is not None:
+            self._info.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]

@@ -6,8 +6,10 @@ Each opens an incident with a scripted sound, then asserts what the tree did
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 
+import numpy as np
 import py_trees
 import pytest
 import zenoh
@@ -17,6 +19,8 @@ from interfaces.action import SkillFailure
 from interfaces.messages import ErrorCode, TreeSnapshot, decode
 from interfaces.session import on_zenoh_thread, payload_bytes
 from tests.app.fake_skills import NOTHING, SETTINGS, Rig, seen, sound
+from world_model.confirmation import BLOCKED_NEAR_M
+from world_model.maps import GridMap
 
 
 @pytest.fixture
@@ -223,6 +227,18 @@ def test_a_partial_scan_turns_only_as_far_as_the_world_model_says(rigs: list[Rig
     assert all(v.position == (0.0, 0.0) and v.yaw == 0.0 for v in viewed)
 
 
+def test_empty_looks_are_not_reported_to_a_world_model_that_does_not_use_them(
+    rigs: list[Rig],
+) -> None:
+    # A round trip per empty look is wasted when no search option tracks views.
+    rig = rig_for(rigs, ["kitchen", "office"])
+    rig.world.tracks_views = False
+    open_incident(rig)
+    assert rig.outcome().outcome == "all_clear"
+    assert rig.world.observations("room_checked") == ["kitchen", "office"]
+    assert rig.world.observations("viewed") == []
+
+
 def test_new_audio_while_searching_re_infers_the_target(rigs: list[Rig]) -> None:
     rig = rig_for(rigs, ["kitchen", "office"])
     rig.world.after_audio = {7: ["office", "kitchen"]}
@@ -312,3 +328,24 @@ def test_sequential_confirmation_rejects_on_good_view_noes(rigs: list[Rig]) -> N
     assert rig.outcome().outcome == "all_clear"
     assert "candidate_rejected" in rig.kinds()
     assert rig.skills.goals("alert") == []
+
+
+def test_a_standpoint_the_drive_cannot_reach_is_replaced_by_another(rigs: list[Rig]) -> None:
+    settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
+    # An open 10 m square around the robot (the origin) and the detection at (3, 0).
+    occupied = np.zeros((200, 200), dtype=bool)
+    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
+    floor = GridMap((-5.0, -5.0), 0.05, occupied, np.zeros((200, 200), dtype=np.int32), ("office",))
+    rig = rig_for(rigs, ["office"], settings=settings, floor=floor)
+    drive = {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}
+    # The room drive arrives; the first confirming drive cannot plan; the next one does.
+    rig.skills.script["navigate"] = [drive, SkillFailure(ErrorCode.PLAN_FAILED, "no plan"), drive]
+    rig.skills.script["verify"] = [
+        _at(seen("fall"), 0.0, 0.0, 0.0),
+        _at(seen("fall"), 3.0, 2.0, -1.5708),
+    ]
+    open_incident(rig)
+    assert rig.outcome().outcome == "alert"
+    stands = [g.params["target"] for g in rig.skills.goals("navigate") if g.params["room"] is None]
+    assert len(stands) == 2
+    assert math.dist(stands[0], stands[1]) >= BLOCKED_NEAR_M

@@ -14,6 +14,7 @@ from sim_backend.episode import Episode
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene, load_scene
 from sim_backend.world import SimSettings, SimWorld
+from world_model.confirmation import ConfirmationPolicy
 from world_model.maps import GridMap
 
 
@@ -92,14 +93,19 @@ def test_random_is_a_random_policy_over_the_actions(home: tuple[Scene, GridMap])
     assert len(world.actions) == world.steps
 
 
-def test_reports_only_confirmed_verdicts(home: tuple[Scene, GridMap]) -> None:
+@pytest.mark.parametrize(("mode", "least"), [("sequential", 2), ("count", 4)])
+def test_reports_only_confirmed_verdicts(
+    home: tuple[Scene, GridMap], mode: str, least: int
+) -> None:
     scene, grid = home
+    settings = BaselineSettings(policy=ConfirmationPolicy(mode=mode))
     for ep in _episodes():
-        r, w = run_baseline("df", scene, ep, grid=grid)
-        # A report needs the policy's agreeing verdicts (four by default).
+        r, w = run_baseline("df", scene, ep, grid=grid, settings=settings)
+        # A report needs the policy's verdicts: two agreeing independent views for the
+        # sequential test (the default), four agreeing views in a row for the count.
         assert r.reported == (r.outcome == "alert")
         if r.reported:
-            assert len(w.reported) >= 4
+            assert len(w.reported) >= least
 
 
 def test_unknown_agent_is_refused(home: tuple[Scene, GridMap]) -> None:

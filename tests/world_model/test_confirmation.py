@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -11,6 +11,7 @@ import pytest
 from sim_backend.world import SimSettings, VerifierModel
 from world_model.confirmation import (
     ACCEPT,
+    BLOCKED_NEAR_M,
     LOOK_AGAIN,
     REJECT,
     SEQUENTIAL,
@@ -116,8 +117,21 @@ def test_no_fresh_standpoint_means_no_next_view() -> None:
     assert p.next_view(ev, (4.0, 5.2, 0.0), grid, 0.25) is None
 
 
+def test_a_standpoint_a_drive_could_not_reach_is_not_chosen_again() -> None:
+    p, grid = SEQUENTIAL, _open_floor()
+    ev = p.start((2.0, 5.0), (6.0, 5.0))
+    robot = (2.0, 5.0, 0.0)
+    first = p.next_view(ev, robot, grid, 0.25)
+    assert first is not None
+    again = p.next_view(replace(ev, blocked=(first,)), robot, grid, 0.25)
+    # Another standpoint, still a good view of the detection, none near the one not reached.
+    assert again is not None and math.dist(again, first) >= BLOCKED_NEAR_M
+    assert math.dist(again, (6.0, 5.0)) <= p.rates.good_distance + 0.5
+
+
 def test_the_count_mode_is_unchanged_and_modes_are_checked() -> None:
-    p = ConfirmationPolicy()
+    assert ConfirmationPolicy().sequential  # the default, for the tree and every baseline
+    p = ConfirmationPolicy(mode="count")
     assert p.mode == "count" and not p.sequential and p.views == 4
     assert p.confirmed(4) and not p.confirmed(3)
     with pytest.raises(ValueError, match="mode"):
