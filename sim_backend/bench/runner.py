@@ -121,8 +121,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--confirm-views",
         type=int,
-        default=ConfirmationPolicy().views,
-        help="agreeing views before an alert, for every agent (1 = the first 'yes'; default 4)",
+        default=None,
+        help="agreeing views before an alert, for every agent (1 = the first 'yes'; default "
+        "4); implies --confirm-mode count",
     )
     parser.add_argument(
         "--confirm-mode",
@@ -466,15 +467,26 @@ def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> 
         print(f"home-emergency: error: {exc}", file=sys.stderr)
         return 2
     cfg = _with_preset(cfg, args.inference)
+    # A number of agreeing views is the count rule's: asking for one means that rule.
+    confirm_mode = args.confirm_mode or ("count" if args.confirm_views is not None else None)
+    if confirm_mode == "sequential" and args.confirm_views is not None:
+        print(
+            "home-emergency: error: --confirm-views: applies to --confirm-mode count only "
+            "(the sequential test decides how many views it needs)",
+            file=sys.stderr,
+        )
+        return 2
     policy = ConfirmationPolicy(
-        mode=args.confirm_mode or ConfirmationPolicy.mode, views=args.confirm_views
+        mode=confirm_mode or ConfirmationPolicy.mode,
+        views=args.confirm_views or ConfirmationPolicy.views,
     )
     if hasattr(cfg, "tree"):
         # One policy for every agent: the tree's, which the baselines then use too.
-        mode = {"confirm_mode": args.confirm_mode} if args.confirm_mode else {}
+        mode = {"confirm_mode": confirm_mode} if confirm_mode else {}
+        views = {"confirm_views": args.confirm_views} if args.confirm_views is not None else {}
         tree = validate(
             type(cfg.tree),
-            {**cfg.tree.model_dump(), "confirm_views": policy.views, **mode},
+            {**cfg.tree.model_dump(), **views, **mode},
             "--confirm-views",
         )
         cfg = cfg.model_copy(update={"tree": tree})

@@ -168,6 +168,25 @@ def test_bad_episode_file_names_the_line_and_field(
     assert rc == 2 and "cannot read" in capsys.readouterr().err
 
 
+def test_a_number_of_views_means_the_count_rule(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = load_config(None)
+    assert cfg.tree.confirm_mode == "sequential"  # the shipped default, for every agent
+    out = tmp_path / "c1"
+    assert bench.main(_args(out, generate=1, agents="oracle", workers=1, limit=2), cfg) == 0
+    run = json.loads((out / "results.json").read_text(encoding="utf-8"))["_run"]
+    assert run["confirm_mode"] == "sequential"
+    args = _args(out, episodes=out / "benchmark_episodes.jsonl", agents="oracle", workers=1)
+    args.confirm_views, args.limit, args.out = 1, 2, tmp_path / "first-yes"
+    assert bench.main(args, cfg) == 0
+    run = json.loads((tmp_path / "first-yes" / "results.json").read_text(encoding="utf-8"))
+    assert (run["_run"]["confirm_mode"], run["_run"]["confirm_views"]) == ("count", 1)
+    args.confirm_mode, args.out = "sequential", tmp_path / "both"
+    assert bench.main(args, cfg) == 2
+    assert "--confirm-views: applies to --confirm-mode count only" in capsys.readouterr().err
+
+
 def test_unknown_agent_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = bench.main(_args(tmp_path / "o", generate=1, agents="df,a2c"), load_config(None))
     assert rc == 2 and "--agents" in capsys.readouterr().err
