@@ -19,6 +19,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from interfaces.messages import EmergencyClass
 from sim_backend import camera
@@ -489,4 +490,111 @@ def breakdown_table(results: Sequence[EpisodeResult]) -> str:
             else:
                 cells += [str(row[c]) for c, _ in MISS_CAUSES]
             lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# --- the headline ratios against a baseline and the oracle -------------------------------
+
+# (label, class, measure, against, target, "ge"/"le"): ``ours`` over ``df`` for AG SR and
+# EDFNR (the research: falls 0.75/0.57 and 0.20/0.53, fires 0.86/0.72 and 0.31/0.47),
+# its EDFPR, and its AG SPL over the oracle's.
+TARGETS: tuple[tuple[str, str, str, str, float, str], ...] = (
+    ("falls AG SR ÷ df", "falls", "sr", "base", 1.35, "ge"),
+    ("falls EDFNR ÷ df", "falls", "edfnr", "base", 0.35, "le"),
+    ("fires AG SR ÷ df", "fires", "sr", "base", 1.20, "ge"),
+    ("fires EDFNR ÷ df", "fires", "edfnr", "base", 0.60, "le"),
+    ("EDFPR", "all", "edfpr", "", 0.03, "le"),
+    ("falls AG SPL ÷ oracle SPL", "falls", "spl", "oracle", 0.70, "ge"),
+    ("fires AG SPL ÷ oracle SPL", "fires", "spl", "oracle", 0.70, "ge"),
+)
+
+
+def _measure(kind: str, rows: NDArray[np.float64], pos: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """One measure per bootstrap row: ``rows`` (resamples × episodes) of per-episode values."""
+    if kind in ("sr", "spl"):
+        out: NDArray[np.float64] = rows.mean(axis=1)
+        return out
+    # edfnr counts misses over positives, edfpr reports over negatives.
+    mask = pos if kind == "edfnr" else ~pos
+    n = mask.sum(axis=1)
+    return np.where(n > 0, (rows * mask).sum(axis=1) / np.maximum(n, 1), np.nan)
+
+
+def _per_episode(r: EpisodeResult, kind: str) -> float:
+    if kind == "sr":
+        return float(r.success)
+    if kind == "spl":
+        return r.spl
+    if kind == "edfnr":
+        return float(r.positive and not r.detected)
+    return float(not r.positive and r.reported)
+
+
+def targets_table(
+    results: Sequence[EpisodeResult],
+    agent: str = "ours",
+    base: str = "df",
+    oracle: str = "oracle",
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> str:
+    """The headline measures of ``agent`` against ``base`` and ``oracle`` on the episodes
+    all three ran, each with a 95 % interval from a paired bootstrap over episodes
+    (resampled within each class, the same draw for every agent), and its target."""
+    by: dict[str, dict[str, EpisodeResult]] = {}
+    for r in results:
+        by.setdefault(r.agent, {})[r.episode_id] = r
+    for name in (agent, base, oracle):
+        if name not in by:
+            raise ValueError(f"no results for agent {name!r} (have: {', '.join(sorted(by))})")
+    common = sorted(set(by[agent]) & set(by[base]) & set(by[oracle]))
+    if not common:
+        raise ValueError(f"no episodes that {agent}, {base} and {oracle} all ran")
+    rng = np.random.default_rng(seed)
+    draws: dict[str, NDArray[np.int64]] = {}
+    ids: dict[str, list[str]] = {}
+    for cls in ("falls", "fires"):
+        ids[cls] = [e for e in common if _CLASS_NAMES.get(by[agent][e].emergency_class) == cls]
+        draws[cls] = rng.integers(0, len(ids[cls]), size=(n_boot, len(ids[cls])))
+    # "all": both classes' draws side by side, so each keeps its own size.
+    ids["all"] = ids["falls"] + ids["fires"]
+    draws["all"] = np.hstack([draws["falls"], draws["fires"] + len(ids["falls"])])
+
+    def values(name: str, cls: str, kind: str) -> tuple[float, NDArray[np.float64]]:
+        rs = [by[name][e] for e in ids[cls]]
+        v = np.array([_per_episode(r, kind) for r in rs])
+        pos = np.array([r.positive for r in rs])
+        whole = float(_measure(kind, v[None, :], pos[None, :])[0])
+        return whole, _measure(kind, v[draws[cls]], pos[draws[cls]])
+
+    lines = [
+        f"| measure | {agent} | against | ratio [95 % interval] | target | met |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, cls, kind, against, target, sense in TARGETS:
+        if not ids[cls]:
+            continue
+        mine, mine_b = values(agent, cls, kind)
+        if against:
+            other = base if against == "base" else oracle
+            theirs, theirs_b = values(other, cls, kind)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                value = mine / theirs if theirs else math.nan
+                boot = mine_b / theirs_b
+            vs = f"{other} {theirs:.3f}"
+        else:
+            value, boot, vs = mine, mine_b, "–"
+        lo, hi = np.nanpercentile(boot, [2.5, 97.5])
+        met = value >= target if sense == "ge" else value <= target
+        sign = "≥" if sense == "ge" else "≤"
+        lines.append(
+            f"| {label} | {mine:.3f} | {vs} | {value:.2f} [{lo:.2f}, {hi:.2f}] | "
+            f"{sign} {target:.2f} | {'yes' if met else 'no'} |"
+        )
+    n = {c: len(ids[c]) for c in ("falls", "fires")}
+    lines.append("")
+    lines.append(
+        f"{n['falls']} falls and {n['fires']} fires episodes that {agent}, {base} and {oracle} "
+        f"all ran; {n_boot} paired bootstrap draws."
+    )
     return "\n".join(lines)

@@ -45,6 +45,7 @@ from sim_backend.metrics import (
     breakdown_table,
     nearest_view,
     result_from_world,
+    targets_table,
 )
 from sim_backend.scene import Scene, SceneError, load_scene
 from sim_backend.world import DIRECTION_MODES, SimSettings
@@ -75,6 +76,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="print why each earlier run's agents missed emergencies (never heard, never in "
         "view, verifier, not confirmed, alert elsewhere) and exit",
+    )
+    src.add_argument(
+        "--targets",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="print ours' headline ratios against df and the oracle, with paired-bootstrap "
+        "95 %% intervals, from earlier runs' results (merged; the same episodes) and exit",
     )
     src.add_argument(
         "--generate",
@@ -415,7 +424,26 @@ def breakdown_report(dirs: Sequence[Path]) -> str:
     return "\n".join(parts)
 
 
+def targets_report(dirs: Sequence[Path]) -> str:
+    """``ours`` against ``df`` and the oracle over the run directories' results, merged
+    (a later directory's record of the same pair wins)."""
+    merged: dict[tuple[str, str], EpisodeResult] = {}
+    for d in dirs:
+        path = d / "episodes.jsonl"
+        if not path.exists():
+            raise ValueError(f"{path}: no such results file")
+        merged.update({(r.agent, r.episode_id): r for r in read_results(path)})
+    return targets_table(list(merged.values()))
+
+
 def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> int:
+    if getattr(args, "targets", None):
+        try:
+            print(targets_report(args.targets))
+        except ValueError as exc:
+            print(f"home-emergency: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     if getattr(args, "breakdown", None):
         try:
             print(breakdown_report(args.breakdown))

@@ -185,6 +185,10 @@ def test_a_number_of_views_means_the_count_rule(
     args.confirm_mode, args.out = "sequential", tmp_path / "both"
     assert bench.main(args, cfg) == 2
     assert "--confirm-views: applies to --confirm-mode count only" in capsys.readouterr().err
+    # The headline ratios need ours, df and the oracle on the same episodes.
+    targets = argparse.Namespace(targets=[out, tmp_path / "first-yes"])
+    assert bench.main(targets, cfg) == 2
+    assert "no results for agent 'ours'" in capsys.readouterr().err
 
 
 def test_unknown_agent_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

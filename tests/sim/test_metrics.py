@@ -17,6 +17,7 @@ from sim_backend.metrics import (
     result_from_world,
     shortest_view_path,
     spl,
+    targets_table,
     wilson,
 )
 from sim_backend.raster import rasterize
@@ -272,3 +273,39 @@ def test_the_world_records_when_the_verifier_first_saw_the_source_and_said_yes(
     calls = [w.verify().emergency for _ in range(5)]
     assert w.looked_step == 1
     assert any(calls) and w.yes_step == 1
+
+
+def _as(agent: str, eid: str, r: EpisodeResult) -> EpisodeResult:
+    return replace(r, agent=agent, episode_id=eid)
+
+
+def test_targets_table_gives_the_ratios_with_paired_intervals() -> None:
+    results = []
+    for cls in ("fall", "fire"):
+        for i in range(40):
+            eid, positive = f"{cls}-{i}", i % 2 == 0
+            # ours reaches 32 of 40 (0.8), df 20 (0.5); ours misses 2 of 20 positives, df 10.
+            results.append(
+                _as("ours", eid, _result(cls, positive, i < 32, positive and i >= 4, 0.6))
+            )
+            results.append(
+                _as("df", eid, _result(cls, positive, i < 20, positive and i >= 20, 0.4))
+            )
+            results.append(_as("oracle", eid, _result(cls, positive, True, positive, 1.0)))
+    table = targets_table(results, n_boot=500)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()}
+    sr = rows["falls AG SR ÷ df"].split(" | ")
+    assert sr[1] == "0.800" and sr[2] == "df 0.500" and sr[3].startswith("1.60 [")
+    lo, hi = (float(x) for x in sr[3][6:-1].split(", "))
+    assert lo < 1.6 < hi and sr[5].strip(" |") == "yes"
+    fnr = rows["fires EDFNR ÷ df"].split(" | ")
+    assert fnr[3].startswith("0.20 [") and fnr[5].strip(" |") == "yes"
+    spl = rows["falls AG SPL ÷ oracle SPL"].split(" | ")
+    assert spl[3].startswith("0.60 [") and spl[5].strip(" |") == "no"
+    assert "40 falls and 40 fires episodes" in table
+
+
+def test_targets_table_names_a_missing_agent() -> None:
+    only = [_as("ours", "e1", _result("fall", True, True, True))]
+    with pytest.raises(ValueError, match="no results for agent 'df'"):
+        targets_table(only)
