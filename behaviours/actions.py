@@ -500,7 +500,7 @@ class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
             self.set(CANDIDATE, replace(cand, evidence=last))
             stand = here
         self._stand = stand if stand != here else None
-        return NavigateGoal(target=stand, max_steps=200)
+        return NavigateGoal(target=stand, max_steps=200, tolerance=self.policy.stand_tolerance_m)
 
     def on_failure(self, result: SkillResult[NavigateResult]) -> Status:
         # Not reached: the next choice (the tree tries once more) avoids that standpoint.

@@ -735,6 +735,8 @@ class NavigateGoal(Message):
     target: Point  # metres, map frame
     room: Name | None = None  # the room the target is in (for logs)
     max_steps: Annotated[int, Field(ge=1, le=100_000)] = 10_000  # one leg
+    # Arrive within this of ``target`` (None: the skill's own tolerance).
+    tolerance: Annotated[float, Field(gt=0.0, le=10.0)] | None = None
 
 
 class NavigateResult(Message):

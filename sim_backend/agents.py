@@ -213,7 +213,7 @@ class _Body:
                 # Verify only at the standpoint: the test judges the views it chose.
                 moving, self.verify_while_moving = self.verify_while_moving, False
                 try:
-                    self.drive(self.field_to(*stand), tolerance=0.1)
+                    self.drive(self.field_to(*stand), tolerance=p.stand_tolerance_m)
                 finally:
                     self.verify_while_moving = moving
             self.face(p.facing((self.w.x, self.w.y), target))

@@ -85,6 +85,7 @@ class NavigateSkill:
         planner = self._planner()
         target = goal.target
         max_steps = goal.max_steps
+        tolerance = goal.tolerance or self.tolerance
         pose = self.backend.pose()
         turn = math.radians(info.turn_deg)
         steps = 0
@@ -93,11 +94,13 @@ class NavigateSkill:
             planner, pose, target, replans
         )
         if self.follower is not None:
-            return self._follow(planner, info.forward_m, pose, target, waypoints, max_steps, ctx)
+            return self._follow(
+                planner, info.forward_m, pose, target, waypoints, max_steps, ctx, tolerance
+            )
         k = 1
         while True:
             ctx.check()
-            if math.dist((pose.x, pose.y), target) <= self.tolerance or k >= len(waypoints):
+            if math.dist((pose.x, pose.y), target) <= tolerance or k >= len(waypoints):
                 return NavigateResult(arrived=True, steps=steps, pose=pose, replans=replans)
             if steps >= max_steps:
                 return NavigateResult(arrived=False, steps=steps, pose=pose, replans=replans)
@@ -155,6 +158,7 @@ class NavigateSkill:
         waypoints: list[tuple[float, float]],
         max_steps: int,
         ctx: GoalContext,
+        tolerance: float,
     ) -> NavigateResult:
         """Drive the path with the continuous base; a leg is ``max_steps`` forward steps long.
 
@@ -188,7 +192,7 @@ class NavigateSkill:
                 continue
             driven += res.distance
             pose = self.backend.pose()
-            arrived = res.arrived or math.dist((pose.x, pose.y), target) <= self.tolerance
+            arrived = res.arrived or math.dist((pose.x, pose.y), target) <= tolerance
             return NavigateResult(
                 arrived=arrived,
                 steps=max(1, int(round(driven / forward_m))),

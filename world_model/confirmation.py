@@ -118,6 +118,9 @@ class ConfirmationPolicy:
     prior_odds: float = 1.0
     max_looks: int = 6
     closest_m: float = 0.8  # sequential: never stand nearer the detection than this
+    # sequential: reach a standpoint to within this: a look from short of it may not
+    # be the fresh view it was chosen for (the freshness margins are 0.2 m).
+    stand_tolerance_m: float = 0.1
     rates: VerifierRates = field(default_factory=VerifierRates)
 
     def __post_init__(self) -> None:

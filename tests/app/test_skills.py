@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import sys
 import threading
 import time
@@ -355,5 +356,29 @@ def test_navigate_squeezes_through_a_gap_the_clearance_margin_rules_out(
                 break
         assert r.data is not None and r.data.arrived
         assert world.collisions == 0 and world.grid.room_at(world.x, world.y) == "office"
+    finally:
+        stack.close()
+
+
+def test_navigate_arrives_as_close_as_the_goal_asks(example_scene: Scene) -> None:
+    """A confirming standpoint asks for 0.1 m: a look from 0.3 m short of it may not be
+    the fresh view it was chosen for."""
+    from robot_app.config import load_config
+    from robot_app.launch import start_skills
+
+    stack = new_stack()
+    try:
+        world = start_backend(stack, example_scene, demo_episode())
+        start_skills(stack, load_config())
+        c = ActionClient(stack.session, stack.keys, NAVIGATE)
+        assert c.wait_for_server(2.0)
+        ends = []
+        for tolerance in (None, 0.1):
+            target = (2.5, 1.5) if tolerance is None else (1.5, 1.5)
+            r = c.wait(c.send(NavigateGoal(target=target, tolerance=tolerance), 20.0))
+            assert r.status == "succeeded" and r.data is not None and r.data.arrived, r
+            ends.append(math.dist((world.x, world.y), target))
+        assert ends[1] <= 0.1 + 1e-6 and world.collisions == 0
+        assert ends[0] <= 0.3 + 1e-6  # the skill's own tolerance
     finally:
         stack.close()
