@@ -146,7 +146,8 @@ def roles(keys: Keys) -> dict[str, Role]:
                 k.base_safety,
                 k.camera,
             ),
-            serve=tuple(k.skill_goal(s) for s in ROBOT_SKILLS),
+            # backend/info: the robot composition's skills serve the home's map.
+            serve=(*(k.skill_goal(s) for s in ROBOT_SKILLS), k.backend_info),
             query=(*backend_queryables, k.base_info),
             tokens=tuple(k.alive(s) for s in ROBOT_SKILLS),
             watch=(k.client_alive_all, k.alive_all),
@@ -195,7 +196,8 @@ def roles(keys: Keys) -> dict[str, Role]:
                 k.health_all,
                 k.pose,
             ),
-            query=(*(k.skill_goal(s) for s in all_skills), k.world_query),
+            # backend/info: the floor map the sequential confirmation picks standpoints on.
+            query=(*(k.skill_goal(s) for s in all_skills), k.world_query, k.backend_info),
             tokens=(k.alive("tree"), k.client_alive_all),
             watch=(k.alive_all,),
         ),

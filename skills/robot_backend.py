@@ -37,7 +37,14 @@ from interfaces.messages import (
     StepReply,
     decode,
 )
-from interfaces.session import JSON, DropCounter, attachment_bytes, payload_bytes, undeclare
+from interfaces.session import (
+    JSON,
+    DropCounter,
+    attachment_bytes,
+    declare_queryable,
+    payload_bytes,
+    undeclare,
+)
 from skills.path_follower import FollowerSettings, PathFollower
 
 # A robot has no step budget; the research's step counter is kept for reporting only.
@@ -80,6 +87,9 @@ class RobotBackend:
         self._pose_pub = session.declare_publisher(keys.pose, encoding=JSON)
         self._pose_at = 0.0
         base.listeners.append(self._on_odom)
+        # The home's map and the body on ``backend/info``, as the simulator serves them:
+        # the tree picks its confirming standpoints on it, a monitor draws the plan.
+        self._info_q = declare_queryable(session, keys.backend_info, self._on_info)
 
     def _on_odom(self, odom: Odometry) -> None:
         now = time.monotonic()
@@ -178,7 +188,14 @@ class RobotBackend:
     def close(self) -> None:
         if self._on_odom in self.base.listeners:
             self.base.listeners.remove(self._on_odom)
-        undeclare(self._sub, self._pose_pub)
+        undeclare(self._sub, self._pose_pub, self._info_q)
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        try:
+            info = self.info()
+        except BackendError as exc:
+            raise RuntimeError(f"no backend info yet: {exc}") from exc  # an error reply
+        query.reply(query.key_expr, info.encode(), encoding=JSON)
 
 
 def _hour_now() -> float:
