@@ -436,21 +436,21 @@ def targets_report(dirs: Sequence[Path]) -> str:
     return targets_table(list(merged.values()))
 
 
+def _print_report(report: Callable[[Sequence[Path]], str], dirs: Sequence[Path]) -> int:
+    """Print a report on earlier runs; a bad directory is a user error (status 2)."""
+    try:
+        print(report(dirs))
+    except ValueError as exc:
+        print(f"home-emergency: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(args: argparse.Namespace, cfg: Any, ours: OursRunner | None = None) -> int:
     if getattr(args, "targets", None):
-        try:
-            print(targets_report(args.targets))
-        except ValueError as exc:
-            print(f"home-emergency: error: {exc}", file=sys.stderr)
-            return 2
-        return 0
+        return _print_report(targets_report, args.targets)
     if getattr(args, "breakdown", None):
-        try:
-            print(breakdown_report(args.breakdown))
-        except ValueError as exc:
-            print(f"home-emergency: error: {exc}", file=sys.stderr)
-            return 2
-        return 0
+        return _print_report(breakdown_report, args.breakdown)
     if args.compare:
         try:
             print(compare_table(args.compare))
