@@ -21,6 +21,7 @@ from behaviours.state import (
     Outage,
     Report,
     Timeline,
+    latest_pose,
     skill_code_key,
 )
 from interfaces.action import ActionClient, GoalHandle
@@ -81,8 +82,7 @@ class RecordBehaviour(py_trees.behaviour.Behaviour):
     def pose_now(self) -> Pose | None:
         """The robot's pose between goals: the latest skill result's, else the sensors'
         (the behaviour reads ``POSE_KEYS``)."""
-        pose: Pose | None = self.get_or(SKILL_POSE) or self.get_or(SENSORS_POSE)
-        return pose
+        return latest_pose(self.get_or(SKILL_POSE), self.get_or(SENSORS_POSE))
 
     def log(self, kind: str, **data: Any) -> None:
         timeline: Timeline = self.bb.get(TIMELINE)
@@ -198,7 +198,8 @@ class SkillAction(RecordBehaviour, Generic[G, R]):
         self.set(skill_code_key(self.skill.name), result.code)
         done = result.status == "succeeded" and result.data is not None
         self.set(SKILL_POSE, getattr(result.data, "pose", None) if done else None)
-        if result.status == "succeeded" and result.data is not None:
+        if done:
+            assert result.data is not None
             return self.on_success(result.data)
         return self.on_failure(result)
 

@@ -34,6 +34,13 @@ SENSORS_POSE = "/sensors/pose"
 # between goals, where the subscription's copy may still be a step behind.
 SKILL_POSE = "/skills/pose"
 POSE_KEYS = (SKILL_POSE, SENSORS_POSE)
+
+
+def latest_pose(skill_pose: Pose | None, sensors_pose: Pose | None) -> Pose | None:
+    """The pose between goals, from the records ``POSE_KEYS`` names, in that order."""
+    return skill_pose or sensors_pose
+
+
 SENSORS_AUDIO_EVENT = "/sensors/audio_event"
 SENSORS_HEALTH = "/sensors/health"
 SENSORS_ALIVE = "/sensors/alive"

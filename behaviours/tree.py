@@ -104,6 +104,7 @@ from behaviours.state import (
     Report,
     Search,
     Timeline,
+    latest_pose,
     skill_code_key,
 )
 from interfaces.messages import ErrorCode
@@ -491,7 +492,7 @@ def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
                         Condition(
                             "Facing it?",
                             lambda done, p, c: facing_candidate(
-                                done or p, c, policy, policy.turn_deg
+                                latest_pose(done, p), c, policy, policy.turn_deg
                             ),
                             *POSE_KEYS,
                             CANDIDATE,
