@@ -305,6 +305,15 @@ class CameraScene:
     walls: FloatArray  # (S, 4): x0, y0, x1, y1
     objects: _Boxes
 
+    @functools.cached_property
+    def digest(self) -> str:
+        """A checksum of the geometry the camera sees (walls and object boxes)."""
+        b = self.objects
+        crc = zlib.crc32(np.ascontiguousarray(self.walls).tobytes())
+        for a in (b.centre, b.half, b.cos, b.sin, b.base, b.top):
+            crc = zlib.crc32(np.ascontiguousarray(a).tobytes(), crc)
+        return f"{crc:08x}"
+
     @classmethod
     def prepare(cls, scene: Scene) -> CameraScene:
         """Prepared geometry of ``scene``, cached while the scene object lives."""

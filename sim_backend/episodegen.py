@@ -134,9 +134,10 @@ class _Home:
 
     def viewable(self, episode: Episode) -> bool:
         """Whether a pose reachable from the start sees the source as success requires,
-        judged with the simulator's own map, camera and thresholds."""
+        judged with the simulator's own map, camera and thresholds. The nearest such
+        pose is stored in the episode's ``meta`` for the measures to reuse."""
         from sim_backend import camera
-        from sim_backend.metrics import nearest_view
+        from sim_backend.metrics import VIEW_META, view_record
         from sim_backend.world import SimSettings
 
         sim = SimSettings()
@@ -147,7 +148,7 @@ class _Home:
         cam = camera.CameraModel(
             width=sim.image_width, height=sim.image_height, hfov_deg=sim.hfov_deg
         )
-        goal = nearest_view(
+        record = view_record(
             self.scene,
             self._view_grid,
             episode,
@@ -157,7 +158,10 @@ class _Home:
             sim.success_max_distance,
             sim.turn_deg,
         )
-        return goal is not None
+        if record is None:
+            return False
+        episode.meta[VIEW_META] = record
+        return True
 
     def spot(self, cells: NDArray[np.int64], rng: np.random.Generator) -> tuple[float, float]:
         row, col = cells[int(rng.integers(len(cells)))]

@@ -105,6 +105,9 @@ class ViewGoal:
 
 
 _VIEW_CACHE: dict[tuple[object, ...], ViewGoal | None] = {}
+# The key in an episode's ``meta`` under which the generator stores the nearest good
+# view it found (the search is most of a short episode's measuring cost).
+VIEW_META = "nearest_view"
 
 
 def _quantised_yaw(start_yaw: float, bearing: float, turn: float) -> float:
@@ -164,7 +167,9 @@ def nearest_view(
     footprint with a wall-free line to it, taken in order of geodesic distance (one
     per ``spacing`` m); each is checked with the real camera test at the three
     headings the robot can reach (start yaw plus whole turns) nearest the source's
-    bearing. None only when no candidate pose has a good view. Cached per episode.
+    bearing. None only when no candidate pose has a good view. Cached per episode;
+    an answer the episode generator stored in ``meta`` (:func:`view_record`) is used
+    when it was found under the same parameters and scene and its pose still passes.
     """
     key = (
         episode.id,
@@ -175,15 +180,10 @@ def nearest_view(
     )
     if key in _VIEW_CACHE:
         return _VIEW_CACHE[key]
-    found: ViewGoal | None = None
     views = _ViewSearch(
         scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg, spacing
     )
-    for i in range(len(views.x)):
-        yaw = views.good_yaw(i)
-        if yaw is not None:
-            found = views.goal(i, yaw)
-            break
+    found = views.stored(episode.meta.get(VIEW_META)) or views.search()
     _VIEW_CACHE[key] = found
     if len(_VIEW_CACHE) > 4096:
         _VIEW_CACHE.pop(next(iter(_VIEW_CACHE)))
@@ -210,7 +210,7 @@ class _ViewSearch:
         self.cam = cam or camera.CameraModel()
         self.coarse = camera.coarse_model(self.cam)
         self.min_fraction, self.max_distance = min_fraction, max_distance
-        self.turn = math.radians(turn_deg)
+        self.turn, self.spacing = math.radians(turn_deg), spacing
         self.item = camera.Item.from_source(episode.source, scene)
         dist, self.pred = grid.distance_field(episode.start[0], episode.start[1], radius)
         sx, sy = self.item.position
@@ -254,11 +254,78 @@ class _ViewSearch:
                 return yaw
         return None
 
+    def search(self) -> ViewGoal | None:
+        for i in range(len(self.x)):
+            yaw = self.good_yaw(i)
+            if yaw is not None:
+                return self.goal(i, yaw)
+        return None
+
+    def params(self) -> dict[str, Any]:
+        """What the search's answer depends on, besides the episode's start and source."""
+        return {
+            "scene": camera.CameraScene.prepare(self.scene).digest,
+            "resolution": self.grid.resolution,
+            "radius": self.radius,
+            "camera": [
+                self.cam.width,
+                self.cam.height,
+                self.cam.hfov_deg,
+                self.cam.eye_height,
+                self.cam.pitch_deg,
+                self.cam.max_range,
+                self.cam.azimuth_oversample,
+            ],
+            "min_fraction": self.min_fraction,
+            "max_distance": self.max_distance,
+            "turn": round(self.turn, 9),
+            "spacing": self.spacing,
+        }
+
+    def record(self, goal: ViewGoal) -> dict[str, Any]:
+        """``goal`` as stored in an episode's ``meta`` by the episode generator."""
+        return {"x": goal.x, "y": goal.y, "yaw": goal.yaw, "params": self.params()}
+
+    def stored(self, doc: Any) -> ViewGoal | None:
+        """The episode's stored answer, where it was made under the same parameters and
+        its pose still has a good view (else None, and the search runs)."""
+        if not isinstance(doc, dict) or doc.get("params") != self.params():
+            return None
+        try:
+            x, y, yaw = float(doc["x"]), float(doc["y"]), float(doc["yaw"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        i = next((k for k, xy in enumerate(zip(self.x, self.y, strict=True)) if xy == (x, y)), None)
+        if i is None or not camera.item_visible(
+            self.scene, (x, y, yaw), self.item, self.cam, self.min_fraction, self.max_distance
+        ):
+            return None
+        return self.goal(i, yaw)
+
     def goal(self, i: int, yaw: float) -> ViewGoal:
         r, c = self.r[i], self.c[i]
         path = self.grid.path_from_field(self.pred, self.radius, (int(r), int(c)))
         steps = path_actions(self.grid, path, self.episode.start[2], yaw, self.radius)
         return ViewGoal(self.x[i], self.y[i], yaw, float(self.dist[r, c]), steps)
+
+
+def view_record(
+    scene: Scene,
+    grid: GridMap,
+    episode: Episode,
+    radius: float,
+    cam: camera.CameraModel,
+    min_fraction: float,
+    max_distance: float,
+    turn_deg: float,
+) -> dict[str, Any] | None:
+    """The nearest good view as the episode generator stores it in ``meta[VIEW_META]``
+    (None: there is none), so that measuring an episode need not search again."""
+    goal = nearest_view(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
+    if goal is None:
+        return None
+    views = _ViewSearch(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
+    return views.record(goal)
 
 
 def shortest_view_path(

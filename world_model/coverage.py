@@ -16,6 +16,8 @@ right behind a low object still counts as seen, which is the measure's error.
 from __future__ import annotations
 
 import math
+import zlib
+from collections import OrderedDict
 from collections.abc import Iterable
 
 import numpy as np
@@ -62,6 +64,35 @@ def seen_cells(
         raise ValueError(f"n_rays: expected at least 8, got {n_rays}")
     angles = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
     return _cast(grid, xy, angles, max_range_m, blockers)
+
+
+# Full turns from fixed places (the places graph's nodes) against one map, kept in a
+# worker across episodes of the same home: a search asks the same spots again and again.
+_SEEN_FROM: OrderedDict[tuple[object, ...], NDArray[np.intp]] = OrderedDict()
+_SEEN_FROM_MAX = 8192
+
+
+def seen_from(
+    grid: GridMap, xy: tuple[float, float], max_range_m: float, blockers: NDArray[np.bool_]
+) -> NDArray[np.intp]:
+    """Flat indices of :func:`seen_cells` (default rays), remembered per map and spot."""
+    key = (
+        grid.shape,
+        grid.origin,
+        grid.resolution,
+        zlib.crc32(np.packbits(blockers).tobytes()),
+        xy,
+        max_range_m,
+    )
+    hit = _SEEN_FROM.get(key)
+    if hit is None:
+        hit = np.flatnonzero(seen_cells(grid, xy, max_range_m, blockers=blockers))
+        _SEEN_FROM[key] = hit
+        if len(_SEEN_FROM) > _SEEN_FROM_MAX:
+            _SEEN_FROM.popitem(last=False)
+    else:
+        _SEEN_FROM.move_to_end(key)
+    return hit
 
 
 def seen_in_view(

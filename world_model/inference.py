@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from interfaces.messages import EmergencyClass
 from world_model import search_order
-from world_model.coverage import room_floor, seen_cells, seen_in_view, view_blockers
+from world_model.coverage import room_floor, seen_cells, seen_from, seen_in_view, view_blockers
 from world_model.inference_options import (
     DirectionObservation,
     InferenceOptions,
@@ -305,18 +305,10 @@ class SourceInference:
             return None
         stride = max(1, len(spots) // candidates)
         best, gain = None, 0
+        flat, blockers = unseen.ravel(), self._blocks()
         for p in spots[::stride]:
-            g = int(
-                np.count_nonzero(
-                    seen_cells(
-                        self.places.grid,
-                        (p.x, p.y),
-                        self.options.view_range_m,
-                        blockers=self._blockers,
-                    )
-                    & unseen
-                )
-            )
+            seen = seen_from(self.places.grid, (p.x, p.y), self.options.view_range_m, blockers)
+            g = int(np.count_nonzero(flat[seen]))
             if g > gain:
                 best, gain = (p.x, p.y), g
         # Another drive is worth it only for a real share of the room.

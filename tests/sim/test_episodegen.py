@@ -248,3 +248,47 @@ def test_a_source_no_pose_can_see_is_not_kept(
     # Far outside the walls: no reachable pose has it within 3 m in line of sight.
     lost = dataclasses.replace(ep, source=dataclasses.replace(ep.source, position=(-40.0, -40.0)))
     assert not home.viewable(lost)
+
+
+def test_the_nearest_good_view_is_stored_and_reused_only_while_it_holds(
+    scenes: list[tuple[str, Scene]],
+    episodes: list[Episode],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Measuring an episode reuses the generator's nearest good view instead of searching
+    again, gets the same answer, and searches after all where the stored one is stale."""
+    from sim_backend import camera, metrics
+    from sim_backend.world import SimSettings
+
+    sim = SimSettings()
+    cam = camera.CameraModel(width=sim.image_width, height=sim.image_height, hfov_deg=sim.hfov_deg)
+    args = (sim.robot_radius, cam, sim.success_min_fraction, sim.success_max_distance, sim.turn_deg)
+    by_path = dict(scenes)
+    grids = {path: rasterize(scene, sim.map_resolution) for path, scene in scenes}
+    save_episodes(episodes[::12], tmp_path / "e.jsonl")
+    loaded = load_episodes(tmp_path / "e.jsonl")
+
+    def view(e: Episode, search: bool) -> metrics.ViewGoal | None:
+        monkeypatch.setattr(metrics, "_VIEW_CACHE", {})
+        if not search:
+            monkeypatch.setattr(metrics._ViewSearch, "search", None)
+        try:
+            return metrics.nearest_view(by_path[e.scene], grids[e.scene], e, *args)
+        finally:
+            monkeypatch.undo()
+
+    for e in loaded:
+        assert metrics.VIEW_META in e.meta, e.id
+        searched = view(dataclasses.replace(e, meta={}), search=True)
+        assert searched is not None
+        assert view(e, search=False) == searched, e.id
+        # A stored pose that no longer sees the source (a moved piece of furniture, an
+        # edited file) is not trusted.
+        record = e.meta[metrics.VIEW_META]
+        away = dict(record, yaw=record["yaw"] + math.pi)
+        assert view(dataclasses.replace(e, meta={metrics.VIEW_META: away}), True) == searched
+        # Nor one found with another camera or map.
+        other = dict(record, params=dict(record["params"], resolution=0.1))
+        with pytest.raises(TypeError):
+            view(dataclasses.replace(e, meta={metrics.VIEW_META: other}), search=False)

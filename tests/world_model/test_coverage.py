@@ -8,7 +8,7 @@ import pytest
 from robot_app.launch import default_traits, scene_objects
 from sim_backend.raster import rasterize
 from sim_backend.scene import Scene
-from world_model.coverage import room_coverage, view_blockers
+from world_model.coverage import room_coverage, seen_cells, seen_from, view_blockers
 from world_model.inference import SourceInference
 from world_model.inference_options import preset
 from world_model.maps import GridMap
@@ -44,6 +44,22 @@ def test_the_view_range_limits_a_long_room() -> None:
     got = room_coverage(grid, "room", (6.0, 1.0), max_range_m=3.0)
     assert 0.45 < got < 0.55
     assert room_coverage(grid, "room", (6.0, 1.0), max_range_m=7.0) > 0.97
+
+
+def test_remembered_turns_follow_the_blockers() -> None:
+    """The remembered turn from a spot is the same turn, and a map whose blockers
+    changed (a partition put up) is not answered from memory."""
+    grid = box_room(4.0, 4.0)
+    open_room = grid.occupied.copy()
+    before = seen_from(grid, (1.0, 2.0), 5.0, open_room)
+    assert np.array_equal(
+        before, np.flatnonzero(seen_cells(grid, (1.0, 2.0), 5.0, blockers=open_room))
+    )
+    walled = open_room.copy()
+    walled[1:-1, 40] = True
+    after = seen_from(grid, (1.0, 2.0), 5.0, walled)
+    assert after.size < 0.6 * before.size
+    assert np.array_equal(seen_from(grid, (1.0, 2.0), 5.0, open_room), before)
 
 
 def test_bad_arguments_are_named() -> None:
