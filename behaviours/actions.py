@@ -38,6 +38,7 @@ from behaviours.state import (
     Timeline,
     Trigger,
     event_id,
+    skill_code_key,
 )
 from interfaces.angles import wrap
 from interfaces.keys import Keys
@@ -465,17 +466,43 @@ def facing_candidate(
     return abs(off) <= math.radians(turn_deg) / 2 + 1e-6
 
 
+# A drive stopped by the way itself (no plan, blocked, a bump): another standpoint may
+# still be reached. Budget, outages and faults are not the standpoint's fault.
+UNREACHED = frozenset({ErrorCode.PLAN_FAILED, ErrorCode.BLOCKED, ErrorCode.COLLISION})
+
+
 class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
     """Drive to where the next look tells most about the candidate (``sequential``): the
-    policy's fresh standpoint nearest in steps, on the backend's map."""
+    policy's fresh standpoint nearest in steps, on the backend's map.
+
+    With ``instead``, this is the second choice after a drive that failed: it drives
+    only when that one could not reach its standpoint (:data:`UNREACHED`), else it
+    fails at once without sending a goal.
+    """
 
     skill = NAVIGATE
 
-    def __init__(self, policy: ConfirmationPolicy, name: str = "Go to the next view") -> None:
-        super().__init__(name, reads=POSE_KEYS, writes=(CANDIDATE,))
+    def __init__(
+        self, policy: ConfirmationPolicy, name: str = "Go to the next view", instead: bool = False
+    ) -> None:
+        reads = (*POSE_KEYS, skill_code_key(NAVIGATE.name)) if instead else POSE_KEYS
+        super().__init__(name, reads=reads, writes=(CANDIDATE,))
         self.policy = policy
+        self.instead = instead
+        self._skip = False
         self._context: TreeContext | None = None
         self._stand: tuple[float, float] | None = None
+
+    def initialise(self) -> None:
+        self._skip = self.instead and self.get_or(skill_code_key(NAVIGATE.name)) not in UNREACHED
+        if not self._skip:
+            super().initialise()
+
+    def update(self) -> Status:
+        if self._skip:
+            self.feedback_message = "the first drive failed for a reason another spot won't fix"
+            return Status.FAILURE
+        return super().update()
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
@@ -505,7 +532,7 @@ class GoToNextView(SkillAction[NavigateGoal, NavigateResult]):
     def on_failure(self, result: SkillResult[NavigateResult]) -> Status:
         # Not reached: the next choice (the tree tries once more) avoids that standpoint.
         cand: Candidate | None = self.get_or(CANDIDATE)
-        if cand is not None and self._stand is not None:
+        if cand is not None and self._stand is not None and result.code in UNREACHED:
             ev = _evidence(cand, self.policy)
             blocked = replace(ev, blocked=(*ev.blocked, self._stand))
             self.set(CANDIDATE, replace(cand, evidence=blocked))

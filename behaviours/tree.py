@@ -469,8 +469,9 @@ def _search(settings: TreeSettings, policy: ConfirmationPolicy) -> py_trees.beha
 def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
     """The move before a confirming look: ``count`` steps closer while far, else turns a
     little; ``sequential`` drives to the standpoint that tells most and faces the
-    detection (a standpoint not reached is avoided by a second choice; a second drive
-    that fails still looks, from where it got to)."""
+    detection (a standpoint the way to which failed is avoided by a second choice; a
+    drive stopped by the budget or an outage gets none; a second drive that fails still
+    looks, from where it got to)."""
     if policy.sequential:
         return Sequence(
             "New viewpoint",
@@ -481,7 +482,7 @@ def _new_viewpoint(policy: ConfirmationPolicy) -> py_trees.behaviour.Behaviour:
                     memory=True,
                     children=[
                         GoToNextView(policy),
-                        GoToNextView(policy, "Go to another view"),
+                        GoToNextView(policy, "Go to another view", instead=True),
                         py_trees.behaviours.Success("Look from here"),
                     ],
                 ),

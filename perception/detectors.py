@@ -421,9 +421,12 @@ class DetectorBank:
             soft = np.maximum(spec.power[span] - spec.floor, 0.0).sum(axis=0)
             flat = max(_flatness(s[_THUNK_BAND]), _flatness(soft[_THUNK_BAND]))
             hs = s[_ABOVE_1K]
-            # A falling body only decays; a syllable or a note swells again.
-            # (A running max over two frames: a 60 Hz thump beats against 32 ms frames.)
-            tail = np.maximum(after[:-1], after[1:])[: min(decay_frames, 5)]
+            # A falling body only decays; a syllable or a note swells again. A running
+            # max over three frames (48 ms): a 60 Hz thump beats against 32 ms frames, and
+            # a body's second knock within that span dipped or not depending on where the
+            # frames fell, so the same fall was heard in every other window.
+            tail = np.maximum(np.maximum(after[:-2], after[1:-1]), after[2:])
+            tail = tail[: min(decay_frames, 5)]
             swells = tail.size > 1 and bool(
                 np.any(tail[1:] > 1.5 * np.minimum.accumulate(tail)[:-1])
             )

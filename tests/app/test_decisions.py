@@ -349,3 +349,24 @@ def test_a_standpoint_the_drive_cannot_reach_is_replaced_by_another(rigs: list[R
     stands = [g.params["target"] for g in rig.skills.goals("navigate") if g.params["room"] is None]
     assert len(stands) == 2
     assert math.dist(stands[0], stands[1]) >= BLOCKED_NEAR_M
+
+
+def test_a_drive_stopped_by_the_budget_is_not_tried_again_elsewhere(rigs: list[Rig]) -> None:
+    """Only a standpoint the way to which failed gets a second choice: a drive that ran
+    out of budget sends no second confirming drive (it would fail at once)."""
+    settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
+    occupied = np.zeros((200, 200), dtype=bool)
+    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
+    floor = GridMap((-5.0, -5.0), 0.05, occupied, np.zeros((200, 200), dtype=np.int32), ("office",))
+    rig = rig_for(rigs, ["office"], settings=settings, floor=floor)
+    drive = {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}
+    rig.skills.script["navigate"] = [
+        drive,
+        SkillFailure(ErrorCode.BUDGET_EXHAUSTED, "no steps left"),
+        drive,
+    ]
+    rig.skills.script["verify"] = [_at(seen("fall"), 0.0, 0.0, 0.0)]
+    open_incident(rig)
+    rig.outcome()
+    stands = [g for g in rig.skills.goals("navigate") if g.params["room"] is None]
+    assert len(stands) == 1

@@ -292,3 +292,31 @@ def test_the_nearest_good_view_is_stored_and_reused_only_while_it_holds(
         other = dict(record, params=dict(record["params"], resolution=0.1))
         with pytest.raises(TypeError):
             view(dataclasses.replace(e, meta={metrics.VIEW_META: other}), search=False)
+
+
+def test_a_fall_heard_through_the_home_is_heard_in_consecutive_windows(
+    scenes: list[tuple[str, Scene]], episodes: list[Episode]
+) -> None:
+    """The robot's first listens, 0.5 s apart, hear the same fall through the home.
+    A body's second knock dipped or not in the impact check depending on where the
+    frames fell, so these two falls were labelled in at most every other window and
+    the two-window rule of ``config/triggers.yaml`` never fired: no search began."""
+    import yaml
+
+    from perception.detectors import DetectorBank
+    from perception.triggers import TriggerRules, TriggerSettings
+    from sim_backend.world import SimWorld
+
+    doc = yaml.safe_load((Path(__file__).parents[2] / "config" / "triggers.yaml").read_text())
+    by_path = dict(scenes)
+    bank = DetectorBank()
+    for eid in ("home_001-falls-pos-0003", "home_001-falls-pos-0005"):
+        ep = next(e for e in episodes if e.id == eid)
+        world = SimWorld(by_path[ep.scene], ep)
+        rules = TriggerRules(TriggerSettings.from_dict(doc["triggers"]))
+        heard = []
+        for _ in range(6):
+            world.step("listen")
+            pcm, header = world.listen()
+            heard.append(rules.match(bank.classify(pcm, header.rate), header.t_start + 4.0))
+        assert any(m is not None and m[0] == "fall" for m in heard), eid
