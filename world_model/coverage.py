@@ -68,14 +68,15 @@ def seen_cells(
 
 # Full turns from fixed places (the places graph's nodes) against one map, kept in a
 # worker across episodes of the same home: a search asks the same spots again and again.
-_SEEN_FROM: OrderedDict[tuple[object, ...], NDArray[np.intp]] = OrderedDict()
-_SEEN_FROM_MAX = 8192
+# Packed to bits: a home's map is ~10^5 cells, so an entry is ~10 KB.
+_SEEN_FROM: OrderedDict[tuple[object, ...], NDArray[np.uint8]] = OrderedDict()
+_SEEN_FROM_MAX = 4096
 
 
 def seen_from(
     grid: GridMap, xy: tuple[float, float], max_range_m: float, blockers: NDArray[np.bool_]
-) -> NDArray[np.intp]:
-    """Flat indices of :func:`seen_cells` (default rays), remembered per map and spot."""
+) -> NDArray[np.bool_]:
+    """:func:`seen_cells` (default rays) as a flat mask, remembered per map and spot."""
     key = (
         grid.shape,
         grid.origin,
@@ -86,13 +87,14 @@ def seen_from(
     )
     hit = _SEEN_FROM.get(key)
     if hit is None:
-        hit = np.flatnonzero(seen_cells(grid, xy, max_range_m, blockers=blockers))
+        hit = np.packbits(seen_cells(grid, xy, max_range_m, blockers=blockers).ravel())
         _SEEN_FROM[key] = hit
         if len(_SEEN_FROM) > _SEEN_FROM_MAX:
             _SEEN_FROM.popitem(last=False)
     else:
         _SEEN_FROM.move_to_end(key)
-    return hit
+    rows, cols = grid.shape
+    return np.unpackbits(hit, count=rows * cols).view(np.bool_)
 
 
 def seen_in_view(

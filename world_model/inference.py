@@ -308,7 +308,7 @@ class SourceInference:
         flat, blockers = unseen.ravel(), self._blocks()
         for p in spots[::stride]:
             seen = seen_from(self.places.grid, (p.x, p.y), self.options.view_range_m, blockers)
-            g = int(np.count_nonzero(flat[seen]))
+            g = int(np.count_nonzero(flat & seen))
             if g > gain:
                 best, gain = (p.x, p.y), g
         # Another drive is worth it only for a real share of the room.

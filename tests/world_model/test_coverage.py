@@ -52,13 +52,11 @@ def test_remembered_turns_follow_the_blockers() -> None:
     grid = box_room(4.0, 4.0)
     open_room = grid.occupied.copy()
     before = seen_from(grid, (1.0, 2.0), 5.0, open_room)
-    assert np.array_equal(
-        before, np.flatnonzero(seen_cells(grid, (1.0, 2.0), 5.0, blockers=open_room))
-    )
+    assert np.array_equal(before, seen_cells(grid, (1.0, 2.0), 5.0, blockers=open_room).ravel())
     walled = open_room.copy()
     walled[1:-1, 40] = True
     after = seen_from(grid, (1.0, 2.0), 5.0, walled)
-    assert after.size < 0.6 * before.size
+    assert np.count_nonzero(after) < 0.6 * np.count_nonzero(before)
     assert np.array_equal(seen_from(grid, (1.0, 2.0), 5.0, open_room), before)
 
 
