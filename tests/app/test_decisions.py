@@ -330,14 +330,21 @@ def test_sequential_confirmation_rejects_on_good_view_noes(rigs: list[Rig]) -> N
     assert rig.skills.goals("alert") == []
 
 
-def test_a_standpoint_the_drive_cannot_reach_is_replaced_by_another(rigs: list[Rig]) -> None:
+DRIVE = {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}
+
+
+def _open_square(rigs: list[Rig]) -> Rig:
+    """Sequential confirmation in an open 10 m square around the robot (the origin)."""
     settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
-    # An open 10 m square around the robot (the origin) and the detection at (3, 0).
     occupied = np.zeros((200, 200), dtype=bool)
     occupied[[0, -1], :] = occupied[:, [0, -1]] = True
     floor = GridMap((-5.0, -5.0), 0.05, occupied, np.zeros((200, 200), dtype=np.int32), ("office",))
-    rig = rig_for(rigs, ["office"], settings=settings, floor=floor)
-    drive = {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}
+    return rig_for(rigs, ["office"], settings=settings, floor=floor)
+
+
+def test_a_standpoint_the_drive_cannot_reach_is_replaced_by_another(rigs: list[Rig]) -> None:
+    rig = _open_square(rigs)  # the detection at (3, 0)
+    drive = DRIVE
     # The room drive arrives; the first confirming drive cannot plan; the next one does.
     rig.skills.script["navigate"] = [drive, SkillFailure(ErrorCode.PLAN_FAILED, "no plan"), drive]
     rig.skills.script["verify"] = [
@@ -354,16 +361,11 @@ def test_a_standpoint_the_drive_cannot_reach_is_replaced_by_another(rigs: list[R
 def test_a_drive_stopped_by_the_budget_is_not_tried_again_elsewhere(rigs: list[Rig]) -> None:
     """Only a standpoint the way to which failed gets a second choice: a drive that ran
     out of budget sends no second confirming drive (it would fail at once)."""
-    settings = SETTINGS.model_copy(update={"confirm_mode": "sequential"})
-    occupied = np.zeros((200, 200), dtype=bool)
-    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
-    floor = GridMap((-5.0, -5.0), 0.05, occupied, np.zeros((200, 200), dtype=np.int32), ("office",))
-    rig = rig_for(rigs, ["office"], settings=settings, floor=floor)
-    drive = {"arrived": True, "steps": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}}
+    rig = _open_square(rigs)
     rig.skills.script["navigate"] = [
-        drive,
+        DRIVE,
         SkillFailure(ErrorCode.BUDGET_EXHAUSTED, "no steps left"),
-        drive,
+        DRIVE,
     ]
     rig.skills.script["verify"] = [_at(seen("fall"), 0.0, 0.0, 0.0)]
     open_incident(rig)
