@@ -262,8 +262,12 @@ class _ViewSearch:
         return None
 
     def params(self) -> dict[str, Any]:
-        """What the search's answer depends on, besides the episode's start and source."""
+        """What the search's answer depends on: the episode's start and source, the
+        scene, the map, the robot and the camera test (JSON-ready, compared as read)."""
+        it = self.item
         return {
+            "start": [float(v) for v in self.episode.start],
+            "source": [*it.position, *it.size, it.base, it.height, it.yaw],
             "scene": camera.CameraScene.prepare(self.scene).digest,
             "resolution": self.grid.resolution,
             "radius": self.radius,

@@ -288,6 +288,10 @@ def test_the_nearest_good_view_is_stored_and_reused_only_while_it_holds(
         record = e.meta[metrics.VIEW_META]
         away = dict(record, yaw=record["yaw"] + math.pi)
         assert view(dataclasses.replace(e, meta={metrics.VIEW_META: away}), True) == searched
+        # Nor one found for another start (an edited file).
+        x, y, yaw = e.start
+        with pytest.raises(TypeError):
+            view(dataclasses.replace(e, start=(x, y, yaw + math.pi / 12)), search=False)
         # Nor one found with another camera or map.
         other = dict(record, params=dict(record["params"], resolution=0.1))
         with pytest.raises(TypeError):
