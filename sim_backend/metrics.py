@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, astuple, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -271,15 +271,7 @@ class _ViewSearch:
             "scene": camera.CameraScene.prepare(self.scene).digest,
             "resolution": self.grid.resolution,
             "radius": self.radius,
-            "camera": [
-                self.cam.width,
-                self.cam.height,
-                self.cam.hfov_deg,
-                self.cam.eye_height,
-                self.cam.pitch_deg,
-                self.cam.max_range,
-                self.cam.azimuth_oversample,
-            ],
+            "camera": list(astuple(self.cam)),
             "min_fraction": self.min_fraction,
             "max_distance": self.max_distance,
             "turn": round(self.turn, 9),
@@ -325,11 +317,9 @@ def view_record(
 ) -> dict[str, Any] | None:
     """The nearest good view as the episode generator stores it in ``meta[VIEW_META]``
     (None: there is none), so that measuring an episode need not search again."""
-    goal = nearest_view(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
-    if goal is None:
-        return None
     views = _ViewSearch(scene, grid, episode, radius, cam, min_fraction, max_distance, turn_deg)
-    return views.record(goal)
+    goal = views.search()
+    return None if goal is None else views.record(goal)
 
 
 def shortest_view_path(

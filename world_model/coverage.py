@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections import OrderedDict
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,27 +74,34 @@ _SEEN_FROM_MAX = 4096
 
 
 def seen_from(
-    grid: GridMap, xy: tuple[float, float], max_range_m: float, blockers: NDArray[np.bool_]
-) -> NDArray[np.bool_]:
-    """:func:`seen_cells` (default rays) as a flat mask, remembered per map and spot."""
-    key = (
+    grid: GridMap,
+    spots: Sequence[tuple[float, float]],
+    max_range_m: float,
+    blockers: NDArray[np.bool_],
+) -> list[NDArray[np.bool_]]:
+    """:func:`seen_cells` (default rays) from each spot as a flat mask, remembered per
+    map and spot."""
+    view_map = (
         grid.shape,
         grid.origin,
         grid.resolution,
         zlib.crc32(np.packbits(blockers).tobytes()),
-        xy,
         max_range_m,
     )
-    hit = _SEEN_FROM.get(key)
-    if hit is None:
-        hit = np.packbits(seen_cells(grid, xy, max_range_m, blockers=blockers).ravel())
-        _SEEN_FROM[key] = hit
-        if len(_SEEN_FROM) > _SEEN_FROM_MAX:
-            _SEEN_FROM.popitem(last=False)
-    else:
-        _SEEN_FROM.move_to_end(key)
     rows, cols = grid.shape
-    return np.unpackbits(hit, count=rows * cols).view(np.bool_)
+    masks = []
+    for xy in spots:
+        key = (*view_map, xy)
+        hit = _SEEN_FROM.get(key)
+        if hit is None:
+            hit = np.packbits(seen_cells(grid, xy, max_range_m, blockers=blockers).ravel())
+            _SEEN_FROM[key] = hit
+            if len(_SEEN_FROM) > _SEEN_FROM_MAX:
+                _SEEN_FROM.popitem(last=False)
+        else:
+            _SEEN_FROM.move_to_end(key)
+        masks.append(np.unpackbits(hit, count=rows * cols).view(np.bool_))
+    return masks
 
 
 def seen_in_view(

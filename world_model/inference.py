@@ -305,9 +305,15 @@ class SourceInference:
             return None
         stride = max(1, len(spots) // candidates)
         best, gain = None, 0
-        flat, blockers = unseen.ravel(), self._blocks()
-        for p in spots[::stride]:
-            seen = seen_from(self.places.grid, (p.x, p.y), self.options.view_range_m, blockers)
+        chosen = spots[::stride]
+        flat = unseen.ravel()
+        views = seen_from(
+            self.places.grid,
+            [(p.x, p.y) for p in chosen],
+            self.options.view_range_m,
+            self._blocks(),
+        )
+        for p, seen in zip(chosen, views, strict=True):
             g = int(np.count_nonzero(flat & seen))
             if g > gain:
                 best, gain = (p.x, p.y), g

@@ -51,13 +51,13 @@ def test_remembered_turns_follow_the_blockers() -> None:
     changed (a partition put up) is not answered from memory."""
     grid = box_room(4.0, 4.0)
     open_room = grid.occupied.copy()
-    before = seen_from(grid, (1.0, 2.0), 5.0, open_room)
+    before = seen_from(grid, [(1.0, 2.0)], 5.0, open_room)[0]
     assert np.array_equal(before, seen_cells(grid, (1.0, 2.0), 5.0, blockers=open_room).ravel())
     walled = open_room.copy()
     walled[1:-1, 40] = True
-    after = seen_from(grid, (1.0, 2.0), 5.0, walled)
+    after = seen_from(grid, [(1.0, 2.0)], 5.0, walled)[0]
     assert np.count_nonzero(after) < 0.6 * np.count_nonzero(before)
-    assert np.array_equal(seen_from(grid, (1.0, 2.0), 5.0, open_room), before)
+    assert np.array_equal(seen_from(grid, [(1.0, 2.0)], 5.0, open_room)[0], before)
 
 
 def test_bad_arguments_are_named() -> None:
