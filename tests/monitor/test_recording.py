@@ -227,7 +227,18 @@ def test_the_terminal_view_in_a_real_terminal(
                 [*tmux, "capture-pane", "-t", name, "-p"], capture_output=True, text=True
             ).stdout
 
-        parts = ("Tree · tick", "Alerts", "UNVERIFIED", "next to search", "Health", "OUTCOME")
+        # Waited for together: a frame caught mid-redraw can hold some panels and not
+        # others (a suite run once saw the outcome without the room and the "heard" line).
+        parts = (
+            "Tree · tick",
+            "Alerts",
+            "UNVERIFIED",
+            "next to search",
+            "Health",
+            "OUTCOME",
+            "office",
+            "heard",
+        )
 
         def complete() -> str:
             text = screen()  # redrawn a few times a second (and after the resize)
