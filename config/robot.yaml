@@ -24,7 +24,7 @@ tree:
   health_expiry_s: 6.0    # a component's health state is forgotten this long after it arrived
 
 inference:
-  preset: default         # default (= all, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all | expected-steps | partial-scan | glimpses | search
+  preset: default         # default (= object-views, measured best) | paper | no-direction | no-label | soft-direction | coverage | expected-time | all | expected-steps | partial-scan | glimpses | search | object-views
   options: {}             # override any field of the preset, e.g. {step_threshold_deg: 30}
 
 navigation:

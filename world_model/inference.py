@@ -69,6 +69,16 @@ class SourceInference:
     # Views reported by the looks (glimpses, scan slices), and cached step costs.
     _viewed: dict[str, int] = field(init=False, default_factory=dict, repr=False)
     _floors: dict[str, NDArray[np.bool_]] = field(init=False, default_factory=dict, repr=False)
+    _parts: dict[str, tuple[list[NDArray[np.intp]], NDArray[np.float64]]] = field(
+        init=False, default_factory=dict, repr=False
+    )
+    _cells_xy: dict[str, tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]] = field(
+        init=False, default_factory=dict, repr=False
+    )
+    # Where a room's first object scan is made (None: nowhere worth it), per incident.
+    _first_view: dict[str, tuple[float, float] | None] = field(
+        init=False, default_factory=dict, repr=False
+    )
     _between_turns: NDArray[np.float64] | None = field(init=False, default=None, repr=False)
     _scan_turns: dict[str, tuple[int, float]] = field(init=False, default_factory=dict, repr=False)
 
@@ -86,7 +96,7 @@ class SourceInference:
         self.directions = []
         self.grounding = ""
         self._seen, self._views, self._coverage, self._next_view = {}, {}, {}, {}
-        self._viewed, self._scan_turns = {}, {}
+        self._viewed, self._scan_turns, self._first_view = {}, {}, {}
 
     # --- likelihoods ------------------------------------------------------------
 
@@ -179,22 +189,22 @@ class SourceInference:
         room = self.room_ids[i]
         grid = self.places.grid
         floor = self._floor(room)
-        n_floor = max(1, int(np.count_nonzero(floor)))
+        n_floor = max(1e-9, self._mass(room, floor))
         before = self._seen.get(room, np.zeros(grid.shape, dtype=np.bool_))
         if o.tracks_views and self._viewed.get(room, 0) > 0:
             # The looks said what they saw (a partial scan turns less than 360°).
             seen, share = before, 1.0
         else:
-            seen = before | (seen_cells(grid, xy, o.view_range_m, blockers=self._blocks()) & floor)
+            seen = before | (self._seen_at(room, xy) & floor)
             share = sweep
         self._seen[room] = seen
         self._views[room] = self._views.get(room, 0) + 1
         c_old = self._coverage.get(room, 0.0)
-        c_new = max(c_old, min(1.0, share * np.count_nonzero(seen) / n_floor))
+        c_new = max(c_old, min(1.0, share * self._mass(room, seen) / n_floor))
         self._credit(i, c_new)
         self._next_view.pop(room, None)
         if c_new < o.close_coverage and self._views[room] < o.max_views:
-            spot = self._best_view(room, xy, floor & ~seen, n_floor)
+            spot = self._best_view(room, xy, self._unseen(room, floor, seen), n_floor)
             if spot is not None:
                 self._next_view[room] = spot
                 return self.posterior()
@@ -206,9 +216,140 @@ class SourceInference:
             self._blockers = view_blockers(self.places.grid, self.graph.objects)
         return self._blockers
 
+    def _object_room(self, room: str) -> bool:
+        """Whether ``room``'s search looks for the objects that cause this emergency (the
+        ``object_views`` option, an object-grounded class, a room with such objects)."""
+        return (
+            self.options.object_views
+            and self.grounding.startswith("objects:")
+            and bool(self._object_cells(room).any())
+        )
+
+    def _object_cells(self, room: str) -> NDArray[np.bool_]:
+        """The footprints of ``room``'s objects that can cause the emergency (a fire starts
+        at the cooker or the heater, not on the bare floor), one cell wider all round."""
+        key = f"{self.grounding}:{room}"
+        if key not in self._floors:
+            cells = np.zeros(self.places.grid.shape, dtype=np.bool_)
+            for part in self._object_parts(room)[0]:
+                cells.ravel()[part] = True
+            self._floors[key] = cells
+        return self._floors[key]
+
+    def _object_parts(self, room: str) -> tuple[list[NDArray[np.intp]], NDArray[np.float64]]:
+        """Each such object's footprint (flat cell indices, one cell wider all round: the
+        free cells in front of a tall one are what a look reaches) and its share of the
+        room's trait weight: a look near the cooker counts for more than one near the
+        table."""
+        trait = self.grounding.removeprefix("objects:")
+        key = f"{trait}:{room}"
+        if key not in self._parts:
+            grid = self.places.grid
+            parts, weights = [], []
+            pad = grid.resolution
+            index = np.arange(grid.occupied.size).reshape(grid.shape)
+            for o in self.graph.objects:
+                w = o.traits.get(trait, 0.0)
+                if o.room != room or w <= 0.0:
+                    continue
+                hx, hy = o.size[0] / 2 + pad, o.size[1] / 2 + pad
+                r0, c0 = grid.to_cell(o.position[0] - hx, o.position[1] - hy)
+                r1, c1 = grid.to_cell(o.position[0] + hx, o.position[1] + hy)
+                part = index[max(r0, 0) : r1 + 1, max(c0, 0) : c1 + 1].ravel()
+                if part.size:
+                    parts.append(part)
+                    weights.append(w)
+            total = sum(weights)
+            self._parts[key] = (parts, np.asarray(weights) / total if total else np.zeros(0))
+        return self._parts[key]
+
+    def _mass(self, room: str, cells: NDArray[np.bool_]) -> float:
+        """How much of where the source can be in ``room`` the ``cells`` hold: their
+        count, or with ``object_views`` their objects' share of the trait weight (and
+        of the floor, by ``object_share``)."""
+        if not self._object_room(room):
+            return float(np.count_nonzero(cells))
+        flat = cells.ravel()
+        parts, weights = self._object_parts(room)
+        # An object counts as seen once a look reaches any of it.
+        objects = float(sum(w for part, w in zip(parts, weights, strict=True) if flat[part].any()))
+        share = self.options.object_share
+        if share >= 1.0:
+            return objects
+        floor = self._bare_floor(room).ravel()
+        seen = np.count_nonzero(flat & floor) / max(1, int(np.count_nonzero(floor)))
+        return share * objects + (1.0 - share) * float(seen)
+
+    def _unseen(
+        self, room: str, cells: NDArray[np.bool_], seen: NDArray[np.bool_]
+    ) -> NDArray[np.bool_]:
+        """``cells`` not yet seen; an object a look reached is seen whole (the back of a
+        cooker is never in line of sight, and no spot should be chosen for it)."""
+        unseen = cells & ~seen
+        if self._object_room(room):
+            flat, done = unseen.ravel(), seen.ravel()
+            for part in self._object_parts(room)[0]:
+                if done[part].any():
+                    flat[part] = False
+        return unseen
+
+    def _seen_at(self, room: str, xy: tuple[float, float]) -> NDArray[np.bool_]:
+        """What a full turn at ``xy`` counts as seen of ``room``: the floor to
+        ``view_range_m``; with ``object_views`` the objects only to ``object_range_m``."""
+        grid = self.places.grid
+        seen = seen_cells(grid, xy, self.options.view_range_m, blockers=self._blocks())
+        if self._object_room(room):
+            self._objects_within(room, xy, seen.ravel())
+        return seen
+
+    def _seen_from(self, room: str, spots: list[tuple[float, float]]) -> list[NDArray[np.bool_]]:
+        """``_seen_at`` for the places graph's spots (their full turns remembered per map)."""
+        views = seen_from(self.places.grid, spots, self.options.view_range_m, self._blocks())
+        if self._object_room(room):
+            for xy, view in zip(spots, views, strict=True):
+                self._objects_within(room, xy, view)
+        return views
+
+    def _objects_within(self, room: str, xy: tuple[float, float], flat: NDArray[np.bool_]) -> None:
+        """Cut a full turn's flat mask (in place) to what the object search counts: the
+        objects' cells within ``object_range_m`` of ``xy`` (the same rays, cut shorter),
+        and the bare floor only with ``object_share`` below 1."""
+        cells, x, y = self._object_xy(room)
+        near = flat[cells] & (np.hypot(x - xy[0], y - xy[1]) <= self.options.object_range_m)
+        if self.options.object_share < 1.0:
+            flat &= self._bare_floor(room).ravel()
+        else:
+            flat[:] = False
+        flat[cells] = near
+
+    def _object_xy(
+        self, room: str
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+        """The object cells' flat indices and their centres (m)."""
+        key = f"{self.grounding}:{room}:xy"
+        if key not in self._cells_xy:
+            grid = self.places.grid
+            cells = np.flatnonzero(self._object_cells(room))
+            rows, cols = np.unravel_index(cells, grid.shape)
+            res = grid.resolution
+            self._cells_xy[key] = (
+                cells,
+                grid.origin[0] + (cols + 0.5) * res,
+                grid.origin[1] + (rows + 0.5) * res,
+            )
+        return self._cells_xy[key]
+
     def _floor(self, room: str) -> NDArray[np.bool_]:
         """Where the source can be: the free floor, and with views also furniture (a fire
-        is on the cooker, not the floor), which a look sees by its surface."""
+        is on the cooker, not the floor), which a look sees by its surface; with
+        ``object_views``, the objects that cause it (and by ``object_share`` the floor)."""
+        if self._object_room(room):
+            if self.options.object_share >= 1.0:
+                return self._object_cells(room)
+            return self._object_cells(room) | self._bare_floor(room)
+        return self._bare_floor(room)
+
+    def _bare_floor(self, room: str) -> NDArray[np.bool_]:
         if room not in self._floors:
             grid = self.places.grid
             self._floors[room] = (
@@ -295,7 +436,7 @@ class SourceInference:
         room: str,
         xy: tuple[float, float],
         unseen: NDArray[np.bool_],
-        n_floor: int,
+        n_floor: float,
         candidates: int = 16,
     ) -> tuple[float, float] | None:
         """The reachable place in ``room`` that shows the most unseen floor (None: too little)."""
@@ -304,17 +445,12 @@ class SourceInference:
         if not spots:
             return None
         stride = max(1, len(spots) // candidates)
-        best, gain = None, 0
+        best, gain = None, 0.0
         chosen = spots[::stride]
         flat = unseen.ravel()
-        views = seen_from(
-            self.places.grid,
-            [(p.x, p.y) for p in chosen],
-            self.options.view_range_m,
-            self._blocks(),
-        )
+        views = self._seen_from(room, [(p.x, p.y) for p in chosen])
         for p, seen in zip(chosen, views, strict=True):
-            g = int(np.count_nonzero(flat & seen))
+            g = self._mass(room, flat & seen)
             if g > gain:
                 best, gain = (p.x, p.y), g
         # Another drive is worth it only for a real share of the room.
@@ -425,6 +561,19 @@ class SourceInference:
     def target_of(self, room: str, robot_xy: tuple[float, float]) -> tuple[float, float] | None:
         if room in self._next_view:
             return self._next_view[room]
+        if self._object_room(room) and not self._views.get(room):
+            # The first scan, too, from where the objects that cause it are near.
+            if room not in self._first_view:
+                cells = self._object_cells(room)
+                seen = self._seen.get(room)
+                if seen is not None:
+                    cells = self._unseen(room, cells, seen)
+                mass = max(1e-9, self._mass(room, cells))
+                self._first_view[room] = self._best_view(room, robot_xy, cells, mass)
+            spot = self._first_view[room]
+            if spot is not None:
+                self._next_view[room] = spot
+                return spot
         path = self.places.paths_to_rooms(*robot_xy).get(room)
         return path.waypoints[-1] if path is not None else None
 

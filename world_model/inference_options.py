@@ -255,6 +255,14 @@ class InferenceOptions:
     view_range_m: float = 5.0
     close_coverage: float = 0.85
     max_views: int = 2
+    # Coverage option: for an emergency that objects cause (a fire), a room's search
+    # looks for those objects, weighted by how likely each is to cause it, and a scan
+    # counts one as seen only this near (a good view of an appliance is within 3 m).
+    object_views: bool = False
+    object_range_m: float = 3.0
+    # ... and how much of the room's search weight is on those objects; the rest is on
+    # its floor, seen to view_range_m (an alarm sounding with no fire is anywhere).
+    object_share: float = 0.5
     # Views (what each look saw, reported by the tree) as coverage: ``glimpses`` lowers
     # a room by what looks through its door saw, before it is searched; ``partial_scan``
     # turns only through the headings that show floor of the room not yet seen.
@@ -294,6 +302,7 @@ class InferenceOptions:
             "p_detect",
             "close_coverage",
             "slice_min_gain",
+            "object_share",
         ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: expected 0–1, got {getattr(self, name)}")
@@ -307,6 +316,8 @@ class InferenceOptions:
             raise ValueError(f"look_range_m: expected > 0, got {self.look_range_m}")
         if not self.view_range_m > 0.0:
             raise ValueError(f"view_range_m: expected > 0, got {self.view_range_m}")
+        if not self.object_range_m > 0.0:
+            raise ValueError(f"object_range_m: expected > 0, got {self.object_range_m}")
         if self.max_views < 1:
             raise ValueError(f"max_views: expected at least 1, got {self.max_views}")
         if not 0.0 < self.hfov_deg <= 360.0:
@@ -410,13 +421,15 @@ PRESETS: dict[str, InferenceOptions] = {
     "partial-scan": replace(_PAPER, negative="coverage", partial_scan=True),
     "glimpses": replace(_PAPER, negative="coverage", glimpses=True),
 }
+PRESETS["object-views"] = replace(PRESETS["all"], object_views=True)
 PRESETS["search"] = replace(
     PRESETS["all"], order="expected_steps", partial_scan=True, glimpses=True
 )
 # What ships: whichever measures best on the benchmark. On the 1152 episodes
-# "all" misses the fewest emergencies (EDFNR 0.24 / 0.41 against the paper's
-# 0.28 / 0.48) at equal AG SR (docs/world_model.md).
-PRESETS["default"] = PRESETS["all"]
+# "all" missed the fewest emergencies of the research's pieces (EDFNR 0.24 / 0.41
+# against the paper's 0.28 / 0.48) at equal AG SR; looking for a fire near the
+# objects that cause fires then found more fires on both seeds (docs/benchmark.md).
+PRESETS["default"] = PRESETS["object-views"]
 
 
 def preset(name: str) -> InferenceOptions:

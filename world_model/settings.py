@@ -52,8 +52,9 @@ class InferenceSettings(Document):
     """
 
     preset: StrictStr = "default"
-    """default (= all, measured best) | paper | no-direction | no-label | soft-direction |
-    coverage | expected-time | all | expected-steps | partial-scan | glimpses | search."""
+    """default (= object-views, measured best) | paper | no-direction | no-label |
+    soft-direction | coverage | expected-time | all | expected-steps | partial-scan |
+    glimpses | search | object-views."""
     options: dict[StrictStr, Any] = Field(default_factory=dict, json_schema_extra=_options_schema)
     """Override any field of the preset, e.g. ``{step_threshold_deg: 30}``."""
 

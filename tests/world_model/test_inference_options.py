@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -150,8 +151,10 @@ def test_presets_and_option_update() -> None:
         "all",
         "default",
     }
-    # What ships is the set that measured best on the benchmark (docs/world_model.md).
-    assert preset("default") == everything
+    # What ships is the set that measured best on the benchmark (docs/benchmark.md):
+    # everything, and a fire looked for near the objects that cause fires.
+    assert preset("default") == replace(everything, object_views=True)
+    assert preset("default").object_share == 0.5
     with pytest.raises(ValueError, match="expected one of .*paper"):
         preset("magic")
 

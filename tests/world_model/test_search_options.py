@@ -1,8 +1,8 @@
 """Search that spends steps where the emergency is likely: the named search options.
 
 Partial scans skip headings already seen, glimpses count as coverage, the room
-order counts the step cost of scans, and a repeated sound re-infers from where
-the robot heard it.
+order counts the step cost of scans, a repeated sound re-infers from where the
+robot heard it, and a fire is looked for near the objects that cause fires.
 """
 
 from __future__ import annotations
@@ -141,3 +141,39 @@ def test_a_repeated_sound_re_infers_from_where_it_was_heard(engine_parts: Engine
     assert inf.directions[-1].robot_xy == later
     assert inf.directions[-1].room_bearings[i] == pytest.approx(b_later)
     assert post[i] == pytest.approx(post.max())
+
+
+def test_a_fire_is_looked_for_near_the_objects_that_cause_fires(engine_parts: EngineParts) -> None:
+    _, graph, places = engine_parts
+    start = viewpoint(places, "living_room")
+    found = SourceInference(graph, places, preset("object-views"))
+    floor = SourceInference(graph, places, preset("all"))
+    for inf in (found, floor):
+        inf.observe_audio(AudioObservation(EmergencyClass.FIRE, start, None))
+    range_m = found.options.object_range_m
+    cooker = next(o for o in graph.objects if o.id == "stove_0")
+    # The first scan of the kitchen is made within a good view's reach of the cooker,
+    # not from the room's most open spot.
+    spot = found.target_of("kitchen", start)
+    assert spot is not None and math.dist(spot, cooker.position) <= range_m
+    assert floor.target_of("kitchen", start) == viewpoint(places, "kitchen")
+    # A scan from the kitchen's far end, out of reach of the cooker, leaves the kitchen
+    # open and sends the next scan to the cooker.
+    far = max(
+        (p for p in places.places if p.room == "kitchen"),
+        key=lambda p: math.dist((p.x, p.y), cooker.position),
+    )
+    table = (far.x, far.y)
+    assert math.dist(table, cooker.position) > range_m + 1.0
+    k = graph.room_ids.index("kitchen")
+    found.room_checked("kitchen", 1.0, table)
+    assert not found.checked[k]
+    nxt = found.target_of("kitchen", table)
+    assert nxt is not None and math.dist(nxt, cooker.position) <= range_m
+    # The floor search counts the same scan as having seen the kitchen's floor.
+    floor.room_checked("kitchen", 1.0, table)
+    assert found.posterior()[k] > floor.posterior()[k]
+    # A fall is still looked for on the floor: the option is for object-grounded classes.
+    fall = SourceInference(graph, places, preset("object-views"))
+    fall.observe_audio(AudioObservation(EmergencyClass.FALL, start, None))
+    assert fall.target_of("kitchen", start) == viewpoint(places, "kitchen")
