@@ -27,21 +27,24 @@ from world_model.maps import GridMap
 from world_model.pdsg import ObjectNode
 
 
+def footprint(grid: GridMap, o: ObjectNode) -> tuple[slice, slice]:
+    """The object's cells (rows, columns): its bounding box, one cell wider all round for
+    the rasteriser's rounding."""
+    res = grid.resolution
+    hx, hy = o.size[0] / 2 + res, o.size[1] / 2 + res
+    r0, c0 = grid.to_cell(o.position[0] - hx, o.position[1] - hy)
+    r1, c1 = grid.to_cell(o.position[0] + hx, o.position[1] + hy)
+    return slice(max(r0, 0), r1 + 1), slice(max(c0, 0), c1 + 1)
+
+
 def view_blockers(
     grid: GridMap, objects: Iterable[ObjectNode] = (), see_over_m: float = 1.0
 ) -> NDArray[np.bool_]:
     """Blocked cells that also block the view: all but low objects' footprints."""
     blocked = grid.occupied.copy()
-    res = grid.resolution
     for o in objects:
-        if o.height >= see_over_m:
-            continue
-        # The footprint as its bounding box, one cell wider for the rasteriser's rounding.
-        hx, hy = o.size[0] / 2 + res, o.size[1] / 2 + res
-        r0, c0 = grid.to_cell(o.position[0] - hx, o.position[1] - hy)
-        r1, c1 = grid.to_cell(o.position[0] + hx, o.position[1] + hy)
-        r0, c0 = max(r0, 0), max(c0, 0)
-        blocked[r0 : r1 + 1, c0 : c1 + 1] = False
+        if o.height < see_over_m:
+            blocked[footprint(grid, o)] = False
     # Walls stay: a cell blocked in the map but in no room is structure.
     blocked |= grid.occupied & (grid.room_index < 0)
     return blocked

@@ -20,7 +20,14 @@ from numpy.typing import NDArray
 
 from interfaces.messages import EmergencyClass
 from world_model import search_order
-from world_model.coverage import room_floor, seen_cells, seen_from, seen_in_view, view_blockers
+from world_model.coverage import (
+    footprint,
+    room_floor,
+    seen_cells,
+    seen_from,
+    seen_in_view,
+    view_blockers,
+)
 from world_model.inference_options import (
     DirectionObservation,
     InferenceOptions,
@@ -28,7 +35,8 @@ from world_model.inference_options import (
     object_label_likelihood,
     paper_lower_checked,
 )
-from world_model.pdsg import SceneGraph
+from world_model.maps import GridMap
+from world_model.pdsg import ObjectNode, SceneGraph
 from world_model.places import PlacesGraph, RoomPath
 
 # Emergency classes whose labels are grounded in the person, and in objects (by trait).
@@ -42,6 +50,48 @@ class AudioObservation:
     robot_xy: tuple[float, float]
     direction: float | None
     sigma: float | None = None
+
+
+@dataclass(frozen=True)
+class _RoomObjects:
+    """A room's objects that can cause the emergency, as object views search for them:
+    each one's cells (flat indices of its footprint, one cell wider all round: the free
+    cells in front of a tall one are what a look reaches) and its share of the room's
+    trait weight (a look near the cooker counts for more than one near the table), and
+    all their cells as a mask and as flat indices with the cells' centres (m)."""
+
+    parts: tuple[NDArray[np.intp], ...]
+    weights: tuple[float, ...]
+    mask: NDArray[np.bool_]
+    cells: NDArray[np.intp]
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+
+    @classmethod
+    def of(
+        cls, grid: GridMap, objects: list[ObjectNode], traits: list[float]
+    ) -> _RoomObjects | None:
+        index = np.arange(grid.occupied.size).reshape(grid.shape)
+        kept = [
+            (index[footprint(grid, o)].ravel(), w) for o, w in zip(objects, traits, strict=True)
+        ]
+        kept = [(part, w) for part, w in kept if part.size]
+        if not kept:
+            return None
+        total = sum(w for _, w in kept)
+        mask = np.zeros(grid.shape, dtype=np.bool_)
+        for part, _ in kept:
+            mask.ravel()[part] = True
+        cells = np.flatnonzero(mask)
+        rows, cols = np.unravel_index(cells, grid.shape)
+        return cls(
+            tuple(part for part, _ in kept),
+            tuple(w / total for _, w in kept),
+            mask,
+            cells,
+            grid.origin[0] + (cols + 0.5) * grid.resolution,
+            grid.origin[1] + (rows + 0.5) * grid.resolution,
+        )
 
 
 @dataclass
@@ -69,10 +119,8 @@ class SourceInference:
     # Views reported by the looks (glimpses, scan slices), and cached step costs.
     _viewed: dict[str, int] = field(init=False, default_factory=dict, repr=False)
     _floors: dict[str, NDArray[np.bool_]] = field(init=False, default_factory=dict, repr=False)
-    _parts: dict[str, tuple[list[NDArray[np.intp]], NDArray[np.float64]]] = field(
-        init=False, default_factory=dict, repr=False
-    )
-    _cells_xy: dict[str, tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]] = field(
+    # Object views: each room's objects that can cause the emergency, per trait.
+    _objects: dict[tuple[str, str], _RoomObjects | None] = field(
         init=False, default_factory=dict, repr=False
     )
     # Where a room's first object scan is made (None: nowhere worth it), per incident.
@@ -216,63 +264,33 @@ class SourceInference:
             self._blockers = view_blockers(self.places.grid, self.graph.objects)
         return self._blockers
 
-    def _object_room(self, room: str) -> bool:
-        """Whether ``room``'s search looks for the objects that cause this emergency (the
-        ``object_views`` option, an object-grounded class, a room with such objects)."""
-        return (
-            self.options.object_views
-            and self.grounding.startswith("objects:")
-            and bool(self._object_cells(room).any())
-        )
-
-    def _object_cells(self, room: str) -> NDArray[np.bool_]:
-        """The footprints of ``room``'s objects that can cause the emergency (a fire starts
-        at the cooker or the heater, not on the bare floor), one cell wider all round."""
-        key = f"{self.grounding}:{room}"
-        if key not in self._floors:
-            cells = np.zeros(self.places.grid.shape, dtype=np.bool_)
-            for part in self._object_parts(room)[0]:
-                cells.ravel()[part] = True
-            self._floors[key] = cells
-        return self._floors[key]
-
-    def _object_parts(self, room: str) -> tuple[list[NDArray[np.intp]], NDArray[np.float64]]:
-        """Each such object's footprint (flat cell indices, one cell wider all round: the
-        free cells in front of a tall one are what a look reaches) and its share of the
-        room's trait weight: a look near the cooker counts for more than one near the
-        table."""
+    def _room_objects(self, room: str) -> _RoomObjects | None:
+        """What ``room``'s search looks for with ``object_views`` (an object-grounded
+        class, a room with objects that can cause it); None: its floor, as without."""
+        if not self.options.object_views or not self.grounding.startswith("objects:"):
+            return None
         trait = self.grounding.removeprefix("objects:")
-        key = f"{trait}:{room}"
-        if key not in self._parts:
+        key = (trait, room)
+        if key not in self._objects:
             grid = self.places.grid
-            parts, weights = [], []
-            pad = grid.resolution
-            index = np.arange(grid.occupied.size).reshape(grid.shape)
-            for o in self.graph.objects:
-                w = o.traits.get(trait, 0.0)
-                if o.room != room or w <= 0.0:
-                    continue
-                hx, hy = o.size[0] / 2 + pad, o.size[1] / 2 + pad
-                r0, c0 = grid.to_cell(o.position[0] - hx, o.position[1] - hy)
-                r1, c1 = grid.to_cell(o.position[0] + hx, o.position[1] + hy)
-                part = index[max(r0, 0) : r1 + 1, max(c0, 0) : c1 + 1].ravel()
-                if part.size:
-                    parts.append(part)
-                    weights.append(w)
-            total = sum(weights)
-            self._parts[key] = (parts, np.asarray(weights) / total if total else np.zeros(0))
-        return self._parts[key]
+            mine = [
+                o for o in self.graph.objects if o.room == room and o.traits.get(trait, 0.0) > 0
+            ]
+            self._objects[key] = _RoomObjects.of(grid, mine, [o.traits[trait] for o in mine])
+        return self._objects[key]
 
     def _mass(self, room: str, cells: NDArray[np.bool_]) -> float:
         """How much of where the source can be in ``room`` the ``cells`` hold: their
         count, or with ``object_views`` their objects' share of the trait weight (and
         of the floor, by ``object_share``)."""
-        if not self._object_room(room):
+        found = self._room_objects(room)
+        if found is None:
             return float(np.count_nonzero(cells))
         flat = cells.ravel()
-        parts, weights = self._object_parts(room)
         # An object counts as seen once a look reaches any of it.
-        objects = float(sum(w for part, w in zip(parts, weights, strict=True) if flat[part].any()))
+        objects = float(
+            sum(w for part, w in zip(found.parts, found.weights, strict=True) if flat[part].any())
+        )
         share = self.options.object_share
         if share >= 1.0:
             return objects
@@ -286,9 +304,10 @@ class SourceInference:
         """``cells`` not yet seen; an object a look reached is seen whole (the back of a
         cooker is never in line of sight, and no spot should be chosen for it)."""
         unseen = cells & ~seen
-        if self._object_room(room):
+        found = self._room_objects(room)
+        if found is not None:
             flat, done = unseen.ravel(), seen.ravel()
-            for part in self._object_parts(room)[0]:
+            for part in found.parts:
                 if done[part].any():
                     flat[part] = False
         return unseen
@@ -298,56 +317,45 @@ class SourceInference:
         ``view_range_m``; with ``object_views`` the objects only to ``object_range_m``."""
         grid = self.places.grid
         seen = seen_cells(grid, xy, self.options.view_range_m, blockers=self._blocks())
-        if self._object_room(room):
-            self._objects_within(room, xy, seen.ravel())
+        found = self._room_objects(room)
+        if found is not None:
+            self._objects_within(room, found, xy, seen.ravel())
         return seen
 
     def _seen_from(self, room: str, spots: list[tuple[float, float]]) -> list[NDArray[np.bool_]]:
         """``_seen_at`` for the places graph's spots (their full turns remembered per map)."""
         views = seen_from(self.places.grid, spots, self.options.view_range_m, self._blocks())
-        if self._object_room(room):
+        found = self._room_objects(room)
+        if found is not None:
             for xy, view in zip(spots, views, strict=True):
-                self._objects_within(room, xy, view)
+                self._objects_within(room, found, xy, view)
         return views
 
-    def _objects_within(self, room: str, xy: tuple[float, float], flat: NDArray[np.bool_]) -> None:
+    def _objects_within(
+        self, room: str, found: _RoomObjects, xy: tuple[float, float], flat: NDArray[np.bool_]
+    ) -> None:
         """Cut a full turn's flat mask (in place) to what the object search counts: the
         objects' cells within ``object_range_m`` of ``xy`` (the same rays, cut shorter),
         and the bare floor only with ``object_share`` below 1."""
-        cells, x, y = self._object_xy(room)
-        near = flat[cells] & (np.hypot(x - xy[0], y - xy[1]) <= self.options.object_range_m)
+        near = flat[found.cells] & (
+            np.hypot(found.x - xy[0], found.y - xy[1]) <= self.options.object_range_m
+        )
         if self.options.object_share < 1.0:
             flat &= self._bare_floor(room).ravel()
         else:
             flat[:] = False
-        flat[cells] = near
-
-    def _object_xy(
-        self, room: str
-    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
-        """The object cells' flat indices and their centres (m)."""
-        key = f"{self.grounding}:{room}:xy"
-        if key not in self._cells_xy:
-            grid = self.places.grid
-            cells = np.flatnonzero(self._object_cells(room))
-            rows, cols = np.unravel_index(cells, grid.shape)
-            res = grid.resolution
-            self._cells_xy[key] = (
-                cells,
-                grid.origin[0] + (cols + 0.5) * res,
-                grid.origin[1] + (rows + 0.5) * res,
-            )
-        return self._cells_xy[key]
+        flat[found.cells] = near
 
     def _floor(self, room: str) -> NDArray[np.bool_]:
         """Where the source can be: the free floor, and with views also furniture (a fire
         is on the cooker, not the floor), which a look sees by its surface; with
         ``object_views``, the objects that cause it (and by ``object_share`` the floor)."""
-        if self._object_room(room):
-            if self.options.object_share >= 1.0:
-                return self._object_cells(room)
-            return self._object_cells(room) | self._bare_floor(room)
-        return self._bare_floor(room)
+        found = self._room_objects(room)
+        if found is None:
+            return self._bare_floor(room)
+        if self.options.object_share >= 1.0:
+            return found.mask
+        return found.mask | self._bare_floor(room)
 
     def _bare_floor(self, room: str) -> NDArray[np.bool_]:
         if room not in self._floors:
@@ -561,10 +569,11 @@ class SourceInference:
     def target_of(self, room: str, robot_xy: tuple[float, float]) -> tuple[float, float] | None:
         if room in self._next_view:
             return self._next_view[room]
-        if self._object_room(room) and not self._views.get(room):
+        found = self._room_objects(room)
+        if found is not None and not self._views.get(room):
             # The first scan, too, from where the objects that cause it are near.
             if room not in self._first_view:
-                cells = self._object_cells(room)
+                cells = found.mask
                 seen = self._seen.get(room)
                 if seen is not None:
                     cells = self._unseen(room, cells, seen)
